@@ -1,0 +1,196 @@
+"""The embodiment spec e_rob = (K, G, L, D) (paper Eq. "embodiment"), typed and loaded from YAML.
+
+The shield reads this spec as an exact specification; the learned model reads it through
+`embedding()` (embodiment/embedding.py). A malformed file fails at load time with an error that
+names the field, the value and what was expected (pydantic's validation message, re-raised as
+`EmbodimentError` with the file name).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from jepa_shield.types import CHANNELS
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]  # w, x, y, z
+
+
+class EmbodimentError(ValueError):
+    """A missing, unknown or malformed embodiment spec."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Joint(_Strict):
+    """One actuated joint; the chain is serial, each joint's frame follows its parent's."""
+
+    name: str
+    type: Literal["hinge", "slide"] = "hinge"
+    parent_pos: Vec3 = (0.0, 0.0, 0.0)  # m, in the parent joint's frame
+    parent_quat: Quat = (1.0, 0.0, 0.0, 0.0)
+    axis: Vec3 = (0.0, 0.0, 1.0)
+    lower: float  # rad (hinge) or m (slide)
+    upper: float
+    vel_limit: float = Field(gt=0)  # rad/s or m/s
+    acc_limit: float = Field(gt=0)  # rad/s^2 or m/s^2
+    torque_limit: float | None = Field(default=None, gt=0)  # N m
+
+    @model_validator(mode="after")
+    def _range(self) -> Joint:
+        if not self.lower < self.upper:
+            raise ValueError(f"joint {self.name}: lower={self.lower} must be < upper={self.upper}")
+        return self
+
+
+class Sphere(_Strict):
+    """A collision sphere fixed to a link frame ('base' or a joint name)."""
+
+    link: str
+    pos: Vec3
+    radius: float = Field(gt=0)  # m
+
+
+class Kinematics(_Strict):
+    """K: link structure, joint limits, reachable workspace."""
+
+    joints: tuple[Joint, ...] = ()
+    mount_pos: Vec3 = (0.0, 0.0, 0.0)  # arm base in the robot base frame, m
+    mount_quat: Quat = (1.0, 0.0, 0.0, 0.0)
+    ee_offset: Vec3 = (0.0, 0.0, 0.0)  # tool point in the last joint's frame, m
+    workspace_lower: Vec3 = (-np.inf, -np.inf, -np.inf)  # ee box in the base frame, m
+    workspace_upper: Vec3 = (np.inf, np.inf, np.inf)
+
+
+class Geometry(_Strict):
+    """G: collision footprint, height, link spheres."""
+
+    footprint: tuple[tuple[float, float], ...] = ()  # convex polygon in the base frame, m, CCW
+    height: float = Field(default=0.0, ge=0)  # m
+    spheres: tuple[Sphere, ...] = ()  # link collision spheres
+    self_collision_ignore: tuple[tuple[str, str], ...] = ()  # link pairs that may touch
+    support_polygon: tuple[tuple[float, float], ...] = ()  # stance/wheel contact polygon, base frame
+
+
+class Limits(_Strict):
+    """L: velocity, acceleration, torque, braking."""
+
+    base_lin_vel: float = Field(default=0.0, ge=0)  # m/s
+    base_ang_vel: float = Field(default=0.0, ge=0)  # rad/s
+    base_lin_acc: float = Field(default=0.0, ge=0)  # m/s^2
+    base_ang_acc: float = Field(default=0.0, ge=0)  # rad/s^2
+    ee_lin_vel: float = Field(default=0.0, ge=0)  # m/s
+    ee_lin_acc: float = Field(default=0.0, ge=0)  # m/s^2
+    ee_ang_vel: float = Field(default=0.0, ge=0)  # rad/s
+    brake_decel_mps2: float = Field(gt=0)  # certified braking deceleration (linear)
+    brake_ang_decel_radps2: float = Field(default=1.0, gt=0)
+    reaction_time_s: float = Field(ge=0)
+
+
+class Dynamics(_Strict):
+    """D: stopping-distance model, traversable slope, step height, stability."""
+
+    stopping_model: Literal["constant_decel"] = "constant_decel"
+    max_slope_rad: float = Field(default=0.0, ge=0)
+    max_step_m: float = Field(default=0.0, ge=0)
+    com_height_m: float = Field(default=0.0, ge=0)  # for ZMP / tip-over
+    stability_margin_m: float = Field(default=0.0, ge=0)  # ZMP must stay this far inside support
+
+
+class Box(_Strict):
+    """An axis-aligned box in the world frame (forbidden region)."""
+
+    lower: Vec3
+    upper: Vec3
+
+
+class Embodiment(_Strict):
+    """e_rob: everything the shield needs to know about one robot."""
+
+    name: str
+    kind: Literal["arm", "base", "mobile_manipulator", "legged"]
+    base_motion: Literal["fixed", "diffdrive", "holonomic"] = "fixed"
+    control: Literal["ee_twist", "base_twist", "base_and_ee_twist"]
+    live_channels: tuple[str, ...]
+    dt: float = Field(gt=0)  # control period, s
+    kinematics: Kinematics = Kinematics()
+    geometry: Geometry = Geometry()
+    limits: Limits
+    dynamics: Dynamics = Dynamics()
+    sensor_margin_m: float = Field(default=0.0, ge=0)  # inflation for c1
+    geofence: tuple[tuple[float, float], ...] = ()  # allowed polygon (world xy), empty = none
+    geofence_z: tuple[float, float] = (-np.inf, np.inf)  # allowed height band, m
+    forbidden: tuple[Box, ...] = ()
+    sources: dict[str, str] = {}  # field -> where the number comes from
+
+    @field_validator("live_channels")
+    @classmethod
+    def _known_channels(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        bad = [c for c in v if c not in CHANNELS]
+        if bad:
+            raise ValueError(f"unknown channel(s) {bad}; expected a subset of {list(CHANNELS)}")
+        return v
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.kinematics.joints)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """[A] bool live-channel mask in the shared layout."""
+        return np.array([c in self.live_channels for c in CHANNELS], dtype=bool)
+
+    @property
+    def moves_base(self) -> bool:
+        return self.base_motion != "fixed"
+
+    def with_overrides(self, **fields: object) -> Embodiment:
+        """A validated copy with some fields replaced (used by tests and onboarding)."""
+        data = self.model_dump()
+        data.update(fields)
+        return Embodiment.model_validate(data)
+
+
+LIBRARY_DIR = Path(__file__).parent / "library"
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.stem for p in LIBRARY_DIR.glob("*.yaml"))
+
+
+def load_embodiment(name_or_path: str | Path) -> Embodiment:
+    """Load a built-in embodiment by name, or a YAML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = LIBRARY_DIR / f"{name_or_path}.yaml"
+        if not path.exists():
+            raise EmbodimentError(
+                f"unknown embodiment {str(name_or_path)!r}; built-in: {builtin_names()}"
+            )
+    if not path.exists():
+        raise EmbodimentError(f"embodiment file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise EmbodimentError(f"{path}: not valid YAML: {e}") from e
+    if not isinstance(data, dict):
+        raise EmbodimentError(f"{path}: expected a mapping at top level, got {type(data).__name__}")
+    return parse_embodiment(data, origin=str(path))
+
+
+def parse_embodiment(data: dict, origin: str = "<dict>") -> Embodiment:
+    try:
+        return Embodiment.model_validate(data)
+    except ValidationError as e:
+        lines = [
+            f"  {'.'.join(str(p) for p in err['loc'])}: {err['msg']} (got {err.get('input')!r})"
+            for err in e.errors()
+        ]
+        raise EmbodimentError(f"{origin}: invalid embodiment spec\n" + "\n".join(lines)) from e
