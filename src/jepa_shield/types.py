@@ -41,6 +41,17 @@ class InputError(ValueError):
     """A malformed input (shape, dtype, NaN, unknown name). The message names the field."""
 
 
+class ScorerUnavailable(RuntimeError):
+    """A scorer has no usable result for this step (late, stale, mismatched, link down).
+
+    The control step degrades to proposer-plus-shield and counts `status`.
+    """
+
+    def __init__(self, message: str, status: str = "stale") -> None:
+        super().__init__(message)
+        self.status = status
+
+
 def _finite(name: str, x: np.ndarray) -> None:
     if not np.all(np.isfinite(x)):
         raise InputError(f"{name}: contains NaN or inf")
