@@ -1,0 +1,616 @@
+"""LeRobot v3.0 on-disk layout, written and read with pyarrow alone, committed crash-safely.
+
+Layout under the dataset root (ENVIRONMENT.md, "Dataset layout convention")::
+
+    meta/info.json                              codebase_version "v3.0", fps, features, templates
+    meta/tasks.parquet                          task_index, task
+    meta/stats.json                             per-feature min/max/mean/std/count
+    meta/episodes/chunk-XXX/file-XXX.parquet    one row per episode: offsets, length, labels, seed
+    data/chunk-XXX/file-XXX.parquet             one row per control step, many episodes per file
+    candidates/chunk-XXX/file-XXX.parquet       one row per (set, candidate) with realised outcome
+
+Images are stored raw: `observation.images.<camera>` is a fixed-size list of H*W*3 uint8 (row-major
+[H, W, 3]) and `observation.depth` a fixed-size list of H*W float32 metres; the shapes are in
+`info.json` features. Raw frames keep the files readable by pyarrow alone (no video or PNG
+decoder) and, compressed with zstd, cost little at 64x64.
+
+Crash safety. A commit (one or more finished episodes) writes its data file, then its candidate
+file, each to a temporary name, fsyncs it and renames it into place (`os.replace` is atomic), and
+only then writes the episode-index file `meta/episodes/.../file-N.parquet` the same way. The
+episode-index files are the source of truth: an episode exists if and only if an index row names
+it, so a process killed at any instant leaves either the whole commit or none of it. Data or
+candidate files that no index row names (and `*.tmp` files) are orphans: the reader never opens
+them and a resuming writer deletes them. `info.json` totals and `stats.json` are derived from the
+index and rewritten after each commit; the reader recomputes totals from the index.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
+from jepa_shield.types import ACTION_DIM, CHANNELS
+
+log = logging.getLogger(__name__)
+
+CODEBASE_VERSION = "v3.0"
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+CANDIDATES_PATH = "candidates/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+_FILE_RE = re.compile(r"chunk-(\d+)/file-(\d+)\.parquet$")
+_LABELS = ("collision", "progress", "stuck", "success")
+# Features whose per-episode statistics are kept and aggregated into stats.json.
+_STATS_PREFIXES = ("observation.", "action", "label.progress")
+
+
+# --------------------------------------------------------------------------------------------
+# Small filesystem helpers: every file lands by an atomic rename of a durable temporary.
+# --------------------------------------------------------------------------------------------
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    """Write through `write(tmp_path)`, fsync, then rename over `path` and fsync the folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    write(tmp)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def _write_table(path: Path, table: pa.Table) -> None:
+    _atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+
+
+def _write_json(path: Path, obj: dict[str, Any]) -> None:
+    def write(tmp: Path) -> None:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+    _atomic_write(path, write)
+
+
+def _template(template: str, file_index: int, chunks_size: int) -> str:
+    return template.format(chunk_index=file_index // chunks_size, file_index=file_index)
+
+
+def _fixed_list(values: np.ndarray, dtype: pa.DataType) -> pa.FixedSizeListArray:
+    """[T, ...] array -> a fixed-size list column with one flattened row per step."""
+    flat = np.ascontiguousarray(values).reshape(values.shape[0], -1)
+    return pa.FixedSizeListArray.from_arrays(pa.array(flat.ravel(), type=dtype), flat.shape[1])
+
+
+def _column_array(table: pa.Table, name: str, shape: Sequence[int], dtype: Any) -> np.ndarray:
+    """A fixed-size list column back to a [T, *shape] array."""
+    col = table.column(name).combine_chunks()
+    values = col.flatten().to_numpy(zero_copy_only=False)
+    return values.astype(dtype).reshape(len(table), *shape)  # a writable copy
+
+
+# --------------------------------------------------------------------------------------------
+# Features (info.json) and statistics.
+# --------------------------------------------------------------------------------------------
+def episode_features(ep: Episode) -> dict[str, dict[str, Any]]:
+    """LeRobot feature entries (dtype, shape, names) describing one episode's columns."""
+    feats: dict[str, dict[str, Any]] = {
+        "observation.state": {"dtype": "float32", "shape": [int(ep.state.shape[1])], "names": None},
+    }
+    if ep.goal is not None:
+        feats["observation.goal"] = {"dtype": "float32", "shape": [int(ep.goal.shape[1])], "names": None}
+    for cam, img in ep.images.items():
+        h, w, c = (int(x) for x in img.shape[1:])
+        feats[f"observation.images.{cam}"] = {
+            "dtype": "uint8", "shape": [h, w, c], "names": ["height", "width", "channel"],
+            "info": {"storage": "raw row-major uint8, fixed_size_list of H*W*3"},
+        }  # fmt: skip
+    if ep.depth is not None:
+        h, w = (int(x) for x in ep.depth.shape[1:])
+        feats["observation.depth"] = {
+            "dtype": "float32", "shape": [h, w], "names": ["height", "width"],
+            "info": {"unit": "m", "storage": "raw row-major float32, fixed_size_list of H*W"},
+        }  # fmt: skip
+    feats["action"] = {"dtype": "float32", "shape": [ACTION_DIM], "names": list(CHANNELS)}
+    for name, dtype in (
+        ("timestamp", "float32"), ("frame_index", "int64"), ("episode_index", "int64"),
+        ("index", "int64"), ("task_index", "int64"), ("next.done", "bool"),
+        ("label.collision", "bool"), ("label.progress", "float32"), ("label.stuck", "bool"),
+        ("label.success", "bool"), ("label.failure", "bool"),
+    ):  # fmt: skip
+        feats[name] = {"dtype": dtype, "shape": [1], "names": None}
+    return feats
+
+
+def _episode_arrays(ep: Episode) -> dict[str, np.ndarray]:
+    """Numeric per-step arrays of an episode by feature name (for the statistics)."""
+    arrays = {"observation.state": ep.state, "action": ep.action, "label.progress": ep.progress[:, None]}
+    if ep.goal is not None:
+        arrays["observation.goal"] = ep.goal
+    if ep.depth is not None:
+        arrays["observation.depth"] = ep.depth.reshape(ep.length, -1, 1)
+    for cam, img in ep.images.items():
+        arrays[f"observation.images.{cam}"] = img
+    return arrays
+
+
+def _episode_stats(ep: Episode) -> dict[str, dict[str, list[float]]]:
+    """min/max/mean/std/count per feature; images per channel in [0, 1] (LeRobot's convention)."""
+    out: dict[str, dict[str, list[float]]] = {}
+    for name, arr in _episode_arrays(ep).items():
+        x = arr.astype(np.float64)
+        if name.startswith("observation.images."):
+            x = x.reshape(-1, x.shape[-1]) / 255.0  # [T*H*W, 3]
+        elif name == "observation.depth":
+            x = x.reshape(-1, 1)
+        else:
+            x = x.reshape(x.shape[0], -1)
+        out[name] = {
+            "min": x.min(axis=0).tolist(), "max": x.max(axis=0).tolist(),
+            "mean": x.mean(axis=0).tolist(), "std": x.std(axis=0).tolist(),
+            "count": [float(x.shape[0])],
+        }  # fmt: skip
+    return out
+
+
+def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]]) -> dict[str, Any]:
+    """Pooled statistics over episodes (exact pooled mean and variance)."""
+    acc: dict[str, dict[str, np.ndarray]] = {}
+    for stats in per_episode:
+        for name, s in stats.items():
+            n = s["count"][0]
+            mean, std = np.asarray(s["mean"]), np.asarray(s["std"])
+            a = acc.setdefault(name, {
+                "n": np.zeros(1), "sum": np.zeros_like(mean), "sq": np.zeros_like(mean),
+                "min": np.full_like(mean, np.inf), "max": np.full_like(mean, -np.inf),
+            })  # fmt: skip
+            a["n"] += n
+            a["sum"] += n * mean
+            a["sq"] += n * (std**2 + mean**2)
+            a["min"] = np.minimum(a["min"], s["min"])
+            a["max"] = np.maximum(a["max"], s["max"])
+    out: dict[str, Any] = {}
+    for name, a in acc.items():
+        n = float(a["n"][0])
+        mean = a["sum"] / n
+        var = np.maximum(a["sq"] / n - mean**2, 0.0)
+        shape = [-1, 1, 1] if name.startswith("observation.images.") else [-1]
+        out[name] = {
+            "min": a["min"].reshape(shape).tolist(), "max": a["max"].reshape(shape).tolist(),
+            "mean": mean.reshape(shape).tolist(), "std": np.sqrt(var).reshape(shape).tolist(),
+            "count": [int(n)],
+        }  # fmt: skip
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Tables.
+# --------------------------------------------------------------------------------------------
+def _data_table(episodes: Sequence[Episode], first_index: int, task_index: dict[str, int], fps: float) -> pa.Table:
+    cols: dict[str, list[pa.Array]] = {}
+
+    def add(name: str, arr: pa.Array) -> None:
+        cols.setdefault(name, []).append(arr)
+
+    index = first_index
+    for ep in episodes:
+        t = ep.length
+        add("observation.state", _fixed_list(ep.state.astype(np.float32), pa.float32()))
+        if ep.goal is not None:
+            add("observation.goal", _fixed_list(ep.goal.astype(np.float32), pa.float32()))
+        for cam in sorted(ep.images):
+            add(f"observation.images.{cam}", _fixed_list(ep.images[cam], pa.uint8()))
+        if ep.depth is not None:
+            add("observation.depth", _fixed_list(ep.depth.astype(np.float32), pa.float32()))
+        add("action", _fixed_list(ep.action.astype(np.float32), pa.float32()))
+        frame = np.arange(t, dtype=np.int64)
+        add("timestamp", pa.array((frame / fps).astype(np.float32)))
+        add("frame_index", pa.array(frame))
+        add("episode_index", pa.array(np.full(t, ep.episode_index, np.int64)))
+        add("index", pa.array(np.arange(index, index + t, dtype=np.int64)))
+        add("task_index", pa.array(np.full(t, task_index[ep.task], np.int64)))
+        add("next.done", pa.array(frame == t - 1))
+        add("label.collision", pa.array(ep.collision.astype(bool)))
+        add("label.progress", pa.array(ep.progress.astype(np.float32)))
+        add("label.stuck", pa.array(ep.stuck.astype(bool)))
+        add("label.success", pa.array(ep.success.astype(bool)))
+        add("label.failure", pa.array(np.full(t, ep.failure)))
+        index += t
+    lengths = {len(v) for v in cols.values()}
+    if lengths != {len(episodes)}:
+        raise DatasetError("episodes in one commit must have the same optional features")
+    return pa.table({k: pa.concat_arrays(v) for k, v in cols.items()})
+
+
+def _candidate_table(episodes: Sequence[Episode]) -> pa.Table | None:
+    parts = []
+    for ep in episodes:
+        c = ep.candidates
+        if c is None or c.n_sets == 0:
+            continue
+        m, k, h, a = c.actions.shape
+        flat = c.actions.reshape(m * k, h * a).astype(np.float32)  # [M*K, H*A]
+        parts.append(pa.table({
+            "episode_index": pa.array(np.full(m * k, ep.episode_index, np.int64)),
+            "frame_index": pa.array(np.repeat(c.frame_index, k).astype(np.int64)),
+            "cand_index": pa.array(np.tile(np.arange(k, dtype=np.int64), m)),
+            "horizon": pa.array(np.full(m * k, h, np.int64)),
+            "actions": _fixed_list(flat, pa.float32()),
+            "collision": pa.array(c.collision.reshape(-1)),
+            "progress": pa.array(c.progress.reshape(-1).astype(np.float32)),
+            "success": pa.array(c.success.reshape(-1)),
+            "stuck": pa.array(c.stuck.reshape(-1)),
+            "steps": pa.array(c.steps.reshape(-1).astype(np.int64)),
+        }))  # fmt: skip
+    if not parts:
+        return None
+    try:
+        return pa.concat_tables(parts)
+    except pa.ArrowInvalid as err:
+        raise DatasetError("candidate sets in one commit must share K and H") from err
+
+
+def _candidates_from_table(table: pa.Table) -> CandidateSets:
+    """Rows of one episode's candidate table (sorted by frame, candidate) -> CandidateSets."""
+    order = np.lexsort((table.column("cand_index").to_numpy(), table.column("frame_index").to_numpy()))
+    table = table.take(pa.array(order))
+    frames = table.column("frame_index").to_numpy()
+    set_frames = np.unique(frames)
+    m = len(set_frames)
+    k = len(frames) // max(m, 1)
+    h = int(table.column("horizon")[0].as_py())
+    if m * k != len(frames):
+        raise DatasetError("candidate table: sets of unequal size")
+
+    def grid(name: str, dtype: Any) -> np.ndarray:
+        return table.column(name).to_numpy(zero_copy_only=False).astype(dtype).reshape(m, k)
+
+    return CandidateSets(
+        frame_index=set_frames.astype(np.int64),
+        actions=_column_array(table, "actions", (h, ACTION_DIM), np.float32).reshape(m, k, h, ACTION_DIM),
+        collision=grid("collision", bool), progress=grid("progress", np.float32),
+        success=grid("success", bool), stuck=grid("stuck", bool), steps=grid("steps", np.int64),
+    )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Writer.
+# --------------------------------------------------------------------------------------------
+@dataclass
+class DatasetInfo:
+    """What a new dataset is created with; `extra` lands in info.json under "jepa_shield"."""
+
+    fps: float
+    robot_type: str
+    tasks: tuple[str, ...]
+    chunks_size: int = 1000
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _read_index_files(root: Path) -> list[tuple[int, pa.Table]]:
+    files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    out = []
+    for path in files:
+        match = _FILE_RE.search(path.as_posix())
+        if match is None:
+            continue
+        out.append((int(match.group(2)), pq.read_table(path)))
+    return out
+
+
+def _stats_from_row(row: dict[str, Any]) -> dict[str, dict[str, list[float]]]:
+    stats: dict[str, dict[str, list[float]]] = {}
+    for key, value in row.items():
+        if key.startswith("stats/"):
+            _, feat, stat = key.split("/")
+            stats.setdefault(feat, {})[stat] = list(value)
+    return stats
+
+
+class DatasetWriter:
+    """Appends committed episodes to a dataset; see the module docstring for the protocol.
+
+    Only one writer may own a dataset at a time (the collector's main process).
+    """
+
+    def __init__(self, root: str | Path, info: DatasetInfo | None = None, resume: bool = False) -> None:
+        self.root = Path(root)
+        info_path = self.root / "meta" / "info.json"
+        if info_path.exists():
+            if not resume:
+                raise DatasetError(f"{self.root}: a dataset already exists there (resume it or pick a new folder)")
+            self.info = json.loads(info_path.read_text())
+            self._load_index()
+            self._remove_orphans()
+        else:
+            if info is None:
+                raise DatasetError(f"{self.root}: no dataset to resume and no DatasetInfo to create one")
+            self._create(info)
+
+    # -- creation and resume ------------------------------------------------------------------
+    def _create(self, info: DatasetInfo) -> None:
+        (self.root / "meta").mkdir(parents=True, exist_ok=True)
+        self.info = {
+            "codebase_version": CODEBASE_VERSION,
+            "robot_type": info.robot_type,
+            "total_episodes": 0,
+            "total_frames": 0,
+            "total_tasks": len(info.tasks),
+            "chunks_size": info.chunks_size,
+            "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 200,
+            "fps": info.fps,
+            "splits": {},
+            "data_path": DATA_PATH,
+            "video_path": None,
+            "candidates_path": CANDIDATES_PATH,
+            "features": {},
+            "jepa_shield": dict(info.extra),
+        }
+        tasks = pa.table({"task_index": pa.array(np.arange(len(info.tasks), dtype=np.int64)),
+                          "task": pa.array(list(info.tasks), pa.string())})  # fmt: skip
+        _write_table(self.root / "meta" / "tasks.parquet", tasks)
+        self._rows: list[dict[str, Any]] = []
+        self._next_file = 0
+        _write_json(self.root / "meta" / "info.json", self.info)
+
+    def _load_index(self) -> None:
+        self._rows = []
+        max_file = -1
+        for file_index, table in _read_index_files(self.root):
+            self._rows.extend(table.to_pylist())
+            max_file = max(max_file, file_index)
+        self._next_file = max_file + 1
+
+    def _remove_orphans(self) -> None:
+        """Delete temporaries and data/candidate files that no committed index row names."""
+        size = int(self.info["chunks_size"])
+        named = {_template(DATA_PATH, r["data/file_index"], size) for r in self._rows}
+        named |= {_template(CANDIDATES_PATH, r["candidates/file_index"], size)
+                  for r in self._rows if r["candidates/file_index"] >= 0}  # fmt: skip
+        for sub in ("data", "candidates", "meta/episodes"):
+            for path in (self.root / sub).glob("chunk-*/*"):
+                rel = path.relative_to(self.root).as_posix()
+                orphan = path.name.endswith(".tmp") or (sub != "meta/episodes" and rel not in named)
+                if orphan:
+                    log.info("removing orphaned %s", rel)
+                    path.unlink()
+
+    @property
+    def tasks(self) -> list[str]:
+        return pq.read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+
+    @property
+    def committed(self) -> set[int]:
+        return {int(r["episode_index"]) for r in self._rows}
+
+    @property
+    def total_frames(self) -> int:
+        return sum(int(r["length"]) for r in self._rows)
+
+    # -- commit -------------------------------------------------------------------------------
+    def commit(self, episodes: Sequence[Episode]) -> None:
+        """Atomically add finished episodes: after return they are durable, before it absent."""
+        if not episodes:
+            return
+        task_index = {t: i for i, t in enumerate(self.tasks)}
+        seen = self.committed
+        for ep in episodes:
+            ep.validate()
+            if ep.episode_index in seen:
+                raise DatasetError(f"episode {ep.episode_index} is already in {self.root}")
+            if ep.task not in task_index:
+                raise DatasetError(f"episode {ep.episode_index}: unknown task {ep.task!r}")
+            seen.add(ep.episode_index)
+        self._check_features(episodes)
+        size, file_index = int(self.info["chunks_size"]), self._next_file
+        first = self.total_frames
+        data_rel = _template(DATA_PATH, file_index, size)
+        _write_table(self.root / data_rel, _data_table(episodes, first, task_index, self.info["fps"]))
+        cand = _candidate_table(episodes)
+        if cand is not None:
+            _write_table(self.root / _template(CANDIDATES_PATH, file_index, size), cand)
+        rows = self._index_rows(episodes, file_index, first, task_index, with_candidates=cand is not None)
+        # The commit point: from here on these episodes exist.
+        _write_table(self.root / _template(EPISODES_PATH, file_index, size), pa.Table.from_pylist(rows))
+        self._rows.extend(rows)
+        self._next_file += 1
+        self._write_derived()
+
+    def _check_features(self, episodes: Sequence[Episode]) -> None:
+        for ep in episodes:
+            feats = episode_features(ep)
+            if not self.info["features"]:
+                self.info["features"] = feats
+                _write_json(self.root / "meta" / "info.json", self.info)
+            elif feats != self.info["features"]:
+                have = self.info["features"]
+                diff = sorted(k for k in set(feats) | set(have) if feats.get(k) != have.get(k))
+                raise DatasetError(f"episode {ep.episode_index}: features {diff} differ from the dataset's")
+
+    def _index_rows(self, episodes: Sequence[Episode], file_index: int, first: int,
+                    task_index: dict[str, int], with_candidates: bool) -> list[dict[str, Any]]:
+        rows, start, row = [], first, 0
+        for ep in episodes:
+            c = ep.candidates
+            has_sets = c is not None and c.n_sets > 0
+            r: dict[str, Any] = {
+                "episode_index": ep.episode_index,
+                "tasks": [ep.task],
+                "task_index": task_index[ep.task],
+                "length": ep.length,
+                "data/chunk_index": file_index // int(self.info["chunks_size"]),
+                "data/file_index": file_index,
+                "data/from_row": row,
+                "data/to_row": row + ep.length,
+                "dataset_from_index": start,
+                "dataset_to_index": start + ep.length,
+                "meta/episodes/chunk_index": file_index // int(self.info["chunks_size"]),
+                "meta/episodes/file_index": file_index,
+                "candidates/file_index": file_index if with_candidates else -1,
+                "candidates/n_sets": c.n_sets if c is not None else 0,
+                "candidates/n_mixed": int(c.mixed().sum()) if has_sets and c is not None else 0,
+                "candidates/n_mixed_collision": int(c.mixed(True).sum()) if has_sets and c is not None else 0,
+                "success": ep.succeeded,
+                "failure": ep.failure,
+                "collided": bool(ep.collision.any()),
+                "stuck": bool(ep.stuck.any()),
+                "final_progress": float(ep.progress[-1]),
+                "seed": int(ep.seed),
+                "config": json.dumps(ep.config, sort_keys=True),
+            }
+            for feat, stats in _episode_stats(ep).items():
+                for stat, value in stats.items():
+                    r[f"stats/{feat}/{stat}"] = value
+            rows.append(r)
+            start += ep.length
+            row += ep.length
+        return rows
+
+    def _write_derived(self) -> None:
+        """Rewrite info.json totals, the decision-relevance summary and stats.json from the index."""
+        self.info["total_episodes"] = len(self._rows)
+        self.info["total_frames"] = self.total_frames
+        self.info["splits"] = {"all": f"0:{len(self._rows)}"}
+        self.info["jepa_shield"]["decision_relevance"] = decision_relevance(self._rows)
+        _write_json(self.root / "meta" / "info.json", self.info)
+        _write_json(self.root / "meta" / "stats.json", aggregate_stats(_stats_from_row(r) for r in self._rows))
+
+
+def decision_relevance(rows: Sequence[dict[str, Any]]) -> dict[str, float | int]:
+    """Fraction of candidate-set steps whose set is mixed (some candidates bad, some not)."""
+    n = sum(int(r["candidates/n_sets"]) for r in rows)
+    mixed = sum(int(r["candidates/n_mixed"]) for r in rows)
+    mixed_c = sum(int(r["candidates/n_mixed_collision"]) for r in rows)
+    return {
+        "n_sets": n,
+        "fraction_mixed": mixed / n if n else float("nan"),
+        "fraction_mixed_collision": mixed_c / n if n else float("nan"),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Reader.
+# --------------------------------------------------------------------------------------------
+class DatasetReader:
+    """Read access to the committed episodes of a dataset (orphaned files are never opened)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        info_path = self.root / "meta" / "info.json"
+        if not info_path.exists():
+            raise DatasetError(f"{self.root}: no meta/info.json, not a dataset")
+        self.info: dict[str, Any] = json.loads(info_path.read_text())
+        if self.info.get("codebase_version") != CODEBASE_VERSION:
+            raise DatasetError(f"{self.root}: codebase_version {self.info.get('codebase_version')!r}, expected {CODEBASE_VERSION}")
+        self.tasks: list[str] = pq.read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+        self._rows: dict[int, dict[str, Any]] = {}
+        for _, table in _read_index_files(self.root):
+            for r in table.to_pylist():
+                e = int(r["episode_index"])
+                if e in self._rows:
+                    raise DatasetError(f"{self.root}: episode {e} is committed twice")
+                self._rows[e] = r
+        self._cache: tuple[str, pa.Table] | None = None
+
+    @property
+    def episode_indices(self) -> list[int]:
+        return sorted(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @property
+    def fps(self) -> float:
+        return float(self.info["fps"])
+
+    @property
+    def features(self) -> dict[str, Any]:
+        return dict(self.info["features"])
+
+    @property
+    def total_frames(self) -> int:
+        return sum(int(r["length"]) for r in self._rows.values())
+
+    def meta(self, episode: int) -> dict[str, Any]:
+        """The episode-index row: length, offsets, success, failure, seed, config (JSON), stats."""
+        try:
+            return dict(self._rows[episode])
+        except KeyError:
+            raise DatasetError(f"{self.root}: no committed episode {episode}") from None
+
+    def stats(self) -> dict[str, Any]:
+        """Pooled feature statistics over the committed episodes (recomputed from the index)."""
+        return aggregate_stats(_stats_from_row(r) for r in self._rows.values())
+
+    def decision_relevance(self) -> dict[str, float | int]:
+        return decision_relevance(list(self._rows.values()))
+
+    def _table(self, rel: str) -> pa.Table:
+        if self._cache is not None and self._cache[0] == rel:
+            return self._cache[1]
+        path = self.root / rel
+        if not path.exists():
+            raise DatasetError(f"{self.root}: committed file {rel} is missing")
+        table = pq.read_table(path)
+        self._cache = (rel, table)
+        return table
+
+    def load_episode(self, episode: int, images: bool = True, candidates: bool = True) -> Episode:
+        r = self.meta(episode)
+        size = int(self.info["chunks_size"])
+        table = self._table(_template(DATA_PATH, r["data/file_index"], size))
+        table = table.slice(r["data/from_row"], r["length"])
+        if table.column("episode_index")[0].as_py() != episode:
+            raise DatasetError(f"{self.root}: index row of episode {episode} points at the wrong rows")
+        feats = self.info["features"]
+
+        def arr(name: str, dtype: Any) -> np.ndarray:
+            return _column_array(table, name, feats[name]["shape"], dtype)
+
+        def col(name: str, dtype: Any) -> np.ndarray:
+            return table.column(name).to_numpy(zero_copy_only=False).astype(dtype)
+
+        cams = [k.removeprefix("observation.images.") for k in feats if k.startswith("observation.images.")]
+        return Episode(
+            episode_index=episode,
+            task=self.tasks[int(r["task_index"])],
+            seed=int(r["seed"]),
+            state=arr("observation.state", np.float32),
+            action=arr("action", np.float32),
+            collision=col("label.collision", bool),
+            progress=col("label.progress", np.float32),
+            stuck=col("label.stuck", bool),
+            success=col("label.success", bool),
+            images={c: arr(f"observation.images.{c}", np.uint8) for c in cams} if images else {},
+            depth=arr("observation.depth", np.float32) if images and "observation.depth" in feats else None,
+            goal=arr("observation.goal", np.float32) if "observation.goal" in feats else None,
+            candidates=self.load_candidates(episode) if candidates else None,
+            config=json.loads(r["config"]),
+        )
+
+    def load_candidates(self, episode: int) -> CandidateSets | None:
+        """The episode's candidate sets, or None if none were recorded."""
+        r = self.meta(episode)
+        if int(r["candidates/file_index"]) < 0 or int(r["candidates/n_sets"]) == 0:
+            return None
+        path = self.root / _template(CANDIDATES_PATH, r["candidates/file_index"], int(self.info["chunks_size"]))
+        if not path.exists():
+            raise DatasetError(f"{self.root}: committed candidate file {path.name} is missing")
+        table = pq.read_table(path, filters=[("episode_index", "=", episode)])
+        return _candidates_from_table(table)
