@@ -1,0 +1,78 @@
+"""The optimisers' objective: progress toward the goal plus smoothness (lower is better).
+
+    cost_k = w_progress * mean_t ||p_t - g|| + w_terminal * ||p_H - g||           (metres)
+           + w_smooth * mean_t ||(a_t - a_{t-1}) / s||^2 + w_effort * mean_t ||a_t / s||^2
+           + w_prior * mean_t ||(a_t - a_t^warm) / s||^2
+           + w_untracked * [model could not track] + w_limits * [joint/workspace limit broken]
+
+p_t is the tracked point of the forward model's trajectory (tool point, or base xy), g the goal
+position (context.goal_position), s the channel scales (velocity limits), a_{-1} the command the
+robot executes now (from its measured velocities). The gripper channel is excluded from the
+action terms: it is a discrete choice the forward model does not see. Only the robot's own state,
+goal and model enter: no simulator ground truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jepa_shield.embodiment.spec import Embodiment
+from jepa_shield.embodiment.trajectory import Trajectory
+from jepa_shield.propose.context import tracked_point
+from jepa_shield.propose.control_space import channel_scale, previous_command
+from jepa_shield.propose.prefilter import joint_violations, workspace_violations
+from jepa_shield.types import GRIPPER, RobotState
+
+
+@dataclass(frozen=True)
+class ObjectiveConfig:
+    w_progress: float = 1.0  # per metre of mean distance to the goal
+    w_terminal: float = 1.0  # per metre of final distance
+    w_smooth: float = 0.05  # per squared normalised action change
+    w_effort: float = 0.0
+    w_prior: float = 0.01  # stay near the warm start (its semantic region)
+    w_untracked: float = 1.0
+    w_limits: float = 10.0
+
+
+def _normalised(actions: np.ndarray, emb: Embodiment) -> np.ndarray:
+    """[..., A] actions divided by channel scales; dead channels and the gripper 0."""
+    scale = channel_scale(emb)
+    scale[GRIPPER] = 0.0
+    live = scale > 0
+    return np.where(live, actions / np.where(live, scale, 1.0), 0.0)
+
+
+def goal_distance(traj: Trajectory, emb: Embodiment, goal: np.ndarray) -> np.ndarray:
+    """[K, H] distance of the tracked point to the goal after each step."""
+    p = tracked_point(traj, emb)[:, 1:]  # [K, H, d]
+    return np.linalg.norm(p - goal, axis=-1)
+
+
+def objective(
+    traj: Trajectory,
+    actions: np.ndarray,
+    emb: Embodiment,
+    state: RobotState,
+    goal: np.ndarray | None,
+    cfg: ObjectiveConfig,
+    warm: np.ndarray | None = None,
+) -> np.ndarray:
+    """[K] cost of candidates `actions` [K, H, A] whose predicted trajectory is `traj`."""
+    an = _normalised(actions, emb)  # [K, H, A]
+    prev = _normalised(previous_command(state.ee_vel, state.base_twist), emb)  # [A]
+    steps = np.diff(np.concatenate([np.broadcast_to(prev, an[:, :1].shape), an], axis=1), axis=1)
+    cost = cfg.w_smooth * np.mean(np.sum(steps**2, axis=-1), axis=1)
+    if cfg.w_effort:
+        cost += cfg.w_effort * np.mean(np.sum(an**2, axis=-1), axis=1)
+    if warm is not None and cfg.w_prior:
+        cost += cfg.w_prior * np.mean(np.sum((an - _normalised(warm, emb)) ** 2, axis=-1), axis=1)
+    if goal is not None:
+        d = goal_distance(traj, emb, goal)  # [K, H]
+        cost += cfg.w_progress * d.mean(axis=1) + cfg.w_terminal * d[:, -1]
+    q_pos, q_speed = joint_violations(traj, emb)
+    broken = q_pos | q_speed | workspace_violations(traj, emb)
+    cost += cfg.w_untracked * ~np.asarray(traj.tracked, dtype=bool) + cfg.w_limits * broken
+    return cost

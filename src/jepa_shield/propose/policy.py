@@ -1,0 +1,79 @@
+"""Policies as proposers see them: a callable that returns one nominal chunk.
+
+A `Policy` is `(obs, emb, horizon) -> [H, A]` in the shared channel layout (SI units). A
+chunking policy (a VLA) returns its chunk directly; a per-step policy (the scripted expert, any
+`obs -> [A]` controller) is wrapped in `StepPolicy`, which extends its current action over the
+horizon.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+
+from jepa_shield.embodiment.spec import Embodiment
+from jepa_shield.types import ACTION_DIM, GRIPPER, InputError, Observation
+
+
+class Policy(Protocol):
+    def __call__(self, obs: Observation, emb: Embodiment, horizon: int) -> np.ndarray: ...
+
+
+def fit_horizon(chunk: np.ndarray, horizon: int) -> np.ndarray:
+    """A policy chunk [H', A] cut or extended (holding its last action) to [horizon, A]."""
+    c = np.asarray(chunk, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != ACTION_DIM or c.shape[0] < 1:
+        raise InputError(f"policy chunk: expected [H, {ACTION_DIM}], got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise InputError("policy chunk: contains NaN or inf")
+    if c.shape[0] >= horizon:
+        return c[:horizon].copy()
+    pad = np.repeat(c[-1:], horizon - c.shape[0], axis=0)
+    return np.concatenate([c, pad], axis=0)
+
+
+@dataclass
+class StepPolicy:
+    """Turns a per-step policy `act(obs) -> [A]` into a chunk policy.
+
+    `mode="hold"` repeats the current action for the whole horizon (the scripted expert's
+    commands are velocities toward a sub-goal, so holding them is its own prediction of the
+    next steps); `mode="decay"` fades the motion channels to 0 with time constant
+    `decay_s` (a cautious extrapolation), keeping the gripper command. Note that `act` is called
+    once per chunk: a stateful policy (freezes, delayed sub-goals) advances once per proposal.
+    """
+
+    act: Callable[[Observation], np.ndarray]
+    mode: Literal["hold", "decay"] = "hold"
+    decay_s: float = 0.5
+
+    def __call__(self, obs: Observation, emb: Embodiment, horizon: int) -> np.ndarray:
+        a = np.asarray(self.act(obs), dtype=np.float64).reshape(-1)
+        if a.shape != (ACTION_DIM,):
+            raise InputError(f"step policy action: expected [{ACTION_DIM}], got {a.shape}")
+        chunk = np.repeat(a[None], horizon, axis=0)  # [H, A]
+        if self.mode == "decay":
+            fade = np.exp(-np.arange(horizon) * emb.dt / self.decay_s)  # [H]
+            chunk[:, :GRIPPER] *= fade[:, None]
+        return chunk
+
+
+@dataclass(frozen=True)
+class ZeroPolicy:
+    """Hold still, gripper unchanged at `gripper`: the neutral warm start when no policy exists."""
+
+    gripper: float = 0.0
+
+    def __call__(self, obs: Observation, emb: Embodiment, horizon: int) -> np.ndarray:
+        chunk = np.zeros((horizon, ACTION_DIM))
+        chunk[:, GRIPPER] = self.gripper
+        return chunk
+
+
+def nominal_chunk(policy: Policy, obs: Observation, emb: Embodiment, horizon: int) -> np.ndarray:
+    """[H, A] the policy's chunk at exactly `horizon` steps, dead channels zeroed."""
+    chunk = fit_horizon(policy(obs, emb, horizon), horizon)
+    return np.where(emb.mask, chunk, 0.0)
