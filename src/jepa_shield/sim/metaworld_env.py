@@ -1,0 +1,574 @@
+"""Meta-World v3 (MuJoCo, Sawyer arm) behind the project's Observation / action protocol.
+
+One control step is `action_repeat` Meta-World steps (4 x frame_skip 5 x 0.0025 s = 0.05 s).
+Meta-World's action a in [-1, 1]^4 moves the mocap target by a[:3] * action_scale per env step,
+so the shared layout's end-effector velocity maps as a[:3] = v_ee / v_max with
+v_max = action_scale / (frame_skip * timestep) = 0.8 m/s (read from the env, not assumed); the
+hand follows the mocap through a weld with a lag of about 10 env steps (0.12 s) before it reaches
+the commanded speed. a[3] is the gripper command, +1 closes, as in the shared layout.
+
+State vector `Observation.state` (d_s = 18), Meta-World's current-frame observation:
+  [0:3]  hand position (m, world), [3] gripper opening in [0, 1],
+  [4:7]  object 1 position, [7:11] object 1 quaternion (w, x, y, z),
+  [11:18] object 2 position + quaternion (zeros where the task has one object).
+`Observation.goal` (d_g = 3) is the task's goal position (m, world).
+
+The adapter steps `env.unwrapped` directly, so no wrapper counter (TimeLimit, auto-terminate)
+drifts when it branches from snapshots; the 500-step limit is enforced here.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from jepa_shield.sim.labels import (
+    CollisionIndex,
+    LabelConfig,
+    LabelTracker,
+    StepLabels,
+    contact_collision,
+    penetration_collision,
+    rule_for,
+)
+from jepa_shield.sim.suite import EpisodeSpec, initial_state_vector
+from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, CameraModel, Observation, RobotState
+
+log = logging.getLogger(__name__)
+
+ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
+# Meta-World's fixed cameras whose up vector points down: their renders look upside down.
+FLIPPED_CAMERAS = frozenset({"topview", "corner", "corner2", "corner3", "corner4"})
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    image_size: int = 64  # square RGB / depth images, pixels
+    camera: str = "corner"
+    render: bool = True  # RGB frames in observations
+    depth: bool = True  # depth frames in observations
+    action_repeat: int = 4  # Meta-World steps per control step
+    context_frames: int = 2  # T_c frames kept in Observation.rgb/depth, oldest first
+    terminate_on_success: bool = True
+    flip_image: bool | None = None  # None: flip the cameras in FLIPPED_CAMERAS
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    # The shield's known region (outside counts as occupied), world frame, m.
+    scene_bounds_lower: tuple[float, float, float] = (-0.9, -0.5, -0.5)
+    scene_bounds_upper: tuple[float, float, float] = (0.9, 1.3, 1.2)
+    max_depth_m: float = 3.0  # depth beyond this is background, not occupancy
+    mt1_seed: int = 0  # seed of the MT1 benchmark object (its 50 tasks are not used for resets)
+
+
+PRESETS: dict[str, SimConfig] = {
+    "default": SimConfig(),
+    "fast": SimConfig(render=False, depth=False),  # labels and state only
+    "collect": SimConfig(context_frames=1),
+}
+
+
+@dataclass(frozen=True)
+class StepResult:
+    obs: Observation
+    labels: StepLabels
+    done: bool
+    info: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything that determines the future of an episode, copied."""
+
+    mj_state: np.ndarray  # mjSTATE_INTEGRATION (includes the mocap target)
+    path_length: int
+    prev_obs: np.ndarray
+    last_stable_obs: np.ndarray | None
+    sim_exception: bool
+    mw_obs: np.ndarray  # [39] last Meta-World observation (the expert's input)
+    tracker: LabelTracker
+    rgb: tuple[np.ndarray, ...]
+    depth: tuple[np.ndarray, ...]
+    t: int
+    success_ever: bool
+    collided_ever: bool
+    last_labels: StepLabels
+    gripper_cmd: float
+
+
+@dataclass(frozen=True)
+class BranchOutcome:
+    """Realised outcome of K chunks executed from one snapshot (each over its horizon)."""
+
+    collision: np.ndarray  # [K] bool, any collision within the chunk
+    stuck: np.ndarray  # [K] bool, any stuck step within the chunk
+    success: np.ndarray  # [K] bool, success reached within the chunk
+    progress: np.ndarray  # [K] progress at the chunk's last executed step
+    steps: np.ndarray  # [K] control steps executed (fewer than H if the episode ended)
+
+
+class MetaWorldEnv:
+    """Gymnasium-style adapter: reset(EpisodeSpec) -> Observation, step(action [A]) -> StepResult."""
+
+    def __init__(self, task: str, cfg: SimConfig | None = None) -> None:
+        import gymnasium as gym
+        import metaworld  # noqa: F401  (registers the Meta-World environments)
+        from metaworld.policies import ENV_POLICY_MAP
+
+        self.task = task
+        self.cfg = cfg or SimConfig()
+        self.rule = rule_for(task)
+        self._gym = gym.make("Meta-World/MT1", env_name=f"{task}-v3", seed=self.cfg.mt1_seed)
+        self._gym.reset(seed=self.cfg.mt1_seed)  # sets a task (goal visible) once
+        unwrapped: Any = self._gym.unwrapped
+        self.env: Any = unwrapped
+        self.model: mujoco.MjModel = self.env.model
+        self.data: mujoco.MjData = self.env.data
+        policy_cls: Any = ENV_POLICY_MAP[f"{task}-v3"]
+        self._expert = policy_cls()
+        self.index = CollisionIndex.build(self.model, self.rule)
+        self.dt_env = float(self.env.frame_skip * self.model.opt.timestep)  # 0.0125 s
+        self.dt = self.dt_env * self.cfg.action_repeat  # control period, 0.05 s
+        self.ee_speed_mps = float(self.env.action_scale / self.dt_env)  # |a| = 1 speed, 0.8
+        self.max_steps = int(np.ceil(self.env.max_path_length / self.cfg.action_repeat))
+        self._arm_qpos = np.array([self.model.joint(j).qposadr[0] for j in ARM_JOINTS])
+        self._arm_dof = np.array([self.model.joint(j).dofadr[0] for j in ARM_JOINTS])
+        self._hand_id = self.model.body("hand").id
+        self._base_id = self.model.body("right_arm_base_link").id
+        self._cam_id = self.model.camera(self.cfg.camera).id
+        flip = self.cfg.flip_image
+        self._flip = self.cfg.camera in FLIPPED_CAMERAS if flip is None else flip
+        self._renderer: mujoco.Renderer | None = None
+        self._episode: EpisodeSpec | None = None
+        self._mw_obs = np.zeros(39)
+        self._tracker = LabelTracker(self.rule, self.cfg.labels)
+        self._rgb: deque[np.ndarray] = deque(maxlen=self.cfg.context_frames)
+        self._depth: deque[np.ndarray] = deque(maxlen=self.cfg.context_frames)
+        self._t = 0
+        self._success_ever = False
+        self._collided_ever = False
+        self._gripper_cmd = -1.0
+        self._last_labels = StepLabels(False, 0.0, False, False)
+
+    # ------------------------------------------------------------------ actions
+    def to_metaworld(self, action: np.ndarray) -> np.ndarray:
+        """Shared layout [A] (SI) -> Meta-World [4] in [-1, 1]."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action: expected finite [{ACTION_DIM}], got {a.shape}")
+        out = np.empty(4)
+        out[:3] = np.clip(a[EE_LINEAR] / self.ee_speed_mps, -1.0, 1.0)
+        out[3] = np.clip(a[GRIPPER], -1.0, 1.0)
+        return out
+
+    def from_metaworld(self, a4: np.ndarray) -> np.ndarray:
+        """Meta-World [4] -> shared layout [A] (SI)."""
+        a4 = np.clip(np.asarray(a4, dtype=np.float64), -1.0, 1.0)
+        out = np.zeros(ACTION_DIM)
+        out[EE_LINEAR] = a4[:3] * self.ee_speed_mps
+        out[GRIPPER] = a4[3]
+        return out
+
+    def expert_action(self) -> np.ndarray:
+        """The scripted expert's action for the current state, shared layout [A]."""
+        return self.from_metaworld(self._expert.get_action(self._mw_obs))
+
+    def expert_action_metaworld(self) -> np.ndarray:
+        return np.clip(self._expert.get_action(self._mw_obs), -1.0, 1.0)
+
+    @property
+    def mw_obs(self) -> np.ndarray:
+        """[39] the last Meta-World observation (current, previous frame, goal)."""
+        return self._mw_obs.copy()
+
+    # ------------------------------------------------------------------ episode
+    @cached_property
+    def embodiment(self) -> Any:
+        from jepa_shield.embodiment.spec import load_embodiment
+
+        return load_embodiment("sawyer")
+
+    @property
+    def episode(self) -> EpisodeSpec | None:
+        return self._episode
+
+    @property
+    def t(self) -> int:
+        return self._t
+
+    def reset(self, ep: EpisodeSpec) -> Observation:
+        """Start episode `ep`: its initial state is a pure function of `ep.seed`."""
+        if ep.task != self.task:
+            raise ValueError(f"episode is for task {ep.task!r}, this env runs {self.task!r}")
+        env = self.env
+        space = env._random_reset_space
+        env._last_rand_vec = initial_state_vector(space.low, space.high, ep.seed)
+        env._freeze_rand_vec = True
+        env.seed(int(ep.seed) % (2**31))
+        self._mw_obs, _ = env.reset()
+        self._episode = ep
+        self._t = 0
+        self._success_ever = False
+        self._collided_ever = False
+        self._gripper_cmd = -1.0
+        self._tracker = LabelTracker(self.rule, self.cfg.labels)
+        self._tracker.reset(*self._geometry())
+        self._last_labels = StepLabels(False, self._progress(False, False), False, False)
+        self._rgb.clear()
+        self._depth.clear()
+        self._render_frames()
+        return self.observation()
+
+    def step(self, action: np.ndarray, render: bool | None = None) -> StepResult:
+        """One control step (action_repeat Meta-World steps) with the shared-layout action [A]."""
+        if self._episode is None:
+            raise RuntimeError("reset() before step()")
+        a4 = self.to_metaworld(action)
+        env = self.env
+        collision = grasp = success = False
+        info: dict[str, Any] = {}
+        tcp0 = self._tcp()
+        substeps = 0
+        for _ in range(self.cfg.action_repeat):
+            if env.curr_path_length >= env.max_path_length:
+                break
+            self._mw_obs, _, _, _, info = env.step(a4)
+            substeps += 1
+            c, grasp = contact_collision(
+                self.model, self.data, self.index, self.cfg.labels.graze_force_n
+            )
+            collision |= c
+            success |= bool(info.get("success", 0.0))
+        collision |= penetration_collision(
+            self.model, self.data, self.index, self.cfg.labels.penetration_tol_m
+        )
+        self._t += 1
+        self._gripper_cmd = float(a4[3])
+        cmd = a4[:3] * env.action_scale * substeps  # [3] commanded mocap displacement, m
+        tcp = self._tcp()
+        stuck = self._tracker.stuck(cmd, tcp)
+        labels = StepLabels(collision, self._progress(grasp, success), stuck, success)
+        self._last_labels = labels
+        self._success_ever |= success
+        self._collided_ever |= collision
+        unstable = bool(env._did_see_sim_exception)
+        done = (
+            (success and self.cfg.terminate_on_success)
+            or env.curr_path_length >= env.max_path_length
+            or unstable
+        )
+        self._render_frames(render)
+        out_info = {
+            "t": self._t,
+            "ee_displacement_m": tcp - tcp0,
+            "episode_success": self._success_ever,
+            "episode_failure": bool(done and not self._success_ever),
+            "collided_ever": self._collided_ever,
+            "sim_unstable": unstable,
+            "metaworld": info,
+        }
+        return StepResult(self.observation(), labels, bool(done), out_info)
+
+    def execute_chunk(self, actions: np.ndarray, render: bool | None = None) -> list[StepResult]:
+        """Execute a chunk [H, A] step by step; stops early when the episode ends."""
+        acts = np.asarray(actions, dtype=np.float64)
+        if acts.ndim != 2 or acts.shape[1] != ACTION_DIM:
+            raise ValueError(f"actions: expected [H, {ACTION_DIM}], got {acts.shape}")
+        results = []
+        for a in acts:
+            results.append(self.step(a, render=render))
+            if results[-1].done:
+                break
+        return results
+
+    def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> BranchOutcome:
+        """Execute each of K chunks [K, H, A] from the current state; restores it afterwards."""
+        chunks = np.asarray(chunks, dtype=np.float64)
+        if chunks.ndim != 3:
+            raise ValueError(f"chunks: expected [K, H, A], got {chunks.shape}")
+        k = chunks.shape[0]
+        snap = self.snapshot()
+        coll, stuck, succ = (np.zeros(k, dtype=bool) for _ in range(3))
+        prog, steps = np.zeros(k), np.zeros(k, dtype=np.int64)
+        try:
+            for i in range(k):  # physics is sequential: one simulator, one branch at a time
+                self.restore(snap)
+                res = self.execute_chunk(chunks[i], render=render)
+                coll[i] = any(r.labels.collision for r in res)
+                stuck[i] = any(r.labels.stuck for r in res)
+                succ[i] = any(r.labels.success for r in res)
+                prog[i] = res[-1].labels.progress if res else snap.last_labels.progress
+                steps[i] = len(res)
+        finally:
+            self.restore(snap)
+        return BranchOutcome(coll, stuck, succ, prog, steps)
+
+    # ------------------------------------------------------------------ snapshots
+    def snapshot(self) -> Snapshot:
+        m, d, env = self.model, self.data, self.env
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, state, spec)
+        last = env._last_stable_obs
+        return Snapshot(
+            mj_state=state,
+            path_length=int(env.curr_path_length),
+            prev_obs=np.array(env._prev_obs, copy=True),
+            last_stable_obs=None if last is None else np.array(last, copy=True),
+            sim_exception=bool(env._did_see_sim_exception),
+            mw_obs=self._mw_obs.copy(),
+            tracker=self._tracker.copy(),
+            rgb=tuple(f.copy() for f in self._rgb),
+            depth=tuple(f.copy() for f in self._depth),
+            t=self._t,
+            success_ever=self._success_ever,
+            collided_ever=self._collided_ever,
+            last_labels=self._last_labels,
+            gripper_cmd=self._gripper_cmd,
+        )
+
+    def restore(self, snap: Snapshot) -> None:
+        m, d, env = self.model, self.data, self.env
+        mujoco.mj_setState(m, d, snap.mj_state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(m, d)
+        env.curr_path_length = snap.path_length
+        env._prev_obs = snap.prev_obs.copy()
+        env._last_stable_obs = None if snap.last_stable_obs is None else snap.last_stable_obs.copy()
+        env._did_see_sim_exception = snap.sim_exception
+        self._mw_obs = snap.mw_obs.copy()
+        self._tracker = snap.tracker.copy()
+        self._rgb = deque((f.copy() for f in snap.rgb), maxlen=self.cfg.context_frames)
+        self._depth = deque((f.copy() for f in snap.depth), maxlen=self.cfg.context_frames)
+        self._t = snap.t
+        self._success_ever = snap.success_ever
+        self._collided_ever = snap.collided_ever
+        self._last_labels = snap.last_labels
+        self._gripper_cmd = snap.gripper_cmd
+
+    # ------------------------------------------------------------------ observation
+    def observation(self) -> Observation:
+        rgb = np.stack(self._rgb) if self._rgb else None  # [T_c, S, S, 3] uint8
+        depth = np.stack(self._depth) if self._depth else None  # [T_c, S, S] float32, m
+        return Observation(
+            state=self._mw_obs[:18].astype(np.float64),
+            rgb=rgb,
+            depth=depth,
+            goal=self._mw_obs[36:39].astype(np.float64),
+            instruction=self.task.replace("-", " "),
+            camera=self.camera_model() if (rgb is not None or depth is not None) else None,
+            stamp=self._t * self.dt,
+            extras={"task": self.task, "t": self._t, "labels": self._last_labels},
+        )
+
+    def robot_state(self) -> RobotState:
+        """The Sawyer's state for the shield: 7 arm joints, tool centre point, fixed base."""
+        d = self.data
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._hand_id, vel, 0)
+        base = d.xpos[self._base_id]
+        rot = d.xmat[self._base_id].reshape(3, 3)
+        yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        opening = float(self._mw_obs[3])  # 0 closed .. 1 open
+        return RobotState(
+            stamp=self._t * self.dt,
+            q=d.qpos[self._arm_qpos].copy(),
+            qd=d.qvel[self._arm_dof].copy(),
+            base_pose=np.array([base[0], base[1], yaw]),
+            base_twist=np.zeros(3),
+            ee_pos=self._tcp(),
+            ee_vel=vel[3:].copy(),
+            base_z=float(base[2]),
+            gripper=1.0 - 2.0 * opening,  # [-1 open, +1 closed]
+        )
+
+    def _tcp(self) -> np.ndarray:
+        return np.array(self.env.tcp_center, dtype=np.float64)
+
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tool centre point, object 1, goal) for the progress label."""
+        return self._tcp(), self._mw_obs[4:7].copy(), self._mw_obs[36:39].copy()
+
+    def _progress(self, grasp: bool, success: bool) -> float:
+        tcp, obj, goal = self._geometry()
+        return self._tracker.progress(tcp, obj, goal, grasp, success)
+
+    # ------------------------------------------------------------------ rendering
+    def _ensure_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            m = self.model
+            # Fast offscreen settings (ENVIRONMENT.md): 10-20x the default frame rate.
+            m.vis.quality.shadowsize = 1024
+            m.vis.quality.offsamples = 0
+            s = self.cfg.image_size
+            self._renderer = mujoco.Renderer(m, s, s)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        return self._renderer
+
+    def _orient(self, img: np.ndarray) -> np.ndarray:
+        # A 180-degree roll (rows and columns), not a row flip alone: that would mirror the
+        # scene and no pinhole camera could have produced it.
+        return np.ascontiguousarray(img[::-1, ::-1]) if self._flip else img
+
+    def render(self, kind: str = "rgb") -> np.ndarray:
+        """Render the configured camera now: "rgb" [S, S, 3] uint8, "depth" [S, S] float32 (m),
+        or "segmentation" [S, S] int32 geom ids (-1 where no geom)."""
+        r = self._ensure_renderer()
+        r.update_scene(self.data, camera=self._cam_id)
+        if kind == "rgb":
+            return self._orient(r.render())
+        if kind == "depth":
+            r.enable_depth_rendering()
+            try:
+                return self._orient(r.render().astype(np.float32))
+            finally:
+                r.disable_depth_rendering()
+        if kind == "segmentation":
+            r.enable_segmentation_rendering()
+            try:
+                seg = r.render()
+            finally:
+                r.disable_segmentation_rendering()
+            ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+            return self._orient(ids.astype(np.int32))
+        raise ValueError(f"render kind must be rgb, depth or segmentation, got {kind!r}")
+
+    def _render_frames(self, render: bool | None = None) -> None:
+        on = self.cfg.render if render is None else render
+        if not on:
+            self._rgb.clear()
+            self._depth.clear()
+            return
+        rgb = self.render("rgb")
+        depth = self.render("depth") if self.cfg.depth else None
+        fill = len(self._rgb) == 0
+        for _ in range(self.cfg.context_frames if fill else 1):
+            self._rgb.append(rgb)
+            if depth is not None:
+                self._depth.append(depth)
+
+    def camera_model(self) -> CameraModel:
+        """Intrinsics and extrinsics of the configured camera, OpenCV convention, as rendered."""
+        m, d, s = self.model, self.data, self.cfg.image_size
+        fovy = np.deg2rad(m.cam_fovy[self._cam_id])
+        f = 0.5 * s / np.tan(0.5 * fovy)
+        c = 0.5 * (s - 1)  # pixel centres at integer coordinates
+        k = np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
+        # MuJoCo cameras look down -z with y up; OpenCV looks down +z with y down.
+        r_world_cam = d.cam_xmat[self._cam_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        if self._flip:
+            r_world_cam = r_world_cam @ np.diag([-1.0, -1.0, 1.0])
+        pose = np.eye(4)
+        pose[:3, :3] = r_world_cam
+        pose[:3, 3] = d.cam_xpos[self._cam_id]
+        return CameraModel(intrinsics=k, world_from_camera=pose, width=s, height=s)
+
+    # ------------------------------------------------------------------ occupancy
+    def known_boxes(self, include_intended: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+        """World-axis-aligned boxes (center [3], half_extents [3]) of the static scene.
+
+        Table, edge walls, task wall, fixtures and non-target objects, from their collision
+        geoms' bounding boxes; the task's intended objects only when `include_intended`.
+        """
+        m, d, idx = self.model, self.data, self.index
+        geoms = idx.static_geoms
+        if include_intended:
+            geoms = np.union1d(geoms, np.flatnonzero(idx.intended))
+        boxes = []
+        for g in geoms:
+            rot = d.geom_xmat[g].reshape(3, 3)
+            center_local, half_local = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            center = d.geom_xpos[g] + rot @ center_local
+            half = np.abs(rot) @ half_local
+            boxes.append((center, half))
+        return boxes
+
+    def depth_points(self, depth: np.ndarray | None = None,
+                     keep_intended: bool = False) -> np.ndarray:
+        """World points [N, 3] back-projected from a depth image of the configured camera.
+
+        The robot's own pixels are removed (a real arm filters itself out with its kinematic
+        model; here the renderer's segmentation stands in for that), and so are the task's
+        intended objects unless `keep_intended`, as a perception module tracking the target
+        would. Background beyond `max_depth_m` is dropped.
+        """
+        dep = self.render("depth") if depth is None else depth
+        seg = self.render("segmentation")
+        drop = np.zeros(self.model.ngeom + 1, dtype=bool)
+        drop[:-1] = self.index.robot | (self.index.intended & (not keep_intended))
+        keep = ~drop[seg] & (seg >= 0) & (dep > 0) & (dep < self.cfg.max_depth_m)
+        pts = backproject(dep, self.camera_model(), keep)  # [N, 3]
+        lo, hi = np.array(self.cfg.scene_bounds_lower), np.array(self.cfg.scene_bounds_upper)
+        return pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+
+    def self_spheres(self, with_intended: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding spheres (centres [S, 3], radii [S]) of the robot's geoms (and the intended
+        objects'): the body the depth scene must not treat as an obstacle."""
+        sel = self.index.robot | (self.index.intended if with_intended else False)
+        sel = sel & (self.model.geom_rbound > 0)
+        return self.data.geom_xpos[sel].copy(), self.model.geom_rbound[sel].copy()
+
+    def known_scene(self, include_intended: bool = False) -> Any:
+        """The shield's scene from the known geometry (exact boxes)."""
+        from jepa_shield.shield.scene import Scene
+
+        boxes = [(c.tolist(), h.tolist()) for c, h in self.known_boxes(include_intended)]
+        return Scene.from_boxes(
+            boxes,
+            np.array(self.cfg.scene_bounds_lower),
+            np.array(self.cfg.scene_bounds_upper),
+            stamp=self._t * self.dt,
+        )
+
+    def depth_scene(self, depth: np.ndarray | None = None) -> Any:
+        """The shield's scene from the depth camera alone (plus the robot's self-model).
+
+        The robot's and the intended objects' pixels are invalidated (segmentation) and their
+        bounding spheres marked free, as self-filtering would; space the camera cannot see is
+        unknown, which the shield treats as occupied.
+        """
+        from jepa_shield.shield.scene import Scene
+
+        dep = (self.render("depth") if depth is None else depth).astype(np.float64)
+        seg = self.render("segmentation")
+        own = np.zeros(self.model.ngeom + 1, dtype=bool)
+        own[:-1] = self.index.robot | self.index.intended
+        dep = np.where(own[seg], 0.0, dep)
+        return Scene.from_depth(
+            dep,
+            self.camera_model(),
+            np.array(self.cfg.scene_bounds_lower),
+            np.array(self.cfg.scene_bounds_upper),
+            stamp=self._t * self.dt,
+            exclude_spheres=self.self_spheres(),
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._gym.close()
+
+    def __enter__(self) -> MetaWorldEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def backproject(depth: np.ndarray, cam: CameraModel, mask: np.ndarray | None = None) -> np.ndarray:
+    """Pixels of a z-depth image [H, W] (m) -> world points [N, 3], OpenCV pinhole model."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    sel = np.ones_like(depth, dtype=bool) if mask is None else mask
+    z = depth[sel].astype(np.float64)
+    k = cam.intrinsics
+    x = (u[sel] - k[0, 2]) / k[0, 0] * z
+    y = (v[sel] - k[1, 2]) / k[1, 1] * z
+    pts_cam = np.stack([x, y, z], axis=1)  # [N, 3]
+    rot, trans = cam.world_from_camera[:3, :3], cam.world_from_camera[:3, 3]
+    return pts_cam @ rot.T + trans
