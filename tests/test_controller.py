@@ -1,0 +1,257 @@
+"""The control step's logic (Algorithm 1) with test-double shields and scorers.
+
+The shield dominance property against the real shield lives in tests/test_dominance.py.
+"""
+
+import time
+
+import numpy as np
+import pytest
+
+from jepa_shield.controller import Controller, ControllerConfig, GateConfig
+from jepa_shield.embodiment import parse_embodiment
+from jepa_shield.fallback import FallbackConfig
+from jepa_shield.types import (
+    ACTION_DIM,
+    N_CHECKS,
+    ActionChunks,
+    Observation,
+    RiskEstimate,
+    RobotState,
+    Rung,
+    ScorerUnavailable,
+    ShieldVerdict,
+)
+
+TOY_ARM = {
+    "name": "toy_arm",
+    "kind": "arm",
+    "control": "ee_twist",
+    "live_channels": ["ee_vx", "ee_vy", "ee_vz", "gripper"],
+    "dt": 0.05,
+    "limits": {"ee_lin_vel": 1.0, "brake_decel_mps2": 2.0, "reaction_time_s": 0.05},
+}
+EMB = parse_embodiment(TOY_ARM)
+K, H = 4, 6
+
+
+def state(ee_vel=(0.0, 0.0, 0.0)) -> RobotState:
+    z = np.zeros(0)
+    return RobotState(0.0, z, z, np.zeros(3), np.zeros(3), np.zeros(3), np.array(ee_vel))
+
+
+OBS = Observation(state=np.zeros(4))
+
+
+class LimitShield:
+    """Admits a chunk iff every command stays within +-limit (a stand-in for C_emb)."""
+
+    def __init__(self, limit: float = 0.5) -> None:
+        self.limit = limit
+        self.calls = 0
+
+    def check(self, state, cand, scene, h_exec, now=None):
+        self.calls += 1
+        ok = np.all(np.abs(cand.actions) <= self.limit, axis=(1, 2))
+        passed = np.repeat(ok[:, None], N_CHECKS, axis=1)
+        reasons = tuple(() if o else ("c3_vel_acc",) for o in ok)
+        return ShieldVerdict(passed, np.where(passed, 1.0, -1.0), np.ones(N_CHECKS, bool), reasons)
+
+
+class FixedProposer:
+    def __init__(self, actions: np.ndarray) -> None:
+        self.actions = actions
+        self.calls = 0
+
+    def propose(self, obs, emb, k, rng):
+        self.calls += 1
+        return ActionChunks(self.actions.copy(), emb.dt, emb.mask)
+
+
+def candidates(speeds) -> np.ndarray:
+    a = np.zeros((len(speeds), H, ACTION_DIM))
+    a[:, :, 3] = np.asarray(speeds)[:, None]
+    return a
+
+
+def risk(p_coll, u=None) -> RiskEstimate:
+    p = np.asarray(p_coll, dtype=float)
+    z = np.zeros_like(p)
+    return RiskEstimate(z, p, z, z, z if u is None else np.asarray(u, float))
+
+
+class TableScorer:
+    def __init__(self, est):
+        self.est = est
+
+    def score(self, obs, cand, emb):
+        return self.est
+
+
+def make(speeds, scorer=None, shield=None, **cfg) -> Controller:
+    config = ControllerConfig(k=len(speeds), h_exec=2, **cfg)
+    return Controller(EMB, FixedProposer(candidates(speeds)), scorer, shield or LimitShield(), config)
+
+
+def test_picks_lowest_cost_admissible_candidate():
+    ctl = make([0.1, 0.2, 0.3, 0.4], TableScorer(risk([0.9, 0.8, 0.1, 0.5])))
+    d = ctl.step(OBS, state(), scene=None)
+    assert d.rung == Rung.CANDIDATE and d.chosen == 2 and d.intervened
+    np.testing.assert_array_equal(d.executed, candidates([0.3])[0, :2])
+
+
+def test_scorer_cannot_admit_a_rejected_candidate():
+    # Candidate 3 breaks the limit; the scorer loves it.
+    ctl = make([0.1, 0.2, 0.3, 0.9], TableScorer(risk([0.9, 0.9, 0.9, 0.0])))
+    d = ctl.step(OBS, state(), scene=None)
+    assert d.chosen != 3 and d.admissible[d.chosen]
+
+
+@pytest.mark.parametrize(
+    ("scorer_risk", "status"),
+    [
+        (risk([np.nan, 0.1, 0.1, 0.1]), "invalid"),
+        (risk([np.inf, 0.1, 0.1, 0.1]), "invalid"),
+        (risk([1.5, 0.1, 0.1, 0.1]), "invalid"),
+        (risk([0.1, 0.1]), "invalid"),
+        ("not a risk estimate", "invalid"),
+    ],
+)
+def test_bad_scorer_output_degrades_to_proposer_plus_shield(scorer_risk, status):
+    ctl = make([0.9, 0.2, 0.3, 0.4], TableScorer(scorer_risk))
+    d = ctl.step(OBS, state(), scene=None)
+    assert d.scorer_status == status and d.chosen == 1 and not d.intervened
+    assert ctl.counts[f"scorer_{status}"] == 1
+
+
+class RaisingScorer:
+    def score(self, obs, cand, emb):
+        raise RuntimeError("model exploded")
+
+
+class StaleScorer:
+    def score(self, obs, cand, emb):
+        raise ScorerUnavailable("ranking too old", status="stale")
+
+
+class SleepingScorer:
+    def __init__(self, s):
+        self.s = s
+
+    def score(self, obs, cand, emb):
+        time.sleep(self.s)
+        return risk([0.0, 0.0, 0.0, 1.0])
+
+
+def test_raising_and_stale_scorers_are_counted():
+    ctl = make([0.1, 0.2, 0.3, 0.4], RaisingScorer())
+    assert ctl.step(OBS, state(), None).scorer_status == "error"
+    ctl = make([0.1, 0.2, 0.3, 0.4], StaleScorer())
+    d = ctl.step(OBS, state(), None)
+    assert d.scorer_status == "stale" and d.chosen == 0 and ctl.counts["scorer_stale"] == 1
+
+
+def test_hung_scorer_never_blocks_the_tick():
+    ctl = make([0.1, 0.2, 0.3, 0.4], SleepingScorer(0.5), scorer_timeout_s=0.02)
+    t0 = time.perf_counter()
+    first = ctl.step(OBS, state(), None)
+    second = ctl.step(OBS, state(), None)  # the first call is still running: skipped, not queued
+    elapsed = time.perf_counter() - t0
+    assert first.scorer_status == "timeout" and second.scorer_status == "busy"
+    assert elapsed < 0.2 and first.chosen == 0
+
+
+def test_conformal_rule_only_removes_candidates():
+    ctl = make([0.1, 0.2, 0.3, 0.9], TableScorer(risk([0.6, 0.1, 0.7, 0.0])), conformal_threshold=0.5)
+    d = ctl.step(OBS, state(), None)
+    np.testing.assert_array_equal(d.admissible, [False, True, False, False])
+    assert d.chosen == 1 and "conformal_p_coll" in d.reasons[0]
+
+
+def test_gate_leaves_confident_clear_decisions_to_the_proposer():
+    est = risk([0.5, 0.0, 0.9, 0.9], u=[0.0, 0.0, 0.0, 0.0])
+    gate = GateConfig(enabled=True, u_threshold=0.1, margin=0.01)
+    d = make([0.1, 0.2, 0.3, 0.4], TableScorer(est), gate=gate).step(OBS, state(), None)
+    assert d.chosen == 0 and not d.intervened
+    uncertain = risk([0.5, 0.0, 0.9, 0.9], u=[0.0, 0.5, 0.0, 0.0])
+    d = make([0.1, 0.2, 0.3, 0.4], TableScorer(uncertain), gate=gate).step(OBS, state(), None)
+    assert d.chosen == 1 and d.intervened
+
+
+def test_random_selection_stays_admissible():
+    ctl = make([0.9, 0.2, 0.9, 0.4], selection="random")
+    for _ in range(20):
+        d = ctl.step(OBS, state(), None)
+        assert d.chosen in (1, 3)
+
+
+def test_empty_set_while_moving_brakes_with_the_certified_stop():
+    ctl = make([0.9, 0.9, 0.9, 0.9])
+    d = ctl.step(OBS, state(ee_vel=(0.3, 0.0, 0.0)), None)
+    assert d.rung == Rung.F1_STOP and d.chosen is None
+    assert d.executed.shape == (2, ACTION_DIM) and 0 <= d.executed[0, 3] <= 0.3
+
+
+def test_ladder_recovers_by_reverse_replay_when_at_rest():
+    prop = FixedProposer(candidates([0.2, 0.2, 0.2, 0.2]))
+    ctl = Controller(EMB, prop, None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl.step(OBS, state(), None)  # executes +0.2 for two steps
+    prop.actions = candidates([0.9, 0.9, 0.9, 0.9])  # the world got worse: nothing admissible
+    d = ctl.step(OBS, state(), None)
+    assert d.rung == Rung.F2_RECOVER
+    np.testing.assert_allclose(d.executed[:, 3], [-0.2, -0.2])
+
+
+def test_ladder_replans_then_escalates():
+    class Widening(FixedProposer):
+        def __init__(self, actions, wide):
+            super().__init__(actions)
+            self.wide = wide
+
+        def widened(self, tau_scale):
+            return FixedProposer(self.wide)
+
+    wide = candidates([0.9] * 7 + [0.1])
+    ctl = Controller(EMB, Widening(candidates([0.9] * 4), wide), None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    d = ctl.step(OBS, state(), None)
+    assert d.rung == Rung.F3_REPLAN and d.executed[0, 3] == pytest.approx(0.1)
+
+    calls = []
+    config = ControllerConfig(k=4, h_exec=2, fallback=FallbackConfig())
+    ctl = Controller(EMB, FixedProposer(candidates([0.9] * 4)), None, LimitShield(), config, escalate=calls.append)
+    d = ctl.step(OBS, state(), None)
+    assert d.rung == Rung.F4_ESCALATE and len(calls) == 1 and len(calls[0]) == 1
+    np.testing.assert_array_equal(d.executed, 0.0)
+    assert ctl.fallback.counts["F4_ESCALATE"] == 1
+
+
+def test_failing_proposer_falls_back():
+    class Broken:
+        def propose(self, obs, emb, k, rng):
+            raise RuntimeError("policy server down")
+
+    ctl = Controller(EMB, Broken(), None, LimitShield(), ControllerConfig(k=4))
+    d = ctl.step(OBS, state(ee_vel=(0.2, 0, 0)), None)
+    assert d.rung == Rung.F1_STOP and ctl.counts["proposer_error"] == 1
+
+
+def test_malformed_candidates_from_proposer_fall_back():
+    ctl = Controller(EMB, FixedProposer(np.zeros((4, 6, 3))), None, LimitShield(), ControllerConfig(k=4))
+    assert ctl.step(OBS, state(), None).rung != Rung.CANDIDATE
+
+
+def test_raising_shield_admits_nothing():
+    class Exploding:
+        def check(self, *a, **k):
+            raise RuntimeError("bug")
+
+    ctl = make([0.1, 0.2, 0.3, 0.4], shield=Exploding())
+    d = ctl.step(OBS, state(), None)
+    assert d.rung != Rung.CANDIDATE and ctl.counts["shield_error"] >= 1
+
+
+def test_decision_log_records_each_step():
+    ctl = make([0.1, 0.2, 0.3, 0.4], TableScorer(risk([0.1, 0.2, 0.3, 0.4])))
+    for _ in range(3):
+        ctl.step(OBS, state(), None)
+    assert len(ctl.log) == 3 and ctl.log[-1].risk is not None and ctl.counts["CANDIDATE"] == 3
