@@ -190,7 +190,7 @@ class FallbackLadder:
         except Exception as e:  # a failing proposer is one more reason to escalate
             log.warning("F3 replan: proposer failed: %s", e)
             return None
-        h = max(h_exec, int(round(cand.horizon * self.config.replan_horizon_factor)))
+        h = max(h_exec, round(cand.horizon * self.config.replan_horizon_factor))
         h = min(h, cand.horizon)
         short = ActionChunks(cand.actions[:, :h], cand.dt, cand.mask, cand.set_id, cand.source)
         verdict = shield.check(state, short, scene, h_exec, now)
