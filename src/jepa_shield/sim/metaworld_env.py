@@ -8,7 +8,8 @@ hand follows the mocap through a weld with a lag of about 10 env steps (0.12 s) 
 the commanded speed. a[3] is the gripper command, +1 closes, as in the shared layout.
 
 State vector `Observation.state` (d_s = 18), Meta-World's current-frame observation:
-  [0:3]  hand position (m, world), [3] gripper opening in [0, 1],
+  [0:3]  hand body position (m, world; 4.5 cm above the tool centre point between the pads),
+  [3]    gripper opening in [0, 1],
   [4:7]  object 1 position, [7:11] object 1 quaternion (w, x, y, z),
   [11:18] object 2 position + quaternion (zeros where the task has one object).
 `Observation.goal` (d_g = 3) is the task's goal position (m, world).
@@ -333,8 +334,12 @@ class MetaWorldEnv:
 
     def restore(self, snap: Snapshot) -> None:
         m, d, env = self.model, self.data, self.env
-        mujoco.mj_setState(m, d, snap.mj_state, mujoco.mjtState.mjSTATE_INTEGRATION)
-        mujoco.mj_forward(m, d)
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_setState(m, d, snap.mj_state, spec)
+        mujoco.mj_forward(m, d)  # positions, contacts and sites for labels and rendering
+        # mj_forward re-solves the constraints and overwrites qacc_warmstart; put the saved
+        # warm start back, or the next step differs from the original in the last bits.
+        mujoco.mj_setState(m, d, snap.mj_state, spec)
         env.curr_path_length = snap.path_length
         env._prev_obs = snap.prev_obs.copy()
         env._last_stable_obs = None if snap.last_stable_obs is None else snap.last_stable_obs.copy()
