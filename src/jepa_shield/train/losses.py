@@ -1,0 +1,186 @@
+"""The training objective, paper Eq. (total):
+
+    L = l_pr L_pred + l_pg L_prog + l_c L_coll + l_s L_stuck + l_f L_fail + l_cal L_cal + l_rk L_rank
+
+- L_pred (Eq. "lpred"): squared error of the predicted latents to stop-gradient targets,
+  sum_h w_h ||z_hat_{t+h} - sg(z*_{t+h})||^2 with w_h = decay^i decaying with the horizon index
+  i (plus the same for the proprioceptive token's state). Squared errors are averaged over
+  tokens and channels so that the weight does not depend on the latent size.
+- L_prog: squared error of sigmoid(progress logit) to the progress label in [0, 1].
+- L_coll, L_stuck, L_fail: focal binary cross-entropy (Lin et al., "Focal Loss for Dense Object
+  Detection", ICCV 2017): -alpha_t (1 - p_t)^gamma log p_t.
+- L_cal: MMCE, the maximum mean calibration error (Kumar, Sarawagi, Jain, "Trainable
+  Calibration Measures for Neural Networks from Kernel Mean Embeddings", ICML 2018), a
+  differentiable kernel measure of the gap between confidence and correctness:
+      MMCE^2 = 1/m^2 sum_ij (c_i - r_i)(c_j - r_j) k(r_i, r_j),   k(r, r') = exp(-|r - r'| / w)
+  with r = max(p, 1 - p) the confidence and c = 1[(p > 1/2) == y] the correctness. Switched
+  off entirely by `calibration: none` (the "no calibration loss" ablation).
+- L_rank (Eq. "rank"): sum over pairs (i outranks j) of max(0, delta - (J_j - J_i)), optional.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from pydantic import BaseModel, ConfigDict, Field
+
+from jepa_shield.world_model.config import HEADS
+
+
+class LossConfig(BaseModel):
+    """The lambdas of Eq. (total) and the shape parameters of each term."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    pred: float = Field(default=1.0, ge=0)
+    prog: float = Field(default=1.0, ge=0)
+    coll: float = Field(default=1.0, ge=0)
+    stuck: float = Field(default=1.0, ge=0)
+    fail: float = Field(default=1.0, ge=0)
+    cal: float = Field(default=0.5, ge=0)
+    rank: float = Field(default=0.0, ge=0)
+    calibration: Literal["mmce", "none"] = "mmce"
+    mmce_width: float = Field(default=0.4, gt=0)
+    focal_gamma: float = Field(default=2.0, ge=0)
+    focal_alpha: float | None = Field(default=0.75, ge=0, le=1)  # weight of the positive class
+    horizon_decay: float = Field(default=0.7, gt=0, le=1)
+    state_weight: float = Field(default=1.0, ge=0)
+    rank_margin: float = Field(default=0.1, ge=0)
+    # cost weights that order realised outcomes (and predictions) for L_rank, as in Eq. "score"
+    rank_cost: tuple[float, float, float, float] = (1.0, 0.5, 0.5, 0.5)  # prog, coll, stuck, fail
+
+
+def horizon_weights(n_h: int, decay: float) -> torch.Tensor:
+    """w_h = decay^i for horizon index i = 0..n_h-1 (nearest horizon weighs 1)."""
+    return decay ** torch.arange(n_h, dtype=torch.float32)
+
+
+def prediction_loss(
+    z_hat: torch.Tensor,
+    z_star: torch.Tensor,
+    s_hat: torch.Tensor,
+    s_star: torch.Tensor,
+    w: torch.Tensor,
+    state_weight: float = 1.0,
+    valid: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """sum_h w_h [mean (z_hat - sg z*)^2 + state_weight mean (s_hat - s*)^2].
+
+    z [B, n_h, N, d], s [B, n_h, d_s], w [n_h]; `valid` [B, n_h] bool masks out targets that do
+    not exist (a horizon past the end of the episode).
+    """
+    err = (z_hat - z_star.detach()).pow(2).mean(dim=(2, 3))  # [B, n_h]
+    err = err + state_weight * (s_hat - s_star.detach()).pow(2).mean(dim=2)
+    if valid is None:
+        per_h = err.mean(dim=0)
+    else:
+        v = valid.to(err.dtype)
+        per_h = (err * v).sum(dim=0) / v.sum(dim=0).clamp(min=1.0)  # [n_h]
+    return (w.to(per_h) * per_h).sum()
+
+
+def focal_bce(
+    logits: torch.Tensor, y: torch.Tensor, gamma: float = 2.0, alpha: float | None = None
+) -> torch.Tensor:
+    """Mean focal binary cross-entropy; gamma = 0 and alpha = None give plain BCE."""
+    y = y.to(logits.dtype)
+    bce = F.binary_cross_entropy_with_logits(logits, y, reduction="none")
+    p = torch.sigmoid(logits)
+    p_t = p * y + (1 - p) * (1 - y)
+    loss = (1 - p_t).pow(gamma) * bce
+    if alpha is not None:
+        loss = (alpha * y + (1 - alpha) * (1 - y)) * loss
+    return loss.mean()
+
+
+def progress_loss(logits: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return (torch.sigmoid(logits) - y.to(logits.dtype)).pow(2).mean()
+
+
+def mmce(probs: torch.Tensor, y: torch.Tensor, width: float = 0.4) -> torch.Tensor:
+    """MMCE (Kumar et al. 2018) of binary probabilities probs [B] against labels y [B]."""
+    y = y.to(probs.dtype)
+    conf = torch.maximum(probs, 1 - probs)  # r_i
+    correct = ((probs > 0.5).to(probs.dtype) == y).to(probs.dtype)  # c_i
+    gap = correct - conf  # [B]
+    kernel = torch.exp(-(conf[:, None] - conf[None, :]).abs() / width)  # [B, B]
+    m = probs.shape[0]
+    return torch.sqrt((gap[:, None] * gap[None, :] * kernel).sum() / m**2 + 1e-12)
+
+
+def rank_loss(cost: torch.Tensor, better: torch.Tensor, margin: float) -> torch.Tensor:
+    """Mean over pairs with better[i, j] (i outranks j) of max(0, margin - (J_j - J_i)).
+
+    cost J [B] (lower is better), better [B, B] bool. Zero when no pair is ordered.
+    """
+    hinge = F.relu(margin - (cost[None, :] - cost[:, None]))  # [i, j]
+    n = better.sum()
+    if n == 0:
+        return cost.sum() * 0.0
+    return (hinge * better.to(hinge.dtype)).sum() / n
+
+
+def realised_cost(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
+    """Cost of the realised outcome of each window, the order L_rank enforces: [B]."""
+    wp, wc, ws, wf = weights
+    return (
+        -wp * batch["y_prog"].float()
+        + wc * batch["y_coll"].float()
+        + ws * batch["y_stuck"].float()
+        + wf * batch["y_fail"].float()
+    )
+
+
+def outranks(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
+    """[B, B] bool: window i's realised outcome is strictly better than window j's."""
+    c = realised_cost(batch, weights)
+    return c[:, None] < c[None, :] - 1e-6
+
+
+def total_loss(
+    out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: LossConfig
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Eq. (total) from the model outputs (`WorldModel.forward`) and the TrainBatch labels."""
+    n_h = out["z_hat"].shape[1]
+    w = horizon_weights(n_h, cfg.horizon_decay)
+    logits = out["logits"]  # [M, B, 4]
+    col = {h: logits[..., i] for i, h in enumerate(HEADS)}  # [M, B] each
+    terms: dict[str, torch.Tensor] = {
+        "pred": prediction_loss(
+            out["z_hat"],
+            out["z_star"],
+            out["s_hat"],
+            out["s_star"],
+            w,
+            cfg.state_weight,
+            batch.get("future_mask"),
+        ),
+        "prog": progress_loss(col["prog"], batch["y_prog"].expand_as(col["prog"])),
+    }
+    for h in ("coll", "stuck", "fail"):
+        y = batch[f"y_{h}"].expand_as(col[h])
+        terms[h] = focal_bce(col[h], y, cfg.focal_gamma, cfg.focal_alpha)
+    probs = torch.sigmoid(logits).mean(dim=0)  # [B, 4] ensemble mean
+    if cfg.calibration == "mmce":
+        terms["cal"] = (
+            sum(
+                (
+                    mmce(probs[:, HEADS.index(h)], batch[f"y_{h}"], cfg.mmce_width)
+                    for h in ("coll", "stuck", "fail")
+                ),
+                torch.zeros((), device=probs.device),
+            )
+            / 3
+        )
+    if cfg.rank > 0:
+        wp, wc, ws, wf = cfg.rank_cost
+        j = -wp * probs[:, 0] + wc * probs[:, 1] + ws * probs[:, 2] + wf * probs[:, 3]
+        terms["rank"] = rank_loss(j, outranks(batch, cfg.rank_cost), cfg.rank_margin)
+    lam = {
+        "pred": cfg.pred, "prog": cfg.prog, "coll": cfg.coll, "stuck": cfg.stuck,
+        "fail": cfg.fail, "cal": cfg.cal, "rank": cfg.rank,
+    }  # fmt: skip
+    total = sum((lam[k] * v for k, v in terms.items()), torch.zeros((), device=probs.device))
+    return total, terms

@@ -1,0 +1,398 @@
+"""World-model training: `jepa-shield train --config configs/cpu-small.yaml --data DIR --out RUN`.
+
+AdamW with linear warm-up and cosine decay, seeded, rich progress bar, metrics to CSV
+(`metrics.csv`, one row per logged step and per validation), a checkpoint every `ckpt_every`
+steps that a re-run of the same command resumes from (model, optimiser, schedule, step, RNG
+state; the data order is a function of (seed, epoch), so a resumed run sees the same batches as
+an uninterrupted one). Teacher forcing is annealed linearly from `tf_start` to `tf_end` over
+the first `tf_anneal` fraction of training (paper Sec. "Prediction loss").
+
+Under `torchrun` (WORLD_SIZE > 1) the same code runs DistributedDataParallel (gloo on CPU,
+nccl on CUDA): every rank reads its own equal-length shard of each epoch's permutation; rank 0
+writes metrics and checkpoints.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from torch.utils.data import DataLoader, Dataset, Subset
+from torch.utils.data._utils.collate import default_collate
+
+from jepa_shield.train.losses import LossConfig, total_loss
+from jepa_shield.train.pretrain import PretrainConfig
+from jepa_shield.world_model.config import ConfigError, WorldModelConfig, _format, read_yaml
+from jepa_shield.world_model.encoders import FeatureCache
+from jepa_shield.world_model.model import WorldModel
+
+log = logging.getLogger(__name__)
+
+METRIC_FIELDS = (
+    "step", "epoch", "split", "lr", "teacher_forcing", "loss", "pred", "prog", "coll", "stuck",
+    "fail", "cal", "rank", "auroc_coll", "auroc_stuck", "auroc_fail", "brier_coll", "n",
+)  # fmt: skip
+
+
+class TrainConfig(BaseModel):
+    """The `train:` section of a run configuration."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    lr: float = Field(default=3e-4, gt=0)
+    weight_decay: float = Field(default=0.05, ge=0)
+    batch_size: int = Field(default=32, gt=0)
+    epochs: int = Field(default=5, gt=0)
+    max_steps: int | None = Field(default=None, gt=0)  # caps epochs * steps_per_epoch
+    warmup_steps: int = Field(default=20, ge=0)
+    min_lr_ratio: float = Field(default=0.05, ge=0, le=1)
+    grad_clip: float = Field(default=1.0, gt=0)
+    seed: int = 0
+    tf_start: float = Field(default=1.0, ge=0, le=1)
+    tf_end: float = Field(default=0.0, ge=0, le=1)
+    tf_anneal: float = Field(default=0.6, gt=0, le=1)
+    losses: LossConfig = LossConfig()
+    log_every: int = Field(default=10, gt=0)
+    ckpt_every: int = Field(default=50, gt=0)
+    num_workers: int = Field(default=0, ge=0)
+    device: str = "cpu"
+    embodiments: tuple[str, ...] = ("sawyer",)  # embodiments the data covers (checked in score)
+    no_failure_data: bool = False  # ablation: drop windows of failed episodes
+    split_seed: int = 0
+    window: dict[str, Any] = {}  # extra WindowConfig fields for the data helper
+    stop_after_steps: int | None = Field(default=None, gt=0)  # simulated interruption (tests)
+
+
+class RunConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    model: WorldModelConfig = WorldModelConfig()
+    train: TrainConfig = TrainConfig()
+    pretrain: PretrainConfig = PretrainConfig()
+
+
+def load_run_config(path: str | Path, overrides: dict[str, Any] | None = None) -> RunConfig:
+    """A YAML run configuration (or preset name), with optional section-level overrides."""
+    data = read_yaml(path)
+    for section, fields in (overrides or {}).items():
+        data.setdefault(section, {}).update(fields)
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format(e, str(path))) from e
+
+
+# ---------------------------------------------------------------------------------------------
+# schedules
+# ---------------------------------------------------------------------------------------------
+def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:
+    """Linear warm-up, then cosine decay from 1 to `min_ratio` at `total`."""
+    if step < warmup:
+        return (step + 1) / warmup
+    frac = min(1.0, (step - warmup) / max(1, total - warmup))
+    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * frac))
+
+
+def teacher_forcing(step: int, total: int, cfg: TrainConfig) -> float:
+    frac = min(1.0, step / max(1.0, cfg.tf_anneal * total))
+    return cfg.tf_start + (cfg.tf_end - cfg.tf_start) * frac
+
+
+# ---------------------------------------------------------------------------------------------
+# data
+# ---------------------------------------------------------------------------------------------
+def without_failures(ds: Dataset) -> Dataset:
+    """The "no failure data" ablation: only windows of episodes that ended in success."""
+    keep = [i for i in range(len(ds)) if float(ds[i]["y_fail"]) < 0.5]  # type: ignore[arg-type]
+    log.info("no-failure-data ablation: kept %d of %d windows", len(keep), len(ds))  # type: ignore[arg-type]
+    return Subset(ds, keep)
+
+
+def build_datasets(data_dir: str | Path, cfg: RunConfig) -> tuple[Dataset, Dataset]:
+    """Train/val `WindowDataset`s of a collected dataset (episode splits by the data helper)."""
+    from jepa_shield.data.windows import WindowConfig, WindowDataset
+
+    m = cfg.model
+    horizons = m.horizon_steps(m.dt)
+    # The windows must serve exactly the model's context and horizons; the rest is up to YAML.
+    wfields: dict[str, Any] = {
+        "context_frames": m.context_frames,
+        "horizon_steps": max(horizons),
+        "horizons": horizons,
+        "split_seed": cfg.train.split_seed,
+        **cfg.train.window,
+    }
+    wc = WindowConfig(**wfields)
+    log.info("window configuration: %s", wc)
+    return WindowDataset(data_dir, "train", wc), WindowDataset(data_dir, "val", wc)
+
+
+def infer_dims(cfg: RunConfig, ds: Dataset) -> RunConfig:
+    """The run configuration with d_s, d_g and the embedding size taken from the data."""
+    item = ds[0]
+    dims = {
+        "state_dim": int(item["state"].shape[-1]),
+        "goal_dim": int(item["goal"].shape[-1]),
+        "emb_dim": int(item["emb"].shape[-1]),
+    }
+    changed = {k: v for k, v in dims.items() if getattr(cfg.model, k) != v}
+    if not changed:
+        return cfg
+    log.info("model dimensions from the data: %s", changed)
+    model = WorldModelConfig.model_validate({**cfg.model.model_dump(), **changed})
+    return cfg.model_copy(update={"model": model})
+
+
+def epoch_batches(n: int, bs: int, seed: int, epoch: int, rank: int, world: int) -> list[list[int]]:
+    """This rank's batches of one epoch: a (seed, epoch)-determined permutation, equal shards."""
+    gen = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
+    perm = torch.randperm(n, generator=gen)
+    per_rank = n // world
+    shard = perm[rank * per_rank : (rank + 1) * per_rank].tolist()
+    return [shard[i : i + bs] for i in range(0, len(shard), bs)]
+
+
+def to_device(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
+    return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# metrics
+# ---------------------------------------------------------------------------------------------
+def _auroc(y: np.ndarray, p: np.ndarray) -> float:
+    from sklearn.metrics import roc_auc_score
+
+    if y.min() == y.max():
+        return float("nan")
+    return float(roc_auc_score(y, p))
+
+
+@torch.no_grad()
+def evaluate(model: WorldModel, ds: Dataset, cfg: RunConfig) -> dict[str, float]:
+    """Validation losses (no teacher forcing) and held-out AUROC / Brier of the risk heads."""
+    model.eval()
+    loader = DataLoader(
+        ds, batch_size=cfg.train.batch_size, shuffle=False, num_workers=cfg.train.num_workers
+    )
+    sums: dict[str, float] = {}
+    n = 0
+    ys: dict[str, list[np.ndarray]] = {h: [] for h in ("coll", "stuck", "fail")}
+    ps: dict[str, list[np.ndarray]] = {h: [] for h in ("coll", "stuck", "fail")}
+    for raw in loader:
+        batch = to_device(raw, cfg.train.device)
+        out = model(batch, 0.0)
+        loss, terms = total_loss(out, batch, cfg.train.losses)
+        b = int(batch["state"].shape[0])
+        n += b
+        for k, v in {"loss": loss, **terms}.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * b
+        probs = model.heads.probabilities(out["logits"]).mean(dim=0).cpu().numpy()  # [B, 4]
+        for i, h in enumerate(("coll", "stuck", "fail"), start=1):
+            ys[h].append(batch[f"y_{h}"].cpu().numpy())
+            ps[h].append(probs[:, i])
+    model.train()
+    res = {k: v / max(n, 1) for k, v in sums.items()}
+    for h in ys:
+        y, p = np.concatenate(ys[h]), np.concatenate(ps[h])
+        res[f"auroc_{h}"] = _auroc(y, p)
+    y, p = np.concatenate(ys["coll"]), np.concatenate(ps["coll"])
+    res["brier_coll"] = float(np.mean((p - y) ** 2))
+    res["n"] = float(n)
+    return res
+
+
+class MetricsCSV:
+    """Append-only CSV with a fixed header (resumed runs keep appending)."""
+
+    def __init__(self, path: Path, enabled: bool) -> None:
+        self.path = path
+        self.enabled = enabled
+        if enabled and not path.exists():
+            with path.open("w", newline="") as f:
+                csv.DictWriter(f, METRIC_FIELDS).writeheader()
+
+    def write(self, row: dict[str, Any]) -> None:
+        if not self.enabled:
+            return
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, METRIC_FIELDS, extrasaction="ignore").writerow(row)
+
+
+# ---------------------------------------------------------------------------------------------
+# the loop
+# ---------------------------------------------------------------------------------------------
+def _dist_info() -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
+    return (dist.get_rank(), world) if world > 1 else (0, 1)
+
+
+def _checkpoint(
+    path: Path,
+    model: WorldModel,
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LambdaLR,
+    step: int,
+) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "opt": opt.state_dict(),
+            "sched": sched.state_dict(),
+            "step": step,
+            "rng": torch.get_rng_state(),
+        },
+        tmp,
+    )
+    tmp.replace(path)  # atomic: an interruption mid-write never leaves a torn checkpoint
+
+
+def train(
+    cfg: RunConfig,
+    train_ds: Dataset,
+    val_ds: Dataset | None,
+    out_dir: str | Path,
+    resume: bool = True,
+) -> dict[str, Any]:
+    """Train a `WorldModel` on TrainBatch items; returns a summary (also in `summary.json`).
+
+    Writes to `out_dir`: config.yaml, metrics.csv, ckpt_last.pt (resume point), model.pt
+    (final `WorldModel.save`), summary.json.
+    """
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    cfg = infer_dims(cfg, train_ds)
+    tc = cfg.train
+    rank, world = _dist_info()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if rank == 0:
+        (out / "config.yaml").write_text(
+            yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
+        )
+
+    torch.manual_seed(tc.seed)
+    model = WorldModel(cfg.model, trained_embodiments=tc.embodiments).to(tc.device)
+    if cfg.model.encoder.cache_dir:
+        model.feature_fn = FeatureCache(cfg.model.encoder.cache_dir, model.encoder)
+    if tc.no_failure_data:
+        train_ds = without_failures(train_ds)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)
+    n = len(train_ds)  # type: ignore[arg-type]
+    spe = math.ceil((n // world) / tc.batch_size)
+    if spe == 0:
+        raise ValueError(f"training set too small: {n} windows for {world} rank(s)")
+    total = tc.epochs * spe if tc.max_steps is None else min(tc.max_steps, tc.epochs * spe)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, total, tc.warmup_steps, tc.min_lr_ratio)
+    )
+    start = 0
+    ckpt = out / "ckpt_last.pt"
+    if resume and ckpt.exists():
+        state = torch.load(ckpt, map_location=tc.device, weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        start = int(state["step"])
+        torch.set_rng_state(state["rng"])
+        log.info("resumed from %s at step %d of %d", ckpt, start, total)
+    if start == 0:
+        torch.manual_seed(tc.seed + 7919 * rank)  # per-rank teacher-forcing / dropout draws
+    net: torch.nn.Module = model
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+    metrics = MetricsCSV(out / "metrics.csv", enabled=rank == 0)
+
+    model.train()
+    step = start
+    last_val: dict[str, float] = {}
+    interrupted = False
+    columns = (
+        TextColumn("[bold]train"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("loss {task.fields[loss]:.4f}"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, disable=rank != 0) as bar:
+        task = bar.add_task("train", total=total, completed=start, loss=float("nan"))
+        while step < total:
+            epoch, within = divmod(step, spe)
+            batches = epoch_batches(n, tc.batch_size, tc.seed, epoch, rank, world)[within:]
+            loader = DataLoader(
+                train_ds,
+                batch_sampler=batches,
+                num_workers=tc.num_workers,
+                collate_fn=default_collate,
+            )
+            for raw in loader:
+                batch = to_device(raw, tc.device)
+                tf = teacher_forcing(step, total, tc)
+                loss, terms = total_loss(net(batch, tf), batch, tc.losses)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(params, tc.grad_clip)
+                opt.step()
+                sched.step()
+                step += 1
+                bar.update(task, completed=step, loss=float(loss.detach()))
+                if step % tc.log_every == 0 or step == total:
+                    metrics.write(
+                        {
+                            "step": step,
+                            "epoch": epoch,
+                            "split": "train",
+                            "lr": sched.get_last_lr()[0],
+                            "teacher_forcing": tf,
+                            "loss": float(loss.detach()),
+                            **{k: float(v.detach()) for k, v in terms.items()},
+                        }
+                    )
+                if rank == 0 and (step % tc.ckpt_every == 0 or step == total):
+                    _checkpoint(ckpt, model, opt, sched, step)
+                interrupted = (
+                    tc.stop_after_steps is not None and step - start >= tc.stop_after_steps
+                )
+                if step >= total or interrupted:
+                    break
+            if interrupted:  # simulated interruption: leave the checkpoint, no final model
+                if rank == 0:
+                    _checkpoint(ckpt, model, opt, sched, step)
+                log.info("stopped after %d steps (stop_after_steps)", step - start)
+                return {"step": step, "total": total, "interrupted": True}
+            if val_ds is not None and rank == 0 and (step % spe == 0 or step == total):
+                last_val = evaluate(model, val_ds, cfg)
+                metrics.write({"step": step, "epoch": epoch, "split": "val", **last_val})
+                log.info("epoch %d val: %s", epoch, {k: round(v, 4) for k, v in last_val.items()})
+    summary = {
+        "step": step,
+        "total": total,
+        "interrupted": False,
+        "world_size": world,
+        "n_train": n,
+        "params_trainable": sum(p.numel() for p in params),
+        "val": last_val,
+    }
+    if rank == 0:
+        model.save(out / "model.pt")
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    return summary

@@ -1,0 +1,218 @@
+"""The action-conditioned predictor F (paper Eq. "predict"): a block-causal AdaLN transformer.
+
+The sequence is a run of token blocks, one per time step, each of a fixed size
+N = N_vis + 2 (the encoder's tokens, one proprioception token, one goal token). Block j may
+attend to blocks <= j only (block-causal). The action chunk of step j and the embodiment
+embedding e_rob do not add tokens: they modulate every transformer layer of block j through
+adaptive layer norm (AdaLN/FiLM), so the token count per block never grows with the horizon.
+
+One predictor block covers `stride` control steps; its action conditioning is those steps'
+actions. The rollout is autoregressive in latent space,
+    (z_{t+(j+1)s}, s_{t+(j+1)s}) = F(blocks <= j, a_{t+js : t+(j+1)s}, e_rob),
+its prediction appended as the next block, so no decoder and no pixels are ever produced.
+With teacher forcing, a predicted block is replaced by the stop-gradient target where one
+exists, per sample with probability `teacher_forcing` (annealed to 0 by the trainer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from jepa_shield.world_model.config import PredictorConfig
+from jepa_shield.world_model.encoders import attention
+
+
+def dropout(x: torch.Tensor, p: float, active: bool, gen: torch.Generator | None) -> torch.Tensor:
+    """Inverted dropout whose masks come from `gen` (reproducible MC-dropout at score time)."""
+    if not active or p == 0.0:
+        return x
+    if gen is None:
+        return F.dropout(x, p, training=True)
+    keep = torch.rand(x.shape, generator=gen, device=x.device) >= p
+    return x * keep.to(x.dtype) / (1.0 - p)
+
+
+def block_causal_mask(n_blocks: int, tokens_per_block: int, device: torch.device) -> torch.Tensor:
+    """[L, L] bool, L = n_blocks * tokens_per_block: True where query may attend to key.
+
+    A token attends to every token of its own block and of earlier blocks, never later ones.
+    """
+    block = torch.arange(n_blocks, device=device).repeat_interleave(tokens_per_block)  # [L]
+    return block[:, None] >= block[None, :]
+
+
+@dataclass
+class Drop:
+    """How dropout behaves in one forward pass (training, or MC-dropout sampling at score)."""
+
+    active: bool = False
+    gen: torch.Generator | None = None
+
+
+class AdaLNBlock(nn.Module):
+    """Transformer layer whose norms are shifted/scaled/gated by the block's condition."""
+
+    def __init__(self, dim: int, heads: int, mlp_ratio: float, cond_dim: int, p: float) -> None:
+        super().__init__()
+        self.heads = heads
+        self.p = p
+        self.norm1 = nn.LayerNorm(dim, elementwise_affine=False)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.norm2 = nn.LayerNorm(dim, elementwise_affine=False)
+        hidden = int(dim * mlp_ratio)
+        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+        self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(cond_dim, 6 * dim))
+
+    def forward(
+        self, x: torch.Tensor, cond: torch.Tensor, mask: torch.Tensor, drop: Drop
+    ) -> torch.Tensor:
+        """x [B, nb, N, D]; cond [B, nb, C] (one condition per block); mask [L, L]."""
+        b, nb, n, d = x.shape
+        mods = self.modulation(cond)[:, :, None]  # [B, nb, 1, 6D]
+        sh1, sc1, g1, sh2, sc2, g2 = mods.chunk(6, dim=-1)
+        h = self.norm1(x) * (1 + sc1) + sh1
+        a = attention(self.qkv(h).reshape(b, nb * n, 3 * d), self.heads, mask)
+        a = self.proj(a).reshape(b, nb, n, d)
+        x = x + (1 + g1) * dropout(a, self.p, drop.active, drop.gen)
+        h = self.norm2(x) * (1 + sc2) + sh2
+        return x + (1 + g2) * dropout(self.mlp(h), self.p, drop.active, drop.gen)
+
+
+@dataclass
+class Rollout:
+    """Predictions at the readout blocks (the horizons)."""
+
+    z: torch.Tensor  # [B, n_h, N_vis, d_enc] predicted encoder latents
+    state: torch.Tensor  # [B, n_h, d_s] predicted proprioceptive state
+    features: torch.Tensor  # [B, n_h, D] pooled predictor features (input of the heads)
+
+
+class Predictor(nn.Module):
+    """F: context blocks + per-step action chunks + e_rob -> latent rollout."""
+
+    def __init__(
+        self,
+        cfg: PredictorConfig,
+        n_vis: int,
+        enc_dim: int,
+        state_dim: int,
+        goal_dim: int,
+        action_in: int,
+        emb_dim: int,
+    ) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.dim
+        self.n_vis = n_vis
+        self.tokens_per_block = n_vis + 2
+        self.z_in = nn.Linear(enc_dim, d)
+        self.state_in = nn.Linear(state_dim, d)
+        self.goal_in = nn.Linear(max(goal_dim, 1), d)
+        self.goal_dim = goal_dim
+        self.no_state = nn.Parameter(torch.zeros(d))  # proprio token of history blocks
+        self.pos_token = nn.Parameter(torch.randn(self.tokens_per_block, d) * 0.02)
+        self.pos_block = nn.Parameter(torch.randn(cfg.max_blocks, d) * 0.02)
+        self.action_in = nn.Sequential(
+            nn.Linear(action_in, cfg.cond_dim), nn.SiLU(), nn.Linear(cfg.cond_dim, cfg.cond_dim)
+        )
+        self.emb_in = nn.Linear(emb_dim, cfg.cond_dim)
+        self.no_action = nn.Parameter(torch.zeros(cfg.cond_dim))  # history blocks' condition
+        self.blocks = nn.ModuleList(
+            AdaLNBlock(d, cfg.heads, cfg.mlp_ratio, cfg.cond_dim, cfg.dropout)
+            for _ in range(cfg.depth)
+        )
+        self.norm = nn.LayerNorm(d)
+        self.z_out = nn.Linear(d, enc_dim)
+        self.state_out = nn.Linear(d, state_dim)
+
+    # -- tokens and conditions ------------------------------------------------------------
+    def tokens(
+        self, z: torch.Tensor, state: torch.Tensor | None, goal_tok: torch.Tensor
+    ) -> torch.Tensor:
+        """One block: z [B, N_vis, d_enc], state [B, d_s] | None -> [B, N, D]."""
+        b = z.shape[0]
+        s_tok = self.state_in(state) if state is not None else self.no_state.expand(b, -1)
+        return torch.cat([self.z_in(z), s_tok[:, None], goal_tok[:, None]], dim=1)
+
+    def goal_token(self, goal: torch.Tensor) -> torch.Tensor:
+        if self.goal_dim == 0:
+            goal = goal.new_zeros(goal.shape[0], 1)
+        return self.goal_in(goal)
+
+    def conditions(
+        self, actions: torch.Tensor, emb: torch.Tensor, n_ctx: int, use_action: bool, use_emb: bool
+    ) -> torch.Tensor:
+        """[B, n_ctx - 1 + R, C]: no-action for history blocks, then one per action chunk."""
+        b = actions.shape[0]
+        act = self.action_in(actions)  # [B, R, C]
+        if not use_action:
+            act = torch.zeros_like(act)
+        hist = self.no_action.expand(b, n_ctx - 1, -1)
+        cond = torch.cat([hist, act], dim=1)
+        if use_emb:
+            cond = cond + self.emb_in(emb)[:, None]
+        return cond
+
+    # -- one pass and the rollout ---------------------------------------------------------
+    def run(self, blocks: torch.Tensor, cond: torch.Tensor, drop: Drop) -> torch.Tensor:
+        """blocks [B, nb, N, D], cond [B, nb, C] -> normalised outputs [B, nb, N, D]."""
+        nb, n = blocks.shape[1], blocks.shape[2]
+        x = blocks + self.pos_token + self.pos_block[:nb, None]
+        mask = block_causal_mask(nb, n, x.device)
+        for blk in self.blocks:
+            x = blk(x, cond[:, :nb], mask, drop)
+        return self.norm(x)
+
+    def rollout(
+        self,
+        ctx_z: torch.Tensor,
+        state: torch.Tensor,
+        goal: torch.Tensor,
+        actions: torch.Tensor,
+        emb: torch.Tensor,
+        readout: tuple[int, ...],
+        *,
+        targets: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
+        teacher_forcing: float = 0.0,
+        use_action: bool = True,
+        use_emb: bool = True,
+        drop: Drop | None = None,
+    ) -> Rollout:
+        """Autoregressive latent rollout over R = actions.shape[1] blocks.
+
+        ctx_z [B, C, N_vis, d_enc] (oldest first), state [B, d_s], goal [B, d_g],
+        actions [B, R, stride * A], emb [B, E]; `readout` = 1-based rollout steps to return;
+        `targets` maps a rollout step to its stop-gradient (z* [B, N_vis, d], s* [B, d_s]).
+        """
+        drop = drop or Drop()
+        b, n_ctx = ctx_z.shape[:2]
+        goal_tok = self.goal_token(goal)
+        blocks = [
+            self.tokens(ctx_z[:, i], state if i == n_ctx - 1 else None, goal_tok)
+            for i in range(n_ctx)
+        ]
+        cond = self.conditions(actions, emb, n_ctx, use_action, use_emb)
+        zs, ss, fs = {}, {}, {}
+        for r in range(1, actions.shape[1] + 1):
+            h = self.run(torch.stack(blocks, dim=1), cond, drop)[:, -1]  # [B, N, D]
+            z_hat = self.z_out(h[:, : self.n_vis])  # [B, N_vis, d_enc]
+            s_hat = self.state_out(h[:, self.n_vis])  # [B, d_s]
+            if r in readout:
+                zs[r], ss[r], fs[r] = z_hat, s_hat, h.mean(dim=1)
+            z_next, s_next = z_hat, s_hat
+            if targets is not None and r in targets and teacher_forcing > 0:
+                use_gt = torch.rand(b, device=h.device) < teacher_forcing  # [B]
+                z_star, s_star = targets[r]
+                z_next = torch.where(use_gt[:, None, None], z_star, z_hat)
+                s_next = torch.where(use_gt[:, None], s_star, s_hat)
+            blocks.append(self.tokens(z_next, s_next, goal_tok))
+        return Rollout(
+            z=torch.stack([zs[r] for r in readout], dim=1),
+            state=torch.stack([ss[r] for r in readout], dim=1),
+            features=torch.stack([fs[r] for r in readout], dim=1),
+        )
