@@ -14,14 +14,23 @@ import numpy as np
 def arc_profile(
     length: np.ndarray, vmax: np.ndarray, acc: float, dt: float, horizon: int
 ) -> np.ndarray:
-    """[n, H+1] arc length travelled after each step, from rest; `acc` <= 0 means unlimited."""
+    """[n, H+1] arc length travelled after each step, from rest; `acc` <= 0 means unlimited.
+
+    Speed changes stay within 1.125 `acc` per step (callers pass a fraction <= 0.8 of the
+    acceleration limit, so commands respect the limit).
+    """
     n = length.shape[0]
     s = np.zeros((n, horizon + 1))
     v = np.zeros(n)
     for t in range(horizon):  # over the horizon, vectorised over candidates
         remaining = np.maximum(length - s[:, t], 0.0)
         if acc > 0:
-            v = np.minimum.reduce([v + acc * dt, vmax, np.sqrt(2.0 * acc * remaining)])
+            # the largest speed from which steps shrinking by acc*dt still stop within
+            # `remaining` (v^2 / 2a + v dt / 2 = remaining): braking stays at ~acc in discrete
+            # time (measured at most 1.125 acc, on the final partial step)
+            half = 0.5 * acc * dt
+            brake = np.sqrt(2.0 * acc * remaining + half * half) - half
+            v = np.minimum.reduce([v + acc * dt, vmax, brake])
         else:
             v = np.minimum(vmax, remaining / dt)
         s[:, t + 1] = np.minimum(s[:, t] + v * dt, length)

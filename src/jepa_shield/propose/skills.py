@@ -45,10 +45,11 @@ Range = tuple[float, float]
 class SkillConfig:
     horizon: int = 20  # control steps
     speed: Range = (0.3, 0.9)  # fraction of the velocity limit
-    acc_fraction: float = 0.8  # of the acceleration limit, for the speed profiles
+    acc_fraction: float = 0.8  # of the acceleration limit (<= 0.8: see paths.arc_profile)
     anchor_jitter_m: float = 0.01  # std of the noise added to an anchor
     explore_radius_m: float = 0.15  # tool-point targets when no anchor is known
     explore_base_radius_m: float = 1.0  # base targets when no goal is known
+    base_goal_jitter_m: float = 0.1  # std of base targets around the goal
     approach_m: Range = (0.03, 0.08)  # pre-grasp height, standoff before press / push
     press_depth_m: Range = (0.01, 0.05)
     stroke_m: Range = (0.05, 0.20)  # push / pull distance
@@ -242,7 +243,7 @@ def _base_targets(ctx: SkillContext, n: int, rng: np.random.Generator) -> np.nda
     """[n, 2] world xy targets near the goal, or explored around the base."""
     here = np.asarray(ctx.state.base_pose[:2], dtype=np.float64)
     if ctx.goal is not None:
-        return ctx.goal[:2] + rng.normal(0.0, 0.1 * ctx.cfg.explore_base_radius_m, size=(n, 2))
+        return ctx.goal[:2] + rng.normal(0.0, ctx.cfg.base_goal_jitter_m, size=(n, 2))
     angle = rng.uniform(-np.pi, np.pi, size=n)
     r = ctx.cfg.explore_base_radius_m * np.sqrt(rng.random(n))
     return here + r[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
@@ -273,7 +274,8 @@ def go_to(ctx: SkillContext, n: int, rng: np.random.Generator) -> np.ndarray:
         dist = np.linalg.norm(delta, axis=1)
         err = np.angle(np.exp(1j * (np.arctan2(delta[:, 1], delta[:, 0]) - pose[:, 2])))
         wz = np.clip(err / max(4 * dt, 1e-9), -wmax, wmax) * (dist > 1e-3)
-        v_goal = vmax * np.clip(np.cos(err), 0.0, 1.0) * np.minimum(1.0, dist / 0.2)
+        arrive = np.sqrt(2.0 * acc * dist) if np.isfinite(acc) else dist / dt
+        v_goal = np.minimum(vmax, arrive) * np.clip(np.cos(err), 0.0, 1.0)
         v = np.clip(v_goal, v - acc * dt, v + acc * dt)
         out[:, t, 0], out[:, t, 2] = v, wz
         pose[:, 2] += wz * dt

@@ -1,0 +1,108 @@
+"""MPPI and CEM improve the objective over their warm start on simple reach tasks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _propose_fixtures import embodiment, kinematic_forward, observation, start_state
+
+from jepa_shield.propose import CEM, MPPI, CEMConfig, MPPIConfig, ObjectiveConfig
+from jepa_shield.propose.mppi import softmin_weights
+from jepa_shield.propose.objective import goal_distance
+from jepa_shield.propose.optimise import Archive, Problem
+from jepa_shield.types import ACTION_DIM, Observation
+
+H = 15
+
+
+def away_policy(direction: np.ndarray, channels: slice):
+    """A poor warm start: creep the wrong way at constant speed."""
+
+    def policy(obs: Observation, emb, horizon: int) -> np.ndarray:
+        chunk = np.zeros((horizon, ACTION_DIM))
+        chunk[:, channels] = direction
+        return chunk
+
+    return policy
+
+
+CASES = {
+    "arm": ("test_arm", np.array([0.15, 0.1, -0.1]), np.array([-0.1, 0.0, 0.0]), slice(3, 6)),
+    "diffdrive": ("test_diffdrive", np.array([1.0, 0.4]), np.array([-0.2, 0.0, 0.0]), slice(0, 3)),
+    "mobile": ("test_mobile", np.array([0.3, 0.3, 0.0]), np.array([0.0, 0.0, 0.0]), slice(0, 3)),
+}
+
+
+def _optimisers(policy):
+    return {
+        "mppi": MPPI(policy, MPPIConfig(horizon=H, samples=48, iterations=4), kinematic_forward),
+        "cem": CEM(policy, CEMConfig(horizon=H, samples=48, iterations=4), kinematic_forward),
+    }
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("which", ["mppi", "cem"])
+def test_improves_over_warm_start(case: str, which: str) -> None:
+    name, offset, direction, channels = CASES[case]
+    emb = embodiment(name)
+    state = start_state(emb)
+    here = np.asarray(state.ee_pos) if offset.shape[0] == 3 else np.asarray(state.base_pose[:2])
+    goal = here + offset
+    policy = away_policy(direction, channels)
+    obs = observation(emb, state, goal)
+    opt = _optimisers(policy)[which]
+    cand = opt.propose(obs, emb, 6, np.random.default_rng(0))
+    prob = Problem.build(obs, emb, policy, H, kinematic_forward, ObjectiveConfig())
+    warm_cost = prob.cost(prob.warm[None])[0]
+    costs = prob.cost(cand.actions)
+    assert costs[0] < 0.8 * warm_cost, (costs[0], warm_cost)
+    assert np.all(np.diff(costs) >= -1e-9)  # best first
+    traj = kinematic_forward(emb, state, cand.actions[:1], emb.dt)
+    warm_traj = kinematic_forward(emb, state, prob.warm[None], emb.dt)
+    final = goal_distance(traj, emb, goal)[0, -1]
+    assert final < goal_distance(warm_traj, emb, goal)[0, -1]
+    assert final < np.linalg.norm(offset)  # it moved toward the goal
+
+
+def test_more_iterations_do_not_hurt_the_best_candidate() -> None:
+    emb = embodiment("test_arm")
+    state = start_state(emb)
+    goal = np.asarray(state.ee_pos) + np.array([0.2, 0.0, 0.0])
+    policy = away_policy(np.zeros(3), slice(3, 6))
+    obs = observation(emb, state, goal)
+    prob = Problem.build(obs, emb, policy, H, kinematic_forward, ObjectiveConfig())
+    best = []
+    for iters in (1, 6):
+        opt = MPPI(policy, MPPIConfig(horizon=H, samples=32, iterations=iters), kinematic_forward)
+        best.append(prob.cost(opt.propose(obs, emb, 4, np.random.default_rng(5)).actions[:1])[0])
+    assert best[1] <= best[0]
+
+
+def test_optimisers_read_the_robot_state_from_extras() -> None:
+    emb = embodiment("test_arm")
+    state = start_state(emb)
+    goal = np.asarray(state.ee_pos) + np.array([0.1, 0.0, 0.0])
+    opt = _optimisers(away_policy(np.zeros(3), slice(3, 6)))["mppi"]
+    a = opt.propose(observation(emb, state, goal), emb, 3, np.random.default_rng(0))
+    moved = type(state)(**{**state.__dict__, "ee_pos": np.asarray(state.ee_pos) + 0.05})
+    b = opt.propose(observation(emb, moved, goal), emb, 3, np.random.default_rng(0))
+    assert not np.array_equal(a.actions, b.actions)
+
+
+def test_softmin_weights() -> None:
+    w = softmin_weights(np.array([3.0, 1.0, 2.0, 1.0]), 0.1)
+    assert w.sum() == pytest.approx(1.0)
+    assert w[1] == pytest.approx(w[3]) and w[1] > w[2] > w[0]
+    flat = softmin_weights(np.ones(4), 0.1)  # equal costs: plain average
+    assert np.allclose(flat, 0.25)
+
+
+def test_archive_keeps_the_k_best_distinct() -> None:
+    ar = Archive(3)
+    a = np.arange(5, dtype=float)[:, None, None] * np.ones((5, 2, ACTION_DIM))
+    ar.add(a, np.array([5.0, 1.0, 4.0, 2.0, 3.0]))
+    ar.add(a[1:2], np.array([1.0]))  # a duplicate does not take a second slot
+    assert np.array_equal(ar.best()[:, 0, 0], [1.0, 3.0, 4.0])
+    small = Archive(4)
+    small.add(a[:1], np.array([0.0]))
+    assert small.best().shape[0] == 4  # padded with the best
