@@ -6,10 +6,11 @@ candidate set (same `set_id` and same contents) whose age is at most Delta_max, 
 `wait_budget_s` for it (0: never wait). Otherwise it raises `ScorerUnavailable` with one status,
 and the control step degrades to proposer-plus-shield:
 
-    missing    requested, no reply yet, still younger than Delta_max
+    missing    requested, no reply yet, still younger than Delta_max (or not sent: no link yet)
     timeout    requested more than Delta_max ago and no reply (the request is then re-sent)
     stale      a ranking of this set exists but is older than Delta_max (re-sent)
-    mismatch   the rankings at hand are for another candidate set, or for other contents / K
+    mismatch   the only rankings at hand are for another candidate set, or this set id with
+               other contents / another K (a reused id never matches new candidates)
     error      the server refused or failed this request (its code is in the message)
     link_down  no message from the server for `link_timeout_s` (heartbeats); the socket is then
                closed and re-created, so the link comes back by itself when the server does
@@ -115,7 +116,7 @@ class AsyncRanker:
         digest = _digest(cand.actions)
         now = self.clock()
         with self._cv:
-            self._maybe_submit(obs, cand, emb, digest, now)
+            resent = self._maybe_submit(obs, cand, emb, digest, now)
             deadline = now + self.config.wait_budget_s
             while True:
                 status, risk = self._lookup(cand, digest, self.clock())
@@ -126,6 +127,8 @@ class AsyncRanker:
             if risk is not None:
                 self.counters["ok"] += 1
                 return risk
+            if status == "missing" and resent:
+                status = resent  # this set's previous request went unanswered or aged out
             self.counters[status] += 1
         raise ScorerUnavailable(f"edge ranking for set {cand.set_id}: {status}", status=status)
 
@@ -154,19 +157,22 @@ class AsyncRanker:
 
     def _maybe_submit(
         self, obs: Observation, cand: ActionChunks, emb: Any, digest: bytes, now: float
-    ) -> None:
+    ) -> str:
         """Send this set unless an equal request is in flight or fresh; re-send once it cannot
-        be fresh any more (timeout or stale), so a dropped reply costs one Delta_max."""
+        be fresh any more, so a dropped reply costs one Delta_max. Returns why it re-sent
+        ("timeout": the last request went unanswered, "stale": its ranking aged out) or ""."""
         sub = self._current.get(cand.set_id)
+        resent = ""
         if sub is not None and sub.digest == digest and not sub.error:
             if now - sub.t_submit <= self.config.delta_max_s:
-                return
+                return ""
+            resent = "stale" if sub.answered else "timeout"
         try:
             frames = wire.encode_request(self._rid, obs, cand, emb.name, self._emb_digest(emb), now)
         except (ValueError, TypeError, AttributeError) as e:
             self.counters["encode_failed"] += 1
             log.debug("could not encode request: %s", e)
-            return
+            return ""
         sub = _Submission(cand.set_id, digest, cand.k, self._rid, now)
         self._rid += 1
         self._current[cand.set_id] = sub
@@ -182,26 +188,28 @@ class AsyncRanker:
         self._outbox.append((sub.rid, frames))
         self.counters["submitted"] += 1
         self._wake()
+        return resent
 
     def _lookup(
         self, cand: ActionChunks, digest: bytes, now: float
     ) -> tuple[str, RiskEstimate | None]:
         r = self._rankings.get(cand.set_id)
-        if r is not None and r.digest == digest:
-            if now - r.t_submit <= self.config.delta_max_s and r.risk.p_coll.shape == (cand.k,):
-                return "ok", r.risk
+        same = r is not None and r.digest == digest
+        if r is not None and same:
             if r.risk.p_coll.shape != (cand.k,):
                 return "mismatch", None
+            if now - r.t_submit <= self.config.delta_max_s:
+                return "ok", r.risk
         sub = self._current.get(cand.set_id)
-        if sub is not None and sub.error:
-            return "timeout" if sub.error == "timeout" else "error", None
-        if r is not None:
-            return ("stale" if r.digest == digest else "mismatch"), None
+        if sub is not None and sub.digest == digest and sub.error:
+            return ("timeout" if sub.error == "timeout" else "error"), None
         if not self._link_up:
             return "link_down", None
-        if sub is not None and now - sub.t_submit > self.config.delta_max_s:
-            return "timeout", None
-        if self._latest_set is not None and self._latest_set != cand.set_id:
+        if sub is not None and sub.digest == digest and not sub.answered:
+            return ("timeout" if now - sub.t_submit > self.config.delta_max_s else "missing"), None
+        if same:
+            return "stale", None
+        if r is not None or (self._latest_set is not None and self._latest_set != cand.set_id):
             return "mismatch", None
         return "missing", None
 
