@@ -170,7 +170,7 @@ def test_corrupted_request_frames_get_error_replies(
                 {**msgpack.unpackb(good[0])["tensors"][0], "dtype": "<i8"},
                 *msgpack.unpackb(good[0])["tensors"][1:],
             ],
-        ),  # fmt: skip
+        ),
     }
     ctx = zmq.Context()
     sock = _raw_dealer(ctx, server.endpoint, keys[1][1])
