@@ -35,6 +35,45 @@ def embodiments() -> None:
         typer.echo(f"{name:20s} {emb.kind:18s} dt={emb.dt:.4f}s  {', '.join(emb.live_channels)}")
 
 
+@app.command()
+def train(
+    config: str = typer.Option("configs/cpu-small.yaml", help="Run configuration (YAML or preset)."),
+    data: str = typer.Option(..., help="Collected dataset directory (LeRobot v3.0 layout)."),
+    out: str = typer.Option(..., help="Run directory (resumed if it holds a checkpoint)."),
+    encoder: str | None = typer.Option(None, help="Encoder weights: jepa-vit .pt or HF dir."),
+    ablation: list[str] = typer.Option(
+        [], help="no_action_cond | no_emb_cond | single_frame | no_cal_loss | no_failure_data"
+    ),
+    epochs: int | None = typer.Option(None, help="Override train.epochs."),
+    device: str | None = typer.Option(None, help="Override the device (cpu, cuda)."),
+    resume: bool = typer.Option(True, help="Resume from OUT/ckpt_last.pt if present."),
+) -> None:
+    """Train the action-conditioned JEPA world model (also under torchrun for DDP)."""
+    from jepa_shield.train.trainer import run_config_with, train_from_dir
+
+    cfg = run_config_with(config, encoder, ablation, epochs, device)
+    summary = train_from_dir(cfg, data, out, resume=resume)
+    typer.echo(f"trained {summary['step']} steps -> {out}/model.pt; val {summary.get('val', {})}")
+
+
+@app.command("pretrain-encoder")
+def pretrain_encoder(
+    data: str = typer.Option(..., help="Collected dataset directory."),
+    out: str = typer.Option(..., help="Output directory for encoder.pt."),
+    config: str = typer.Option("configs/cpu-small.yaml", help="Run configuration (YAML or preset)."),
+    device: str | None = typer.Option(None, help="Override the device (cpu, cuda)."),
+) -> None:
+    """Pretrain the jepa-vit encoder in-domain (masked latent prediction, EMA target)."""
+    from jepa_shield.train.trainer import pretrain_from_dir, run_config_with
+
+    cfg = run_config_with(config, device=device)
+    if device is not None:
+        cfg = cfg.model_copy(
+            update={"pretrain": cfg.pretrain.model_copy(update={"device": device})}
+        )
+    typer.echo(f"encoder -> {pretrain_from_dir(cfg, data, out)}")
+
+
 def main() -> None:
     app()
 

@@ -19,6 +19,7 @@ import json
 import logging
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -396,3 +397,69 @@ def train(
         model.save(out / "model.pt")
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return summary
+
+
+ABLATIONS: dict[str, tuple[str, str, Any]] = {
+    "no_action_cond": ("model", "action_conditioning", False),
+    "no_emb_cond": ("model", "embodiment_conditioning", False),
+    "single_frame": ("model", "single_frame", True),
+    "no_cal_loss": ("losses", "calibration", "none"),
+    "no_failure_data": ("train", "no_failure_data", True),
+}
+
+
+def run_config_with(
+    config: str | Path,
+    encoder: str | None = None,
+    ablations: Sequence[str] = (),
+    epochs: int | None = None,
+    device: str | None = None,
+) -> RunConfig:
+    """A run configuration with the command line's overrides and ablation switches applied."""
+    data = read_yaml(config)
+    model = data.setdefault("model", {})
+    train_s = data.setdefault("train", {})
+    if encoder is not None:
+        model.setdefault("encoder", {})["path"] = encoder
+    for name in ablations:
+        if name not in ABLATIONS:
+            raise ConfigError(f"unknown ablation {name!r}; expected one of {sorted(ABLATIONS)}")
+        section, field, value = ABLATIONS[name]
+        target = train_s.setdefault("losses", {}) if section == "losses" else data[section]
+        target[field] = value
+    if epochs is not None:
+        train_s["epochs"] = epochs
+    if device is not None:
+        model["device"] = device
+        train_s["device"] = device
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format(e, str(config))) from e
+
+
+def train_from_dir(
+    cfg: RunConfig, data_dir: str | Path, out_dir: str | Path, resume: bool = True
+) -> dict[str, Any]:
+    """`jepa-shield train`: WindowDatasets of DIR's train/val episodes -> a trained run."""
+    train_ds, val_ds = build_datasets(data_dir, cfg)
+    log.info("windows: %d train, %d val", len(train_ds), len(val_ds))  # type: ignore[arg-type]
+    return train(cfg, train_ds, val_ds, out_dir, resume=resume)
+
+
+def pretrain_from_dir(cfg: RunConfig, data_dir: str | Path, out_dir: str | Path) -> Path:
+    """`jepa-shield pretrain-encoder`: JEPA pretraining on the frames of DIR's train episodes."""
+    from jepa_shield.data.windows import WindowConfig, WindowDataset
+    from jepa_shield.train.pretrain import pretrain_encoder
+
+    enc = cfg.model.encoder
+    wc = WindowConfig(
+        context_frames=min(enc.vit_max_frames, max(2, cfg.model.context_frames)),
+        horizon_steps=1,
+        horizons=(1,),
+        split_seed=cfg.train.split_seed,
+        stride=int(cfg.train.window.get("stride", 1)),
+    )
+    ds = WindowDataset(data_dir, "train", wc)
+    log.info("pretraining on %d clips", len(ds))
+    return pretrain_encoder(ds, enc, cfg.pretrain, out_dir)
