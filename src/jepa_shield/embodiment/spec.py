@@ -67,6 +67,18 @@ class Kinematics(_Strict):
     ee_offset: Vec3 = (0.0, 0.0, 0.0)  # tool point in the last joint's frame, m
     workspace_lower: Vec3 = (-np.inf, -np.inf, -np.inf)  # ee box in the base frame, m
     workspace_upper: Vec3 = (np.inf, np.inf, np.inf)
+    q_rest: tuple[float, ...] = ()  # nominal configuration (rest_state); empty = mid-range
+
+    @model_validator(mode="after")
+    def _rest(self) -> Kinematics:
+        if self.q_rest and len(self.q_rest) != len(self.joints):
+            raise ValueError(
+                f"q_rest has {len(self.q_rest)} values, expected one per joint ({len(self.joints)})"
+            )
+        for j, v in zip(self.joints, self.q_rest, strict=False):
+            if not j.lower <= v <= j.upper:
+                raise ValueError(f"q_rest[{j.name}]={v} outside [{j.lower}, {j.upper}]")
+        return self
 
 
 class Geometry(_Strict):
@@ -77,6 +89,7 @@ class Geometry(_Strict):
     spheres: tuple[Sphere, ...] = ()  # link collision spheres
     self_collision_ignore: tuple[tuple[str, str], ...] = ()  # link pairs that may touch
     support_polygon: tuple[tuple[float, float], ...] = ()  # stance/wheel contact polygon, base frame
+    base_height_m: float = Field(default=0.0, ge=0)  # base frame above the ground when standing
 
 
 class Limits(_Strict):
@@ -137,6 +150,20 @@ class Embodiment(_Strict):
         if bad:
             raise ValueError(f"unknown channel(s) {bad}; expected a subset of {list(CHANNELS)}")
         return v
+
+    @model_validator(mode="after")
+    def _known_links(self) -> Embodiment:
+        links = {"base", *(j.name for j in self.kinematics.joints)}
+        for i, sph in enumerate(self.geometry.spheres):
+            if sph.link not in links:
+                raise ValueError(
+                    f"geometry.spheres[{i}].link={sph.link!r} is not 'base' or a joint name"
+                )
+        for pair in self.geometry.self_collision_ignore:
+            bad = [p for p in pair if p not in links]
+            if bad:
+                raise ValueError(f"geometry.self_collision_ignore: unknown link(s) {bad}")
+        return self
 
     @property
     def n_joints(self) -> int:

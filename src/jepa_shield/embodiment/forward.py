@@ -1,0 +1,508 @@
+"""Deterministic forward models: candidates [K, H, A] + RobotState -> Trajectory (paper Eq. "shield").
+
+The shield checks the state sequence {x_tau} these models predict, so they carry Assumption 1
+("Shield validity"): the model must be conservative with respect to the true robot. Each model is
+kinematic, NumPy only, free of learned parameters, and batched over the K candidates (the loops
+below run over joints or horizon steps, never over candidates).
+
+Models and what they assume
+---------------------------
+Arm (`kind: arm`, `control: ee_twist`): the commanded end-effector twist (world frame) is integrated
+into a target tool pose, and damped least-squares differential IK on the serial chain
+(`Kinematics.joints`) moves the joints towards it, one DLS step per control step with the
+remaining error fed back (closed-loop IK, so errors do not accumulate). Joint velocities are the
+ones the IK needs, *not clipped*: c3 sees exactly what the command demands. Where the tool pose
+misses the target by more than `ForwardConfig.track_tol_m` / `track_tol_rad` (singularity, reach
+limit) the candidate is marked `tracked = False`. Link poses come from forward kinematics and
+collision spheres ride on them. Ignored: joint dynamics, controller lag, tracking error of the real
+low-level controller, gripper finger motion (the finger spheres cover the whole finger travel),
+payloads. The shield covers lag and sensor error through `sensor_margin_m` and the reaction time
+in c6; the sphere cover (embodiment/mjcf.py) is larger than the links.
+
+Differential-drive base (`base_motion: diffdrive`): exact unicycle integration of (vx, wz) held
+constant over each step. vy cannot be produced: a candidate with |vy| > `channel_tol` is marked
+untracked (and integrated with vy = 0). Ignored: wheel slip, motor dynamics, the time to reach
+the commanded twist (c3's acceleration limit bounds it; c6 brakes with the certified deceleration
+and reaction time).
+
+Holonomic base (`base_motion: holonomic`): exact SE(2) integration of (vx, vy, wz) held constant.
+Same omissions as above.
+
+Mobile manipulator: base integration as above, then the arm's IK works in the moving base frame:
+the world-frame tool target is re-expressed in the base frame at every step, so the arm absorbs
+the base motion. The arm is assumed not to disturb the base (no dynamic coupling; c4's ZMP check
+is where the coupling is bounded).
+
+Legged (`kind: legged`, base-twist commands): holonomic SE(2) integration of the base pose; base
+height = terrain height under the base + `Geometry.base_height_m` (nominal standing height), or
+constant when no terrain is given (flat ground under the current stance). Gait, foot placement
+and body oscillation are not modelled: the collision spheres cover the trunk and the legs' swing
+envelope, and c5 checks slope/step height under the footprint.
+
+Every model: channels that are not live for the embodiment must be zero; a candidate that
+commands them is marked untracked (and is integrated with them zeroed, i.e. as a controller that
+drops them would). Malformed input raises `InputError`; non-finite results make a candidate
+untracked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from jepa_shield.embodiment.spec import Embodiment
+from jepa_shield.embodiment.trajectory import Trajectory
+from jepa_shield.types import ACTION_DIM, BASE_TWIST, EE_ANGULAR, EE_LINEAR, InputError, RobotState
+
+Terrain = Callable[[np.ndarray], np.ndarray]  # xy [..., 2] -> ground height z [...] (m)
+
+
+@dataclass(frozen=True)
+class ForwardConfig:
+    """Numerical settings of the forward models (no physical limits: those live in the spec)."""
+
+    ik_damping: float = 0.01  # DLS damping lambda (m / rad); small keeps tracking honest
+    ik_iters: int = 1  # DLS iterations per control step (error is fed back to the next step)
+    track_tol_m: float = 0.01  # tool position residual above which a candidate is untracked
+    track_tol_rad: float = 0.05  # tool orientation residual above which it is untracked
+    channel_tol: float = 1e-9  # |command| on a channel the robot cannot produce
+
+
+DEFAULT_CONFIG = ForwardConfig()
+
+
+# ------------------------------------------------------------------------------------------------
+# Small batched SO(3) helpers
+# ------------------------------------------------------------------------------------------------
+def _quat_to_rot(q: tuple[float, float, float, float]) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[..., 3] -> [..., 3, 3] cross-product matrices."""
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack(
+        [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
+    )
+
+
+def _exp_so3(rotvec: np.ndarray) -> np.ndarray:
+    """Rodrigues: [..., 3] rotation vectors -> [..., 3, 3]."""
+    theta = np.linalg.norm(rotvec, axis=-1)[..., None, None]
+    k = _skew(rotvec)
+    # sin(t)/t and (1 - cos t)/t^2 written with sinc so that t -> 0 is exact
+    a = np.sinc(theta / np.pi)
+    b = 0.5 * np.sinc(theta / (2 * np.pi)) ** 2
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def _log_so3(rot: np.ndarray) -> np.ndarray:
+    """[..., 3, 3] -> [..., 3] rotation vectors (accurate away from pi, enough for tracking errors)."""
+    v = 0.5 * np.stack(
+        [
+            rot[..., 2, 1] - rot[..., 1, 2],
+            rot[..., 0, 2] - rot[..., 2, 0],
+            rot[..., 1, 0] - rot[..., 0, 1],
+        ],
+        -1,
+    )  # sin(theta) * axis
+    cos = np.clip((np.trace(rot, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
+    theta = np.arccos(cos)
+    sin = np.linalg.norm(v, axis=-1)
+    scale = np.where(sin > 1e-12, theta / np.maximum(sin, 1e-12), 1.0)
+    return v * scale[..., None]
+
+
+def _rot_z(yaw: np.ndarray) -> np.ndarray:
+    """[...] -> [..., 3, 3]."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    z, o = np.zeros_like(yaw), np.ones_like(yaw)
+    return np.stack(
+        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
+    )
+
+
+# ------------------------------------------------------------------------------------------------
+# The kinematic chain, precomputed from the spec
+# ------------------------------------------------------------------------------------------------
+def _z_to(axis: np.ndarray) -> np.ndarray:
+    """A rotation P with P @ e_z = axis (unit)."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(axis @ z)
+    if c > 1 - 1e-12:
+        return np.eye(3)
+    if c < -1 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    v = np.cross(z, axis)
+    return _exp_so3(v / np.linalg.norm(v) * np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+# Rz(q) = E0 + cos(q) Ec + sin(q) Es
+_E0, _EC = np.diag([0.0, 0.0, 1.0]), np.diag([1.0, 1.0, 0.0])
+_ES = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The spec's serial chain as arrays (n joints, S spheres), all in the robot base frame.
+
+    Internally every joint frame is re-oriented so that its axis is z (frame_i' = frame_i P_i):
+    the joint rotation is then a plain Rz(q), which keeps batched FK to a few array operations per
+    joint. Positions are unaffected; only these internal orientations differ from the spec's.
+    """
+
+    offset_pos: np.ndarray  # [n, 3] joint i origin in joint i-1's (re-oriented) frame
+    offset_rot: np.ndarray  # [n, 3, 3]
+    hinge: np.ndarray  # [n] bool (False: slide along z)
+    mount_pos: np.ndarray  # [3]
+    mount_rot: np.ndarray  # [3, 3]
+    ee_offset: np.ndarray  # [3] tool point in the last joint's frame (base frame if n = 0)
+    sphere_frame: np.ndarray  # [S] int: 0 = base, i + 1 = joint i
+    sphere_pos: np.ndarray  # [S, 3] in that frame
+    radii: np.ndarray  # [S]
+    sphere_link: tuple[str, ...]
+    rz_basis: tuple[np.ndarray, np.ndarray, np.ndarray]  # offset_rot @ (E0, Ec, Es), [n, 3, 3] each
+
+    @property
+    def n(self) -> int:
+        return int(self.hinge.shape[0])
+
+    @staticmethod
+    def of(emb: Embodiment) -> Chain:
+        kin, geo = emb.kinematics, emb.geometry
+        joints = kin.joints
+        axes = np.array([j.axis for j in joints], dtype=np.float64).reshape(-1, 3)
+        norms = np.linalg.norm(axes, axis=1)
+        if np.any(norms < 1e-9):
+            raise InputError(f"{emb.name}: a joint axis has zero length")
+        p = [np.eye(3)] + [_z_to(a / n) for a, n in zip(axes, norms, strict=True)]  # P_base, P_i
+        off_pos = [p[i].T @ np.asarray(j.parent_pos) for i, j in enumerate(joints)]
+        off_rot = [p[i].T @ _quat_to_rot(j.parent_quat) @ p[i + 1] for i, j in enumerate(joints)]
+        index = {"base": 0, **{j.name: i + 1 for i, j in enumerate(joints)}}
+        frames = np.array([index[sp.link] for sp in geo.spheres], dtype=int)
+        raw = np.array([sp.pos for sp in geo.spheres], dtype=np.float64).reshape(-1, 3)
+        sph = np.einsum("sji,sj->si", np.array(p)[frames], raw) if len(frames) else raw
+        rot = np.array(off_rot, dtype=np.float64).reshape(-1, 3, 3)
+        return Chain(
+            offset_pos=np.array(off_pos, dtype=np.float64).reshape(-1, 3),
+            offset_rot=rot,
+            hinge=np.array([j.type == "hinge" for j in joints], dtype=bool),
+            mount_pos=np.asarray(kin.mount_pos, dtype=np.float64),
+            mount_rot=_quat_to_rot(kin.mount_quat),
+            ee_offset=p[-1].T @ np.asarray(kin.ee_offset, dtype=np.float64),
+            sphere_frame=frames,
+            sphere_pos=sph,
+            radii=np.array([s.radius for s in geo.spheres], dtype=np.float64),
+            sphere_link=tuple(s.link for s in geo.spheres),
+            rz_basis=(rot @ _E0, rot @ _EC, rot @ _ES),
+        )
+
+
+def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics in the base frame: q [N, n] -> rot [N, n+1, 3, 3], pos [N, n+1, 3].
+
+    Frame 0 is the robot base (identity); frame i + 1 is joint i after its rotation/translation.
+    """
+    n_batch = q.shape[0]
+    rots = np.empty((n_batch, chain.n + 1, 3, 3))
+    pos = np.empty((n_batch, chain.n + 1, 3))
+    rots[:, 0], pos[:, 0] = np.eye(3), 0.0
+    if chain.n == 0:
+        return rots, pos
+    qh = np.where(chain.hinge, q, 0.0)[..., None, None]  # [N, n, 1, 1]
+    m0, mc, ms = chain.rz_basis  # A @ Rz(q) = A E0 + cos(q) A Ec + sin(q) A Es
+    local = m0 + np.cos(qh) * mc + np.sin(qh) * ms  # [N, n, 3, 3]
+    slides = not bool(chain.hinge.all())
+    r_prev: np.ndarray = chain.mount_rot
+    p_prev: np.ndarray = chain.mount_pos
+    for i in range(chain.n):
+        p_i = p_prev + r_prev @ chain.offset_pos[i]
+        r_i = r_prev @ local[:, i]
+        if slides and not chain.hinge[i]:
+            p_i = p_i + r_i[:, :, 2] * q[:, i : i + 1]
+        rots[:, i + 1], pos[:, i + 1] = r_i, p_i
+        r_prev, p_prev = r_i, p_i
+    return rots, pos
+
+
+def _tool(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tool point [N, 3] and (internal) orientation [N, 3, 3] in the base frame."""
+    r_last = rots[:, -1]
+    return pos[:, -1] + r_last @ chain.ee_offset, r_last
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack(
+        [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1,
+    )  # fmt: skip
+
+
+def _jacobian(chain: Chain, rots: np.ndarray, pos: np.ndarray, tool: np.ndarray) -> np.ndarray:
+    """Geometric Jacobian of the tool point in the base frame: [N, 6, n]."""
+    z = rots[:, 1:, :, 2]  # [N, n, 3] joint axes (z of each re-oriented frame)
+    jv = np.where(chain.hinge[:, None], _cross(z, tool[:, None, :] - pos[:, 1:]), z)
+    jw = np.where(chain.hinge[:, None], z, 0.0)
+    return np.concatenate([jv, jw], axis=-1).transpose(0, 2, 1)
+
+
+def _world(base_pose: np.ndarray, base_z: np.ndarray, p_base: np.ndarray) -> np.ndarray:
+    """Base-frame points p_base [N, M, 3] -> world, for base poses [N, 3] and heights [N]."""
+    c, s = np.cos(base_pose[:, 2])[:, None], np.sin(base_pose[:, 2])[:, None]
+    x = base_pose[:, 0:1] + c * p_base[..., 0] - s * p_base[..., 1]
+    y = base_pose[:, 1:2] + s * p_base[..., 0] + c * p_base[..., 1]
+    return np.stack([x, y, base_z[:, None] + p_base[..., 2]], axis=-1)
+
+
+def _spheres_base(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Sphere centres in the base frame: [N, S, 3]."""
+    f = chain.sphere_frame
+    return pos[:, f] + np.einsum("nsij,sj->nsi", rots[:, f], chain.sphere_pos)
+
+
+def _check_batch(emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray) -> None:
+    n = emb.n_joints
+    if q.ndim != 2 or q.shape[1] != n:
+        raise InputError(f"q: expected [N, {n}], got {q.shape}")
+    if base_pose.shape != (q.shape[0], 3) or base_z.shape != (q.shape[0],):
+        raise InputError(
+            f"base_pose/base_z: expected [N, 3]/[N], got {base_pose.shape}/{base_z.shape}"
+        )
+
+
+def link_spheres(
+    emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
+) -> np.ndarray:
+    """World collision sphere centres [N, S, 3] for configurations q [N, n] (radii: spec order)."""
+    q, base_pose, base_z = (np.asarray(a, dtype=np.float64) for a in (q, base_pose, base_z))
+    _check_batch(emb, q, base_pose, base_z)
+    chain = Chain.of(emb)
+    rots, pos = _chain_frames(chain, q)
+    return _world(base_pose, base_z, _spheres_base(chain, rots, pos))
+
+
+def ee_position(
+    emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
+) -> np.ndarray:
+    """World tool point [N, 3] (the base frame origin + ee_offset for robots without an arm)."""
+    q, base_pose, base_z = (np.asarray(a, dtype=np.float64) for a in (q, base_pose, base_z))
+    _check_batch(emb, q, base_pose, base_z)
+    chain = Chain.of(emb)
+    rots, pos = _chain_frames(chain, q)
+    tool, _ = _tool(chain, rots, pos)
+    return _world(base_pose, base_z, tool[:, None])[:, 0]
+
+
+# ------------------------------------------------------------------------------------------------
+# Base motion
+# ------------------------------------------------------------------------------------------------
+def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+    """Exact integration of body twists held constant per step: [K, 3], [K, H, 3] -> [K, H+1, 3]."""
+    vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
+    yaw = pose0[:, 2:3] + np.concatenate([np.zeros_like(wz[:, :1]), np.cumsum(wz * dt, axis=1)], 1)
+    turn = wz * dt
+    a = dt * np.sinc(turn / np.pi)  # sin(w dt) / w
+    b = dt * (turn / 2) * np.sinc(turn / (2 * np.pi)) ** 2  # (1 - cos(w dt)) / w
+    fwd, side = a * vx - b * vy, b * vx + a * vy  # displacement in the step's start frame
+    c, s = np.cos(yaw[:, :-1]), np.sin(yaw[:, :-1])
+    step = np.stack([c * fwd - s * side, s * fwd + c * side], axis=-1)  # [K, H, 2]
+    xy = pose0[:, None, :2] + np.concatenate([np.zeros_like(step[:, :1]), np.cumsum(step, 1)], 1)
+    return np.concatenate([xy, yaw[..., None]], axis=-1)
+
+
+# ------------------------------------------------------------------------------------------------
+# Rollout
+# ------------------------------------------------------------------------------------------------
+def _validate_actions(emb: Embodiment, actions: np.ndarray, dt: float) -> np.ndarray:
+    a = np.asarray(actions, dtype=np.float64)
+    if a.ndim != 3 or a.shape[2] != ACTION_DIM or a.shape[0] < 1 or a.shape[1] < 1:
+        raise InputError(f"actions: expected [K, H, {ACTION_DIM}] with K, H >= 1, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError("actions: contains NaN or inf")
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError(f"dt: expected a positive period, got {dt}")
+    return a
+
+
+def _arm_ik(
+    chain: Chain,
+    q0: np.ndarray,  # [K, n]
+    base_traj: np.ndarray,  # [K, H+1, 3]
+    z_traj: np.ndarray,  # [K, H+1]
+    ee_twist: np.ndarray,  # [K, H, 6] world frame
+    dt: float,
+    cfg: ForwardConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Closed-loop DLS IK towards the integrated world tool target.
+
+    Returns q [K, H+1, n], frame rotations [K, H+1, n+1, 3, 3], positions [K, H+1, n+1, 3] (base
+    frame) and tracked [K].
+    """
+    k_batch, horizon = ee_twist.shape[:2]
+    rots, pos = _chain_frames(chain, q0)
+    all_r = np.empty((k_batch, horizon + 1, *rots.shape[1:]))
+    all_p = np.empty((k_batch, horizon + 1, *pos.shape[1:]))
+    q = np.empty((k_batch, horizon + 1, chain.n))
+    all_r[:, 0], all_p[:, 0], q[:, 0] = rots, pos, q0
+    tool, tool_rot = _tool(chain, rots, pos)
+
+    # World tool targets for every step, then re-expressed in the (moving) base frame.
+    yaw_r = _rot_z(base_traj[..., 2])  # [K, H+1, 3, 3] world_from_base
+    origin = np.concatenate([base_traj[..., :2], z_traj[..., None]], axis=-1)  # [K, H+1, 3]
+    start_p = origin[:, 0] + (yaw_r[:, 0] @ tool[..., None])[..., 0]
+    target_p = start_p[:, None] + np.cumsum(ee_twist[..., :3] * dt, axis=1)  # [K, H, 3]
+    step_r = _exp_so3(ee_twist[..., 3:] * dt)  # [K, H, 3, 3]
+    target_r = np.empty_like(step_r)
+    r_t = yaw_r[:, 0] @ tool_rot
+    for t in range(horizon):
+        r_t = step_r[:, t] @ r_t
+        target_r[:, t] = r_t
+    base_from_world = yaw_r[:, 1:].transpose(0, 1, 3, 2)
+    goal_p = (base_from_world @ (target_p - origin[:, 1:])[..., None])[..., 0]  # [K, H, 3]
+    goal_r = base_from_world @ target_r  # [K, H, 3, 3]
+
+    damp = cfg.ik_damping**2 * np.eye(6)
+    ok = np.ones(k_batch, dtype=bool)
+    q_t = q0
+    for t in range(horizon):
+        for _ in range(cfg.ik_iters):
+            err = np.concatenate(
+                [goal_p[:, t] - tool, _log_so3(goal_r[:, t] @ tool_rot.transpose(0, 2, 1))], -1
+            )  # [K, 6]
+            jac = _jacobian(chain, rots, pos, tool)  # [K, 6, n]
+            jt = jac.transpose(0, 2, 1)
+            q_t = q_t + (jt @ np.linalg.solve(jac @ jt + damp, err[..., None]))[..., 0]
+            rots, pos = _chain_frames(chain, q_t)
+            tool, tool_rot = _tool(chain, rots, pos)
+        res_p = np.linalg.norm(goal_p[:, t] - tool, axis=-1)
+        cos_r = (np.einsum("kij,kij->k", goal_r[:, t], tool_rot) - 1) / 2  # trace(G R^T)
+        ok &= (res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad))
+        q[:, t + 1], all_r[:, t + 1], all_p[:, t + 1] = q_t, rots, pos
+    return q, all_r, all_p, ok
+
+
+def _rollout_from(
+    emb: Embodiment,
+    q0: np.ndarray,  # [K, n]
+    pose0: np.ndarray,  # [K, 3]
+    z0: np.ndarray,  # [K]
+    actions: np.ndarray,  # [K, H, A]
+    dt: float,
+    terrain: Terrain | None,
+    cfg: ForwardConfig,
+) -> Trajectory:
+    chain = Chain.of(emb)
+    k_batch, horizon = actions.shape[:2]
+    mask = emb.mask
+    dead = np.abs(np.where(mask, 0.0, actions)).max(axis=(1, 2)) > cfg.channel_tol  # [K]
+    cmd = np.where(mask, actions, 0.0)  # [K, H, A]
+
+    twist = cmd[..., BASE_TWIST].copy() if emb.moves_base else np.zeros((k_batch, horizon, 3))
+    if emb.base_motion == "diffdrive":
+        dead |= np.abs(twist[..., 1]).max(axis=1) > cfg.channel_tol
+        twist[..., 1] = 0.0
+    base = (
+        integrate_se2(pose0, twist, dt)
+        if emb.moves_base
+        else np.repeat(pose0[:, None], horizon + 1, 1)
+    )
+
+    z = np.repeat(z0[:, None], horizon + 1, axis=1)  # [K, H+1]
+    if emb.kind == "legged" and terrain is not None:
+        ground = np.asarray(terrain(base[:, 1:, :2]), dtype=np.float64)
+        if ground.shape != (k_batch, horizon):
+            raise InputError(
+                f"terrain: expected heights [{k_batch}, {horizon}], got {ground.shape}"
+            )
+        z[:, 1:] = ground + emb.geometry.base_height_m
+
+    if chain.n > 0:
+        ee_twist = np.concatenate([cmd[..., EE_LINEAR], cmd[..., EE_ANGULAR]], axis=-1)
+        q, rots, pos, ok = _arm_ik(chain, q0, base, z, ee_twist, dt, cfg)
+        rots, pos = rots.reshape((-1, *rots.shape[2:])), pos.reshape((-1, *pos.shape[2:]))
+    else:
+        q, ok = np.zeros((k_batch, horizon + 1, 0)), np.ones(k_batch, dtype=bool)
+        rots, pos = _chain_frames(chain, q.reshape(-1, 0))
+    tool, _ = _tool(chain, rots, pos)
+    pose_f, z_f = base.reshape(-1, 3), z.reshape(-1)
+    spheres = _world(pose_f, z_f, _spheres_base(chain, rots, pos)).reshape(
+        k_batch, horizon + 1, -1, 3
+    )
+    ee = _world(pose_f, z_f, tool[:, None])[:, 0].reshape(k_batch, horizon + 1, 3)
+    finite = np.isfinite(spheres).all(axis=(1, 2, 3)) & np.isfinite(q).all(axis=(1, 2))
+    finite &= np.isfinite(ee).all(axis=(1, 2)) & np.isfinite(z).all(axis=1)
+    return Trajectory(
+        dt=dt,
+        base_pose=base,
+        base_twist=twist,
+        base_z=z,
+        q=q,
+        qd=np.diff(q, axis=1) / dt,
+        ee_pos=ee,
+        ee_vel=np.diff(ee, axis=1) / dt,
+        spheres=spheres,
+        radii=chain.radii.copy(),
+        sphere_link=chain.sphere_link,
+        tracked=ok & ~dead & finite,
+    )
+
+
+def rollout(
+    emb: Embodiment,
+    state: RobotState,
+    actions: np.ndarray,
+    dt: float,
+    terrain: Terrain | None = None,
+    config: ForwardConfig = DEFAULT_CONFIG,
+) -> Trajectory:
+    """Predict the state sequence of K candidates [K, H, A] from `state` (index 0 = state)."""
+    a = _validate_actions(emb, actions, dt)
+    state.validate(emb.n_joints)
+    k_batch = a.shape[0]
+    q0 = np.repeat(np.asarray(state.q, dtype=np.float64)[None], k_batch, axis=0)
+    pose0 = np.repeat(np.asarray(state.base_pose, dtype=np.float64)[None], k_batch, axis=0)
+    z0 = np.full(k_batch, float(state.base_z))
+    return _rollout_from(emb, q0, pose0, z0, a, float(dt), terrain, config)
+
+
+def continue_rollout(
+    emb: Embodiment,
+    traj: Trajectory,
+    h: int,
+    actions: np.ndarray,
+    terrain: Terrain | None = None,
+    config: ForwardConfig = DEFAULT_CONFIG,
+) -> Trajectory:
+    """Candidate k restarts from `traj`'s state at step h with actions[k] [K, Hb, A] (c6 braking)."""
+    a = _validate_actions(emb, actions, traj.dt)
+    if not 0 <= h <= traj.horizon:
+        raise InputError(f"h: expected 0 <= h <= {traj.horizon}, got {h}")
+    if a.shape[0] != traj.k:
+        raise InputError(f"actions: expected {traj.k} candidates, got {a.shape[0]}")
+    return _rollout_from(
+        emb, traj.q[:, h], traj.base_pose[:, h], traj.base_z[:, h], a, traj.dt, terrain, config
+    )
+
+
+def rest_state(emb: Embodiment, stamp: float = 0.0) -> RobotState:
+    """A valid nominal state: q_rest (or mid-range), at the world origin, at rest."""
+    kin = emb.kinematics
+    q = np.array(kin.q_rest or [(j.lower + j.upper) / 2 for j in kin.joints], dtype=np.float64)
+    pose = np.zeros(3)
+    z = float(emb.geometry.base_height_m)
+    ee = ee_position(emb, q[None], pose[None], np.array([z]))[0]
+    n = emb.n_joints
+    return RobotState(
+        stamp=stamp, q=q, qd=np.zeros(n), base_pose=pose, base_twist=np.zeros(3),
+        ee_pos=ee, ee_vel=np.zeros(3), base_z=z,
+    )  # fmt: skip
