@@ -337,6 +337,7 @@ class DatasetWriter:
             self.info = json.loads(info_path.read_text())
             self._load_index()
             self._remove_orphans()
+            self._write_derived()  # the last run may have died between its commit and these
         else:
             if info is None:
                 raise DatasetError(f"{self.root}: no dataset to resume and no DatasetInfo to create one")
@@ -394,6 +395,11 @@ class DatasetWriter:
     @property
     def tasks(self) -> list[str]:
         return pq.read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+
+    @property
+    def index_rows(self) -> list[dict[str, Any]]:
+        """The committed episode-index rows (success, collided, candidates/n_mixed, ...)."""
+        return list(self._rows)
 
     @property
     def committed(self) -> set[int]:

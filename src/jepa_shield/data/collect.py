@@ -1,0 +1,595 @@
+"""Trajectory collection: the imperfect base policy in the simulator, with candidate sets.
+
+Per episode the base policy (scripted expert plus perturbations) runs to the end; every step
+records the frame, proprioception, goal, the executed action and the step's labels. Every
+`candidate_every` steps the simulator is snapshotted and a candidate set of K chunks of H steps
+is recorded together with each chunk's realised outcome, obtained by restoring the snapshot and
+executing it (collision, progress, success, stuck within the horizon). The main trajectory is
+not disturbed by this: the snapshot is restored and the policy that proposes is a copy.
+
+An episode is a pure function of its episode seed (never of the worker that ran it or of what
+that worker ran before), so a dataset is the same for any number of workers and across resumes.
+Episodes are committed by the one writer in the main process (see `lerobot.py` for why a kill at
+any instant leaves a loadable dataset); `resume=True` skips the committed episode indices.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import multiprocessing as mp
+import os
+import queue
+import time
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
+from jepa_shield.data.lerobot import DatasetInfo, DatasetWriter
+from jepa_shield.types import ACTION_DIM, EE_LINEAR, Observation
+
+log = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------------------------
+# What the collector needs from a simulator and a policy (sim.metaworld_env / propose.base_policy
+# implement these; tests plug in a small stand-in).
+# --------------------------------------------------------------------------------------------
+class Outcome(Protocol):
+    """Realised outcome of K chunks, each [K]: bool flags, progress at the end, steps run."""
+
+    @property
+    def collision(self) -> np.ndarray: ...
+    @property
+    def stuck(self) -> np.ndarray: ...
+    @property
+    def success(self) -> np.ndarray: ...
+    @property
+    def progress(self) -> np.ndarray: ...
+    @property
+    def steps(self) -> np.ndarray: ...
+
+
+class Env(Protocol):
+    dt: float
+    max_steps: int
+
+    def reset(self, ep: Any) -> Observation: ...
+    def step(self, action: np.ndarray, render: bool | None = None) -> Any: ...
+    def snapshot(self) -> Any: ...
+    def restore(self, snap: Any) -> None: ...
+    def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> Outcome: ...
+
+
+class Policy(Protocol):
+    def reset(self, env: Any) -> None: ...
+    def act(self, env: Any, obs: Observation) -> np.ndarray: ...
+
+
+class Spec(Protocol):
+    @property
+    def task(self) -> str: ...
+    @property
+    def index(self) -> int: ...
+    @property
+    def seed(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class Simulator:
+    """Factories for one simulator family; module-level functions, so workers can unpickle them."""
+
+    make_env: Callable[[str, dict[str, Any]], Env]  # (task, sim settings) -> env
+    make_policy: Callable[[dict[str, Any], np.random.Generator], Policy]  # (perturbation, rng)
+    episodes: Callable[[str, int, int], Sequence[Spec]]  # (suite, n, seed) -> specs
+    tasks: Callable[[str], tuple[str, ...]]  # suite -> task names
+    robot_type: str
+    dt: Callable[[dict[str, Any]], float]  # sim settings -> control period, s
+
+
+def _mw_env(task: str, sim: dict[str, Any]) -> Env:
+    from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
+
+    env: Env = MetaWorldEnv(task, SimConfig(**sim))
+    return env
+
+
+def _mw_policy(perturbation: dict[str, Any], rng: np.random.Generator) -> Policy:
+    from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
+
+    policy: Policy = ImperfectExpert(PerturbationConfig(**perturbation), rng)
+    return policy
+
+
+def _mw_episodes(suite: str, n: int, seed: int) -> Sequence[Spec]:
+    from jepa_shield.sim.suite import episodes
+
+    return episodes(suite, n, seed)
+
+
+def _mw_tasks(suite: str) -> tuple[str, ...]:
+    from jepa_shield.sim.suite import SUITES
+
+    if suite not in SUITES:
+        raise DatasetError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")
+    return SUITES[suite]
+
+
+def _mw_dt(sim: dict[str, Any]) -> float:
+    from jepa_shield.sim.metaworld_env import SimConfig
+
+    # Meta-World env step = frame_skip 5 x 0.0025 s (CONTRACTS.md); the adapter reports the same.
+    return 0.0125 * SimConfig(**sim).action_repeat
+
+
+METAWORLD = Simulator(_mw_env, _mw_policy, _mw_episodes, _mw_tasks, "sawyer", _mw_dt)
+
+
+# --------------------------------------------------------------------------------------------
+# Configuration.
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CandidateConfig:
+    """How a candidate set is drawn around the base policy's nominal chunk.
+
+    Candidate 0 is the nominal chunk (a copy of the base policy run H steps ahead on the
+    snapshot). "noise": candidates 1..K-1 add to its end-effector velocity a constant offset
+    N(0, bias_mps) and AR(1)-smoothed noise N(0, noise_mps) (correlation `smooth`), clipped to
+    the speed limit. "rollouts": candidates 1..K-1 are further rollouts of copies of the base
+    policy with fresh random streams (its own temperature and perturbations).
+    """
+
+    mode: Literal["noise", "rollouts"] = "noise"
+    bias_mps: float = 0.15
+    noise_mps: float = 0.2
+    smooth: float = 0.8
+    max_speed_mps: float = 0.8  # Meta-World's |a| = 1 end-effector speed
+
+    def validate(self) -> None:
+        if self.mode not in ("noise", "rollouts"):
+            raise DatasetError(f"CandidateConfig.mode: 'noise' or 'rollouts', got {self.mode!r}")
+        if min(self.bias_mps, self.noise_mps, self.max_speed_mps) < 0 or not (0 <= self.smooth < 1):
+            raise DatasetError(f"CandidateConfig: bad values {self}")
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Everything that determines the dataset's content (workers and backend do not)."""
+
+    suite: str = "mw10"
+    episodes: int = 20
+    seed: int = 0
+    candidate_every: int = 20  # control steps between candidate sets; 0: no candidate sets
+    k: int = 16
+    horizon_s: float = 2.0
+    max_steps: int | None = None  # cap on control steps per episode; None: the env's limit
+    perturbation: dict[str, Any] = field(default_factory=dict)  # PerturbationConfig fields
+    sim: dict[str, Any] = field(default_factory=lambda: {"context_frames": 1})  # SimConfig fields
+    candidates: CandidateConfig = field(default_factory=CandidateConfig)
+
+    def validate(self) -> None:
+        if self.episodes < 0 or self.candidate_every < 0 or self.k < 1 or self.horizon_s <= 0:
+            raise DatasetError(f"CollectConfig: bad values {self}")
+        self.candidates.validate()
+
+    def content(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (not the episode count)."""
+        d = asdict(self)
+        d.pop("episodes")
+        return d
+
+
+@dataclass
+class EpisodeTiming:
+    seconds: float
+    policy_steps: int  # control steps of the recorded trajectory
+    branch_steps: int  # control steps spent proposing and labelling candidates
+    n_candidates: int  # candidates labelled (sets x K)
+    branch_seconds: float
+
+
+@dataclass
+class CollectReport:
+    out: Path
+    committed_now: list[int]
+    total_episodes: int
+    seconds: float
+    policy_steps: int
+    branch_steps: int
+    success_rate: float
+    collision_rate: float
+    decision_relevance: dict[str, float | int]
+
+
+# --------------------------------------------------------------------------------------------
+# One episode.
+# --------------------------------------------------------------------------------------------
+def _policy_copy(policy: Policy, env: Env) -> Policy:
+    """A deep copy of the policy that shares the environment (never copies the simulator)."""
+    return copy.deepcopy(policy, memo={id(env): env})
+
+
+def _rollout(env: Env, policy: Policy, obs: Observation, h: int) -> np.ndarray:
+    """The policy's next H actions [H, A] from the current state, zeros after the episode ends."""
+    chunk = np.zeros((h, ACTION_DIM))
+    for i in range(h):
+        chunk[i] = policy.act(env, obs)
+        res = env.step(chunk[i], render=False)
+        obs = res.obs
+        if res.done:
+            break
+    return chunk
+
+
+def _rollout_generators(policy: Policy) -> list[str]:
+    return [name for name, v in vars(policy).items() if isinstance(v, np.random.Generator)]
+
+
+def propose_candidates(env: Env, policy: Policy, obs: Observation, cfg: CollectConfig, h: int,
+                       rng: np.random.Generator) -> np.ndarray:
+    """K candidate chunks [K, H, A] around the base policy at the current (snapshotted) state."""
+    c, k = cfg.candidates, cfg.k
+    snap = env.snapshot()
+    chunks = np.zeros((k, h, ACTION_DIM))
+    try:
+        chunks[0] = _rollout(env, _policy_copy(policy, env), obs, h)
+        if c.mode == "rollouts":
+            for i in range(1, k):
+                env.restore(snap)
+                branch = _policy_copy(policy, env)
+                for name in _rollout_generators(branch):  # a fresh stream per candidate
+                    setattr(branch, name, np.random.default_rng(rng.integers(2**63)))
+                chunks[i] = _rollout(env, branch, obs, h)
+        else:
+            bias = rng.normal(0.0, c.bias_mps, size=(k - 1, 1, 3))  # [K-1, 1, 3]
+            white = rng.normal(0.0, c.noise_mps, size=(k - 1, h, 3))  # [K-1, H, 3]
+            noise = np.empty_like(white)
+            noise[:, 0] = white[:, 0]
+            scale = np.sqrt(1.0 - c.smooth**2)  # keeps the AR(1) marginal at noise_mps
+            for j in range(1, h):
+                noise[:, j] = c.smooth * noise[:, j - 1] + scale * white[:, j]
+            chunks[1:] = chunks[0]
+            chunks[1:, :, EE_LINEAR] += bias + noise
+        chunks[:, :, EE_LINEAR] = np.clip(chunks[:, :, EE_LINEAR], -c.max_speed_mps, c.max_speed_mps)
+    finally:
+        env.restore(snap)
+    return chunks
+
+
+def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig,
+                    sim: Simulator, camera: str) -> tuple[Episode, EpisodeTiming]:
+    """Run one episode of the base policy, with candidate sets every `candidate_every` steps."""
+    t0 = time.perf_counter()
+    seeds = np.random.SeedSequence(spec.seed).spawn(2)
+    policy = sim.make_policy(cfg.perturbation, np.random.default_rng(seeds[0]))
+    cand_rng = np.random.default_rng(seeds[1])
+    h = max(1, round(cfg.horizon_s / env.dt))
+    obs = env.reset(spec)
+    policy.reset(env)
+    steps = env.max_steps if cfg.max_steps is None else min(cfg.max_steps, env.max_steps)
+    rec: dict[str, list[Any]] = {n: [] for n in ("state", "goal", "rgb", "depth", "action", "coll", "prog", "stuck", "succ")}
+    sets: dict[str, list[Any]] = {n: [] for n in ("t", "actions", "collision", "progress", "success", "stuck", "steps")}
+    branch_steps, branch_s = 0, 0.0
+    for t in range(steps):
+        rec["state"].append(np.asarray(obs.state, np.float32))
+        rec["goal"].append(np.asarray(obs.goal if obs.goal is not None else np.zeros(0), np.float32))
+        if obs.rgb is not None:
+            rec["rgb"].append(obs.rgb[-1])
+        if obs.depth is not None:
+            rec["depth"].append(obs.depth[-1].astype(np.float32))
+        if cfg.candidate_every and t > 0 and t % cfg.candidate_every == 0:
+            tb = time.perf_counter()
+            chunks = propose_candidates(env, policy, obs, cfg, h, cand_rng)  # [K, H, A]
+            out = env.evaluate_branches(chunks, render=False)
+            for name in ("collision", "progress", "success", "stuck", "steps"):
+                sets[name].append(np.asarray(getattr(out, name)))
+            sets["t"].append(t)
+            sets["actions"].append(chunks.astype(np.float32))
+            branch_steps += h + int(np.sum(out.steps)) + (h * (cfg.k - 1) if cfg.candidates.mode == "rollouts" else 0)
+            branch_s += time.perf_counter() - tb
+        action = np.asarray(policy.act(env, obs), np.float64)
+        res = env.step(action)
+        rec["action"].append(action.astype(np.float32))
+        lab = res.labels
+        rec["coll"].append(lab.collision)
+        rec["prog"].append(lab.progress)
+        rec["stuck"].append(lab.stuck)
+        rec["succ"].append(lab.success)
+        obs = res.obs
+        if res.done:
+            break
+    n = len(rec["action"])
+    candidates = None
+    if cfg.candidate_every:
+        candidates = CandidateSets.empty(cfg.k, h) if not sets["t"] else CandidateSets(
+            frame_index=np.asarray(sets["t"], np.int64),
+            actions=np.stack(sets["actions"]),
+            collision=np.stack(sets["collision"]).astype(bool),
+            progress=np.stack(sets["progress"]).astype(np.float32),
+            success=np.stack(sets["success"]).astype(bool),
+            stuck=np.stack(sets["stuck"]).astype(bool),
+            steps=np.stack(sets["steps"]).astype(np.int64),
+        )
+    episode_cfg: dict[str, Any] = {
+        "suite": cfg.suite, "task": spec.task, "task_episode": int(spec.index),
+        "perturbation": cfg.perturbation, "dt_s": env.dt, "horizon_steps": h,
+    }  # fmt: skip
+    sampled = getattr(policy, "episode_config", None)
+    if isinstance(sampled, dict):
+        episode_cfg["policy"] = _jsonable(sampled)
+    if obs.camera is not None:
+        episode_cfg["camera"] = {
+            "name": camera,
+            "intrinsics": np.asarray(obs.camera.intrinsics).tolist(),
+            "world_from_camera": np.asarray(obs.camera.world_from_camera).tolist(),
+        }
+    ep = Episode(
+        episode_index=episode_index,
+        task=spec.task,
+        seed=int(spec.seed),
+        state=np.stack(rec["state"][:n]),
+        action=np.stack(rec["action"]),
+        collision=np.asarray(rec["coll"], bool),
+        progress=np.asarray(rec["prog"], np.float32),
+        stuck=np.asarray(rec["stuck"], bool),
+        success=np.asarray(rec["succ"], bool),
+        images={camera: np.stack(rec["rgb"][:n])} if rec["rgb"] else {},
+        depth=np.stack(rec["depth"][:n]) if rec["depth"] else None,
+        goal=np.stack(rec["goal"][:n]) if rec["goal"] and rec["goal"][0].size else None,
+        candidates=candidates,
+        config=episode_cfg,
+    )
+    n_cand = (candidates.n_sets if candidates is not None else 0) * cfg.k
+    return ep, EpisodeTiming(time.perf_counter() - t0, n, branch_steps, n_cand, branch_s)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+# --------------------------------------------------------------------------------------------
+# Execution backends: each yields finished (episode, timing) pairs in completion order.
+# --------------------------------------------------------------------------------------------
+Job = tuple[int, Any]  # (dataset episode index, episode spec)
+
+
+class _EnvCache:
+    """One env per task, created on first use (creating a Meta-World env costs about 1 s)."""
+
+    def __init__(self, sim: Simulator, cfg: CollectConfig) -> None:
+        self.sim, self.cfg = sim, cfg
+        self.envs: dict[str, Env] = {}
+
+    def run(self, job: Job) -> tuple[Episode, EpisodeTiming]:
+        index, spec = job
+        env = self.envs.get(spec.task)
+        if env is None:
+            env = self.envs[spec.task] = self.sim.make_env(spec.task, self.cfg.sim)
+        camera = str(self.cfg.sim.get("camera", "corner"))
+        return collect_episode(env, spec, index, self.cfg, self.sim, camera)
+
+
+def _run_serial(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig) -> Iterator[tuple[Episode, EpisodeTiming]]:
+    cache = _EnvCache(sim, cfg)
+    for job in jobs:
+        yield cache.run(job)
+
+
+def _worker_loop(sim: Simulator, cfg: CollectConfig, jobs: Any, results: Any, parent: int) -> None:
+    """A pool worker: owns its envs, runs jobs until told to stop or orphaned."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    cache = _EnvCache(sim, cfg)
+    while True:
+        try:
+            job = jobs.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:  # the collector died (e.g. SIGKILL): stop, write nothing
+                return
+            continue
+        if job is None:
+            return
+        try:
+            results.put(("ok", cache.run(job)))
+        except Exception:
+            results.put(("error", (job[0], traceback.format_exc())))
+            return
+
+
+def _run_process(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig, workers: int) -> Iterator[tuple[Episode, EpisodeTiming]]:
+    ctx = mp.get_context("spawn")  # no inherited renderer/GL or torch state in the workers
+    job_q, res_q = ctx.Queue(), ctx.Queue()
+    for job in jobs:
+        job_q.put(job)
+    for _ in range(workers):
+        job_q.put(None)
+    procs = [ctx.Process(target=_worker_loop, args=(sim, cfg, job_q, res_q, os.getpid()), daemon=True)
+             for _ in range(workers)]  # fmt: skip
+    for p in procs:
+        p.start()
+    try:
+        for _ in range(len(jobs)):
+            while True:
+                try:
+                    kind, payload = res_q.get(timeout=2.0)
+                    break
+                except queue.Empty:
+                    dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                    if dead:
+                        raise RuntimeError(f"a collection worker died (exit codes {dead})") from None
+            if kind == "error":
+                index, tb = payload
+                raise RuntimeError(f"collecting episode {index} failed in a worker:\n{tb}")
+            yield payload
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join(timeout=5.0)
+
+
+class _RayWorker:
+    def __init__(self, sim: Simulator, cfg: CollectConfig) -> None:
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        self.cache = _EnvCache(sim, cfg)
+
+    def run(self, job: Job) -> tuple[Episode, EpisodeTiming]:
+        return self.cache.run(job)
+
+
+def _run_ray(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig, workers: int) -> Iterator[tuple[Episode, EpisodeTiming]]:
+    try:
+        import ray
+    except ImportError as err:
+        raise DatasetError("backend 'ray' needs the optional package ray (pip install ray)") from err
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        actor_cls = ray.remote(num_cpus=1)(_RayWorker)
+        actors = [actor_cls.remote(sim, cfg) for _ in range(workers)]
+        todo = list(jobs)
+        running: dict[Any, Any] = {}
+        for actor in actors:
+            if todo:
+                running[actor.run.remote(todo.pop(0))] = actor
+        while running:
+            done, _ = ray.wait(list(running), num_returns=1)
+            actor = running.pop(done[0])
+            if todo:
+                running[actor.run.remote(todo.pop(0))] = actor
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# --------------------------------------------------------------------------------------------
+# The collection run.
+# --------------------------------------------------------------------------------------------
+def _open_dataset(out: Path, cfg: CollectConfig, sim: Simulator, resume: bool) -> DatasetWriter:
+    content = cfg.content()
+    if resume and (out / "meta" / "info.json").exists():
+        writer = DatasetWriter(out, resume=True)
+        have = writer.info.get("jepa_shield", {}).get("collection")
+        if have != _jsonable(content):
+            raise DatasetError(f"{out}: --resume with different collection settings (dataset: {have}, now: {content})")
+        return writer
+    info = DatasetInfo(
+        fps=1.0 / sim.dt(cfg.sim),
+        robot_type=sim.robot_type,
+        tasks=sim.tasks(cfg.suite),
+        extra={
+            "collection": _jsonable(content),
+            "embodiment": sim.robot_type,
+            "row_convention": "row t: o_t, a_t, labels of the step t -> t+1",
+        },
+    )
+    return DatasetWriter(out, info)
+
+
+def collect(
+    cfg: CollectConfig,
+    out: str | Path,
+    workers: int = 1,
+    backend: Literal["process", "ray"] = "process",
+    resume: bool = False,
+    sim: Simulator = METAWORLD,
+    progress: bool = False,
+    episodes_per_commit: int = 1,
+) -> CollectReport:
+    """Collect `cfg.episodes` episodes into the dataset at `out` (resume: skip committed ones).
+
+    workers <= 1 runs in this process; more use a spawn process pool (or Ray actors), each
+    worker owning its environments. Episodes are committed as they finish, in completion order.
+    """
+    cfg.validate()
+    out = Path(out)
+    writer = _open_dataset(out, cfg, sim, resume)
+    specs = sim.episodes(cfg.suite, cfg.episodes, cfg.seed)
+    done = writer.committed
+    jobs: list[Job] = [(i, s) for i, s in enumerate(specs) if i not in done]
+    log.info("collecting %d episodes into %s (%d already committed)", len(jobs), out, len(done))
+    if backend == "ray":
+        stream = _run_ray(jobs, sim, cfg, max(workers, 1))
+    elif workers <= 1:
+        stream = _run_serial(jobs, sim, cfg)
+    else:
+        stream = _run_process(jobs, sim, cfg, workers)
+    t0 = time.perf_counter()
+    report = CollectReport(out, [], 0, 0.0, 0, 0, float("nan"), float("nan"), {})
+    pending: list[Episode] = []
+    with _progress_bar(progress, len(jobs)) as advance:
+        for ep, timing in stream:
+            pending.append(ep)
+            report.policy_steps += timing.policy_steps
+            report.branch_steps += timing.branch_steps
+            if len(pending) >= episodes_per_commit:
+                writer.commit(pending)
+                report.committed_now += [e.episode_index for e in pending]
+                pending = []
+            advance(ep, timing)
+        writer.commit(pending)
+        report.committed_now += [e.episode_index for e in pending]
+    rows = writer.index_rows
+    report.seconds = time.perf_counter() - t0
+    report.total_episodes = len(rows)
+    if rows:
+        report.success_rate = float(np.mean([r["success"] for r in rows]))
+        report.collision_rate = float(np.mean([r["collided"] for r in rows]))
+    report.decision_relevance = writer.info["jepa_shield"].get("decision_relevance", {})
+    return report
+
+
+class _progress_bar:
+    """A rich progress bar over episodes (or nothing), advanced with each finished episode."""
+
+    def __init__(self, enabled: bool, total: int) -> None:
+        self.enabled, self.total = enabled, total
+        self.stats = {"n": 0, "succ": 0, "coll": 0, "sets": 0, "mixed": 0}
+
+    def __enter__(self) -> Callable[[Episode, EpisodeTiming], None]:
+        if not self.enabled:
+            return lambda ep, timing: None
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.bar = Progress(TextColumn("collect"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                            TimeRemainingColumn(), TextColumn("{task.fields[info]}"))  # fmt: skip
+        self.bar.__enter__()
+        self.task = self.bar.add_task("collect", total=self.total, info="")
+        return self._advance
+
+    def _advance(self, ep: Episode, timing: EpisodeTiming) -> None:
+        s = self.stats
+        s["n"] += 1
+        s["succ"] += ep.succeeded
+        s["coll"] += bool(ep.collision.any())
+        if ep.candidates is not None:
+            s["sets"] += ep.candidates.n_sets
+            s["mixed"] += int(ep.candidates.mixed().sum())
+        mixed = s["mixed"] / s["sets"] if s["sets"] else float("nan")
+        info = f"success {s['succ'] / s['n']:.0%}  collided {s['coll'] / s['n']:.0%}  mixed sets {mixed:.0%}"
+        self.bar.update(self.task, advance=1, info=info)
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            self.bar.__exit__(None, None, None)

@@ -1,0 +1,16 @@
+"""Run a toy collection in its own process (the crash-safety test kills this with SIGKILL)."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from _toy import TOY
+
+from jepa_shield.data.collect import CollectConfig, collect
+
+if __name__ == "__main__":
+    out, episodes, workers, resume = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+    cfg = CollectConfig(suite="toy", episodes=episodes, candidate_every=5, k=6, horizon_s=0.5,
+                        sim={"max_steps": 20})
+    collect(cfg, out, workers=workers, resume=resume, sim=TOY)

@@ -1,0 +1,173 @@
+"""A small point-mass stand-in for the simulator, so collection logic is tested in seconds.
+
+The hand moves at the commanded end-effector velocity toward a goal behind a wall segment;
+crossing the wall's slab is a collision. It implements the collector's `Env`/`Policy` protocols
+with the same semantics as the Meta-World adapter: exact snapshot/restore, labels per step,
+`evaluate_branches` restoring the state afterwards.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from jepa_shield.data.collect import Simulator
+from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, Observation
+
+TASKS = ("toy-wall", "toy-open")
+SIZE = 8
+
+
+@dataclass(frozen=True)
+class ToySpec:
+    suite: str
+    task: str
+    index: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class StepLabels:
+    collision: bool
+    progress: float
+    stuck: bool
+    success: bool
+
+
+@dataclass(frozen=True)
+class Outcome:
+    collision: np.ndarray
+    stuck: np.ndarray
+    success: np.ndarray
+    progress: np.ndarray
+    steps: np.ndarray
+
+
+@dataclass
+class Result:
+    obs: Observation
+    labels: StepLabels
+    done: bool
+    info: dict[str, Any]
+
+
+class ToyEnv:
+    dt = 0.05
+
+    def __init__(self, task: str, sim: dict[str, Any]) -> None:
+        self.task = task
+        self.max_steps = int(sim.get("max_steps", 30))
+        # Slows steps down for the kill test; an environment variable, so it is not a setting
+        # of the dataset's content.
+        self.sleep_s = float(os.environ.get("TOY_SLEEP_S", "0"))
+        self.wall = task == "toy-wall"
+        self.pos = np.zeros(3)
+        self.goal = np.zeros(3)
+        self.start = np.zeros(3)
+        self.t = 0
+
+    def reset(self, ep: ToySpec) -> Observation:
+        rng = np.random.default_rng(ep.seed)
+        self.pos = np.array([rng.uniform(-0.2, 0.2), -0.2, 0.1])
+        self.goal = np.array([rng.uniform(-0.2, 0.2), 0.2, 0.1])
+        self.start = self.pos.copy()
+        self.t = 0
+        return self._obs()
+
+    def _obs(self) -> Observation:
+        img = np.zeros((1, SIZE, SIZE, 3), np.uint8)
+        u = int(np.clip((self.pos[0] + 0.3) / 0.6 * SIZE, 0, SIZE - 1))
+        v = int(np.clip((self.pos[1] + 0.3) / 0.6 * SIZE, 0, SIZE - 1))
+        img[0, v, u] = (255, 128, 0)
+        depth = np.full((1, SIZE, SIZE), 1.0 - self.pos[2], np.float32)
+        return Observation(state=self.pos.copy(), rgb=img, depth=depth, goal=self.goal.copy())
+
+    def _progress(self) -> float:
+        d0 = np.linalg.norm(self.goal - self.start)
+        return float(np.clip(1.0 - np.linalg.norm(self.goal - self.pos) / d0, 0.0, 1.0))
+
+    def step(self, action: np.ndarray, render: bool | None = None) -> Result:
+        a = np.asarray(action, np.float64)
+        assert a.shape == (ACTION_DIM,)
+        if self.sleep_s:
+            time.sleep(self.sleep_s)
+        before = self.pos.copy()
+        self.pos = self.pos + np.clip(a[EE_LINEAR], -0.8, 0.8) * self.dt
+        # The wall: a slab at y in [-0.02, 0.02], x in [-0.05, 0.05], 0.15 m tall.
+        coll = bool(self.wall and abs(self.pos[1]) < 0.02 and abs(self.pos[0]) < 0.05 and self.pos[2] < 0.15)
+        if coll:
+            self.pos = before  # blocked
+        stuck = bool(coll and np.linalg.norm(a[EE_LINEAR]) > 0.05)
+        self.t += 1
+        success = bool(np.linalg.norm(self.goal - self.pos) < 0.03)
+        done = success or self.t >= self.max_steps
+        labels = StepLabels(coll, 1.0 if success else self._progress(), stuck, success)
+        return Result(self._obs(), labels, done, {"gripper": float(a[GRIPPER])})
+
+    def snapshot(self) -> tuple[np.ndarray, int]:
+        return self.pos.copy(), self.t
+
+    def restore(self, snap: tuple[np.ndarray, int]) -> None:
+        self.pos, self.t = snap[0].copy(), snap[1]
+
+    def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> Outcome:
+        snap = self.snapshot()
+        k = len(chunks)
+        out = Outcome(np.zeros(k, bool), np.zeros(k, bool), np.zeros(k, bool), np.zeros(k), np.zeros(k, np.int64))
+        for i in range(k):
+            self.restore(snap)
+            for a in chunks[i]:
+                r = self.step(a)
+                out.collision[i] |= r.labels.collision
+                out.stuck[i] |= r.labels.stuck
+                out.success[i] |= r.labels.success
+                out.progress[i] = r.labels.progress
+                out.steps[i] += 1
+                if r.done:
+                    break
+        self.restore(snap)
+        return out
+
+
+class ToyPolicy:
+    """Proportional reach with Gaussian noise and an episode-long bias (the imperfection)."""
+
+    def __init__(self, cfg: dict[str, Any], rng: np.random.Generator) -> None:
+        self.tau = float(cfg.get("tau", 0.3))
+        self.rng = rng
+        self.bias = np.zeros(3)
+
+    def reset(self, env: ToyEnv) -> None:
+        self.bias = self.rng.normal(0.0, 0.2, 3) * (self.rng.random() < 0.5)
+
+    def act(self, env: ToyEnv, obs: Observation) -> np.ndarray:
+        a = np.zeros(ACTION_DIM)
+        a[EE_LINEAR] = np.clip(4.0 * (env.goal - env.pos) + self.bias + self.rng.normal(0, self.tau, 3), -0.8, 0.8)
+        return a
+
+
+def make_env(task: str, sim: dict[str, Any]) -> ToyEnv:
+    return ToyEnv(task, sim)
+
+
+def make_policy(cfg: dict[str, Any], rng: np.random.Generator) -> ToyPolicy:
+    return ToyPolicy(cfg, rng)
+
+
+def toy_episodes(suite: str, n: int, seed: int) -> list[ToySpec]:
+    return [ToySpec(suite, TASKS[i % 2], i // 2, int(np.random.SeedSequence([seed, i]).generate_state(1)[0])) for i in range(n)]
+
+
+def toy_tasks(suite: str) -> tuple[str, ...]:
+    return TASKS
+
+
+def toy_dt(sim: dict[str, Any]) -> float:
+    return ToyEnv.dt
+
+
+TOY = Simulator(make_env, make_policy, toy_episodes, toy_tasks, "sawyer", toy_dt)
