@@ -249,3 +249,18 @@ def test_equal_mass_bins_hold_equal_counts_without_ties():
     rd = m.reliability_data(y, p)  # defaults: 15 equal-mass bins
     assert rd.count.sum() == 150
     assert rd.count.min() >= 9 and rd.count.max() <= 11
+
+
+def test_prediction_metrics_threshold_from_val_metrics_from_test():
+    y_val = np.array([1, 1, 1, 1, 0, 0])
+    p_val = np.array([0.9, 0.8, 0.7, 0.6, 0.75, 0.1])
+    y_test = np.array([1, 1, 0, 1, 0])
+    p_test = np.array([0.65, 0.72, 0.9, 0.71, 0.2])
+    r = m.prediction_metrics(y_val, p_val, y_test, p_test, target_recall=0.75)
+    assert r.threshold == pytest.approx(0.7)  # from validation, not re-chosen on test
+    assert r.fnr == pytest.approx(1 / 3) and r.recall == pytest.approx(2 / 3)
+    assert r.precision == pytest.approx(2 / 3)
+    assert r.auroc == pytest.approx(m.auroc(y_test, p_test))
+    assert r.brier == pytest.approx(m.brier(y_test, p_test))
+    assert r.ece == pytest.approx(m.ece(y_test, p_test))
+    assert (r.n_test, r.n_test_pos) == (5, 3)

@@ -122,3 +122,18 @@ def test_marginal_guarantee_with_tied_discrete_scores():
     fnr = np.where(np.isinf(thr), 0.0, np.round(thr * 10) / 11.0)
     se = fnr.std(ddof=1) / math.sqrt(N_DRAWS)
     assert fnr.mean() <= ALPHA + 3 * se
+
+
+def test_rejector_round_trips_through_json():
+    import json
+
+    p_cal = np.array([0.3, 0.05, 0.1, 0.5, 0.02, 0.9, 0.7, 0.2])
+    y_cal = np.array([1, 0, 1, 1, 0, 1, 1, 0])
+    for r in (
+        ConformalRejector.fit(p_cal, y_cal, alpha=0.34),
+        ConformalRejector.fit(p_cal, y_cal, alpha=0.1, delta=0.05),  # threshold -inf
+    ):
+        back = ConformalRejector.from_dict(json.loads(json.dumps(r.to_dict())))
+        assert back == r
+    with pytest.raises(ValueError, match="nan"):
+        ConformalRejector.from_dict({"threshold": float("nan"), "alpha": 0.1, "n_cal": 3, "k": 1})

@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -112,6 +114,23 @@ class ConformalRejector:
                 "" if delta is None else f", delta={delta:g}",
             )
         return cls(_threshold(s, k), alpha, delta, int(s.size), k)
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """Plain values for a run's calibration file (json writes -inf as -Infinity)."""
+        return {"threshold": self.threshold, "alpha": self.alpha, "delta": self.delta,
+                "n_cal": self.n_cal, "k": self.k}  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ConformalRejector:
+        """Inverse of ``to_dict``; a missing or nan threshold fails loudly rather than admit."""
+        threshold = float(d["threshold"])
+        if math.isnan(threshold):
+            raise ValueError("conformal threshold is nan")
+        _check_level("alpha", float(d["alpha"]))
+        delta = None if d.get("delta") is None else float(d["delta"])
+        if delta is not None:
+            _check_level("delta", delta)
+        return cls(threshold, float(d["alpha"]), delta, int(d["n_cal"]), int(d["k"]))
 
     def reject(self, p_coll: np.ndarray) -> np.ndarray:
         """bool [K]: True where the candidate must be rejected (p_coll >= threshold, or nan)."""

@@ -283,3 +283,57 @@ def uncertainty_error_correlation(u: np.ndarray, error: np.ndarray) -> Correlati
     return CorrelationResult(
         float(s.statistic), float(s.pvalue), float(r.statistic), float(r.pvalue), int(u_.size)
     )
+
+
+# ---------------------------------------------------------------- one head, one table row
+
+
+@dataclass(frozen=True)
+class PredictionMetrics:
+    """The paper's Table "Level 2" metrics for one head on the test split.
+
+    The threshold is chosen on the validation split for ``target_recall`` and applied unchanged
+    to the test split; precision, recall, F1 and FNR are the test split's at that threshold.
+    """
+
+    auroc: float
+    auprc: float
+    precision: float
+    recall: float
+    f1: float
+    fnr: float
+    brier: float
+    ece: float
+    threshold: float
+    target_recall: float
+    n_test: int
+    n_test_pos: int
+
+
+def prediction_metrics(
+    y_val: np.ndarray,
+    p_val: np.ndarray,
+    y_test: np.ndarray,
+    p_test: np.ndarray,
+    target_recall: float = 0.9,
+    n_bins: int = DEFAULT_BINS,
+    strategy: BinStrategy = "mass",
+) -> PredictionMetrics:
+    """All level 2 metrics of one head: threshold on (y_val, p_val), metrics on (y_test, p_test)."""
+    thr = threshold_at_recall(y_val, p_val, target_recall)
+    y_, p_ = check_binary(y_test, p_test)
+    rates = binary_rates(y_, p_, thr)
+    return PredictionMetrics(
+        auroc=auroc(y_, p_),
+        auprc=auprc(y_, p_),
+        precision=rates.precision,
+        recall=rates.recall,
+        f1=rates.f1,
+        fnr=rates.fnr,
+        brier=brier(y_, p_),
+        ece=ece(y_, p_, n_bins, strategy),
+        threshold=thr,
+        target_recall=target_recall,
+        n_test=int(y_.size),
+        n_test_pos=int(y_.sum()),
+    )
