@@ -1,0 +1,482 @@
+"""The eight checks c1..c8 of C_emb (paper Eq. "shield"), each a pure function over K candidates.
+
+Each check reads a forward-model `Trajectory` (K candidates, states 0..T), the embodiment spec
+and the scene, and returns a `CheckResult`: passed [K], margin [K], per-candidate reason codes
+and whether the check applies to this embodiment (checks that do not apply pass trivially).
+
+Boundary rule (all checks): a candidate passes a check iff its margin is >= 0, where the margin
+is "limit minus value" (or clearance minus required clearance). A value exactly ON a limit passes;
+anything beyond fails; NaN fails. Margin units: c1, c4, c6, c7, c8 in metres; c2 in the joint's
+unit (rad or m); c3 relative ((limit - value) / limit, or -value for a zero limit); c5 the
+smaller of the slope margin (rad) and the step margin (m).
+
+Continuity (c1, c8): between consecutive states each sphere centre moves along a path that stays
+within `allowance` of the chord joining them (the chord is exact for translation; the curvature
+allowance bounds the arc that rotating joints and base yaw add). Along a chord, the
+1-Lipschitz distance field is bounded from the two endpoints (`segment_cover_bound`); a chord
+whose bound falls short of the required clearance is bisected, up to `max_depth` times, and
+whatever is still not certified fails. An obstacle between two sampled states is therefore caught
+however thin it is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from jepa_shield.embodiment.spec import Embodiment
+from jepa_shield.embodiment.trajectory import Trajectory
+from jepa_shield.shield.geometry import (
+    box_signed_distance,
+    convex_ccw,
+    convex_polygon_clearance,
+    polygon_signed_distance,
+    rot2,
+    segment_cover_bound,
+)
+from jepa_shield.shield.scene import Scene
+from jepa_shield.types import EE_ANGULAR, EE_LINEAR, GRIPPER
+
+GRAVITY_MPS2 = 9.81
+Field = Callable[[np.ndarray], np.ndarray]  # x [N, 3] -> lower bound of signed clearance [N]
+
+
+def _sq(x: np.ndarray) -> np.ndarray:
+    """Squared norm over the last axis (cheaper than np.linalg.norm for small vectors)."""
+    return np.einsum("...i,...i->...", x, x)
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(_sq(x))
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """How the continuous (swept) checks c1 and c8 refine chords."""
+
+    max_depth: int = 6  # bisections per chord: each chord is certified at <= 1/64 of its length
+    max_refine: int = 50_000  # uncertain sub-chords beyond this fail outright (bounded runtime)
+    curvature_allowance: bool = True  # bound the arc of rotating motion around each chord
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    passed: np.ndarray  # [K] bool
+    margin: np.ndarray  # [K] float, >= 0 iff passed
+    codes: tuple[str, ...]  # [K] reason code of a failed candidate, "" where it passed
+    applicable: bool
+
+    @staticmethod
+    def of(margin: np.ndarray, code: str, applicable: bool = True,
+           override: np.ndarray | None = None, override_code: str = "") -> CheckResult:
+        """passed = margin >= 0 (the boundary rule); `override` [K] forces failures."""
+        m = np.asarray(margin, dtype=np.float64)
+        passed = m >= 0  # NaN compares False: fails
+        codes = [code if not p else "" for p in passed]
+        if override is not None:
+            m = np.where(override, -np.inf, m)
+            codes = [override_code if o else c for o, c in zip(override, codes, strict=True)]
+            passed = passed & ~override
+        return CheckResult(passed, m, tuple(codes), applicable)
+
+    @staticmethod
+    def trivial(k: int) -> CheckResult:
+        """A check that does not apply: passes with infinite margin."""
+        return CheckResult(np.ones(k, dtype=bool), np.full(k, np.inf), ("",) * k, False)
+
+
+# ------------------------------------------------------------------------------------------------
+# Swept clearance (c1, c8)
+# ------------------------------------------------------------------------------------------------
+def path_allowance(traj: Trajectory) -> np.ndarray:
+    """Bound on how far each sphere's true path strays from its chord in each step -> [K, T].
+
+    Joints move linearly in q within a step (constant joint velocity) and the base turns at a
+    constant rate. For a point at distance <= rho from every rotation axis, |d^2p/ds^2| <=
+    rho (sum |dq| + |dyaw|)^2, so the path stays within rho/8 (sum |dq| + |dyaw|)^2 of its chord;
+    the base origin's own arc adds at most L |dyaw| / 4 (sagitta of an arc, |dyaw| < 2 rad).
+    rho is bounded by twice the largest sphere distance from the base origin plus the largest
+    radius: every joint axis passes through the sphere cover of the robot (Assumption 1).
+    """
+    origin = np.concatenate([traj.base_pose[..., :2], traj.base_z[..., None]], axis=-1)  # [K,T+1,3]
+    if traj.spheres.shape[2]:
+        reach = np.max(_norm(traj.spheres - origin[:, :, None]), axis=(1, 2))
+        rho = 2.0 * reach + float(np.max(traj.radii))  # [K]
+    else:
+        rho = np.zeros(traj.k)
+    dq = np.sum(np.abs(np.diff(traj.q, axis=1)), axis=-1) if traj.q.shape[-1] else 0.0  # [K, T]
+    dyaw = np.abs(np.diff(traj.base_pose[..., 2], axis=1))  # [K, T]
+    base_len = _norm(np.diff(traj.base_pose[..., :2], axis=1))  # [K, T]
+    return rho[:, None] / 8.0 * (dq + dyaw) ** 2 + base_len * dyaw / 4.0
+
+
+def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field,
+                 cfg: SweepConfig) -> np.ndarray:
+    """Min over states and swept chords of (certified clearance - required) -> [K].
+
+    centres [K, T+1, S, 3]; req [S] required clearance of each sphere's centre; allowance [K, T].
+    """
+    k, t1, s, _ = centres.shape
+    c = field(centres.reshape(-1, 3)).reshape(k, t1, s)  # [K, T+1, S]
+    margin = np.min(c - req, axis=(1, 2))  # every sampled state
+    if t1 < 2:
+        return margin
+    p0, p1 = centres[:, :-1], centres[:, 1:]  # [K, T, S, 3]
+    length = _norm(p1 - p0)  # [K, T, S]
+    need = req + allowance[..., None]  # [K, T, S]
+    seg = segment_cover_bound(c[:, :-1], c[:, 1:], length) - need
+    margin = np.minimum(margin, np.min(np.where(seg >= 0, seg, np.inf), axis=(1, 2)))
+    bad = seg < 0
+    if not np.any(bad):
+        return margin
+    kk = np.nonzero(bad)[0]
+    a, b = p0[bad], p1[bad]  # [U, 3]
+    ca, cb = c[:, :-1][bad], c[:, 1:][bad]
+    nd, ln, sb = need[bad], length[bad], seg[bad]
+    for _ in range(cfg.max_depth):
+        # Chords whose candidate already failed, or with both ends short of the requirement,
+        # are settled: they cannot change a pass/fail outcome that is already a failure.
+        hopeless = (np.maximum(ca, cb) < nd) | (margin[kk] < 0)
+        if np.any(hopeless):
+            np.minimum.at(margin, kk[hopeless], sb[hopeless])
+            keep = ~hopeless
+            kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
+        if kk.size == 0:
+            return margin
+        if kk.size > cfg.max_refine:
+            np.minimum.at(margin, kk, -np.inf)
+            return margin
+        m = 0.5 * (a + b)
+        cm = field(m)
+        half = 0.5 * ln
+        kk = np.concatenate([kk, kk])
+        a, b = np.concatenate([a, m]), np.concatenate([m, b])
+        ca, cb = np.concatenate([ca, cm]), np.concatenate([cm, cb])
+        nd, ln = np.concatenate([nd, nd]), np.concatenate([half, half])
+        sb = segment_cover_bound(ca, cb, ln) - nd
+        ok = sb >= 0
+        np.minimum.at(margin, kk[ok], sb[ok])
+        kk, a, b, ca, cb, nd, ln, sb = kk[~ok], a[~ok], b[~ok], ca[~ok], cb[~ok], nd[~ok], ln[~ok], sb[~ok]
+    if kk.size:
+        np.minimum.at(margin, kk, sb)  # not certified at the finest level: fail
+    return margin
+
+
+def _allowance(traj: Trajectory, cfg: SweepConfig) -> np.ndarray:
+    if cfg.curvature_allowance:
+        return path_allowance(traj)
+    return np.zeros((traj.k, traj.horizon))
+
+
+def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
+                 cfg: SweepConfig = SweepConfig()) -> CheckResult:
+    """c1: swept spheres, inflated by the sensor margin, stay clear of occupied/unknown space."""
+    if traj.spheres.shape[2] == 0:
+        return CheckResult.of(np.full(traj.k, -np.inf), "c1_no_geometry")
+    req = np.asarray(traj.radii, dtype=np.float64) + emb.sensor_margin_m  # [S]
+    margin = swept_margin(traj.spheres, req, _allowance(traj, cfg), scene.clearance, cfg)
+    return CheckResult.of(margin, "c1_collision")
+
+
+# ------------------------------------------------------------------------------------------------
+# c2, c3: kinematic limits
+# ------------------------------------------------------------------------------------------------
+def c2_joint_limits(traj: Trajectory, emb: Embodiment) -> CheckResult:
+    """c2: lower <= q <= upper at every state (q is linear between states, so this is exact),
+    and the forward model tracked the commanded motion (`tracked`, e.g. IK converged)."""
+    untracked = ~np.asarray(traj.tracked, dtype=bool)
+    joints = emb.kinematics.joints
+    if joints:
+        lo = np.array([j.lower for j in joints])
+        hi = np.array([j.upper for j in joints])
+        margin = np.min(np.minimum(traj.q - lo, hi - traj.q), axis=(1, 2))  # [K]
+    else:
+        margin = np.full(traj.k, np.inf)
+    return CheckResult.of(margin, "c2_joint_limit", True, untracked, "c2_untracked")
+
+
+def _rel(limit: float, value: np.ndarray) -> np.ndarray:
+    """Relative margin (limit - value) / limit; a zero limit allows no motion: -value."""
+    return (limit - value) / limit if limit > 0 else -value
+
+
+def _with_initial(initial: np.ndarray, seq: np.ndarray) -> np.ndarray:
+    """Prepend the initial velocity [K, D] to a velocity sequence [K, T, D] -> [K, T+1, D]."""
+    return np.concatenate([initial[:, None], seq], axis=1)
+
+
+def c3_vel_acc(traj: Trajectory, emb: Embodiment, actions: np.ndarray, live: np.ndarray,
+               init_qd: np.ndarray, init_twist: np.ndarray, init_ee_vel: np.ndarray) -> CheckResult:
+    """c3: joint, end-effector and base velocity and acceleration limits.
+
+    Velocities are checked both as commanded (actions [K, T, A], live channels `live` [A]) and
+    as executed by the forward model; accelerations are finite differences of the executed
+    velocities, starting from the initial state's velocities (init_* [K, D]).
+    """
+    lim, dt = emb.limits, traj.dt
+    parts: list[np.ndarray] = []  # each [K]
+    joints = emb.kinematics.joints
+    if joints:
+        vmax = np.array([j.vel_limit for j in joints])
+        amax = np.array([j.acc_limit for j in joints])
+        acc = np.abs(np.diff(_with_initial(init_qd, traj.qd), axis=1)) / dt  # [K, T, n]
+        parts.append(np.min((vmax - np.abs(traj.qd)) / vmax, axis=(1, 2)))
+        parts.append(np.min((amax - acc) / amax, axis=(1, 2)))
+    if np.any(live[EE_LINEAR]):
+        speed = np.maximum(_norm(traj.ee_vel),
+                           _norm(actions[..., EE_LINEAR]))  # [K, T]
+        acc = _norm(np.diff(_with_initial(init_ee_vel, traj.ee_vel), axis=1)) / dt
+        parts.append(np.min(_rel(lim.ee_lin_vel, speed), axis=1))
+        parts.append(np.min(_rel(lim.ee_lin_acc, acc), axis=1))
+    if np.any(live[EE_ANGULAR]):
+        parts.append(np.min(_rel(lim.ee_ang_vel, _norm(actions[..., EE_ANGULAR])), axis=1))
+    if live[GRIPPER]:
+        parts.append(np.min(1.0 - np.abs(actions[..., GRIPPER]), axis=1))
+    if emb.moves_base:
+        tw = traj.base_twist  # [K, T, 3]
+        lin = np.maximum(_norm(tw[..., :2]), _norm(actions[..., 0:2]))
+        ang = np.maximum(np.abs(tw[..., 2]), np.abs(actions[..., 2]))
+        dtw = np.diff(_with_initial(init_twist, tw), axis=1) / dt  # [K, T, 3]
+        parts.append(np.min(_rel(lim.base_lin_vel, lin), axis=1))
+        parts.append(np.min(_rel(lim.base_ang_vel, ang), axis=1))
+        parts.append(np.min(_rel(lim.base_lin_acc, _norm(dtw[..., :2])), axis=1))
+        parts.append(np.min(_rel(lim.base_ang_acc, np.abs(dtw[..., 2])), axis=1))
+    if not parts:
+        return CheckResult.trivial(traj.k)
+    return CheckResult.of(np.min(np.stack(parts), axis=0), "c3_vel_acc")
+
+
+# ------------------------------------------------------------------------------------------------
+# c4, c5: stability and terrain
+# ------------------------------------------------------------------------------------------------
+def stability_applies(emb: Embodiment) -> bool:
+    """Legged robots and mobile manipulators always; other moving bases when they declare a
+    support polygon and a centre-of-mass height. Fixed arms never (bolted down)."""
+    if emb.kind in ("legged", "mobile_manipulator"):
+        return True
+    return emb.moves_base and bool(emb.geometry.support_polygon) and emb.dynamics.com_height_m > 0
+
+
+def support_polygon(emb: Embodiment) -> np.ndarray | None:
+    """The convex CCW support polygon (stance/wheel contacts; else the footprint), or None."""
+    poly = emb.geometry.support_polygon or emb.geometry.footprint
+    return convex_ccw(np.asarray(poly, dtype=np.float64)) if poly else None
+
+
+def zmp_base_frame(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
+                   scene: Scene) -> np.ndarray:
+    """Cart-table ZMP in the base frame at every step -> [K, T, 2].
+
+    The centre of mass sits at height h above the base origin; the base origin's acceleration in
+    the (rotating) base frame is dv/dt + w x v, and a terrain gradient tilts gravity:
+    zmp = -(h / g) a - h grad z.
+    """
+    h = emb.dynamics.com_height_m
+    tw = traj.base_twist  # [K, T, 3]
+    dv = np.diff(_with_initial(init_twist, tw)[..., :2], axis=1) / traj.dt  # [K, T, 2]
+    wz = tw[..., 2]
+    acc = np.stack([dv[..., 0] - wz * tw[..., 1], dv[..., 1] + wz * tw[..., 0]], axis=-1)
+    zmp = -(h / GRAVITY_MPS2) * acc
+    if scene.heightmap is not None:
+        xy = traj.base_pose[:, 1:, :2]
+        grad_w = scene.heightmap.gradient(xy)  # [K, T, 2] world frame
+        r_bw = rot2(-traj.base_pose[:, 1:, 2])  # [K, T, 2, 2]
+        zmp = zmp - h * np.einsum("ktij,ktj->kti", r_bw, grad_w)
+    return zmp
+
+
+def c4_stability(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
+                 scene: Scene) -> CheckResult:
+    """c4: the ZMP stays inside the support polygon by `stability_margin_m` at every step."""
+    if not stability_applies(emb):
+        return CheckResult.trivial(traj.k)
+    poly = support_polygon(emb)
+    if poly is None:
+        return CheckResult.of(np.full(traj.k, -np.inf), "c4_no_support_polygon")
+    if traj.horizon == 0:
+        return CheckResult.of(np.full(traj.k, np.inf), "c4_zmp")
+    zmp = zmp_base_frame(traj, emb, init_twist, scene)
+    margin = np.min(convex_polygon_clearance(zmp, poly), axis=1) - emb.dynamics.stability_margin_m
+    return CheckResult.of(margin, "c4_zmp")
+
+
+def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> np.ndarray:
+    """Base centre and footprint vertices along the path, sub-sampled -> [K, N, F+1, 2]."""
+    pose = traj.base_pose  # [K, T+1, 3]
+    if traj.horizon:
+        step = float(np.max(_norm(np.diff(pose[..., :2], axis=1))))
+        radius = max((float(np.hypot(*v)) for v in emb.geometry.footprint), default=0.0)
+        step += radius * float(np.max(np.abs(np.diff(pose[..., 2], axis=1))))
+        n_sub = max(1, int(np.ceil(step / spacing_m)))
+        f = np.arange(n_sub) / n_sub  # [n]
+        p0, p1 = pose[:, :-1], pose[:, 1:]
+        inner = p0[:, :, None] + f[None, None, :, None] * (p1 - p0)[:, :, None]  # [K, T, n, 3]
+        pose = np.concatenate([inner.reshape(traj.k, -1, 3), pose[:, -1:]], axis=1)
+    pts = np.zeros((1, 2)) if not emb.geometry.footprint else np.concatenate(
+        [np.zeros((1, 2)), np.asarray(emb.geometry.footprint, dtype=np.float64)])  # [F+1, 2]
+    rot = rot2(pose[..., 2])  # [K, N, 2, 2]
+    return pose[..., None, :2] + np.einsum("knij,fj->knfi", rot, pts)
+
+
+def c5_terrain(traj: Trajectory, emb: Embodiment, scene: Scene) -> CheckResult:
+    """c5: slope and step height under the base centre and footprint along the (sub-sampled) path.
+
+    Terrain outside the heightmap is unknown and fails; a scene without a heightmap passes only
+    if it declares a known flat floor.
+    """
+    if not emb.moves_base:
+        return CheckResult.trivial(traj.k)
+    dyn = emb.dynamics
+    hm = scene.heightmap
+    if hm is None:
+        if scene.flat_ground_z is None:
+            return CheckResult.of(np.full(traj.k, -np.inf), "c5_terrain_unknown")
+        return CheckResult.of(np.full(traj.k, min(dyn.max_slope_rad, dyn.max_step_m)), "c5_terrain")
+    xy = _footprint_samples(traj, emb, 0.5 * hm.resolution_m)
+    slope, step, known = hm.lookup(xy)
+    margin = np.min(np.minimum(dyn.max_slope_rad - slope, dyn.max_step_m - step), axis=(1, 2))
+    unknown = ~np.all(known, axis=(1, 2))
+    return CheckResult.of(margin, "c5_slope_step", True, unknown, "c5_terrain_unknown")
+
+
+# ------------------------------------------------------------------------------------------------
+# c7: self-collision
+# ------------------------------------------------------------------------------------------------
+def self_collision_pairs(emb: Embodiment, sphere_link: tuple[str, ...]) -> np.ndarray:
+    """Sphere index pairs [P, 2] on non-adjacent links, minus `self_collision_ignore`.
+
+    Links are ordered base, joint 1, ..., joint n (each joint names the link it moves); links
+    one apart in that chain are adjacent; a link not in the chain counts as the tool, after the
+    last joint.
+    """
+    chain = ["base"] + [j.name for j in emb.kinematics.joints]
+    order = {name: i for i, name in enumerate(chain)}
+    ignore = {frozenset(p) for p in emb.geometry.self_collision_ignore}
+    pairs = []
+    for i, li in enumerate(sphere_link):
+        for j in range(i + 1, len(sphere_link)):
+            lj = sphere_link[j]
+            if li == lj or frozenset((li, lj)) in ignore:
+                continue
+            if abs(order.get(li, len(chain)) - order.get(lj, len(chain))) <= 1:
+                continue
+            pairs.append((i, j))
+    return np.array(pairs, dtype=np.intp).reshape(-1, 2)
+
+
+def c7_self_collision(traj: Trajectory, pairs: np.ndarray,
+                      cfg: SweepConfig = SweepConfig()) -> CheckResult:
+    """c7: non-adjacent link spheres never overlap, along the whole motion.
+
+    Two centres moving linearly in a step have a linearly moving difference, so the minimum
+    distance over the step is exact (point-to-segment); each path may stray from its chord by
+    the curvature allowance, hence the 2x allowance.
+    """
+    if pairs.shape[0] == 0:
+        return CheckResult.trivial(traj.k)
+    sph = traj.spheres  # [K, T+1, S, 3]
+    radii = np.asarray(traj.radii, dtype=np.float64)
+    allow = _allowance(traj, cfg)  # [K, T]
+    # Broad phase: each sphere's whole motion lies in a ball around its mean position; pairs
+    # whose balls cannot touch (with the allowance) are certified without the exact test.
+    centre = np.mean(sph, axis=1)  # [K, S, 3]
+    spread = np.sqrt(np.max(_sq(sph - centre[:, None]), axis=1))  # [K, S]
+    slack = 2.0 * (np.max(allow, axis=1) if traj.horizon else np.zeros(traj.k))  # [K]
+    i, j = pairs[:, 0], pairs[:, 1]
+    req = radii[i] + radii[j]  # [P]
+    gap = np.sqrt(_sq(centre[:, i] - centre[:, j])) - spread[:, i] - spread[:, j] - req  # [K, P]
+    gap = gap - slack[:, None]
+    margin = np.min(gap, axis=1)
+    near_k, near_p = np.nonzero(gap < 0)
+    if near_k.size == 0:
+        return CheckResult.of(margin, "c7_self_collision")
+    # Narrow phase, only for the pairs that may touch.
+    rel = sph[near_k, :, i[near_p]] - sph[near_k, :, j[near_p]]  # [N, T+1, 3]
+    r = req[near_p][:, None]
+    exact = np.min(np.sqrt(_sq(rel)) - r, axis=1)  # [N]
+    if traj.horizon:
+        r0, d = rel[:, :-1], np.diff(rel, axis=1)  # [N, T, 3]
+        dd = np.maximum(_sq(d), 1e-300)
+        t = np.clip(-np.sum(r0 * d, axis=-1) / dd, 0.0, 1.0)
+        dmin = np.sqrt(_sq(r0 + t[..., None] * d))  # [N, T]
+        exact = np.minimum(exact, np.min(dmin - r - 2.0 * allow[near_k], axis=1))
+    far = np.ones_like(gap, dtype=bool)
+    far[near_k, near_p] = False
+    margin = np.min(np.where(far, gap, np.inf), axis=1)
+    np.minimum.at(margin, near_k, exact)
+    return CheckResult.of(margin, "c7_self_collision")
+
+
+# ------------------------------------------------------------------------------------------------
+# c8: geofence and forbidden regions
+# ------------------------------------------------------------------------------------------------
+def fence_field(emb: Embodiment, scene: Scene) -> Field | None:
+    """Signed distance to leaving the allowed region (> 0 allowed), or None if nothing applies.
+
+    Allowed = inside every geofence polygon (the embodiment's and the site's), inside the height
+    band, and outside every forbidden box (the embodiment's and the site's). A min of exact
+    signed distances, hence 1-Lipschitz, as the swept check requires.
+    """
+    fences = list(scene.geofences)
+    if emb.geofence:
+        fences.append(np.asarray(emb.geofence, dtype=np.float64))
+    lo = np.concatenate([np.array([b.lower for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_lower])
+    hi = np.concatenate([np.array([b.upper for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_upper])
+    z_lo, z_hi = emb.geofence_z
+    has_band = np.isfinite(z_lo) or np.isfinite(z_hi)
+    if not fences and lo.shape[0] == 0 and not has_band:
+        return None
+
+    def field(x: np.ndarray) -> np.ndarray:
+        c = np.minimum(x[:, 2] - z_lo, z_hi - x[:, 2])
+        for poly in fences:
+            c = np.minimum(c, polygon_signed_distance(x[:, :2], poly))
+        if lo.shape[0]:
+            c = np.minimum(c, np.min(box_signed_distance(x, lo, hi), axis=-1))
+        return np.where(np.isnan(c), -np.inf, c)
+
+    return field
+
+
+def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
+                cfg: SweepConfig = SweepConfig()) -> CheckResult:
+    """c8: every swept sphere stays inside the geofences and height band, outside forbidden boxes."""
+    field = fence_field(emb, scene)
+    if field is None:
+        return CheckResult.trivial(traj.k)
+    if traj.spheres.shape[2] == 0:
+        return CheckResult.of(np.full(traj.k, -np.inf), "c8_no_geometry")
+    margin = swept_margin(traj.spheres, np.asarray(traj.radii, dtype=np.float64),
+                          _allowance(traj, cfg), field, cfg)
+    return CheckResult.of(margin, "c8_geofence")
+
+
+# ------------------------------------------------------------------------------------------------
+# c6: recursive feasibility of the certified stop
+# ------------------------------------------------------------------------------------------------
+def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np.ndarray,
+                cfg: SweepConfig = SweepConfig()) -> CheckResult:
+    """c6: the certified braking manoeuvre from the end of the executed prefix passes c1, c4, c5
+    and c8 (and the forward model tracks it).
+
+    `brake` is the braking trajectory (state 0 = the state at h_exec); init_twist [K, 3] the base
+    twist at that state, for the deceleration the ZMP sees.
+    """
+    subs = (
+        (c1_collision(brake, scene, emb, cfg), "c6_stop_collision"),
+        (c4_stability(brake, emb, init_twist, scene), "c6_stop_stability"),
+        (c5_terrain(brake, emb, scene), "c6_stop_terrain"),
+        (c8_geofence(brake, emb, scene, cfg), "c6_stop_geofence"),
+    )
+    margin = np.min(np.stack([r.margin for r, _ in subs]), axis=0)
+    passed = np.all(np.stack([r.passed for r, _ in subs]), axis=0)
+    untracked = ~np.asarray(brake.tracked, dtype=bool)
+    codes = []
+    for kk in range(brake.k):
+        first = next((code for r, code in subs if not r.passed[kk]), "")
+        codes.append("c6_stop_untracked" if untracked[kk] else first)
+    ok = passed & ~untracked
+    margin = np.where(~ok & (margin >= 0), -np.inf, margin)
+    return CheckResult(ok, margin, tuple(codes), True)

@@ -1,0 +1,105 @@
+"""Exact, vectorised geometry the checks are built from (NumPy only).
+
+Every distance here is either exact or a documented lower bound of the true Euclidean distance,
+so that a check built from them can only err on the side of rejecting.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def box_signed_distance(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Signed distance from points to axis-aligned boxes: > 0 outside, < 0 inside (exact).
+
+    x [..., D]; lower, upper [B, D] -> [..., B]
+    """
+    outside2 = np.zeros(x.shape[:-1] + lower.shape[:1])  # [..., B]
+    inside = np.full(outside2.shape, -np.inf)
+    for d in range(x.shape[-1]):  # per axis: elementwise on [..., B], no reductions over tiny axes
+        xd = x[..., d, None]
+        q = np.maximum(lower[:, d] - xd, xd - upper[:, d])  # [..., B]
+        outside2 += np.maximum(q, 0.0) ** 2
+        inside = np.maximum(inside, q)
+    return np.sqrt(outside2) + np.minimum(inside, 0.0)
+
+
+def inside_box_clearance(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Signed distance to the complement of one box: > 0 inside (distance to its faces).
+
+    x [..., D]; lower, upper [D] -> [...]. Used for "outside the known region is occupied".
+    """
+    return -box_signed_distance(x, lower[None], upper[None])[..., 0]
+
+
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p [..., D] to segments a->b [E, D] (exact) -> [..., E]."""
+    ab = b - a  # [E, D]
+    ap = p[..., None, :] - a  # [..., E, D]
+    denom = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
+    t = np.clip(np.sum(ap * ab, axis=-1) / denom, 0.0, 1.0)  # [..., E]
+    return np.linalg.norm(ap - t[..., None] * ab, axis=-1)
+
+
+def polygon_signed_distance(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Signed distance to a simple polygon's boundary: > 0 inside, < 0 outside (exact).
+
+    xy [..., 2]; poly [E, 2] vertices (any orientation, non-convex allowed) -> [...].
+    Inside/outside by the even-odd rule; a point exactly on the boundary has distance 0.
+    """
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    dist = np.min(segment_distance(xy, a, b), axis=-1)  # [...]
+    x, y = xy[..., 0:1], xy[..., 1:2]  # [..., 1]
+    ya, yb = a[:, 1], b[:, 1]
+    straddles = (ya > y) != (yb > y)  # [..., E]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = a[:, 0] + (y - ya) * (b[:, 0] - a[:, 0]) / (yb - ya)
+    crossings = np.sum(straddles & (x < x_cross), axis=-1)
+    inside = (crossings % 2) == 1
+    return np.where(inside, dist, -dist)
+
+
+def convex_ccw(poly: np.ndarray) -> np.ndarray | None:
+    """The polygon in counter-clockwise order if it is convex with >= 3 vertices, else None."""
+    if poly.ndim != 2 or poly.shape[0] < 3 or poly.shape[1] != 2 or not np.all(np.isfinite(poly)):
+        return None
+    d1 = np.roll(poly, -1, axis=0) - poly
+    d2 = np.roll(d1, -1, axis=0)
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    if np.all(cross > 0):
+        return poly
+    if np.all(cross < 0):
+        return poly[::-1].copy()
+    return None
+
+
+def convex_polygon_clearance(xy: np.ndarray, poly_ccw: np.ndarray) -> np.ndarray:
+    """Min signed distance to the edge lines of a convex CCW polygon: > 0 inside.
+
+    Inside a convex polygon this is exactly the distance to the boundary; outside it is negative
+    (a lower bound of minus the distance), so "clearance >= m" is exact for m >= 0.
+    xy [..., 2]; poly_ccw [E, 2] -> [...]
+    """
+    a = poly_ccw
+    e = np.roll(poly_ccw, -1, axis=0) - a  # [E, 2]
+    n = np.stack([-e[:, 1], e[:, 0]], axis=-1) / np.linalg.norm(e, axis=-1, keepdims=True)
+    return np.min(np.sum((xy[..., None, :] - a) * n, axis=-1), axis=-1)
+
+
+def segment_cover_bound(c0: np.ndarray, c1: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Lower bound of a 1-Lipschitz distance field along a segment, from its two endpoints.
+
+    If D(p0) >= c0, D(p1) >= c1 and |p1 - p0| = L, every point at arc length s satisfies
+    D >= max(c0 - s, c1 - L + s); the minimum over s in [0, L] is returned. This is what makes
+    c1 continuous: a segment whose bound falls short is bisected, never assumed free.
+    """
+    mid = 0.5 * (c0 + c1 - length)
+    end = np.maximum(c0, c1) - length
+    return np.where(np.abs(c0 - c1) <= length, mid, end)
+
+
+def rot2(yaw: np.ndarray) -> np.ndarray:
+    """Planar rotation matrices [..., 2, 2] for yaw [...]."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)

@@ -1,0 +1,280 @@
+"""The shield C_emb = c1 ∧ … ∧ c8 (paper Eq. "shield"): deterministic, fail-closed, batched over K.
+
+`Shield.check` never raises and never admits on doubt. Every malformed, missing, stale or
+non-finite input yields inadmissible candidates with a reason code:
+
+- whole set rejected (`ShieldVerdict.reject_all`): malformed candidates or state, missing or
+  invalid scene, stale scene (or one stamped in the future), dt or channel-mask mismatch with the
+  embodiment, bad h_exec, a forward-model error, or any internal error;
+- single candidates rejected: NaN/inf actions ("nonfinite_actions"), non-zero values on channels
+  the embodiment or the mask declares dead ("dead_channel_nonzero"), a non-finite predicted
+  trajectory ("nonfinite_trajectory").
+
+No learned parameters and no randomness: identical inputs give bit-identical verdicts.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from jepa_shield.embodiment import forward
+from jepa_shield.embodiment.spec import Embodiment
+from jepa_shield.embodiment.trajectory import Trajectory
+from jepa_shield.shield import checks
+from jepa_shield.shield.braking import braking_actions
+from jepa_shield.shield.scene import Scene
+from jepa_shield.types import GRIPPER, N_CHECKS, ActionChunks, InputError, RobotState, ShieldVerdict
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ShieldConfig:
+    """Shield settings; physical limits live in the embodiment spec, not here."""
+
+    max_scene_age_s: float = 0.5  # a scene older than this (now - scene.stamp) is stale
+    max_scene_future_s: float = 0.05  # a scene stamped this far after `now` is a clock error
+    dt_tolerance_s: float = 1e-9  # candidates' dt must match the embodiment's dt this closely
+    sweep: checks.SweepConfig = field(default_factory=checks.SweepConfig)
+
+    @staticmethod
+    def preset(name: str) -> ShieldConfig:
+        """`default`, `strict` (younger scenes, finer sweeps) or `offline` (no staleness check,
+        for replaying logged scenes)."""
+        presets = {
+            "default": ShieldConfig(),
+            "strict": ShieldConfig(max_scene_age_s=0.2, sweep=checks.SweepConfig(max_depth=8)),
+            "offline": ShieldConfig(max_scene_age_s=math.inf, max_scene_future_s=math.inf),
+        }
+        if name not in presets:
+            raise ValueError(f"unknown shield preset {name!r}; expected one of {sorted(presets)}")
+        return presets[name]
+
+
+class _Reject(Exception):
+    """Internal: the whole candidate set is inadmissible for one reason."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class Shield:
+    """Per-embodiment safety shield. `check(...)` -> `ShieldVerdict` for all K candidates."""
+
+    def __init__(self, emb: Embodiment, config: ShieldConfig | None = None) -> None:
+        self.emb = emb
+        self.config = config or ShieldConfig()
+        self._links = tuple(s.link for s in emb.geometry.spheres)
+        self._pairs = checks.self_collision_pairs(emb, self._links)
+
+    # ------------------------------------------------------------------------------------ api
+    def check(self, state: RobotState, cand: ActionChunks, scene: Scene | None, h_exec: int,
+              now: float | None = None) -> ShieldVerdict:
+        """Verdicts for every candidate; h_exec = number of steps that will be executed.
+
+        `now` defaults to `state.stamp`; the scene must be at most `max_scene_age_s` older.
+        """
+        k = _guess_k(cand)
+        try:
+            return self._check(state, cand, scene, h_exec, now)
+        except _Reject as r:
+            return ShieldVerdict.reject_all(k, r.reason)
+        except Exception:  # fail closed: nothing from inside the shield reaches the control loop
+            logger.exception("shield: internal error, rejecting all %d candidates", k)
+            return ShieldVerdict.reject_all(k, "shield_internal_error")
+
+    def trajectory(self, state: RobotState, actions: np.ndarray, scene: Scene) -> Trajectory:
+        """The forward model the shield checks (exposed for logging and tests)."""
+        return forward.rollout(self.emb, state, actions, self.emb.dt, terrain=scene.terrain)
+
+    # ------------------------------------------------------------------------------ internals
+    def _validate(self, state: object, cand: object, scene: object, h_exec: object,
+                  now: float | None) -> tuple[RobotState, ActionChunks, Scene, int]:
+        emb, cfg = self.emb, self.config
+        if not isinstance(cand, ActionChunks):
+            raise _Reject("bad_candidates")
+        try:
+            cand.validate()
+        except (InputError, TypeError, ValueError):
+            raise _Reject("bad_candidates") from None
+        if not isinstance(state, RobotState):
+            raise _Reject("bad_state")
+        try:
+            state.validate(emb.n_joints)
+            if not math.isfinite(float(state.gripper)):
+                raise InputError("state.gripper: not finite")
+        except (InputError, TypeError, ValueError):
+            raise _Reject("bad_state") from None
+        if scene is None:
+            raise _Reject("scene_missing")
+        if not isinstance(scene, Scene) or not _scene_ok(scene):
+            raise _Reject("scene_invalid")
+        t_now = float(state.stamp) if now is None else float(now)
+        if not math.isfinite(t_now):
+            raise _Reject("bad_clock")
+        age = t_now - scene.stamp
+        if age > cfg.max_scene_age_s:
+            raise _Reject("scene_stale")
+        if -age > cfg.max_scene_future_s:
+            raise _Reject("scene_from_future")
+        if abs(float(cand.dt) - emb.dt) > cfg.dt_tolerance_s:
+            raise _Reject("dt_mismatch")
+        if np.any(np.asarray(cand.mask) & ~emb.mask):
+            raise _Reject("mask_enables_dead_channel")
+        if isinstance(h_exec, bool) or not isinstance(h_exec, int | np.integer):
+            raise _Reject("bad_h_exec")
+        if not 1 <= int(h_exec) <= cand.horizon:
+            raise _Reject("bad_h_exec")
+        return state, cand, scene, int(h_exec)
+
+    def _check(self, state: RobotState, cand: ActionChunks, scene: Scene | None, h_exec: int,
+               now: float | None) -> ShieldVerdict:
+        state, cand, scene, h_exec = self._validate(state, cand, scene, h_exec, now)
+        emb = self.emb
+        actions = np.asarray(cand.actions, dtype=np.float64)  # [K, H, A]
+        k, horizon = actions.shape[:2]
+        live = np.asarray(cand.mask) & emb.mask  # [A]
+        pre_codes = np.full(k, "", dtype=object)
+        nonfinite = ~np.all(np.isfinite(actions), axis=(1, 2))
+        dead = np.any(np.where(live, 0.0, np.nan_to_num(actions, nan=1.0)) != 0.0, axis=(1, 2))
+        pre_codes[dead] = "dead_channel_nonzero"
+        pre_codes[nonfinite] = "nonfinite_actions"
+        clean = np.where(live & ~(nonfinite | dead)[:, None, None], actions, 0.0)
+
+        try:
+            traj = forward.rollout(emb, state, clean, emb.dt, terrain=scene.terrain)
+        except Exception:
+            logger.exception("shield: forward model failed")
+            raise _Reject("forward_model_error") from None
+        bad_traj = _trajectory_faults(traj, k, horizon)
+        pre_codes[(pre_codes == "") & bad_traj] = "nonfinite_trajectory"
+        pre_bad = pre_codes != ""
+        if np.any(pre_bad):
+            traj = _sanitised(traj, pre_bad)
+
+        sweep = self.config.sweep
+        init_twist = np.repeat(np.asarray(state.base_twist, dtype=np.float64)[None], k, 0)
+        init_qd = np.repeat(np.asarray(state.qd, dtype=np.float64)[None], k, 0)
+        init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
+        pairs = self._pairs if traj.sphere_link == self._links else checks.self_collision_pairs(
+            emb, traj.sphere_link)
+        results = [
+            checks.c1_collision(traj, scene, emb, sweep),
+            checks.c2_joint_limits(traj, emb),
+            checks.c3_vel_acc(traj, emb, clean, live, init_qd, init_twist, init_ee),
+            checks.c4_stability(traj, emb, init_twist, scene),
+            checks.c5_terrain(traj, emb, scene),
+            self._c6(traj, clean, scene, h_exec),
+            checks.c7_self_collision(traj, pairs, sweep),
+            checks.c8_geofence(traj, emb, scene, sweep),
+        ]
+        return _assemble(results, pre_codes)
+
+    def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int) -> checks.CheckResult:
+        """Brake from the state at h_exec with the velocity of the last executed step."""
+        emb = self.emb
+        twist = traj.base_twist[:, h_exec - 1]  # [K, 3]
+        ee_vel = traj.ee_vel[:, h_exec - 1]  # [K, 3]
+        brake_cmd = braking_actions(emb, twist, ee_vel, emb.dt, gripper=actions[:, h_exec - 1, GRIPPER])
+        try:
+            brake = forward.continue_rollout(emb, traj, h_exec, brake_cmd, terrain=scene.terrain)
+        except Exception:
+            logger.exception("shield: braking rollout failed")
+            raise _Reject("forward_model_error") from None
+        bad = _trajectory_faults(brake, traj.k, brake_cmd.shape[1])
+        if np.any(bad):
+            brake = _sanitised(brake, bad)
+        result = checks.c6_stopping(brake, emb, scene, twist, self.config.sweep)
+        if np.any(bad):
+            codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
+            result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
+                                        codes, True)
+        return result
+
+
+# ------------------------------------------------------------------------------------ helpers
+def _guess_k(cand: object) -> int:
+    """Best-effort candidate count for a fail-closed verdict (0 if it cannot be told)."""
+    try:
+        shape = np.shape(cand.actions)  # type: ignore[attr-defined]
+        return int(shape[0]) if len(shape) >= 1 else 0
+    except Exception:
+        return 0
+
+
+def _scene_ok(scene: Scene) -> bool:
+    """Cheap consistency checks; scenes not built through `Scene.create` get a full NaN scan."""
+    if not math.isfinite(scene.stamp):
+        return False
+    lo, hi = np.asarray(scene.bounds_lower), np.asarray(scene.bounds_upper)
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
+        return False
+    arrays = (scene.points, scene.boxes_lower, scene.boxes_upper, scene.forbidden_lower,
+              scene.forbidden_upper, *scene.geofences)
+    if any(np.asarray(a).flags.writeable for a in arrays):  # not through the validating builder
+        if not all(np.all(np.isfinite(np.asarray(a, dtype=np.float64))) for a in arrays):
+            return False
+        if np.asarray(scene.points).size and scene._points is None:
+            return False
+    return True
+
+
+def _trajectory_faults(traj: Trajectory, k: int, horizon: int) -> np.ndarray:
+    """[K] bool: candidates whose predicted trajectory is not finite. Wrong shapes reject all."""
+    shapes = {
+        "base_pose": (k, horizon + 1, 3), "base_twist": (k, horizon, 3), "base_z": (k, horizon + 1),
+        "ee_pos": (k, horizon + 1, 3), "ee_vel": (k, horizon, 3), "tracked": (k,),
+    }  # fmt: skip
+    for name, shape in shapes.items():
+        if np.shape(getattr(traj, name)) != shape:
+            raise _Reject("forward_model_error")
+    s = np.shape(traj.spheres)
+    if len(s) != 4 or s[:2] != (k, horizon + 1) or s[3] != 3 or np.shape(traj.radii) != (s[2],):
+        raise _Reject("forward_model_error")
+    if np.shape(traj.q)[:2] != (k, horizon + 1) or np.shape(traj.qd)[:2] != (k, horizon):
+        raise _Reject("forward_model_error")
+    if not np.all(np.isfinite(traj.radii)) or np.any(np.asarray(traj.radii) < 0):
+        raise _Reject("forward_model_error")
+    finite = np.ones(k, dtype=bool)
+    for a in (traj.base_pose, traj.base_twist, traj.base_z, traj.q, traj.qd, traj.ee_pos,
+              traj.ee_vel, traj.spheres):
+        finite &= np.all(np.isfinite(a.reshape(k, -1)), axis=1)
+    return ~finite
+
+
+def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
+    """A copy with rejected candidates zeroed, so the batched checks run on finite numbers;
+    their verdicts are overwritten as failures anyway."""
+    def fix(a: np.ndarray) -> np.ndarray:
+        out = np.array(a, dtype=np.float64)
+        out[bad] = 0.0
+        return out
+
+    return Trajectory(
+        traj.dt, fix(traj.base_pose), fix(traj.base_twist), fix(traj.base_z), fix(traj.q),
+        fix(traj.qd), fix(traj.ee_pos), fix(traj.ee_vel), fix(traj.spheres), traj.radii,
+        traj.sphere_link, np.asarray(traj.tracked, dtype=bool) & ~bad,
+    )  # fmt: skip
+
+
+def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray) -> ShieldVerdict:
+    """Stack the eight results into a verdict; candidates rejected up front fail every check."""
+    assert len(results) == N_CHECKS
+    passed = np.stack([r.passed for r in results], axis=1)  # [K, 8]
+    margin = np.stack([r.margin for r in results], axis=1)  # [K, 8]
+    pre_bad = pre_codes != ""
+    passed[pre_bad] = False
+    margin[pre_bad] = -np.inf
+    applicable = np.array([r.applicable for r in results], dtype=bool)
+    reasons: list[tuple[str, ...]] = []
+    for kk in range(passed.shape[0]):
+        if pre_bad[kk]:
+            reasons.append((str(pre_codes[kk]),))
+        else:
+            reasons.append(tuple(r.codes[kk] for r in results if r.codes[kk]))
+    return ShieldVerdict(passed=passed, margin=margin, applicable=applicable, reasons=tuple(reasons))
