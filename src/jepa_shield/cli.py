@@ -74,6 +74,38 @@ def pretrain_encoder(
     typer.echo(f"encoder -> {pretrain_from_dir(cfg, data, out)}")
 
 
+@app.command()
+def collect(
+    out: str = typer.Option(..., help="Dataset directory (LeRobot v3.0 layout)."),
+    suite: str = typer.Option("mw10", help="Task suite."),
+    episodes: int = typer.Option(20, help="Episodes 0..N-1 of the suite."),
+    workers: int = typer.Option(1, help="Worker processes (1: in this process)."),
+    resume: bool = typer.Option(False, help="Continue a dataset: skip committed episodes."),
+    candidate_every: int = typer.Option(20, help="Control steps between candidate sets (0: none)."),
+    k: int = typer.Option(16, help="Candidates per set."),
+    horizon_s: float = typer.Option(2.0, help="Candidate horizon, seconds."),
+    candidates: str = typer.Option("noise", help="Candidate source: noise | rollouts."),
+    max_steps: int | None = typer.Option(None, help="Cap on control steps per episode."),
+    seed: int = typer.Option(0, help="Suite seed."),
+    backend: str = typer.Option("process", help="process | ray."),
+) -> None:
+    """Collect base-policy trajectories with candidate sets and their realised outcomes."""
+    from jepa_shield.data.collect import CandidateConfig, CollectConfig
+    from jepa_shield.data.collect import collect as run_collect
+
+    cfg = CollectConfig(suite=suite, episodes=episodes, seed=seed, candidate_every=candidate_every,
+                        k=k, horizon_s=horizon_s, max_steps=max_steps,
+                        candidates=CandidateConfig(mode=candidates))  # type: ignore[arg-type]
+    r = run_collect(cfg, out, workers=workers, backend=backend, resume=resume, progress=True)  # type: ignore[arg-type]
+    rel = r.decision_relevance
+    typer.echo(f"{r.total_episodes} episodes in {out} ({len(r.committed_now)} new, {r.seconds:.1f} s, "
+               f"{r.policy_steps / max(r.seconds, 1e-9):.0f} policy steps/s); success {r.success_rate:.0%}, "
+               f"collided {r.collision_rate:.0%}")
+    typer.echo(f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
+               f"candidate sets mixed (collision or stuck), {rel.get('fraction_mixed_collision', float('nan')):.1%} "
+               "mixed on collision alone")
+
+
 def main() -> None:
     app()
 
