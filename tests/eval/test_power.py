@@ -91,3 +91,28 @@ def test_from_pilot_and_degenerate_inputs():
         pw.n_normal_approx(0.7, 0.5)
     with pytest.raises(ValueError, match="not reached"):
         pw.n_exact(0.2, 0.1, n_max=50)
+
+
+def test_pilot_outcomes_pairs_on_seed_and_episode():
+    import pandas as pd
+
+    frame = pd.DataFrame(
+        {
+            "config": ["B5", "B5", "B5", "B3", "B3", "B3", "B4"],
+            "seed": [0, 0, 1, 1, 0, 0, 0],
+            "episode": [0, 1, 0, 0, 1, 0, 0],
+            "success": [True, False, True, False, True, False, True],
+        }
+    )
+    a, b = pw.pilot_outcomes(frame, "B5", "B3")
+    # B5 rows in order (0,0) (0,1) (1,0); B3 aligned to them: (0,0)=F, (0,1)=T, (1,0)=F.
+    np.testing.assert_array_equal(a, [True, False, True])
+    np.testing.assert_array_equal(b, [False, True, False])
+    with pytest.raises(ValueError, match="not paired"):
+        pw.pilot_outcomes(frame, "B5", "B4")
+    with pytest.raises(ValueError, match="no episodes"):
+        pw.pilot_outcomes(frame, "B5", "B9")
+    with pytest.raises(ValueError, match="lacks columns"):
+        pw.pilot_outcomes(frame, "B5", "B3", outcome="collision")
+    with pytest.raises(ValueError, match="twice"):
+        pw.pilot_outcomes(pd.concat([frame, frame.iloc[:1]]), "B5", "B3")

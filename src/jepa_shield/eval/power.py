@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 
 log = logging.getLogger(__name__)
@@ -191,6 +193,39 @@ def required_episodes(
         power_mc_se=se,
         n_sims=cfg.n_sims,
     )
+
+
+def pilot_outcomes(
+    frame: pd.DataFrame,
+    config_a: str,
+    config_b: str,
+    outcome: str = "success",
+    keys: Sequence[str] = ("seed", "episode"),
+    config_column: str = "config",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Paired outcomes a [n], b [n] of two configurations from a per-episode table.
+
+    ``frame`` has one row per (configuration, episode): a ``config_column``, the pairing ``keys``
+    and a boolean ``outcome`` column. Rows are paired on ``keys``; an episode present for only
+    one configuration, or listed twice, raises ``ValueError`` (the test needs complete pairs).
+    """
+    cols = [config_column, *keys, outcome]
+    missing = [c for c in cols if c not in frame.columns]
+    if missing:
+        raise ValueError(f"pilot table lacks columns {missing}")
+    sides = []
+    for cfg in (config_a, config_b):
+        part = frame.loc[frame[config_column] == cfg, [*keys, outcome]]
+        if part.empty:
+            raise ValueError(f"pilot table has no episodes of {cfg!r}")
+        if part.duplicated(list(keys)).any():
+            raise ValueError(f"pilot table lists an episode of {cfg!r} twice")
+        sides.append(part.set_index(list(keys))[outcome])
+    a, b = sides
+    if set(a.index) != set(b.index):
+        raise ValueError(f"{config_a!r} and {config_b!r} ran different episodes: not paired")
+    b = b.loc[a.index]
+    return a.to_numpy().astype(bool), b.to_numpy().astype(bool)
 
 
 def required_episodes_from_pilot(
