@@ -27,7 +27,7 @@ class CEMConfig:
     samples: int = 64  # rollouts per iteration (at least k are drawn)
     iterations: int = 4
     elites: int = 8
-    sigma: float = 0.3  # initial std, fraction of each channel's velocity limit
+    sigma: float = 0.15  # initial std, fraction of each channel's velocity limit
     sigma_floor: float = 0.02  # keeps exploring after the elites collapse
     smoothing: float = 0.8
     momentum: float = 0.2

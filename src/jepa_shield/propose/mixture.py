@@ -83,7 +83,7 @@ def default_mixture(
     policy: Policy,
     horizon: int = 20,
     budgets: Mapping[str, int] | None = None,
-    tau: float = 0.3,
+    tau: float = 0.1,
     forward: ForwardModel | None = None,
 ) -> Mixture:
     """The paper's Pi: policy sampling, a warm-started optimiser, skills (8 / 4 / 4 of K = 16).

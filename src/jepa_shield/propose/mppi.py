@@ -3,7 +3,7 @@
 Each iteration samples N correlated perturbations of the current mean, rolls them out, and moves
 the mean to their softmin-weighted average:
 
-    w_i = exp(-(c_i - min c) / (lambda * (max c - min c)))  /  sum_j (...)
+    w_i = exp(-(c_i - min c) / (lambda * (median c - min c)))  /  sum_j (...)
     mean <- sum_i w_i U_i
 
 `lambda` is relative to the batch's cost spread, so it needs no retuning per embodiment.
@@ -29,15 +29,16 @@ class MPPIConfig:
     horizon: int = 20  # control steps
     samples: int = 64  # rollouts per iteration (at least k are drawn)
     iterations: int = 3
-    sigma: float = 0.3  # exploration std, fraction of each channel's velocity limit
+    sigma: float = 0.1  # exploration std, fraction of each channel's velocity limit
     smoothing: float = 0.8  # AR(1) correlation of perturbations along the horizon
     lambda_rel: float = 0.1  # softmin temperature relative to the batch's cost range
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
 
 
 def softmin_weights(costs: np.ndarray, lambda_rel: float) -> np.ndarray:
-    """[N] normalised MPPI weights."""
-    spread = max(float(np.ptp(costs)), 1e-12)
+    """[N] normalised MPPI weights; the scale is the gap between the best and the median cost,
+    so a few infeasible outliers with huge costs do not flatten the weights of the rest."""
+    spread = max(float(np.median(costs) - costs.min()), 1e-12)
     w = np.exp(-(costs - costs.min()) / (lambda_rel * spread))
     return w / w.sum()
 

@@ -3,7 +3,8 @@
     cost_k = w_progress * mean_t ||p_t - g|| + w_terminal * ||p_H - g||           (metres)
            + w_smooth * mean_t ||(a_t - a_{t-1}) / s||^2 + w_effort * mean_t ||a_t / s||^2
            + w_prior * mean_t ||(a_t - a_t^warm) / s||^2
-           + w_untracked * [model could not track] + w_limits * [joint/workspace limit broken]
+           + w_untracked * [model could not track] + w_limits * (fraction of steps that break a
+             joint or workspace limit; graded, so the optimisers can climb back to feasibility)
 
 p_t is the tracked point of the forward model's trajectory (tool point, or base xy), g the goal
 position (context.goal_position), s the channel scales (velocity limits), a_{-1} the command the
@@ -22,7 +23,7 @@ from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
 from jepa_shield.propose.context import tracked_point
 from jepa_shield.propose.control_space import channel_scale, previous_command
-from jepa_shield.propose.prefilter import joint_violations, workspace_violations
+from jepa_shield.propose.prefilter import joint_violation_steps, workspace_violation_steps
 from jepa_shield.types import GRIPPER, RobotState
 
 
@@ -72,7 +73,7 @@ def objective(
     if goal is not None:
         d = goal_distance(traj, emb, goal)  # [K, H]
         cost += cfg.w_progress * d.mean(axis=1) + cfg.w_terminal * d[:, -1]
-    q_pos, q_speed = joint_violations(traj, emb)
-    broken = q_pos | q_speed | workspace_violations(traj, emb)
-    cost += cfg.w_untracked * ~np.asarray(traj.tracked, dtype=bool) + cfg.w_limits * broken
+    q_pos, q_speed = joint_violation_steps(traj, emb)  # [K, H+1], [K, H]
+    broken = (q_pos | workspace_violation_steps(traj, emb))[:, 1:] | q_speed  # [K, H]
+    cost += cfg.w_untracked * ~np.asarray(traj.tracked, dtype=bool) + cfg.w_limits * broken.mean(1)
     return cost

@@ -67,19 +67,25 @@ def command_speed_violations(actions: np.ndarray, emb: Embodiment) -> np.ndarray
     )  # fmt: skip
 
 
-def joint_violations(traj: Trajectory, emb: Embodiment) -> tuple[np.ndarray, np.ndarray]:
-    """([K] position, [K] speed) violations along the predicted joint trajectory."""
+def joint_violation_steps(traj: Trajectory, emb: Embodiment) -> tuple[np.ndarray, np.ndarray]:
+    """Per step: q outside its range [K, H+1], |qd| above its limit [K, H] (bool)."""
     joints = emb.kinematics.joints
-    k = traj.k
+    k, h = traj.k, traj.horizon
     if not joints:
-        return np.zeros(k, dtype=bool), np.zeros(k, dtype=bool)
+        return np.zeros((k, h + 1), dtype=bool), np.zeros((k, h), dtype=bool)
     lower = np.array([j.lower for j in joints])  # [n]
     upper = np.array([j.upper for j in joints])
     vmax = np.array([j.vel_limit for j in joints])
     q, qd = traj.q, traj.qd  # [K, H+1, n], [K, H, n]
-    pos = np.any((q < lower - TOLERANCE) | (q > upper + TOLERANCE), axis=(1, 2))
-    speed = np.any(np.abs(qd) > vmax + TOLERANCE, axis=(1, 2))
+    pos = np.any((q < lower - TOLERANCE) | (q > upper + TOLERANCE), axis=2)
+    speed = np.any(np.abs(qd) > vmax + TOLERANCE, axis=2)
     return pos, speed
+
+
+def joint_violations(traj: Trajectory, emb: Embodiment) -> tuple[np.ndarray, np.ndarray]:
+    """([K] position, [K] speed) violations anywhere along the predicted joint trajectory."""
+    pos, speed = joint_violation_steps(traj, emb)
+    return pos.any(axis=1), speed.any(axis=1)
 
 
 def ee_in_base_frame(traj: Trajectory) -> np.ndarray:
@@ -90,14 +96,19 @@ def ee_in_base_frame(traj: Trajectory) -> np.ndarray:
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], -1)
 
 
-def workspace_violations(traj: Trajectory, emb: Embodiment) -> np.ndarray:
-    """[K] the tool point leaves the workspace box at some predicted step."""
+def workspace_violation_steps(traj: Trajectory, emb: Embodiment) -> np.ndarray:
+    """[K, H+1] bool: the tool point is outside the workspace box at that predicted step."""
     lower = np.asarray(emb.kinematics.workspace_lower)
     upper = np.asarray(emb.kinematics.workspace_upper)
     if not tracks_ee(emb) or not (np.any(np.isfinite(lower)) or np.any(np.isfinite(upper))):
-        return np.zeros(traj.k, dtype=bool)
+        return np.zeros((traj.k, traj.horizon + 1), dtype=bool)
     p = ee_in_base_frame(traj)
-    return np.any((p < lower - TOLERANCE) | (p > upper + TOLERANCE), axis=(1, 2))
+    return np.any((p < lower - TOLERANCE) | (p > upper + TOLERANCE), axis=2)
+
+
+def workspace_violations(traj: Trajectory, emb: Embodiment) -> np.ndarray:
+    """[K] the tool point leaves the workspace box at some predicted step."""
+    return workspace_violation_steps(traj, emb).any(axis=1)
 
 
 def prefilter_report(

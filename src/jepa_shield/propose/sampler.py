@@ -25,7 +25,7 @@ from jepa_shield.types import GRIPPER, ActionChunks, InputError, Observation
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    tau: float = 0.3  # noise std as a fraction of each channel's velocity limit
+    tau: float = 0.1  # noise std as a fraction of each channel's velocity limit
     horizon: int = 20  # control steps (1 s at dt = 0.05 s)
     smoothing: float = 0.8  # AR(1) correlation of the noise between consecutive steps
     gripper_flip_prob: float = 0.0  # chance per candidate to invert the whole gripper command
@@ -37,7 +37,7 @@ class SamplerConfig:
 
 _SAMPLER_PRESETS = {
     "default": SamplerConfig(),
-    "wide": SamplerConfig(tau=0.6, smoothing=0.7),  # fallback F3: widened temperature
+    "wide": SamplerConfig(tau=0.3, smoothing=0.7),  # fallback F3: widened temperature
     "short": SamplerConfig(horizon=10),
 }
 
