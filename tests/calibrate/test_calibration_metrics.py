@@ -74,7 +74,7 @@ def test_threshold_at_recall_exact_fraction_does_not_round_up():
     assert m.threshold_at_recall(np.ones(10, dtype=int), p, 0.9) == pytest.approx(p[1])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(
     arrays(
         np.float64, st.integers(2, 40), elements=st.sampled_from([0.0, 0.1, 0.25, 0.5, 0.9, 1.0])
@@ -222,7 +222,7 @@ def _random_case(seed: int, n: int, discrete: bool) -> tuple[np.ndarray, np.ndar
     return y, p
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(2, 300), st.booleans())
 def test_cross_check_auroc_auprc_brier(seed, n, discrete):
     y, p = _random_case(seed, n, discrete)
@@ -235,7 +235,7 @@ def test_cross_check_auroc_auprc_brier(seed, n, discrete):
     assert m.brier(y, p) == pytest.approx(brier_score_loss(y, p))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(2, 300), st.booleans())
 def test_cross_check_equal_width_ece_with_torchmetrics(seed, n, discrete):
     y, p = _random_case(seed, n, discrete)

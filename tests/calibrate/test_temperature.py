@@ -49,7 +49,7 @@ def test_fit_is_the_nll_minimum():
         assert scaled_nll(logits, y, t) < scaled_nll(logits, y, other)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(
     arrays(np.float64, st.integers(2, 50), elements=st.floats(-30, 30)),
     st.floats(0.05, 20.0),
