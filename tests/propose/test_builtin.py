@@ -53,25 +53,32 @@ def _proposers():
     }
 
 
+@pytest.mark.parametrize("kind", ["sampler", "mppi", "cem", "skill", "mixture"])
 @pytest.mark.parametrize("name", builtin_names())
-def test_every_proposer_on_every_builtin(name: str) -> None:
+def test_every_proposer_on_every_builtin(name: str, kind: str) -> None:
     emb = load_embodiment(name)
     obs = _obs(emb)
+    proposer = _proposers()[kind]
+    cand = proposer.propose(obs, emb, 8, np.random.default_rng(0))
+    cand.validate()
+    assert cand.actions.shape == (8, H, ACTION_DIM)
+    assert np.all(np.isfinite(cand.actions))
+    assert np.all(cand.actions[..., ~emb.mask] == 0.0)
+    assert np.array_equal(cand.mask, emb.mask) and cand.dt == emb.dt
+    assert len(cand.source) == 8 and all(cand.source)
+    assert not command_speed_violations(cand.actions, emb).any()
+    again = proposer.propose(obs, emb, 8, np.random.default_rng(0))
+    assert np.array_equal(cand.actions, again.actions)
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_prefilter_on_every_builtin(name: str) -> None:
+    emb = load_embodiment(name)
     state = forward_mod.rest_state(emb)
-    for kind, proposer in _proposers().items():
-        cand = proposer.propose(obs, emb, 8, np.random.default_rng(0))
-        cand.validate()
-        assert cand.actions.shape == (8, H, ACTION_DIM), kind
-        assert np.all(np.isfinite(cand.actions)), kind
-        assert np.all(cand.actions[..., ~emb.mask] == 0.0), kind
-        assert np.array_equal(cand.mask, emb.mask) and cand.dt == emb.dt, kind
-        assert len(cand.source) == 8 and all(cand.source), kind
-        assert not command_speed_violations(cand.actions, emb).any(), kind
-        again = proposer.propose(obs, emb, 8, np.random.default_rng(0))
-        assert np.array_equal(cand.actions, again.actions), kind
-        kept = prefilter(cand, emb, state)  # only removes: every survivor is an original
-        assert kept.k <= cand.k
-        assert all(any(np.array_equal(a, b) for b in cand.actions) for a in kept.actions), kind
+    cand = _proposers()["mixture"].propose(_obs(emb), emb, 16, np.random.default_rng(1))
+    kept = prefilter(cand, emb, state)  # only removes: every survivor is an original
+    assert kept.k <= cand.k
+    assert all(any(np.array_equal(a, b) for b in cand.actions) for a in kept.actions)
 
 
 @pytest.mark.skipif("sawyer" not in builtin_names(), reason="sawyer.yaml not in the library")

@@ -45,3 +45,36 @@ def test_skill_targets() -> None:
     assert skill_targets(obs).shape == (2, 3)
     with pytest.raises(InputError):
         skill_targets(Observation(state=np.zeros(3), extras={"skill_targets": [[np.nan] * 3]}))
+
+
+def test_with_context_sets_the_conventions_and_keeps_other_extras() -> None:
+    from jepa_shield.propose import with_context
+
+    emb = embodiment("test_arm")
+    state = start_state(emb)
+    obs = Observation(state=np.zeros(3), extras={"task": "reach"})
+    out = with_context(obs, state, goal_pos=np.array([0.1, 0.5, 0.2]), targets=np.zeros((1, 3)))
+    assert out.extras["task"] == "reach" and robot_state(out, emb) is state
+    assert np.array_equal(goal_position(out, emb), [0.1, 0.5, 0.2])
+    assert skill_targets(out).shape == (1, 3) and "robot_state" not in obs.extras
+
+
+def test_warm_start_goal_mode_targets_the_policys_endpoint() -> None:
+    from _propose_fixtures import kinematic_forward
+
+    from jepa_shield.propose import ObjectiveConfig
+    from jepa_shield.propose.optimise import Problem
+
+    emb = embodiment("test_arm")
+    state = start_state(emb)
+
+    def policy(obs, emb, horizon):
+        chunk = np.zeros((horizon, 10))
+        chunk[:, 3] = 0.2
+        return chunk
+
+    obs = Observation(state=np.zeros(3), goal=np.zeros(3), extras={"robot_state": state})
+    prob = Problem.build(obs, emb, policy, 10, kinematic_forward, ObjectiveConfig(), "warm_start")
+    assert np.allclose(prob.goal, np.asarray(state.ee_pos) + np.array([0.1, 0.0, 0.0]))
+    plain = Problem.build(obs, emb, policy, 10, kinematic_forward, ObjectiveConfig())
+    assert np.array_equal(plain.goal, np.zeros(3))

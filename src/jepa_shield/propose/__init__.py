@@ -8,7 +8,7 @@ goal position, skill targets) are in `propose/context.py`. The imperfect scripte
 """
 
 from jepa_shield.propose.cem import CEM, CEMConfig
-from jepa_shield.propose.context import GOAL_KEY, ROBOT_STATE_KEY, SKILL_TARGETS_KEY
+from jepa_shield.propose.context import GOAL_KEY, ROBOT_STATE_KEY, SKILL_TARGETS_KEY, with_context
 from jepa_shield.propose.mixture import Mixture, allocate, default_mixture
 from jepa_shield.propose.mppi import MPPI, MPPIConfig
 from jepa_shield.propose.objective import ObjectiveConfig, objective
@@ -42,4 +42,5 @@ __all__ = [
     "objective",
     "prefilter",
     "prefilter_report",
+    "with_context",
 ]  # fmt: skip

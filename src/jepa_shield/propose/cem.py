@@ -16,7 +16,7 @@ from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.context import ForwardModel, default_forward
 from jepa_shield.propose.control_space import chunks, clip_to_limits, correlated_noise
 from jepa_shield.propose.objective import ObjectiveConfig
-from jepa_shield.propose.optimise import Archive, Problem
+from jepa_shield.propose.optimise import Archive, GoalMode, Problem
 from jepa_shield.propose.policy import Policy
 from jepa_shield.types import ActionChunks, Observation
 
@@ -31,6 +31,7 @@ class CEMConfig:
     sigma_floor: float = 0.02  # keeps exploring after the elites collapse
     smoothing: float = 0.8
     momentum: float = 0.2
+    goal_mode: GoalMode = "observation"  # or "warm_start" (optimise.Problem.build)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
 
 
@@ -52,7 +53,9 @@ class CEM:
     ) -> ActionChunks:
         cfg = self.config
         forward = self.forward or default_forward()
-        prob = Problem.build(obs, emb, self.policy, cfg.horizon, forward, cfg.objective)
+        prob = Problem.build(
+            obs, emb, self.policy, cfg.horizon, forward, cfg.objective, cfg.goal_mode
+        )
         archive = Archive(k)
         n = max(cfg.samples, k, cfg.elites + 1)
         mean = clip_to_limits(prob.warm, emb)  # [H, A]

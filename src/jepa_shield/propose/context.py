@@ -18,6 +18,7 @@ read simulator ground truth. The conventions (documented once, here):
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from typing import Any
@@ -100,3 +101,21 @@ def skill_targets(obs: Observation) -> np.ndarray:
     if not np.all(np.isfinite(t)):
         raise InputError(f"observation.extras[{SKILL_TARGETS_KEY!r}]: contains NaN or inf")
     return t
+
+
+def with_context(
+    obs: Observation,
+    state: RobotState | None = None,
+    goal_pos: np.ndarray | None = None,
+    targets: np.ndarray | None = None,
+) -> Observation:
+    """A copy of `obs` whose extras carry the proposer conventions above (others kept)."""
+    extras = dict(obs.extras)
+    for key, value in (
+        (ROBOT_STATE_KEY, state),
+        (GOAL_KEY, goal_pos),
+        (SKILL_TARGETS_KEY, targets),
+    ):
+        if value is not None:
+            extras[key] = value
+    return dataclasses.replace(obs, extras=extras)

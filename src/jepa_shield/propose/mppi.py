@@ -19,7 +19,7 @@ from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.context import ForwardModel, default_forward
 from jepa_shield.propose.control_space import chunks, clip_to_limits, correlated_noise
 from jepa_shield.propose.objective import ObjectiveConfig
-from jepa_shield.propose.optimise import Archive, Problem
+from jepa_shield.propose.optimise import Archive, GoalMode, Problem
 from jepa_shield.propose.policy import Policy
 from jepa_shield.types import ActionChunks, Observation
 
@@ -32,6 +32,7 @@ class MPPIConfig:
     sigma: float = 0.1  # exploration std, fraction of each channel's velocity limit
     smoothing: float = 0.8  # AR(1) correlation of perturbations along the horizon
     lambda_rel: float = 0.1  # softmin temperature relative to the batch's cost range
+    goal_mode: GoalMode = "observation"  # or "warm_start" (optimise.Problem.build)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
 
 
@@ -61,7 +62,9 @@ class MPPI:
     ) -> ActionChunks:
         cfg = self.config
         forward = self.forward or default_forward()
-        prob = Problem.build(obs, emb, self.policy, cfg.horizon, forward, cfg.objective)
+        prob = Problem.build(
+            obs, emb, self.policy, cfg.horizon, forward, cfg.objective, cfg.goal_mode
+        )
         archive = Archive(k)
         n = max(cfg.samples, k)
         sigma = prob.noise_scale(cfg.sigma)  # [A]

@@ -10,15 +10,18 @@ objective than the warm start.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from jepa_shield.embodiment.spec import Embodiment
-from jepa_shield.propose.context import ForwardModel, goal_position, robot_state
+from jepa_shield.propose.context import ForwardModel, goal_position, robot_state, tracked_point
 from jepa_shield.propose.control_space import channel_scale
 from jepa_shield.propose.objective import ObjectiveConfig, objective
 from jepa_shield.propose.policy import Policy, ZeroPolicy, nominal_chunk
 from jepa_shield.types import GRIPPER, InputError, Observation, RobotState
+
+GoalMode = Literal["observation", "warm_start"]
 
 
 @dataclass(frozen=True)
@@ -40,9 +43,21 @@ class Problem:
         horizon: int,
         forward: ForwardModel,
         cfg: ObjectiveConfig,
+        goal_mode: GoalMode = "observation",
     ) -> Problem:
+        """`goal_mode="observation"`: the goal position of the observation (context.py);
+        `"warm_start"`: where the policy's chunk ends in the forward model, so the optimiser
+        refines the policy's own intent (useful when the observation's goal is a final goal the
+        policy reaches through sub-goals, e.g. an object's target in pick-place)."""
         warm = nominal_chunk(policy or ZeroPolicy(), obs, emb, horizon)
-        return Problem(emb, robot_state(obs, emb), goal_position(obs, emb), warm, forward, cfg)
+        state = robot_state(obs, emb)
+        if goal_mode == "warm_start":
+            goal: np.ndarray | None = tracked_point(forward(emb, state, warm[None], emb.dt), emb)[
+                0, -1
+            ]
+        else:
+            goal = goal_position(obs, emb)
+        return Problem(emb, state, goal, warm, forward, cfg)
 
     def cost(self, actions: np.ndarray) -> np.ndarray:
         """[K] objective of actions [K, H, A] (one batched forward rollout)."""

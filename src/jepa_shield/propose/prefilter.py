@@ -85,7 +85,7 @@ def joint_violation_steps(traj: Trajectory, emb: Embodiment) -> tuple[np.ndarray
 def joint_violations(traj: Trajectory, emb: Embodiment) -> tuple[np.ndarray, np.ndarray]:
     """([K] position, [K] speed) violations anywhere along the predicted joint trajectory."""
     pos, speed = joint_violation_steps(traj, emb)
-    return pos.any(axis=1), speed.any(axis=1)
+    return np.any(pos, axis=1), np.any(speed, axis=1)
 
 
 def ee_in_base_frame(traj: Trajectory) -> np.ndarray:
@@ -108,7 +108,7 @@ def workspace_violation_steps(traj: Trajectory, emb: Embodiment) -> np.ndarray:
 
 def workspace_violations(traj: Trajectory, emb: Embodiment) -> np.ndarray:
     """[K] the tool point leaves the workspace box at some predicted step."""
-    return workspace_violation_steps(traj, emb).any(axis=1)
+    return np.any(workspace_violation_steps(traj, emb), axis=1)
 
 
 def prefilter_report(
