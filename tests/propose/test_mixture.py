@@ -88,3 +88,26 @@ def test_default_mixture_is_the_papers_split() -> None:
     assert tags == ["sampler"] * 8 + ["mppi"] * 4 + ["skill"] * 4
     with pytest.raises(InputError):
         default_mixture(ZeroPolicy(), budgets={"vla": 3})
+
+
+def test_a_stateful_policy_is_asked_once_per_observation() -> None:
+    emb = embodiment("test_arm")
+    calls: list[int] = []
+
+    def act(obs):
+        calls.append(1)  # a stateful policy: each call would advance it
+        a = np.zeros(10)
+        a[3] = 0.05 * len(calls)
+        return a
+
+    from jepa_shield.propose import StepPolicy
+
+    mix = default_mixture(StepPolicy(act), horizon=6, forward=kinematic_forward,
+                          budgets={"sampler": 2, "mppi": 2, "cem": 2})  # fmt: skip
+    obs = observation(emb, start_state(emb), np.array([0.1, 0.6, 0.3]))
+    cand = mix.propose(obs, emb, 6, np.random.default_rng(0))
+    assert len(calls) == 1 and np.all(cand.actions[0, :, 3] == 0.05)
+    mix.propose(obs, emb, 12, np.random.default_rng(1))  # F3 replan on the same observation
+    assert len(calls) == 1
+    mix.propose(observation(emb, start_state(emb)), emb, 6, np.random.default_rng(0))
+    assert len(calls) == 2

@@ -12,7 +12,7 @@ from jepa_shield.propose.context import GOAL_KEY, ROBOT_STATE_KEY, SKILL_TARGETS
 from jepa_shield.propose.mixture import Mixture, allocate, default_mixture
 from jepa_shield.propose.mppi import MPPI, MPPIConfig
 from jepa_shield.propose.objective import ObjectiveConfig, objective
-from jepa_shield.propose.policy import Policy, StepPolicy, ZeroPolicy, fit_horizon
+from jepa_shield.propose.policy import CachedPolicy, Policy, StepPolicy, ZeroPolicy, fit_horizon
 from jepa_shield.propose.prefilter import PrefilterReport, prefilter, prefilter_report
 from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 from jepa_shield.propose.skills import SkillConfig, SkillLibrary, applicable_primitives
@@ -24,6 +24,7 @@ __all__ = [
     "ROBOT_STATE_KEY",
     "SKILL_TARGETS_KEY",
     "CEMConfig",
+    "CachedPolicy",
     "MPPIConfig",
     "Mixture",
     "ObjectiveConfig",

@@ -22,7 +22,7 @@ from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.cem import CEM, CEMConfig
 from jepa_shield.propose.context import ForwardModel
 from jepa_shield.propose.mppi import MPPI, MPPIConfig
-from jepa_shield.propose.policy import Policy
+from jepa_shield.propose.policy import CachedPolicy, Policy
 from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 from jepa_shield.propose.skills import SkillConfig, SkillLibrary
 from jepa_shield.types import ActionChunks, InputError, Observation, Proposer
@@ -88,13 +88,16 @@ def default_mixture(
 ) -> Mixture:
     """The paper's Pi: policy sampling, a warm-started optimiser, skills (8 / 4 / 4 of K = 16).
 
-    `budgets` keys choose among "sampler", "mppi", "cem", "skills" (in that order).
+    `budgets` keys choose among "sampler", "mppi", "cem", "skills" (in that order). The policy
+    is wrapped in `CachedPolicy`, so it is called once per observation however many sources
+    use it (the sampler's nominal chunk and the optimisers' warm start are the same chunk).
     """
     b = dict(budgets or {"sampler": 8, "mppi": 4, "skills": 4})
     unknown = set(b) - {"sampler", "mppi", "cem", "skills"}
     if unknown:
         raise InputError(f"mixture: unknown source(s) {sorted(unknown)}")
 
+    policy = policy if isinstance(policy, CachedPolicy) else CachedPolicy(policy)
     makers: dict[str, Proposer] = {
         "sampler": PolicySampler(policy, SamplerConfig(tau=tau, horizon=horizon)),
         "mppi": MPPI(policy, MPPIConfig(horizon=horizon), forward),

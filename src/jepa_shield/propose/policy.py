@@ -77,3 +77,25 @@ def nominal_chunk(policy: Policy, obs: Observation, emb: Embodiment, horizon: in
     """[H, A] the policy's chunk at exactly `horizon` steps, dead channels zeroed."""
     chunk = fit_horizon(policy(obs, emb, horizon), horizon)
     return np.where(emb.mask, chunk, 0.0)
+
+
+class CachedPolicy:
+    """Calls the wrapped policy once per observation (and horizon), then replays its chunk.
+
+    In a mixture the sampler, MPPI and CEM all ask for the policy's chunk; a stateful policy (the
+    imperfect expert advances its noise and freeze state on every call) must be asked once per
+    control step so that every source sees the same nominal chunk. The cache holds the last
+    observation object itself, so identity comparison cannot confuse it with a new one.
+    """
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+        self._obs: Observation | None = None
+        self._chunks: dict[int, np.ndarray] = {}
+
+    def __call__(self, obs: Observation, emb: Embodiment, horizon: int) -> np.ndarray:
+        if obs is not self._obs:
+            self._obs, self._chunks = obs, {}
+        if horizon not in self._chunks:
+            self._chunks[horizon] = np.array(self.policy(obs, emb, horizon), dtype=np.float64)
+        return self._chunks[horizon].copy()
