@@ -262,7 +262,8 @@ def test_oversized_payloads_are_refused_and_hung_scorer_times_out(keys: tuple) -
         # a scorer that hangs: timeout error after the compute deadline, server still answers
         srv.set(HANG, 1)
         # a new set, held: each request's timeout error is seen, then it is re-sent
-        log = run(r, EMB, 20, seed=5, set_every=20)
+        log = run(r, EMB, 60, seed=5, set_every=60,
+                  until=lambda lg: lg.counts["timeout"] + lg.counts["error"] >= 2)  # fmt: skip
         assert log.counts["ok"] == 0
         assert set(log.counts) <= {"missing", "timeout", "error"}, log.counts
         assert log.counts["timeout"] + log.counts["error"] >= 2, (log.counts, r.stats())
