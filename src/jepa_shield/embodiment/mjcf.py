@@ -91,14 +91,17 @@ def _rest_data(mujoco, model):
     return data
 
 
+def _body_frame(mujoco, model, data, body: str) -> Frame:
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+    if bid < 0:
+        raise EmbodimentError(f"MJCF has no body named {body!r}")
+    return Frame(data.xpos[bid].copy(), data.xmat[bid].reshape(3, 3).copy())
+
+
 def base_frame(path: str | Path, base_body: str = "world") -> Frame:
     """World pose of `base_body` at q = 0."""
     mujoco, model = _load(path)
-    data = _rest_data(mujoco, model)
-    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, base_body)
-    if bid < 0:
-        raise EmbodimentError(f"MJCF has no body named {base_body!r}")
-    return Frame(data.xpos[bid].copy(), data.xmat[bid].reshape(3, 3).copy())
+    return _body_frame(mujoco, model, _rest_data(mujoco, model), base_body)
 
 
 def joints_from_mjcf(
@@ -122,7 +125,7 @@ def joints_from_mjcf(
     mujoco, model = _load(path)
     ids = _joint_ids(mujoco, model, joint_names)
     data = _rest_data(mujoco, model)
-    frames = [base_frame(path, base_body), *_joint_frames(mujoco, model, data, ids)]
+    frames = [_body_frame(mujoco, model, data, base_body), *_joint_frames(mujoco, model, data, ids)]
     joints = []
     for i, jid in enumerate(ids):
         if not model.jnt_limited[jid]:
@@ -243,10 +246,9 @@ def spheres_from_mjcf(
     except KeyError as e:
         raise EmbodimentError(f"unknown geom type {e}; expected one of {list(_GEOM_TYPES)}") from e
     excluded = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in exclude_bodies}
-    frames = dict(
-        zip(joint_names, _joint_frames(mujoco, model, _rest_data(mujoco, model), ids), strict=True)
-    )
-    frames["base"] = base_frame(path, base_body)
+    rest = _rest_data(mujoco, model)
+    frames = dict(zip(joint_names, _joint_frames(mujoco, model, rest, ids), strict=True))
+    frames["base"] = _body_frame(mujoco, model, rest, base_body)
     extreme = [mujoco.MjData(model) for _ in range(2)]  # non-chain joints at lower / upper
     for side, d in enumerate(extreme):
         d.qpos[:] = 0.0
