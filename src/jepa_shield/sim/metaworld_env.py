@@ -178,8 +178,14 @@ class MetaWorldEnv:
         """The scripted expert's action for the current state, shared layout [A]."""
         return self.from_metaworld(self._expert.get_action(self._mw_obs))
 
-    def expert_action_metaworld(self) -> np.ndarray:
-        return np.clip(self._expert.get_action(self._mw_obs), -1.0, 1.0)
+    def expert_action_metaworld(self, mw_obs: np.ndarray | None = None) -> np.ndarray:
+        """The expert's Meta-World action [4] for `mw_obs` [39] (default: the current one).
+
+        Passing another observation (stale, or with a displaced object/goal) is how the base
+        policy's delayed and wrong sub-goals are made.
+        """
+        src = self._mw_obs if mw_obs is None else np.asarray(mw_obs, dtype=np.float64)
+        return np.clip(self._expert.get_action(src), -1.0, 1.0)
 
     @property
     def mw_obs(self) -> np.ndarray:
