@@ -432,7 +432,7 @@ def _rollout_from(
         rots, pos = rots.reshape((-1, *rots.shape[2:])), pos.reshape((-1, *pos.shape[2:]))
     else:
         q, ok = np.zeros((k_batch, horizon + 1, 0)), np.ones(k_batch, dtype=bool)
-        rots, pos = _chain_frames(chain, q.reshape(-1, 0))
+        rots, pos = _chain_frames(chain, np.zeros((k_batch * (horizon + 1), 0)))
     tool, _ = _tool(chain, rots, pos)
     pose_f, z_f = base.reshape(-1, 3), z.reshape(-1)
     spheres = _world(pose_f, z_f, _spheres_base(chain, rots, pos)).reshape(
