@@ -85,17 +85,17 @@ class FaultyServer(RankingServer):
 
 
 def serve(
-    endpoint: str, keys: ServerKeys, flags: Any, compute_timeout_s: float, max_kib: int
+    endpoint: str, keys: ServerKeys, flags: Any, compute_timeout_s: float, max_kib: int, emb: str
 ) -> None:
     """Server process entry point (spawned)."""
     from jepa_shield.edge.wire import WireLimits
+    from jepa_shield.embodiment import load_embodiment
 
     cfg = ServerConfig(
         compute_timeout_s=compute_timeout_s, limits=WireLimits(max_payload_bytes=max_kib * 1024)
     )
-    FaultyServer(
-        FakeScorer(flags), [toy_embodiment()], keys, endpoint, cfg, flags=flags
-    ).serve_forever()
+    embs = [toy_embodiment() if emb == "toy_arm" else load_embodiment(emb)]
+    FaultyServer(FakeScorer(flags), embs, keys, endpoint, cfg, flags=flags).serve_forever()
 
 
 def free_port() -> int:
@@ -111,6 +111,7 @@ class ServerProcess:
     keys: ServerKeys
     compute_timeout_s: float = 1.0
     max_kib: int = 1024
+    emb: str = "toy_arm"
 
     def __post_init__(self) -> None:
         self.ctx = mp.get_context("spawn")
@@ -121,7 +122,14 @@ class ServerProcess:
     def start(self) -> ServerProcess:
         self.proc = self.ctx.Process(
             target=serve,
-            args=(self.endpoint, self.keys, self.flags, self.compute_timeout_s, self.max_kib),
+            args=(
+                self.endpoint,
+                self.keys,
+                self.flags,
+                self.compute_timeout_s,
+                self.max_kib,
+                self.emb,
+            ),
             daemon=True,
         )
         self.proc.start()

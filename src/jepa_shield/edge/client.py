@@ -285,7 +285,10 @@ class AsyncRanker:
             self._outbox.clear()
         for rid, frames in batch:
             if not _try_send(sock, frames):
-                with self._cv:  # not sent (no connection): let the next tick submit again
+                # Not sent: no connected peer (IMMEDIATE) or its queue is full. Either way the
+                # link is down until the server answers again; the next tick submits again.
+                self._set_link(False)
+                with self._cv:
                     sub = self._sent.pop(rid, None)
                     if sub is not None and self._current.get(sub.set_id) is sub:
                         del self._current[sub.set_id]
