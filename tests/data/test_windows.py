@@ -109,3 +109,12 @@ def test_bad_config_is_rejected(root: Path) -> None:
         WindowDataset(root, "everything", CFG, emb=EMB)  # type: ignore[arg-type]
     with pytest.raises(DatasetError, match="camera"):
         WindowDataset(root, "train", WindowConfig(camera="nope", horizon_steps=5, horizons=(5,)), emb=EMB)
+
+
+def test_default_embedding_is_the_robots(root: Path) -> None:
+    from jepa_shield.embodiment import load_embodiment
+    from jepa_shield.embodiment.embedding import EMBEDDING_DIM, embed
+
+    item = WindowDataset(root, "test", CFG)[0]
+    assert item["emb"].shape == (EMBEDDING_DIM,)
+    assert np.allclose(item["emb"].numpy(), embed(load_embodiment("sawyer")))

@@ -516,6 +516,10 @@ def collect(
     worker owning its environments. Episodes are committed as they finish, in completion order.
     """
     cfg.validate()
+    # Mesa's llvmpipe renderer starts a thread per core by default; next to one collector per
+    # core those threads only contend (measured: 64x64 frames 1.5x slower in wall time).
+    # Workers inherit this.
+    os.environ.setdefault("LP_NUM_THREADS", "1")
     out = Path(out)
     writer = _open_dataset(out, cfg, sim, resume)
     specs = sim.episodes(cfg.suite, cfg.episodes, cfg.seed)

@@ -532,7 +532,7 @@ class DatasetReader:
                 if e in self._rows:
                     raise DatasetError(f"{self.root}: episode {e} is committed twice")
                 self._rows[e] = r
-        self._cache: tuple[str, pa.Table] | None = None
+        self._cache: tuple[tuple[str, tuple[str, ...]], pa.Table] | None = None
 
     @property
     def episode_indices(self) -> list[int]:
@@ -567,24 +567,31 @@ class DatasetReader:
     def decision_relevance(self) -> dict[str, float | int]:
         return decision_relevance(list(self._rows.values()))
 
-    def _table(self, rel: str) -> pa.Table:
-        if self._cache is not None and self._cache[0] == rel:
+    def _table(self, rel: str, columns: tuple[str, ...]) -> pa.Table:
+        key = (rel, columns)
+        if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         path = self.root / rel
         if not path.exists():
             raise DatasetError(f"{self.root}: committed file {rel} is missing")
-        table = pq.read_table(path)
-        self._cache = (rel, table)
+        table = pq.read_table(path, columns=list(columns))
+        self._cache = (key, table)
         return table
 
-    def load_episode(self, episode: int, images: bool = True, candidates: bool = True) -> Episode:
+    def load_episode(self, episode: int, images: bool = True, candidates: bool = True,
+                     depth: bool = True) -> Episode:
+        """One committed episode; `images`/`depth`/`candidates` False skip reading those."""
         r = self.meta(episode)
         size = int(self.info["chunks_size"])
-        table = self._table(_template(DATA_PATH, r["data/file_index"], size))
+        feats = self.info["features"]
+        skip = {k for k in feats if (not images and k.startswith("observation.images."))}
+        if not (images and depth):
+            skip.add("observation.depth")
+        columns = tuple(k for k in feats if k not in skip)
+        table = self._table(_template(DATA_PATH, r["data/file_index"], size), columns)
         table = table.slice(r["data/from_row"], r["length"])
         if table.column("episode_index")[0].as_py() != episode:
             raise DatasetError(f"{self.root}: index row of episode {episode} points at the wrong rows")
-        feats = self.info["features"]
 
         def arr(name: str, dtype: Any) -> np.ndarray:
             return _column_array(table, name, feats[name]["shape"], dtype)
@@ -604,7 +611,7 @@ class DatasetReader:
             stuck=col("label.stuck", bool),
             success=col("label.success", bool),
             images={c: arr(f"observation.images.{c}", np.uint8) for c in cams} if images else {},
-            depth=arr("observation.depth", np.float32) if images and "observation.depth" in feats else None,
+            depth=arr("observation.depth", np.float32) if "observation.depth" in columns else None,
             goal=arr("observation.goal", np.float32) if "observation.goal" in feats else None,
             candidates=self.load_candidates(episode) if candidates else None,
             config=json.loads(r["config"]),

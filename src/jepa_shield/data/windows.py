@@ -128,7 +128,7 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
             positions = split_episodes(len(committed), self.cfg.split_seed)[split]
             episodes = [committed[p] for p in positions]
         self.episodes = list(episodes)
-        self._eps: dict[int, Episode] = {e: self.reader.load_episode(e, candidates=False) for e in self.episodes}
+        self._eps: dict[int, Episode] = {e: self.reader.load_episode(e, candidates=False, depth=False) for e in self.episodes}
         cams = [k.removeprefix("observation.images.") for k in self.reader.features if k.startswith("observation.images.")]
         if not cams:
             raise DatasetError(f"{root}: no camera images in the dataset")
