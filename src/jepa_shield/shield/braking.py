@@ -34,23 +34,31 @@ def _speed_profile(v0: np.ndarray, decel: float, t_react: float, t: np.ndarray) 
     return np.maximum(v0[:, None] - decel * np.maximum(t[None, :] - t_react, 0.0), 0.0)
 
 
+def _norm(vec: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis without underflow for tiny speeds (hypot)."""
+    out = np.abs(vec[..., 0])
+    for d in range(1, vec.shape[-1]):
+        out = np.hypot(out, vec[..., d])
+    return out
+
+
 def _scaled(vec: np.ndarray, decel: float, t_react: float, t: np.ndarray) -> np.ndarray:
     """Scale vectors vec [K, D] along their own direction by the braking profile -> [K, Hb, D]."""
-    speed = np.linalg.norm(vec, axis=-1)  # [K]
+    speed = _norm(vec)  # [K]
     prof = _speed_profile(speed, decel, t_react, t)  # [K, Hb]
     ratio = np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
     return vec[:, None, :] * ratio[..., None]
 
 
 def braking_horizon(emb: Embodiment, base_twist: np.ndarray, ee_vel: np.ndarray, dt: float) -> int:
-    """Steps Hb until every candidate is at rest, plus one step at rest (>= 1)."""
+    """Steps Hb such that the last command (at (Hb - 1) dt > t_stop) is zero for every candidate."""
     lim = emb.limits
     t_stop = max(
-        float(np.max(stopping_time(np.linalg.norm(base_twist[:, :2], axis=-1), lim.brake_decel_mps2, lim.reaction_time_s), initial=0.0)),
+        float(np.max(stopping_time(_norm(base_twist[:, :2]), lim.brake_decel_mps2, lim.reaction_time_s), initial=0.0)),
         float(np.max(stopping_time(base_twist[:, 2], lim.brake_ang_decel_radps2, lim.reaction_time_s), initial=0.0)),
-        float(np.max(stopping_time(np.linalg.norm(ee_vel, axis=-1), lim.brake_decel_mps2, lim.reaction_time_s), initial=0.0)),
+        float(np.max(stopping_time(_norm(ee_vel), lim.brake_decel_mps2, lim.reaction_time_s), initial=0.0)),
     )
-    return max(1, math.ceil(t_stop / dt - 1e-9) + 1)
+    return math.floor(t_stop / dt) + 2  # the last step starts strictly after t_stop
 
 
 def braking_actions(

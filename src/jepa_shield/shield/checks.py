@@ -56,7 +56,7 @@ def _norm(x: np.ndarray) -> np.ndarray:
 class SweepConfig:
     """How the continuous (swept) checks c1 and c8 refine chords."""
 
-    max_depth: int = 6  # bisections per chord: each chord is certified at <= 1/64 of its length
+    max_depth: int = 10  # bisections per chord: certified down to 1/1024 of its length
     max_refine: int = 50_000  # uncertain sub-chords beyond this fail outright (bounded runtime)
     curvature_allowance: bool = True  # bound the arc of rotating motion around each chord
 

@@ -190,10 +190,11 @@ class UnknownVoxels:
 class _PointField:
     """Occupied surface points with a coarse lower-bound distance field for fast queries.
 
-    The field stores, at nodes of a global lattice (node i at i r, independent of the scene's
-    bounds), min(distance to the nearest point, cap) - slack. A query first reads its nearest
-    node (minus the half diagonal); only queries the field cannot resolve beyond `exact_radius_m`
-    go to the KD-tree. The result is a pure function of the query point.
+    The field stores, at nodes of a global lattice (node i at i r) around the points, min(distance
+    to the nearest point, cap) - slack. A query first reads its nearest node (minus the half
+    diagonal); only queries the field cannot resolve beyond `exact_radius_m` go to the KD-tree.
+    Results are capped at `exact_radius_m`: required clearances (radius + margin + half a chord)
+    above it are never certified, which is conservative.
     """
 
     tree: cKDTree
@@ -205,35 +206,45 @@ class _PointField:
 
     @staticmethod
     def create(points: np.ndarray, slack_m: float, lower: np.ndarray, upper: np.ndarray,
-               node_res_m: float, exact_radius_m: float) -> _PointField:
+               node_res_m: float, exact_radius_m: float, max_nodes: int = 400_000) -> _PointField:
         tree = cKDTree(points)
+        cap = exact_radius_m + slack_m  # beyond this from every point: clearance >= exact_radius
+        # Nodes only where the answer is not simply "far": around the points, inside the bounds.
+        lo_w = np.maximum(points.min(axis=0) - cap, lower)
+        hi_w = np.minimum(points.max(axis=0) + cap, upper)
+        hi_w = np.maximum(hi_w, lo_w)
         r = node_res_m
-        lo = np.floor(lower / r).astype(np.int64) - 1
-        hi = np.ceil(upper / r).astype(np.int64) + 1
+        while np.prod(np.ceil((hi_w - lo_w) / r) + 3) > max_nodes:
+            r *= 1.25  # coarser nodes only loosen the bound (more exact queries), never break it
+        half_diag = 0.5 * _SQRT3 * r
+        lo = np.floor(lo_w / r).astype(np.int64) - 1
+        hi = np.ceil(hi_w / r).astype(np.int64) + 1
         axes = [np.arange(a, b + 1) * r for a, b in zip(lo, hi, strict=True)]
         nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)  # [Nx, Ny, Nz, 3]
-        half_diag = 0.5 * _SQRT3 * r
-        cap = exact_radius_m + 2 * half_diag + slack_m
-        d, _ = tree.query(nodes.reshape(-1, 3), k=1, distance_upper_bound=cap)
-        lb = (np.minimum(d, cap) - slack_m).reshape(nodes.shape[:3])
+        node_cap = cap + 2 * half_diag
+        d, _ = tree.query(nodes.reshape(-1, 3), k=1, distance_upper_bound=node_cap)
+        lb = (np.minimum(d, node_cap) - slack_m).reshape(nodes.shape[:3])
         lb.setflags(write=False)
         return _PointField(tree, slack_m, exact_radius_m, lo, r, lb)
 
     def clearance(self, x: np.ndarray) -> np.ndarray:
-        """[N, 3] -> [N] lower bound of the distance to the sampled surfaces."""
+        """[N, 3] -> [N] lower bound of the distance to the sampled surfaces, capped at
+        `exact_radius_m` (a pure, monotone function of x and the point set)."""
         r = self.node_res_m
+        big = self.exact_radius_m
         idx = np.rint(x / r) - self.node_lo  # [N, 3]
         shape = np.array(self.node_lb.shape)
         inside = np.all((idx >= 0) & (idx < shape), axis=-1)
         i = np.clip(np.nan_to_num(idx), 0, shape - 1).astype(np.intp)
-        lb = np.where(inside, self.node_lb[i[:, 0], i[:, 1], i[:, 2]] - 0.5 * _SQRT3 * r, -np.inf)
-        near = lb < self.exact_radius_m
+        # Outside the node block every point is farther than exact_radius + slack.
+        lb = np.where(inside, self.node_lb[i[:, 0], i[:, 1], i[:, 2]] - 0.5 * _SQRT3 * r, big)
+        near = lb < big
         if np.any(near):
-            d, _ = self.tree.query(x[near], k=1, distance_upper_bound=self.exact_radius_m)
-            exact = np.minimum(d, self.exact_radius_m) - self.slack_m
+            d, _ = self.tree.query(x[near], k=1, distance_upper_bound=big + self.slack_m)
+            exact = np.minimum(d, big + self.slack_m) - self.slack_m
             lb = lb.copy()
             lb[near] = np.maximum(lb[near], exact)
-        return lb
+        return np.minimum(lb, big)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -305,7 +316,7 @@ class Scene:
         forbidden: Sequence[tuple[Sequence[float], Sequence[float]]] = (),
         unknown: UnknownVoxels | None = None,
         field_res_m: float = 0.05,
-        exact_radius_m: float = 0.5,
+        exact_radius_m: float = 0.6,
     ) -> Scene:
         """Validate every input (shapes, NaN/inf, ordering) and precompute the query structures.
 

@@ -47,7 +47,7 @@ class ShieldConfig:
         for replaying logged scenes)."""
         presets = {
             "default": ShieldConfig(),
-            "strict": ShieldConfig(max_scene_age_s=0.2, sweep=checks.SweepConfig(max_depth=8)),
+            "strict": ShieldConfig(max_scene_age_s=0.2, sweep=checks.SweepConfig(max_depth=14)),
             "offline": ShieldConfig(max_scene_age_s=math.inf, max_scene_future_s=math.inf),
         }
         if name not in presets:
