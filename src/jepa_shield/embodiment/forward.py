@@ -106,21 +106,16 @@ def _exp_so3(rotvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * k + b * (k @ k)
 
 
-def _log_so3(rot: np.ndarray) -> np.ndarray:
-    """[..., 3, 3] -> [..., 3] rotation vectors (accurate away from pi, enough for tracking errors)."""
-    v = 0.5 * np.stack(
-        [
-            rot[..., 2, 1] - rot[..., 1, 2],
-            rot[..., 0, 2] - rot[..., 2, 0],
-            rot[..., 1, 0] - rot[..., 0, 1],
-        ],
-        -1,
-    )  # sin(theta) * axis
-    cos = np.clip((np.trace(rot, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
-    theta = np.arccos(cos)
-    sin = np.linalg.norm(v, axis=-1)
-    scale = np.where(sin > 1e-12, theta / np.maximum(sin, 1e-12), 1.0)
-    return v * scale[..., None]
+def _vee_skew(rot: np.ndarray) -> np.ndarray:
+    """sin(theta) * axis of [..., 3, 3] rotations: the rotation vector to first order.
+
+    Enough for the per-step IK error (small by construction); large errors are caught by the
+    trace-based residual test, which is exact.
+    """
+    return 0.5 * np.stack(
+        [rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0],
+         rot[..., 1, 0] - rot[..., 0, 1]], axis=-1,
+    )  # fmt: skip
 
 
 def _rot_z(yaw: np.ndarray) -> np.ndarray:
@@ -171,6 +166,7 @@ class Chain:
     sphere_pos: np.ndarray  # [S, 3] in that frame
     radii: np.ndarray  # [S]
     sphere_link: tuple[str, ...]
+    mask: np.ndarray  # [A] bool live channels
     rz_basis: tuple[np.ndarray, np.ndarray, np.ndarray]  # offset_rot @ (E0, Ec, Es), [n, 3, 3] each
 
     @property
@@ -193,7 +189,7 @@ class Chain:
         raw = np.array([sp.pos for sp in geo.spheres], dtype=np.float64).reshape(-1, 3)
         sph = np.einsum("sji,sj->si", np.array(p)[frames], raw) if len(frames) else raw
         rot = np.array(off_rot, dtype=np.float64).reshape(-1, 3, 3)
-        return Chain(
+        chain = Chain(
             offset_pos=np.array(off_pos, dtype=np.float64).reshape(-1, 3),
             offset_rot=rot,
             hinge=np.array([j.type == "hinge" for j in joints], dtype=bool),
@@ -204,8 +200,14 @@ class Chain:
             sphere_pos=sph,
             radii=np.array([s.radius for s in geo.spheres], dtype=np.float64),
             sphere_link=tuple(s.link for s in geo.spheres),
+            mask=emb.mask,
             rz_basis=(rot @ _E0, rot @ _EC, rot @ _ES),
         )
+        for value in vars(chain).values():  # shared by every rollout of this spec: read-only
+            for arr in value if isinstance(value, tuple) else (value,):
+                if isinstance(arr, np.ndarray):
+                    arr.setflags(write=False)
+        return chain
 
 
 def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -286,7 +288,7 @@ def link_spheres(
     """World collision sphere centres [N, S, 3] for configurations q [N, n] (radii: spec order)."""
     q, base_pose, base_z = (np.asarray(a, dtype=np.float64) for a in (q, base_pose, base_z))
     _check_batch(emb, q, base_pose, base_z)
-    chain = Chain.of(emb)
+    chain = emb.forward_chain
     rots, pos = _chain_frames(chain, q)
     return _world(base_pose, base_z, _spheres_base(chain, rots, pos))
 
@@ -297,7 +299,7 @@ def ee_position(
     """World tool point [N, 3] (the base frame origin + ee_offset for robots without an arm)."""
     q, base_pose, base_z = (np.asarray(a, dtype=np.float64) for a in (q, base_pose, base_z))
     _check_batch(emb, q, base_pose, base_z)
-    chain = Chain.of(emb)
+    chain = emb.forward_chain
     rots, pos = _chain_frames(chain, q)
     tool, _ = _tool(chain, rots, pos)
     return _world(base_pose, base_z, tool[:, None])[:, 0]
@@ -377,7 +379,7 @@ def _arm_ik(
     for t in range(horizon):
         for _ in range(cfg.ik_iters):
             err = np.concatenate(
-                [goal_p[:, t] - tool, _log_so3(goal_r[:, t] @ tool_rot.transpose(0, 2, 1))], -1
+                [goal_p[:, t] - tool, _vee_skew(goal_r[:, t] @ tool_rot.transpose(0, 2, 1))], -1
             )  # [K, 6]
             jac = _jacobian(chain, rots, pos, tool)  # [K, 6, n]
             jt = jac.transpose(0, 2, 1)
@@ -401,9 +403,9 @@ def _rollout_from(
     terrain: Terrain | None,
     cfg: ForwardConfig,
 ) -> Trajectory:
-    chain = Chain.of(emb)
+    chain = emb.forward_chain
     k_batch, horizon = actions.shape[:2]
-    mask = emb.mask
+    mask = chain.mask
     dead = np.abs(np.where(mask, 0.0, actions)).max(axis=(1, 2)) > cfg.channel_tol  # [K]
     cmd = np.where(mask, actions, 0.0)  # [K, H, A]
 

@@ -8,14 +8,18 @@ names the field, the value and what was expected (pydantic's validation message,
 
 from __future__ import annotations
 
+from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from jepa_shield.types import CHANNELS
+
+if TYPE_CHECKING:
+    from jepa_shield.embodiment.forward import Chain
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # w, x, y, z
@@ -173,6 +177,16 @@ class Embodiment(_Strict):
     def mask(self) -> np.ndarray:
         """[A] bool live-channel mask in the shared layout."""
         return np.array([c in self.live_channels for c in CHANNELS], dtype=bool)
+
+    @cached_property
+    def forward_chain(self) -> Chain:
+        """The forward models' array form of this spec, built once per (immutable) spec.
+
+        A cached property is not a field: it is not dumped, validated or compared.
+        """
+        from jepa_shield.embodiment.forward import Chain
+
+        return Chain.of(self)
 
     @property
     def moves_base(self) -> bool:
