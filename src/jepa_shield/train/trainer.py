@@ -183,7 +183,11 @@ def evaluate(model: WorldModel, ds: Dataset, cfg: RunConfig) -> dict[str, float]
     """Validation losses (no teacher forcing) and held-out AUROC / Brier of the risk heads."""
     model.eval()
     loader = DataLoader(
-        ds, batch_size=cfg.train.batch_size, shuffle=False, num_workers=cfg.train.num_workers
+        ds,
+        batch_size=cfg.train.batch_size,
+        shuffle=False,
+        num_workers=cfg.train.num_workers,
+        generator=torch.Generator(),
     )
     sums: dict[str, float] = {}
     n = 0
@@ -267,7 +271,18 @@ def train(
     out_dir: str | Path,
     resume: bool = True,
 ) -> dict[str, Any]:
-    """Train a `WorldModel` on TrainBatch items; returns a summary (also in `summary.json`).
+    """Train a `WorldModel` on TrainBatch items; returns a summary (also in `summary.json`)."""
+    return fit(cfg, train_ds, val_ds, out_dir, resume)[1]
+
+
+def fit(
+    cfg: RunConfig,
+    train_ds: Dataset,
+    val_ds: Dataset | None,
+    out_dir: str | Path,
+    resume: bool = True,
+) -> tuple[WorldModel, dict[str, Any]]:
+    """`train`, also returning this process's model (every DDP rank holds a replica).
 
     Writes to `out_dir`: config.yaml, metrics.csv, ckpt_last.pt (resume point), model.pt
     (final `WorldModel.save`), summary.json.
@@ -344,6 +359,7 @@ def train(
                 batch_sampler=batches,
                 num_workers=tc.num_workers,
                 collate_fn=default_collate,
+                generator=torch.Generator(),  # keeps the global RNG (resume) untouched
             )
             for raw in loader:
                 batch = to_device(raw, tc.device)
@@ -379,7 +395,7 @@ def train(
                 if rank == 0:
                     _checkpoint(ckpt, model, opt, sched, step)
                 log.info("stopped after %d steps (stop_after_steps)", step - start)
-                return {"step": step, "total": total, "interrupted": True}
+                return model, {"step": step, "total": total, "interrupted": True}
             if val_ds is not None and rank == 0 and (step % spe == 0 or step == total):
                 last_val = evaluate(model, val_ds, cfg)
                 metrics.write({"step": step, "epoch": epoch, "split": "val", **last_val})
@@ -396,7 +412,7 @@ def train(
     if rank == 0:
         model.save(out / "model.pt")
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    return summary
+    return model, summary
 
 
 ABLATIONS: dict[str, tuple[str, str, Any]] = {
