@@ -117,3 +117,15 @@ def test_matches_the_reference_and_only_removes(seed: int, k: int, scale: float)
     expected = [i for i in range(k) if not _violates(a[i], emb, state)]
     assert out.source == tuple(f"c{i}" for i in expected)
     assert np.array_equal(out.actions, a[expected])
+
+
+def test_from_outside_the_workspace_only_moving_further_out_is_dropped() -> None:
+    emb = embodiment("test_arm")
+    inside = start_state(emb)
+    below = type(inside)(**{**inside.__dict__, "ee_pos": np.array([0.0, 0.55, 0.03])})  # z < 0.05
+    a = np.zeros((4, H, ACTION_DIM))
+    a[1, :, 5] = 0.1  # back up toward the box
+    a[2, :, 5] = -0.01  # 5 mm further down
+    a[3, :, 3] = 0.1  # sideways at the same (outside) height
+    rep = prefilter_report(_cand(a, emb), emb, below, kinematic_forward)
+    assert np.array_equal(rep.workspace, [False, False, True, False])

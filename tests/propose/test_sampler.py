@@ -89,11 +89,14 @@ def test_step_policy_hold_and_decay() -> None:
     a = np.zeros(ACTION_DIM)
     a[3], a[GRIPPER] = 0.4, 1.0
     obs = observation(emb, start_state(emb))
-    held = StepPolicy(lambda o: a)(obs, emb, 6)
+    held = StepPolicy(lambda o: a, mode="hold")(obs, emb, 6)
     assert np.array_equal(held, np.repeat(a[None], 6, axis=0))
-    decayed = StepPolicy(lambda o: a, mode="decay", decay_s=0.1)(obs, emb, 6)
-    assert decayed[0, 3] == 0.4 and np.all(np.diff(decayed[:, 3]) < 0)
+    decayed = StepPolicy(lambda o: a, mode="decay", hold_s=0.1, decay_s=0.1)(obs, emb, 6)
+    assert np.all(decayed[:3, 3] == 0.4) and np.all(np.diff(decayed[2:, 3]) < 0)
+    assert decayed[3, 3] == pytest.approx(0.4 * np.exp(-0.5))
     assert np.all(decayed[:, GRIPPER] == 1.0)
+    default = StepPolicy(lambda o: a)(obs, emb, 6)  # decay after 0.1 s: 3 steps unchanged
+    assert np.all(default[:3] == a) and default[5, 3] < 0.4
     with pytest.raises(InputError):
         StepPolicy(lambda o: np.zeros(4))(obs, emb, 6)
 

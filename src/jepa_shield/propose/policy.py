@@ -39,16 +39,23 @@ def fit_horizon(chunk: np.ndarray, horizon: int) -> np.ndarray:
 class StepPolicy:
     """Turns a per-step policy `act(obs) -> [A]` into a chunk policy.
 
-    `mode="hold"` repeats the current action for the whole horizon (the scripted expert's
-    commands are velocities toward a sub-goal, so holding them is its own prediction of the
-    next steps); `mode="decay"` fades the motion channels to 0 with time constant
-    `decay_s` (a cautious extrapolation), keeping the gripper command. Note that `act` is called
-    once per chunk: a stateful policy (freezes, delayed sub-goals) advances once per proposal.
+    `mode="hold"` repeats the current action for the whole horizon. `mode="decay"` keeps it for
+    `hold_s`, then fades the motion channels to 0 with time constant `decay_s`, keeping the
+    gripper command: the way a proportional controller (the scripted experts are P-controllers
+    toward a sub-goal) slows down as it arrives, instead of a constant velocity that overshoots
+    the sub-goal and, over a 1-2 s horizon, leaves the workspace. Choose `hold_s` >= the executed
+    prefix (H_exec x dt) and the executed steps are the policy's action unchanged. "decay" is the
+    default: over 1 s chunks of the imperfect expert on 53 Meta-World states (five mw10
+    episodes, sawyer j1 range relaxed to the robot's), 38% of "decay" chunks passed the
+    prefilter against 21% of "hold" chunks.
+    `act` is called once per chunk: a stateful policy (freezes, delayed sub-goals) advances once
+    per proposal (wrap it in `CachedPolicy` when several proposers share it).
     """
 
     act: Callable[[Observation], np.ndarray]
-    mode: Literal["hold", "decay"] = "hold"
-    decay_s: float = 0.5
+    mode: Literal["hold", "decay"] = "decay"
+    hold_s: float = 0.1
+    decay_s: float = 0.25
 
     def __call__(self, obs: Observation, emb: Embodiment, horizon: int) -> np.ndarray:
         a = np.asarray(self.act(obs), dtype=np.float64).reshape(-1)
@@ -56,7 +63,8 @@ class StepPolicy:
             raise InputError(f"step policy action: expected [{ACTION_DIM}], got {a.shape}")
         chunk = np.repeat(a[None], horizon, axis=0)  # [H, A]
         if self.mode == "decay":
-            fade = np.exp(-np.arange(horizon) * emb.dt / self.decay_s)  # [H]
+            t = np.arange(horizon) * emb.dt  # [H] s since the start of the chunk
+            fade = np.exp(-np.maximum(t - self.hold_s, 0.0) / self.decay_s)
             chunk[:, :GRIPPER] *= fade[:, None]
         return chunk
 

@@ -3,9 +3,10 @@
 Before the world model spends K rollouts, candidates that are already clearly inadmissible are
 dropped: non-finite or non-zero dead channels, commanded speeds above the spec's velocity
 limits, joint positions outside their ranges or joint speeds above their limits along the forward
-model's predicted trajectory, and a tool point leaving `kinematics.workspace_*` (a box in the base
-frame). Each test mirrors a limit the shield enforces without margins, so the prefilter never
-drops a candidate the shield would admit; the shield still checks everything that remains.
+model's predicted trajectory (the shield's c2 / c3 limits, without margins: the prefilter never
+drops a candidate for a joint or speed reason the shield would admit), and a tool point leaving
+`kinematics.workspace_*` (a box in the base frame; from a state already outside the box, only
+moving further out counts). The shield still checks everything that remains.
 
 The prefilter only removes: the result is `cand.select(kept)`, candidates bit-identical and in
 their original order. **Empty result:** when every candidate fails, the result has K = 0
@@ -96,14 +97,25 @@ def ee_in_base_frame(traj: Trajectory) -> np.ndarray:
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], -1)
 
 
-def workspace_violation_steps(traj: Trajectory, emb: Embodiment) -> np.ndarray:
-    """[K, H+1] bool: the tool point is outside the workspace box at that predicted step."""
+def workspace_excess(traj: Trajectory, emb: Embodiment) -> np.ndarray:
+    """[K, H+1] how far (m, largest axis) the tool point is outside the workspace box; 0 inside."""
     lower = np.asarray(emb.kinematics.workspace_lower)
     upper = np.asarray(emb.kinematics.workspace_upper)
     if not tracks_ee(emb) or not (np.any(np.isfinite(lower)) or np.any(np.isfinite(upper))):
-        return np.zeros((traj.k, traj.horizon + 1), dtype=bool)
+        return np.zeros((traj.k, traj.horizon + 1))
     p = ee_in_base_frame(traj)
-    return np.any((p < lower - TOLERANCE) | (p > upper + TOLERANCE), axis=2)
+    return np.max(np.maximum(np.maximum(lower - p, p - upper), 0.0), axis=2)
+
+
+def workspace_violation_steps(traj: Trajectory, emb: Embodiment) -> np.ndarray:
+    """[K, H+1] bool: the tool point is further outside the workspace box than it is now.
+
+    From a state inside the box this is the plain box test. From a state already outside (a
+    contact pushed the hand below the box), moving back toward the box is allowed and only
+    moving further out is a violation, so that recovery candidates survive.
+    """
+    excess = workspace_excess(traj, emb)
+    return excess > excess[:, :1] + TOLERANCE
 
 
 def workspace_violations(traj: Trajectory, emb: Embodiment) -> np.ndarray:
