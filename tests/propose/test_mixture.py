@@ -102,7 +102,7 @@ def test_a_stateful_policy_is_asked_once_per_observation() -> None:
 
     from jepa_shield.propose import StepPolicy
 
-    mix = default_mixture(StepPolicy(act), horizon=6, forward=kinematic_forward,
+    mix = default_mixture(StepPolicy(act, mode="hold"), horizon=6, forward=kinematic_forward,
                           budgets={"sampler": 2, "mppi": 2, "cem": 2})  # fmt: skip
     obs = observation(emb, start_state(emb), np.array([0.1, 0.6, 0.3]))
     cand = mix.propose(obs, emb, 6, np.random.default_rng(0))
