@@ -8,6 +8,7 @@ with the same semantics as the Meta-World adapter: exact snapshot/restore, label
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import dataclass
@@ -69,6 +70,12 @@ class ToyEnv:
         self.goal = np.zeros(3)
         self.start = np.zeros(3)
         self.t = 0
+
+    @functools.cached_property
+    def embodiment(self) -> Any:
+        from jepa_shield.embodiment import load_embodiment
+
+        return load_embodiment("sawyer")
 
     def reset(self, ep: ToySpec) -> Observation:
         rng = np.random.default_rng(ep.seed)

@@ -93,6 +93,21 @@ def test_rollout_candidates(tmp_path: Path) -> None:
     assert not np.allclose(a[:, 0], a[:, 1])  # fresh random streams give different chunks
 
 
+def test_sampler_candidates_come_from_the_proposer(tmp_path: Path) -> None:
+    from jepa_shield.embodiment import load_embodiment
+    from jepa_shield.propose.control_space import clip_to_limits
+
+    collect(_cfg(episodes=2, candidates=CandidateConfig(mode="sampler", sampler_tau=0.3)), tmp_path, sim=TOY)
+    ep = DatasetReader(tmp_path).load_episode(0)
+    assert ep.candidates is not None
+    a = ep.candidates.actions  # [M, K, H, A]
+    t = int(ep.candidates.frame_index[0])
+    assert np.allclose(a[0, 0, :5], ep.action[t : t + 5])  # row 0: the nominal chunk verbatim
+    assert not np.allclose(a[:, 1], a[:, 0])
+    emb = load_embodiment("sawyer")
+    assert np.allclose(clip_to_limits(a[:, 1:].astype(np.float64), emb), a[:, 1:], atol=1e-6)
+
+
 def test_resume_refuses_other_settings(reference: Path, tmp_path: Path) -> None:
     collect(_cfg(episodes=2), tmp_path, sim=TOY)
     with pytest.raises(DatasetError, match="different collection settings"):

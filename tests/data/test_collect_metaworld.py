@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,17 +16,21 @@ import pytest
 pytest.importorskip("metaworld")
 
 from jepa_shield.data import DatasetReader
-from jepa_shield.data.collect import CollectConfig, collect
+from jepa_shield.data.collect import METAWORLD, CollectConfig, collect_episode
 
 TINY = {"suite": "mw-wall", "candidate_every": 4, "k": 3, "horizon_s": 0.2, "max_steps": 9}
 
 
-def test_tiny_metaworld_collection(tmp_path: Path) -> None:
-    collect(CollectConfig(episodes=1, **TINY), tmp_path / "a")  # type: ignore[arg-type]
-    collect(CollectConfig(episodes=1, **{**TINY, "candidate_every": 0}), tmp_path / "b")  # type: ignore[arg-type]
-    r = DatasetReader(tmp_path / "a")
-    ep = r.load_episode(0)
-    assert ep.task == "reach-wall" and ep.length == 9
+def test_tiny_metaworld_episode() -> None:
+    from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
+    from jepa_shield.sim.suite import episodes
+
+    spec = episodes("mw-wall", 1)[0]
+    cfg = CollectConfig(episodes=1, **TINY)  # type: ignore[arg-type]
+    with MetaWorldEnv(spec.task, SimConfig(**cfg.sim)) as env:
+        ep, timing = collect_episode(env, spec, 0, cfg, METAWORLD, "corner")
+        plain, _ = collect_episode(env, spec, 0, replace(cfg, candidate_every=0), METAWORLD, "corner")
+    assert ep.task == "reach-wall" and ep.length == 9 and timing.n_candidates == 6
     assert ep.images["corner"].shape == (9, 64, 64, 3) and ep.depth is not None
     assert ep.state.shape == (9, 18) and ep.goal is not None and ep.goal.shape == (9, 3)
     assert np.all((ep.progress >= 0) & (ep.progress <= 1))
@@ -35,11 +40,11 @@ def test_tiny_metaworld_collection(tmp_path: Path) -> None:
     assert c is not None and list(c.frame_index) == [4, 8] and c.actions.shape == (2, 3, 4, 10)
     # Candidate 0 is the base policy run ahead on a copy: exactly what it then executed.
     assert np.allclose(c.actions[0, 0], ep.action[4:8])
-    # Proposing and labelling candidates from snapshots leaves the trajectory bit-identical.
-    plain = DatasetReader(tmp_path / "b").load_episode(0)
+    # Proposing and labelling candidates from snapshots leaves the trajectory bit-identical,
+    # and a second episode on the same env (reset by seed) repeats the first.
     assert np.array_equal(plain.action, ep.action) and np.array_equal(plain.state, ep.state)
     assert np.array_equal(plain.images["corner"], ep.images["corner"])
-    assert r.info["fps"] == pytest.approx(20.0) and r.info["robot_type"] == "sawyer"
+    assert plain.candidates is not None and plain.candidates.n_sets == 0
 
 
 def _cli(out: Path, episodes: int, *extra: str) -> list[str]:

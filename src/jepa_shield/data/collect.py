@@ -23,7 +23,7 @@ import queue
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
@@ -58,6 +58,9 @@ class Outcome(Protocol):
 class Env(Protocol):
     dt: float
     max_steps: int
+
+    @property
+    def embodiment(self) -> Any: ...
 
     def reset(self, ep: Any) -> Observation: ...
     def step(self, action: np.ndarray, render: bool | None = None) -> Any: ...
@@ -141,18 +144,21 @@ class CandidateConfig:
     snapshot). "noise": candidates 1..K-1 add to its end-effector velocity a constant offset
     N(0, bias_mps) and AR(1)-smoothed noise N(0, noise_mps) (correlation `smooth`), clipped to
     the speed limit. "rollouts": candidates 1..K-1 are further rollouts of copies of the base
-    policy with fresh random streams (its own temperature and perturbations).
+    policy with fresh random streams (its own temperature and perturbations). "sampler": the
+    proposer's `PolicySampler` around the nominal chunk (noise of `sampler_tau` x each channel's
+    velocity limit, projected into the embodiment's control space), as at deployment.
     """
 
-    mode: Literal["noise", "rollouts"] = "noise"
+    mode: Literal["noise", "rollouts", "sampler"] = "noise"
     bias_mps: float = 0.15
     noise_mps: float = 0.2
     smooth: float = 0.8
     max_speed_mps: float = 0.8  # Meta-World's |a| = 1 end-effector speed
+    sampler_tau: float = 0.3
 
     def validate(self) -> None:
-        if self.mode not in ("noise", "rollouts"):
-            raise DatasetError(f"CandidateConfig.mode: 'noise' or 'rollouts', got {self.mode!r}")
+        if self.mode not in ("noise", "rollouts", "sampler"):
+            raise DatasetError(f"CandidateConfig.mode: 'noise', 'rollouts' or 'sampler', got {self.mode!r}")
         if min(self.bias_mps, self.noise_mps, self.max_speed_mps) < 0 or not (0 <= self.smooth < 1):
             raise DatasetError(f"CandidateConfig: bad values {self}")
 
@@ -245,6 +251,12 @@ def propose_candidates(env: Env, policy: Policy, obs: Observation, cfg: CollectC
                 for name in _rollout_generators(branch):  # a fresh stream per candidate
                     setattr(branch, name, np.random.default_rng(rng.integers(2**63)))
                 chunks[i] = _rollout(env, branch, obs, h)
+        elif c.mode == "sampler":
+            from jepa_shield.propose.policy import ZeroPolicy
+            from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
+
+            sampler = PolicySampler(ZeroPolicy(), SamplerConfig(tau=c.sampler_tau, horizon=h, smoothing=c.smooth))
+            chunks = sampler.sample(chunks[0], env.embodiment, k, rng)  # [K, H, A]
         else:
             bias = rng.normal(0.0, c.bias_mps, size=(k - 1, 1, 3))  # [K-1, 1, 3]
             white = rng.normal(0.0, c.noise_mps, size=(k - 1, h, 3))  # [K-1, H, 3]
@@ -319,7 +331,10 @@ def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig
         "suite": cfg.suite, "task": spec.task, "task_episode": int(spec.index),
         "perturbation": cfg.perturbation, "dt_s": env.dt, "horizon_steps": h,
     }  # fmt: skip
-    sampled = getattr(policy, "episode_config", None)
+    policy_cfg = getattr(policy, "cfg", None)  # the resolved perturbation settings
+    if is_dataclass(policy_cfg) and not isinstance(policy_cfg, type):
+        episode_cfg["perturbation"] = _jsonable(asdict(policy_cfg))
+    sampled = getattr(policy, "episode_config", None)  # this episode's draws, if exposed
     if isinstance(sampled, dict):
         episode_cfg["policy"] = _jsonable(sampled)
     if obs.camera is not None:
