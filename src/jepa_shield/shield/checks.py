@@ -57,7 +57,7 @@ class SweepConfig:
     """How the continuous (swept) checks c1 and c8 refine chords."""
 
     max_depth: int = 10  # bisections per chord: certified down to 1/1024 of its length
-    max_refine: int = 50_000  # uncertain sub-chords beyond this fail outright (bounded runtime)
+    max_refine: int = 20_000  # uncertain sub-chords per candidate beyond this fail (bounded time)
     curvature_allowance: bool = True  # bound the arc of rotating motion around each chord
 
 
@@ -145,9 +145,14 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, fi
             kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
         if kk.size == 0:
             return margin
-        if kk.size > cfg.max_refine:
-            np.minimum.at(margin, kk, -np.inf)
-            return margin
+        # Bounded work per candidate (not per batch, so no candidate's verdict depends on others).
+        over = np.bincount(kk, minlength=k) > cfg.max_refine
+        if np.any(over):
+            margin[over] = -np.inf
+            keep = ~over[kk]
+            kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
+            if kk.size == 0:
+                return margin
         m = 0.5 * (a + b)
         cm = field(m)
         half = 0.5 * ln
@@ -303,16 +308,21 @@ def c4_stability(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
 
 
 def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> np.ndarray:
-    """Base centre and footprint vertices along the path, sub-sampled -> [K, N, F+1, 2]."""
+    """Base centre and footprint vertices along the path, sub-sampled -> [K, N, F+1, 2].
+
+    Step (k, t) is cut into n_kt = ceil(travel / spacing) pieces, travel counting the footprint's
+    rotation; steps needing fewer pieces than the batch's maximum repeat their last sample, so
+    every candidate's samples (and hence its verdict) are independent of the other candidates.
+    """
     pose = traj.base_pose  # [K, T+1, 3]
     if traj.horizon:
-        step = float(np.max(_norm(np.diff(pose[..., :2], axis=1))))
         radius = max((float(np.hypot(*v)) for v in emb.geometry.footprint), default=0.0)
-        step += radius * float(np.max(np.abs(np.diff(pose[..., 2], axis=1))))
-        n_sub = max(1, int(np.ceil(step / spacing_m)))
-        f = np.arange(n_sub) / n_sub  # [n]
-        p0, p1 = pose[:, :-1], pose[:, 1:]
-        inner = p0[:, :, None] + f[None, None, :, None] * (p1 - p0)[:, :, None]  # [K, T, n, 3]
+        d = np.diff(pose, axis=1)  # [K, T, 3]
+        travel = _norm(d[..., :2]) + radius * np.abs(d[..., 2])  # [K, T]
+        n = np.maximum(1, np.ceil(travel / spacing_m)).astype(np.intp)  # [K, T]
+        j = np.arange(int(n.max()))
+        f = np.minimum(j, n[..., None] - 1) / n[..., None]  # [K, T, N]
+        inner = pose[:, :-1, None] + f[..., None] * d[:, :, None]  # [K, T, N, 3]
         pose = np.concatenate([inner.reshape(traj.k, -1, 3), pose[:, -1:]], axis=1)
     pts = np.zeros((1, 2)) if not emb.geometry.footprint else np.concatenate(
         [np.zeros((1, 2)), np.asarray(emb.geometry.footprint, dtype=np.float64)])  # [F+1, 2]
