@@ -143,3 +143,17 @@ def test_round_trip_property(tmp_path_factory: pytest.TempPathFactory, lengths: 
             assert back.candidates is None
             back.candidates = ep.candidates
         assert back.equals(ep)
+
+
+def test_summary_per_task(tmp_path: Path) -> None:
+    from jepa_shield.data.summary import format_summary, summarize
+
+    _write(tmp_path, [[0, 1, 2, 3, 4, 5]])
+    s = summarize(tmp_path)
+    eps = [make_episode(i) for i in range(6)]
+    assert s["all"]["episodes"] == 6 and s[TASKS[0]]["episodes"] == 2
+    assert s["all"]["success"] == pytest.approx(np.mean([e.succeeded for e in eps]))
+    assert s["all"]["collided"] == pytest.approx(np.mean([e.collision.any() for e in eps]))
+    mixed = np.concatenate([e.candidates.mixed() for e in eps if e.candidates])
+    assert s["all"]["mixed"] == pytest.approx(mixed.mean()) and s["all"]["sets"] == len(mixed)
+    assert "all" in format_summary(s).splitlines()[-1]
