@@ -116,3 +116,23 @@ def test_gpu_paper_predictor_is_about_300m_parameters() -> None:
                       state_dim=39, goal_dim=3, action_in=cfg.stride * cfg.action_dim, emb_dim=32)
     n = sum(x.numel() for x in p.parameters())
     assert 250e6 < n < 350e6, n
+
+
+def test_cached_rollout_equals_recomputing_the_whole_sequence() -> None:
+    """The key/value cache is exact because of block causality."""
+    p = _predictor(depth=2)
+    g = torch.Generator().manual_seed(2)
+    ctx = torch.randn(3, 2, 3, 5, generator=g)
+    state, goal = torch.randn(3, 4, generator=g), torch.randn(3, 2, generator=g)
+    actions, emb = torch.randn(3, 4, 6, generator=g), torch.randn(3, 3, generator=g)
+    with torch.no_grad():
+        fast = p.rollout(ctx, state, goal, actions, emb, readout=(1, 2, 3, 4))
+        goal_tok = p.goal_token(goal)
+        blocks = [p.tokens(ctx[:, 0], None, goal_tok), p.tokens(ctx[:, 1], state, goal_tok)]
+        cond = p.conditions(actions, emb, 2, True, True)
+        for r in range(4):
+            h = p.run(torch.stack(blocks, 1), cond[:, : len(blocks)], Drop())[:, -1]
+            z, s = p.z_out(h[:, :3]), p.state_out(h[:, 3])
+            torch.testing.assert_close(fast.z[:, r], z, rtol=1e-4, atol=1e-5)
+            torch.testing.assert_close(fast.state[:, r], s, rtol=1e-4, atol=1e-5)
+            blocks.append(p.tokens(z, s, goal_tok))

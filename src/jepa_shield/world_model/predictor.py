@@ -23,7 +23,6 @@ import torch.nn.functional as F
 from torch import nn
 
 from jepa_shield.world_model.config import PredictorConfig
-from jepa_shield.world_model.encoders import attention
 
 
 def dropout(x: torch.Tensor, p: float, active: bool, gen: torch.Generator | None) -> torch.Tensor:
@@ -36,13 +35,18 @@ def dropout(x: torch.Tensor, p: float, active: bool, gen: torch.Generator | None
     return x * keep.to(x.dtype) / (1.0 - p)
 
 
-def block_causal_mask(n_blocks: int, tokens_per_block: int, device: torch.device) -> torch.Tensor:
-    """[L, L] bool, L = n_blocks * tokens_per_block: True where query may attend to key.
+def block_causal_mask(
+    n_blocks: int, tokens_per_block: int, device: torch.device, n_past: int = 0
+) -> torch.Tensor:
+    """[n_blocks * N, (n_past + n_blocks) * N] bool: True where a query may attend to a key.
 
-    A token attends to every token of its own block and of earlier blocks, never later ones.
+    Queries are the tokens of blocks n_past .. n_past + n_blocks - 1, keys those of blocks
+    0 .. n_past + n_blocks - 1. A token attends to every token of its own block and of earlier
+    blocks, never later ones.
     """
-    block = torch.arange(n_blocks, device=device).repeat_interleave(tokens_per_block)  # [L]
-    return block[:, None] >= block[None, :]
+    q = torch.arange(n_past, n_past + n_blocks, device=device).repeat_interleave(tokens_per_block)
+    k = torch.arange(n_past + n_blocks, device=device).repeat_interleave(tokens_per_block)
+    return q[:, None] >= k[None, :]
 
 
 @dataclass
@@ -69,15 +73,32 @@ class AdaLNBlock(nn.Module):
         self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(cond_dim, 6 * dim))
 
     def forward(
-        self, x: torch.Tensor, cond: torch.Tensor, mask: torch.Tensor, drop: Drop
+        self,
+        x: torch.Tensor,
+        cond: torch.Tensor,
+        mask: torch.Tensor | None,
+        drop: Drop,
+        cache: dict[str, torch.Tensor] | None = None,
     ) -> torch.Tensor:
-        """x [B, nb, N, D]; cond [B, nb, C] (one condition per block); mask [L, L]."""
+        """x [B, nb, N, D] (new blocks); cond [B, nb, C] (one condition per block).
+
+        `cache` holds the keys/values of earlier blocks and is extended with these: block
+        causality means earlier blocks never change when later ones arrive, so an
+        autoregressive rollout processes only its newest block.
+        """
         b, nb, n, d = x.shape
         mods = self.modulation(cond)[:, :, None]  # [B, nb, 1, 6D]
         sh1, sc1, g1, sh2, sc2, g2 = mods.chunk(6, dim=-1)
         h = self.norm1(x) * (1 + sc1) + sh1
-        a = attention(self.qkv(h).reshape(b, nb * n, 3 * d), self.heads, mask)
-        a = self.proj(a).reshape(b, nb, n, d)
+        qkv = self.qkv(h).reshape(b, nb * n, 3, self.heads, d // self.heads)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4)  # [B, heads, L, d/heads] each
+        if cache is not None:
+            if "k" in cache:
+                k = torch.cat([cache["k"], k], dim=2)
+                v = torch.cat([cache["v"], v], dim=2)
+            cache["k"], cache["v"] = k, v
+        a = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        a = self.proj(a.transpose(1, 2).reshape(b, nb, n, d))
         x = x + (1 + g1) * dropout(a, self.p, drop.active, drop.gen)
         h = self.norm2(x) * (1 + sc2) + sh2
         return x + (1 + g2) * dropout(self.mlp(h), self.p, drop.active, drop.gen)
@@ -159,13 +180,24 @@ class Predictor(nn.Module):
         return cond
 
     # -- one pass and the rollout ---------------------------------------------------------
-    def run(self, blocks: torch.Tensor, cond: torch.Tensor, drop: Drop) -> torch.Tensor:
-        """blocks [B, nb, N, D], cond [B, nb, C] -> normalised outputs [B, nb, N, D]."""
+    def run(
+        self,
+        blocks: torch.Tensor,
+        cond: torch.Tensor,
+        drop: Drop,
+        caches: list[dict[str, torch.Tensor]] | None = None,
+        n_past: int = 0,
+    ) -> torch.Tensor:
+        """blocks [B, nb, N, D] at positions n_past.., cond [B, nb, C] -> outputs [B, nb, N, D].
+
+        With `caches` (one dict per layer) earlier blocks come from the cache, so only the new
+        blocks are computed; without, `blocks` is the whole sequence.
+        """
         nb, n = blocks.shape[1], blocks.shape[2]
-        x = blocks + self.pos_token + self.pos_block[:nb, None]
-        mask = block_causal_mask(nb, n, x.device)
-        for blk in self.blocks:
-            x = blk(x, cond[:, :nb], mask, drop)
+        x = blocks + self.pos_token + self.pos_block[n_past : n_past + nb, None]
+        mask = None if nb == 1 else block_causal_mask(nb, n, x.device, n_past)
+        for i, blk in enumerate(self.blocks):
+            x = blk(x, cond, mask, drop, None if caches is None else caches[i])
         return self.norm(x)
 
     def rollout(
@@ -196,21 +228,27 @@ class Predictor(nn.Module):
             self.tokens(ctx_z[:, i], state if i == n_ctx - 1 else None, goal_tok)
             for i in range(n_ctx)
         ]
-        cond = self.conditions(actions, emb, n_ctx, use_action, use_emb)
+        cond = self.conditions(actions, emb, n_ctx, use_action, use_emb)  # [B, n_ctx-1+R, C]
+        caches: list[dict[str, torch.Tensor]] = [{} for _ in self.blocks]
+        h = self.run(torch.stack(blocks, dim=1), cond[:, :n_ctx], drop, caches)[:, -1]
         zs, ss, fs = {}, {}, {}
-        for r in range(1, actions.shape[1] + 1):
-            h = self.run(torch.stack(blocks, dim=1), cond, drop)[:, -1]  # [B, N, D]
+        n_roll = actions.shape[1]
+        for r in range(1, n_roll + 1):
             z_hat = self.z_out(h[:, : self.n_vis])  # [B, N_vis, d_enc]
             s_hat = self.state_out(h[:, self.n_vis])  # [B, d_s]
             if r in readout:
                 zs[r], ss[r], fs[r] = z_hat, s_hat, h.mean(dim=1)
+            if r == n_roll:
+                break
             z_next, s_next = z_hat, s_hat
             if targets is not None and r in targets and teacher_forcing > 0:
                 use_gt = torch.rand(b, device=h.device) < teacher_forcing  # [B]
                 z_star, s_star = targets[r]
                 z_next = torch.where(use_gt[:, None, None], z_star, z_hat)
                 s_next = torch.where(use_gt[:, None], s_star, s_hat)
-            blocks.append(self.tokens(z_next, s_next, goal_tok))
+            j = n_ctx - 1 + r  # position of the new block
+            new = self.tokens(z_next, s_next, goal_tok)[:, None]  # [B, 1, N, D]
+            h = self.run(new, cond[:, j : j + 1], drop, caches, n_past=j)[:, 0]
         return Rollout(
             z=torch.stack([zs[r] for r in readout], dim=1),
             state=torch.stack([ss[r] for r in readout], dim=1),
