@@ -22,6 +22,7 @@ from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.cem import CEM, CEMConfig
 from jepa_shield.propose.context import ForwardModel
 from jepa_shield.propose.mppi import MPPI, MPPIConfig
+from jepa_shield.propose.optimise import GoalMode
 from jepa_shield.propose.policy import CachedPolicy, Policy
 from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 from jepa_shield.propose.skills import SkillConfig, SkillLibrary
@@ -85,12 +86,15 @@ def default_mixture(
     budgets: Mapping[str, int] | None = None,
     tau: float = 0.1,
     forward: ForwardModel | None = None,
+    goal_mode: GoalMode = "observation",
 ) -> Mixture:
     """The paper's Pi: policy sampling, a warm-started optimiser, skills (8 / 4 / 4 of K = 16).
 
     `budgets` keys choose among "sampler", "mppi", "cem", "skills" (in that order). The policy
     is wrapped in `CachedPolicy`, so it is called once per observation however many sources
     use it (the sampler's nominal chunk and the optimisers' warm start are the same chunk).
+    `goal_mode="warm_start"` makes the optimisers refine the policy's own endpoint instead of
+    heading for the observation's goal (see optimise.Problem.build).
     """
     b = dict(budgets or {"sampler": 8, "mppi": 4, "skills": 4})
     unknown = set(b) - {"sampler", "mppi", "cem", "skills"}
@@ -100,8 +104,8 @@ def default_mixture(
     policy = policy if isinstance(policy, CachedPolicy) else CachedPolicy(policy)
     makers: dict[str, Proposer] = {
         "sampler": PolicySampler(policy, SamplerConfig(tau=tau, horizon=horizon)),
-        "mppi": MPPI(policy, MPPIConfig(horizon=horizon), forward),
-        "cem": CEM(policy, CEMConfig(horizon=horizon), forward),
+        "mppi": MPPI(policy, MPPIConfig(horizon=horizon, goal_mode=goal_mode), forward),
+        "cem": CEM(policy, CEMConfig(horizon=horizon, goal_mode=goal_mode), forward),
         "skills": SkillLibrary(SkillConfig(horizon=horizon)),
     }
     return Mixture({name: (makers[name], b[name]) for name in makers if b.get(name, 0) > 0})
