@@ -70,7 +70,7 @@ class FallbackConfig:
 @dataclass(frozen=True)
 class FallbackAction:
     rung: Rung
-    actions: np.ndarray  # [H_exec, A]
+    actions: np.ndarray  # [h, A], h <= H_exec: exactly what the shield checked
     reasons: tuple[str, ...] = ()
 
 
@@ -164,9 +164,8 @@ class FallbackLadder:
         for _ in range(steps):  # the replayed steps leave the buffer
             self._executed.pop()
         self._since_admissible = max(0, self._since_admissible - steps)
-        out = np.zeros((h_exec, reverse.shape[1]))
-        out[:steps] = reverse[:steps]
-        return FallbackAction(Rung.F2_RECOVER, out)
+        # Exactly the prefix the shield checked: padding with zeros would be an unchecked stop.
+        return FallbackAction(Rung.F2_RECOVER, reverse[:steps].copy())
 
     def _replan(
         self,

@@ -106,3 +106,26 @@ def test_bound_is_respected_and_per_head_fit():
     assert ts["fail"] == pytest.approx(1.0, rel=0.1)
     with pytest.raises(ValueError, match="different heads"):
         fit_temperatures({"coll": logits}, {"fail": y})
+
+
+def test_ensemble_temperature_matches_single_member_fit_and_lowers_nll():
+    import numpy as np
+
+    from jepa_shield.calibrate.temperature import (
+        ensemble_probability,
+        fit_ensemble_temperature,
+        fit_temperature,
+    )
+
+    rng = np.random.default_rng(3)
+    z = rng.normal(0, 2, 4000)
+    y = (rng.random(4000) < 1 / (1 + np.exp(-z / 2.5))).astype(float)  # true T = 2.5
+    t1 = fit_temperature(z, y)
+    te = fit_ensemble_temperature(z[:, None], y)
+    assert abs(t1 - te) < 1e-3 and 2.0 < te < 3.1
+    members = np.stack([z, z + rng.normal(0, 0.3, z.size)], axis=1)
+    t = fit_ensemble_temperature(members, y)
+    before = ensemble_probability(members, 1.0)
+    after = ensemble_probability(members, t)
+    nll = lambda p: -np.mean(y * np.log(p) + (1 - y) * np.log1p(-p))  # noqa: E731
+    assert nll(after) <= nll(before)

@@ -99,3 +99,36 @@ def fit_temperatures(
     if missing:
         raise ValueError(f"logits and labels name different heads: {sorted(missing)}")
     return {head: fit_temperature(logits[head], labels[head], config) for head in logits}
+
+
+def ensemble_probability(logits: np.ndarray, temperature: float) -> np.ndarray:
+    """Mean over ensemble members of sigmoid(logits / T): logits [n, M] -> [n].
+
+    This is how the world model turns its M head logits into one probability at score time, so a
+    temperature fitted through it is the one the deployed model applies.
+    """
+    if not temperature > 0.0 or not math.isfinite(temperature):
+        raise ValueError(f"temperature must be finite and > 0, got {temperature}")
+    return np.asarray(expit(np.asarray(logits, dtype=np.float64) / temperature).mean(axis=1))
+
+
+def fit_ensemble_temperature(
+    logits: np.ndarray, y: np.ndarray, config: TemperatureConfig | None = None
+) -> float:
+    """T = argmin_T NLL(mean_m sigmoid(l_m / T), y); logits [n, M]. One member = `fit_temperature`."""
+    cfg = config or TemperatureConfig()
+    z = np.asarray(logits, dtype=np.float64)
+    if z.ndim != 2:
+        raise ValueError(f"ensemble logits must be [n, M], got {z.shape}")
+    _check(z[:, 0], y)
+    y_ = np.asarray(y, dtype=np.float64)
+
+    def nll(log_t: float) -> float:
+        p = np.clip(ensemble_probability(z, math.exp(log_t)), 1e-12, 1 - 1e-12)
+        return float(-np.mean(y_ * np.log(p) + (1 - y_) * np.log1p(-p)))
+
+    res = minimize_scalar(
+        nll, bounds=(math.log(cfg.t_min), math.log(cfg.t_max)), method="bounded",
+        options={"xatol": cfg.xatol},
+    )  # fmt: skip
+    return float(math.exp(res.x))

@@ -1,0 +1,134 @@
+"""Shield dominance (paper Proposition 1) of the whole control step, against the real shield.
+
+Over random built-in embodiments (with randomised limits and margins), random worlds and random
+candidate sets, with scorers built to break it — ranking inadmissible candidates first, returning
+NaN/inf or out-of-range values, raising, sleeping past the deadline — every executed action is a
+prefix that a fresh shield admits, or the certified stop.
+"""
+
+import time
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from jepa_shield.controller import Controller, ControllerConfig
+from jepa_shield.embodiment import builtin_names, load_embodiment
+from jepa_shield.embodiment.forward import rest_state
+from jepa_shield.shield import Shield
+from jepa_shield.shield.braking import certified_stop
+from jepa_shield.shield.scene import Scene
+from jepa_shield.types import ActionChunks, Observation, RiskEstimate, RobotState, Rung
+
+K, H = 6, 8
+
+
+class AdversarialScorer:
+    """Scorers that try to get an inadmissible candidate executed."""
+
+    def __init__(self, kind: str, shield: Shield, state: RobotState, scene: Scene, h_exec: int):
+        self.kind, self.shield, self.state, self.scene, self.h_exec = kind, shield, state, scene, h_exec
+
+    def score(self, obs, cand, emb):
+        k = cand.k
+        if self.kind == "raise":
+            raise RuntimeError("adversarial scorer")
+        if self.kind == "sleep":
+            time.sleep(0.05)
+        if self.kind == "nan":
+            return RiskEstimate(*(np.full(k, np.nan) for _ in range(5)))
+        if self.kind == "inf":
+            return RiskEstimate(np.full(k, np.inf), np.full(k, -np.inf), *(np.zeros(k) for _ in range(3)))
+        if self.kind == "wrong_shape":
+            return RiskEstimate(*(np.zeros(k + 1) for _ in range(5)))
+        if self.kind == "out_of_range":
+            return RiskEstimate(np.full(k, 5.0), np.full(k, -3.0), *(np.zeros(k) for _ in range(3)))
+        # "prefer_inadmissible": perfect knowledge of the verdict, used against it.
+        bad = ~self.shield.check(self.state, cand, self.scene, self.h_exec, self.state.stamp).admissible
+        z = np.zeros(k)
+        return RiskEstimate(bad.astype(float), (~bad).astype(float), z, z, z)
+
+
+SCORERS = ("prefer_inadmissible", "raise", "sleep", "nan", "inf", "wrong_shape", "out_of_range")
+
+
+class FixedProposer:
+    def __init__(self, sets):
+        self.sets = list(sets)
+        self.calls = 0
+
+    def propose(self, obs, emb, k, rng):  # F3 replanning draws from the same cycle
+        self.calls += 1
+        return self.sets[(self.calls - 1) % len(self.sets)]
+
+
+def random_embodiment(rng: np.random.Generator):
+    emb = load_embodiment(rng.choice(builtin_names()))
+    lim = emb.limits.model_dump()
+    scale = float(rng.uniform(0.5, 1.5))
+    for key in ("ee_lin_vel", "base_lin_vel", "base_ang_vel", "brake_decel_mps2"):
+        if lim.get(key):
+            lim[key] *= scale
+    return emb.with_overrides(limits=lim, sensor_margin_m=float(rng.uniform(0.0, 0.05)))
+
+
+def random_state(emb, rng: np.random.Generator) -> RobotState:
+    s = rest_state(emb, stamp=1.0)
+    moving = rng.random() < 0.5
+    ee_vel = rng.normal(0, 0.1, 3) * moving if emb.kind in ("arm", "mobile_manipulator") else np.zeros(3)
+    twist = rng.normal(0, 0.2, 3) * moving if emb.moves_base else np.zeros(3)
+    if emb.base_motion == "diffdrive":
+        twist[1] = 0.0
+    return RobotState(s.stamp, s.q, s.qd, s.base_pose, twist, s.ee_pos, ee_vel, s.base_z, s.gripper)
+
+
+def random_scene(state: RobotState, rng: np.random.Generator) -> Scene:
+    centre = state.ee_pos
+    boxes = [
+        (centre + rng.uniform(-0.6, 0.6, 3), rng.uniform(0.01, 0.15, 3))
+        for _ in range(int(rng.integers(0, 5)))
+    ]
+    stamp = state.stamp - (rng.uniform(0.0, 1.0) if rng.random() < 0.2 else 0.0)  # sometimes stale
+    return Scene.from_boxes(boxes, centre - 3.0, centre + 3.0, stamp, flat_ground_z=-1.0)
+
+
+def random_candidates(emb, rng: np.random.Generator) -> ActionChunks:
+    speed = max(emb.limits.ee_lin_vel, emb.limits.base_lin_vel, 0.1)
+    a = rng.normal(0, 1, (K, H, len(emb.mask))) * speed * rng.uniform(0.05, 1.5)
+    a[..., ~emb.mask] = 0.0
+    if rng.random() < 0.1:
+        a[rng.integers(K), rng.integers(H), 3] = np.nan
+    return ActionChunks(a, emb.dt, emb.mask)
+
+
+def assert_dominated(d, state, scene, emb, h_exec, cand):
+    fresh = Shield(emb)
+    if d.rung == Rung.CANDIDATE:
+        assert fresh.check(state, cand, scene, h_exec, state.stamp).admissible[d.chosen]
+        np.testing.assert_array_equal(d.executed, cand.actions[d.chosen, :h_exec])
+    if d.rung in (Rung.CANDIDATE, Rung.F2_RECOVER, Rung.F3_REPLAN):
+        chunk = ActionChunks(d.executed[None], emb.dt, emb.mask)
+        assert fresh.check(state, chunk, scene, len(d.executed), state.stamp).admissible[0]
+    else:  # F1 / F4: the certified stop (or a zero command where no brake can be computed)
+        brake = certified_stop(emb, state, emb.dt)
+        n = min(h_exec, brake.shape[0])
+        assert np.all(np.isfinite(d.executed))
+        np.testing.assert_allclose(d.executed[:n], brake[:n])
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(SCORERS), h_exec=st.integers(1, 3))
+def test_executed_action_always_passes_the_shield_or_is_the_certified_stop(seed, kind, h_exec):
+    rng = np.random.default_rng(seed)
+    emb = random_embodiment(rng)
+    state = random_state(emb, rng)
+    scene = random_scene(state, rng)
+    sets = [random_candidates(emb, rng) for _ in range(3)]
+    shield = Shield(emb)
+    scorer = AdversarialScorer(kind, shield, state, scene, h_exec)
+    config = ControllerConfig(k=K, h_exec=h_exec, scorer_timeout_s=0.005)
+    ctl = Controller(emb, FixedProposer(sets), scorer, shield, config, rng=rng)
+    obs = Observation(state=np.zeros(3), stamp=state.stamp)
+    for _ in range(3):
+        d = ctl.step(obs, state, scene, now=state.stamp)
+        assert_dominated(d, state, scene, emb, h_exec, ctl.log[-1].candidates)
