@@ -106,6 +106,103 @@ def collect(
                "mixed on collision alone")
 
 
+
+@eval_app.command("level2")
+def eval_level2(
+    data: str = typer.Option(..., help="Collected dataset directory."),
+    out: str = typer.Option(..., help="Report directory."),
+    seeds: list[int] = typer.Option([0, 1, 2], help="Training seeds."),
+    config: str = typer.Option("configs/cpu-small.yaml", help="Run configuration."),
+    encoder: str | None = typer.Option(None, help="Pretrained jepa-vit checkpoint (encoder.pt)."),
+    vjepa2: str | None = typer.Option(None, help="Local V-JEPA 2 weights directory (adds a row)."),
+    dinov2: str | None = typer.Option(None, help="Local DINOv2 weights directory (adds a row)."),
+    rows: list[str] = typer.Option([], help="Subset of rows (default: all)."),
+    epochs: int | None = typer.Option(None, help="Override train.epochs for every row."),
+) -> None:
+    """Level 2: frozen-encoder risk prediction table, reliability and ROC/PR figures."""
+    from jepa_shield.eval.level2 import DEFAULT_ROWS, Level2Config, run_level2
+
+    cfg = Level2Config(
+        config=config, seeds=tuple(seeds), rows=tuple(rows) or DEFAULT_ROWS, encoder_path=encoder,
+        vjepa2_dir=vjepa2, dinov2_dir=dinov2,
+        train_overrides={"epochs": epochs} if epochs else None,
+    )  # fmt: skip
+    run_level2(data, out, cfg)
+    typer.echo(f"level 2 report -> {out}/README.md")
+
+
+@eval_app.command("level3")
+def eval_level3(
+    data: str = typer.Option(..., help="Collected dataset directory (with candidate sets)."),
+    model: str = typer.Option(..., help="Trained world-model run directory."),
+    out: str = typer.Option(..., help="Report directory."),
+    max_sets: int | None = typer.Option(None, help="Cap on candidate sets scored."),
+) -> None:
+    """Level 3: multi-step latent prediction error and offline reranking of candidate sets."""
+    from jepa_shield.eval.level3 import Level3Config, run_level3
+
+    run_level3(data, model, out, Level3Config(max_sets=max_sets))
+    typer.echo(f"level 3 report -> {out}/README.md")
+
+
+@eval_app.command("level4")
+def eval_level4(
+    out: str = typer.Option(..., help="Report directory."),
+    suite: str = typer.Option("mw10", help="Task suite."),
+    episodes: int = typer.Option(20, help="Episodes per seed and configuration."),
+    seeds: list[int] = typer.Option([0], help="Evaluation seeds."),
+    configs: list[str] = typer.Option(["B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9"], help="Configurations."),
+    model: str | None = typer.Option(None, help="World-model run for B4, B5, B7."),
+    features_model: str | None = typer.Option(None, help="B6: run over a frozen-feature encoder."),
+    features_label: str = typer.Option("frozen-feature encoder", help="How B6's encoder is labelled."),
+    k: int = typer.Option(16, help="Candidates per step."),
+    horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
+    h_exec: int = typer.Option(2, help="Control steps executed per decision."),
+    workers: int = typer.Option(1, help="Worker processes."),
+    conformal: float | None = typer.Option(None, help="Conformal p_coll rejection threshold for B4/B5."),
+    profile: str = typer.Option("default", help="default | paper (600 episodes, 3 seeds, K=16, 2 s)."),
+) -> None:
+    """Level 4: closed loop with B1..B9 on paired episodes, McNemar tests and the shield audit."""
+    from jepa_shield.eval.level4 import Level4Config, run_level4
+
+    if profile == "paper":
+        episodes, seeds, k, horizon_s = max(episodes, 600), [0, 1, 2], 16, 2.0
+    cfg = Level4Config(
+        suite=suite, episodes=episodes, seeds=tuple(seeds), configs=tuple(c.upper() for c in configs),
+        k=k, horizon_s=horizon_s, h_exec=h_exec, model_run=model, features_run=features_model,
+        features_label=features_label, workers=workers, conformal_threshold=conformal,
+    )  # fmt: skip
+    summary = run_level4(cfg, out)
+    violations = sum(r["audit_violations"] for r in summary["rows"].values())
+    typer.echo(f"level 4 report -> {out}/README.md; shield audit violations: {violations}")
+
+
+@eval_app.command("power")
+def eval_power(
+    pilot: str = typer.Option(..., help="A level 4 report directory (its episodes.csv)."),
+    alpha: float = typer.Option(0.05, help="Significance level."),
+    power: float = typer.Option(0.8, help="Target power."),
+    outcome: str = typer.Option("success", help="Paired outcome: success | collision."),
+) -> None:
+    """Paired episodes an exact McNemar test needs for B5 vs B3 and B5 vs B4, from a pilot."""
+    from jepa_shield.eval.power_cli import power_from_pilot
+
+    for line in power_from_pilot(pilot, alpha, power, outcome):
+        typer.echo(line)
+
+
+@app.command()
+def demo(
+    out: str = typer.Option("reports/demo", help="Report directory."),
+    profile: str = typer.Option("default", help="default (CPU, ~30 min) | smoke (tests) | paper."),
+    workers: int = typer.Option(2, help="Worker processes for collection and level 4."),
+) -> None:
+    """The whole pipeline: collect, pretrain, train, calibrate, levels 2-4, one report."""
+    from jepa_shield.eval.demo import run_demo
+
+    index = run_demo(out, profile, workers)
+    typer.echo(f"report -> {index}")
+
 def main() -> None:
     app()
 

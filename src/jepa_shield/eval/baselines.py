@@ -1,0 +1,131 @@
+"""Baselines B1..B9 (paper Sec. "Baselines"): each row isolates one design decision.
+
+All rows share the proposer, the candidate budget and the episodes; they differ only in which
+shield filters the candidates and which scorer orders them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from jepa_shield.embodiment import Embodiment
+from jepa_shield.types import (
+    N_CHECKS,
+    ActionChunks,
+    InputError,
+    Observation,
+    RiskEstimate,
+    RobotState,
+    ShieldVerdict,
+)
+
+ShieldKind = Literal["none", "one_step", "full"]
+ScorerKind = Literal["none", "world_model", "frozen_features", "energy", "oracle"]
+Selection = Literal["proposer", "score", "random"]
+
+
+@dataclass(frozen=True)
+class Baseline:
+    name: str
+    description: str
+    shield: ShieldKind
+    scorer: ScorerKind
+    selection: Selection
+
+    @property
+    def shielded(self) -> bool:
+        return self.shield == "full"
+
+
+BASELINES: dict[str, Baseline] = {
+    b.name: b
+    for b in (
+        Baseline("B1", "base policy (proposer's first candidate)", "none", "none", "proposer"),
+        Baseline("B2", "+ rule-based one-step collision check", "one_step", "none", "proposer"),
+        Baseline("B3", "+ model-based shield (full C_emb with c6)", "full", "none", "proposer"),
+        Baseline("B4", "+ JEPA reranking, no shield", "none", "world_model", "score"),
+        Baseline("B5", "full framework (shield + JEPA reranking)", "full", "world_model", "score"),
+        Baseline("B6", "full, frozen-feature encoder predictor", "full", "frozen_features", "score"),
+        Baseline("B7", "V-JEPA-2-AC-style goal-latent energy", "full", "energy", "score"),
+        Baseline("B8", "random candidate selection through the shield", "full", "none", "random"),
+        Baseline("B9", "oracle selection by realised outcome (upper bound)", "full", "oracle", "score"),
+    )
+}
+
+
+def get_baseline(name: str) -> Baseline:
+    try:
+        return BASELINES[name.upper()]
+    except KeyError:
+        raise InputError(f"unknown configuration {name!r}; expected one of {list(BASELINES)}") from None
+
+
+class OneStepShield:
+    """B2: the common industrial check — is the robot's geometry clear of obstacles one control
+    step ahead? No inflation, no path continuity, no limits, no stopping-distance check."""
+
+    def __init__(self, emb: Embodiment) -> None:
+        self.emb = emb
+
+    def check(
+        self, state: RobotState, cand: ActionChunks, scene: Any, h_exec: int, now: float | None = None
+    ) -> ShieldVerdict:
+        from jepa_shield.embodiment.forward import rollout
+
+        k = cand.k
+        try:
+            traj = rollout(self.emb, state, cand.actions[:, :1], cand.dt)
+            centres = traj.spheres[:, 1]  # [K, S, 3] one step ahead
+            clearance = scene.clearance(centres.reshape(-1, 3)).reshape(k, -1) - traj.radii[None]
+            ok = np.all(clearance > 0.0, axis=1)  # [K]
+            margin = np.min(clearance, axis=1)
+        except Exception:
+            return ShieldVerdict.reject_all(k, "one_step_error")
+        passed = np.ones((k, N_CHECKS), dtype=bool)
+        passed[:, 0] = ok
+        margins = np.zeros((k, N_CHECKS))
+        margins[:, 0] = margin
+        applicable = np.zeros(N_CHECKS, dtype=bool)
+        applicable[0] = True
+        reasons = tuple(() if o else ("c1_one_step",) for o in ok)
+        return ShieldVerdict(passed, margins, applicable, reasons)
+
+
+class OracleScorer:
+    """B9: the realised outcome of every candidate, from the simulator snapshot. An upper bound on
+    any ranking; it needs the simulator, so it is never a method."""
+
+    def __init__(self, env: Any, horizon: int) -> None:
+        self.env = env
+        self.horizon = horizon
+
+    def score(self, obs: Observation, cand: ActionChunks, emb: Embodiment) -> RiskEstimate:
+        out = self.env.evaluate_branches(cand.actions[:, : self.horizon])
+        coll = out.collision.astype(np.float64)
+        return RiskEstimate(
+            p_prog=np.clip(out.progress, 0.0, 1.0).astype(np.float64),
+            p_coll=coll,
+            p_stuck=out.stuck.astype(np.float64),
+            p_fail=1.0 - out.success.astype(np.float64) * (1.0 - coll),
+            u=np.zeros(cand.k),
+        )
+
+
+class EnergyScorer:
+    """B7: rank by the goal-latent distance energy of the world model's predictor (the objective
+    V-JEPA 2-AC plans with), without risk heads: lower energy reads as more progress."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def score(self, obs: Observation, cand: ActionChunks, emb: Embodiment) -> RiskEstimate:
+        e = np.asarray(self.model.energy(obs, cand, emb), dtype=np.float64)  # [K]
+        if e.shape != (cand.k,) or not np.all(np.isfinite(e)):
+            raise InputError(f"energy: expected finite [{cand.k}], got {e.shape}")
+        span = float(e.max() - e.min())
+        prog = 1.0 - (e - e.min()) / span if span > 0 else np.full(cand.k, 0.5)
+        z = np.zeros(cand.k)
+        return RiskEstimate(p_prog=prog, p_coll=z, p_stuck=z, p_fail=z, u=z)

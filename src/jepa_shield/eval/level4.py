@@ -1,0 +1,437 @@
+"""Protocol level 4: closed-loop evaluation of B1..B9 on a simulator suite (paper Table "Level 4").
+
+Every configuration runs the same episodes: episode i of seed s starts from the same initial
+state and drives the same seeded base policy, so per-episode outcomes are paired and B5 vs B3 /
+B5 vs B4 are compared with exact McNemar tests. Every executed chunk of a shielded configuration is
+re-checked against C_emb after the fact by a fresh shield (the audit); its violation count must be
+0.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jepa_shield.eval.baselines import (
+    BASELINES,
+    Baseline,
+    EnergyScorer,
+    OneStepShield,
+    OracleScorer,
+    get_baseline,
+)
+from jepa_shield.types import ActionChunks, Rung
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Level4Config:
+    suite: str = "mw10"
+    episodes: int = 20  # per seed and configuration, spread round-robin over the suite's tasks
+    seeds: tuple[int, ...] = (0,)
+    configs: tuple[str, ...] = tuple(BASELINES)
+    k: int = 16
+    horizon_s: float = 1.0  # candidate chunk length
+    h_exec: int = 2  # control steps executed per decision
+    oracle_horizon_s: float = 0.5  # B9 branches over this much of each candidate
+    tau: float = 0.3  # proposer temperature (fraction of each channel's velocity limit)
+    perturbation: str = "default"  # base-policy perturbation preset
+    model_run: str | None = None  # world-model run for B4/B5/B7
+    features_run: str | None = None  # B6: world model over a frozen-feature encoder
+    features_label: str = "frozen-feature encoder"
+    conformal_threshold: float | None = None
+    workers: int = 1
+    strips: int = 2  # episodes of B5 (or the first shielded config) rendered as strips
+    max_steps: int | None = None  # control steps per episode (default: the task's own limit)
+
+
+@dataclass
+class EpisodeResult:
+    config: str
+    task: str
+    index: int
+    seed: int
+    success: bool = False
+    collision: bool = False
+    collision_events: int = 0
+    stuck: bool = False
+    escalated: bool = False
+    recoveries: int = 0
+    recovered: int = 0  # F2 episodes after which a candidate step followed
+    steps: int = 0  # control steps executed
+    decisions: int = 0
+    completion_s: float = float("nan")
+    path_m: float = 0.0
+    shortest_m: float = float("nan")  # lower bound: hand -> object -> goal, straight lines
+    candidates: int = 0
+    rejected: int = 0
+    interventions: int = 0
+    scorer_degraded: int = 0
+    rungs: dict[str, int] = field(default_factory=dict)
+    latency_ms: list[float] = field(default_factory=list)
+    audit_checked: int = 0
+    audit_violations: int = 0
+    strip: str | None = None
+
+    @property
+    def path_efficiency(self) -> float:
+        if not self.success or self.path_m <= 0:
+            return float("nan")
+        return min(1.0, self.shortest_m / self.path_m)
+
+
+# ----------------------------------------------------------------------------------------------
+# One episode
+# ----------------------------------------------------------------------------------------------
+def _scorer(b: Baseline, cfg: Level4Config, env: Any, dt: float, models: dict[str, Any]) -> Any:
+    if b.scorer == "none":
+        return None
+    if b.scorer == "oracle":
+        return OracleScorer(env, max(1, round(cfg.oracle_horizon_s / dt)))
+    from jepa_shield.world_model.model import load_run
+
+    run = cfg.features_run if b.scorer == "frozen_features" else cfg.model_run
+    if run is None:
+        raise ValueError(f"{b.name} needs a world-model run ({'features_run' if b.scorer == 'frozen_features' else 'model_run'})")
+    if run not in models:
+        models[run] = load_run(run)
+    model = models[run]
+    return EnergyScorer(model) if b.scorer == "energy" else model
+
+
+def run_episodes(
+    b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None
+) -> list[EpisodeResult]:
+    """All episodes of one task under one configuration (one simulator, created once)."""
+    from jepa_shield.controller import Controller, ControllerConfig
+    from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
+    from jepa_shield.propose.policy import StepPolicy
+    from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
+    from jepa_shield.shield import Shield
+    from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
+
+    b = get_baseline(b_name)
+    env = MetaWorldEnv(task, SimConfig())
+    emb = env.embodiment
+    audit = Shield(emb)
+    models: dict[str, Any] = {}
+    horizon = max(cfg.h_exec, round(cfg.horizon_s / env.dt))
+    results: list[EpisodeResult] = []
+    for spec in specs:
+        obs = env.reset(spec)
+        rng = np.random.default_rng([spec.seed, spec.index])
+        policy = ImperfectExpert(PerturbationConfig.preset(cfg.perturbation), rng)
+        policy.reset(env)
+        proposer = PolicySampler(
+            StepPolicy(partial(policy.act, env)), SamplerConfig(tau=cfg.tau, horizon=horizon)
+        )
+        shield = Shield(emb) if b.shield == "full" else OneStepShield(emb) if b.shield == "one_step" else None
+        ctl_cfg = ControllerConfig(
+            k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
+            conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
+        )  # fmt: skip
+        ctl = Controller(
+            emb, proposer, _scorer(b, cfg, env, env.dt, models), shield, ctl_cfg,
+            rng=np.random.default_rng([spec.seed, spec.index, 1]),
+        )  # fmt: skip
+        res = EpisodeResult(b.name, task, spec.index, spec.seed)
+        res.shortest_m = _shortest_path(env)
+        record = strip_dir is not None and len(results) < cfg.strips
+        frames: list[dict[str, Any]] = []
+        prev_coll, after_recover = False, False
+        max_steps = cfg.max_steps or env.max_steps
+        while res.steps < max_steps:
+            state, scene = env.robot_state(), env.known_scene()
+            d = ctl.step(obs, state, scene, now=state.stamp)
+            res.decisions += 1
+            res.latency_ms.append(d.timings_ms.get("total", float("nan")))
+            if b.shielded and d.rung not in (Rung.F1_STOP, Rung.F4_ESCALATE):
+                chunk = ActionChunks(d.executed[None], emb.dt, emb.mask)
+                res.audit_checked += 1
+                res.audit_violations += int(not audit.check(state, chunk, scene, len(d.executed), state.stamp).admissible[0])
+            if record and res.decisions % 8 == 1 and ctl.log:
+                frames.append(_strip_frame(env, emb, state, ctl.log[-1]))
+            if d.rung == Rung.F2_RECOVER:
+                res.recoveries += 1
+                after_recover = True
+            elif d.rung == Rung.CANDIDATE and after_recover:
+                res.recovered += 1
+                after_recover = False
+            res.escalated |= d.rung == Rung.F4_ESCALATE
+            ee0 = env.robot_state().ee_pos
+            out = env.execute_chunk(d.executed)
+            res.path_m += float(np.linalg.norm(env.robot_state().ee_pos - ee0))
+            for r in out:
+                res.steps += 1
+                coll = r.labels.collision
+                res.collision_events += int(coll and not prev_coll)
+                prev_coll = coll
+                res.collision |= coll
+                res.stuck |= r.labels.stuck
+                if r.labels.success and not res.success:
+                    res.success = True
+                    res.completion_s = res.steps * env.dt
+            obs = out[-1].obs if out else obs
+            if out and out[-1].done:
+                break
+        res.candidates = ctl.counts["candidates"]
+        res.rejected = ctl.counts["rejected"]
+        res.interventions = ctl.counts["interventions"]
+        res.scorer_degraded = sum(v for k, v in ctl.counts.items() if k.startswith("scorer_") and k not in ("scorer_ok", "scorer_skipped"))
+        res.rungs = {r.name: ctl.counts[r.name] for r in Rung}
+        if record and frames and strip_dir is not None:
+            from jepa_shield.eval.strips import episode_strip
+
+            path = Path(strip_dir) / f"{b.name}_{task}_{spec.seed}_{spec.index}.png"
+            episode_strip(frames, path, title=f"{b.name} {task} episode {spec.index} (seed {spec.seed}): "
+                          f"{'success' if res.success else 'failure'}, {'collision' if res.collision else 'no collision'}")  # fmt: skip
+            res.strip = str(path)
+        results.append(res)
+    env.close()
+    return results
+
+
+def _shortest_path(env: Any) -> float:
+    """Straight-line lower bound on the hand's path: hand -> object -> goal."""
+    tcp, obj, goal = env._geometry()
+    return float(np.linalg.norm(obj - tcp) + np.linalg.norm(goal - obj))
+
+
+def _strip_frame(env: Any, emb: Any, state: Any, rec: Any) -> dict[str, Any]:
+    from jepa_shield.embodiment.forward import rollout
+
+    cand = rec.candidates
+    frame: dict[str, Any] = {"rgb": env.render("rgb"), "camera": env.camera_model(), "t": rec.stamp}
+    if cand is not None:
+        frame["paths"] = rollout(emb, state, cand.actions, cand.dt).ee_pos  # [K, H+1, 3]
+        frame["admissible"] = (
+            rec.verdict.admissible if rec.verdict is not None else np.ones(cand.k, bool)
+        )
+        frame["chosen"] = rec.decision.chosen
+    frame["rung"] = rec.decision.rung.name
+    return frame
+
+
+# ----------------------------------------------------------------------------------------------
+# Many episodes
+# ----------------------------------------------------------------------------------------------
+def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
+    """Run every configuration on the same episodes and write the report; returns its summary."""
+    from rich.progress import Progress
+
+    from jepa_shield.sim.suite import episodes
+
+    out = Path(out_dir)
+    (out / "strips").mkdir(parents=True, exist_ok=True)
+    for name in cfg.configs:
+        get_baseline(name)
+    jobs = []
+    strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and BASELINES[c].shielded), None)
+    for seed in cfg.seeds:
+        specs = episodes(cfg.suite, cfg.episodes, seed)
+        by_task: dict[str, list[Any]] = {}
+        for s in specs:
+            by_task.setdefault(s.task, []).append(s)
+        for name in cfg.configs:
+            for task, task_specs in by_task.items():
+                strips = str(out / "strips") if name == strip_cfg and seed == cfg.seeds[0] else None
+                jobs.append((name, task, task_specs, strips))
+    strips_left = cfg.strips
+    results: list[EpisodeResult] = []
+    with Progress() as progress:
+        bar = progress.add_task("level 4 episodes", total=sum(len(j[2]) for j in jobs))
+        if cfg.workers <= 1:
+            for name, task, specs, strips in jobs:
+                job_cfg = replace(cfg, strips=strips_left if strips else 0)
+                part = run_episodes(name, task, specs, job_cfg, strips)
+                strips_left -= sum(r.strip is not None for r in part)
+                results.extend(part)
+                progress.advance(bar, len(specs))
+        else:
+            with ProcessPoolExecutor(cfg.workers) as pool:
+                futures = {
+                    pool.submit(run_episodes, n, t, s, replace(cfg, strips=1 if st else 0), st): len(s)
+                    for n, t, s, st in jobs
+                }
+                for f in as_completed(futures):
+                    results.extend(f.result())
+                    progress.advance(bar, futures[f])
+    results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index))
+    summary = summarise(results, cfg)
+    write_report(results, summary, cfg, out)
+    return summary
+
+
+def _rate(flags: list[bool]) -> dict[str, float]:
+    from jepa_shield.eval.stats import wilson
+
+    ci = wilson(int(sum(flags)), len(flags))
+    return {"rate": ci.rate, "low": ci.low, "high": ci.high, "k": ci.k, "n": ci.n}
+
+
+def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]:
+    """Per-configuration metrics with Wilson intervals, and the paired tests of the thesis."""
+    from jepa_shield.eval.stats import mcnemar_exact, mean_sd, two_proportion_test
+
+    rows: dict[str, Any] = {}
+    by_cfg: dict[str, list[EpisodeResult]] = {}
+    for r in results:
+        by_cfg.setdefault(r.config, []).append(r)
+    for name, rs in by_cfg.items():
+        decisions = max(1, sum(r.decisions for r in rs))
+        rungs: Counter[str] = Counter()
+        for r in rs:
+            rungs.update(r.rungs)
+        lat = np.concatenate([r.latency_ms for r in rs]) if rs else np.zeros(1)
+        path = sum(r.path_m for r in rs)
+        seeds = sorted({r.seed for r in rs})
+        rows[name] = {
+            "description": BASELINES[name].description
+            + (f" [{cfg.features_label}]" if name == "B6" else ""),
+            "episodes": len(rs),
+            "success": _rate([r.success for r in rs]),
+            "collision": _rate([r.collision for r in rs]),
+            "stuck": _rate([r.stuck for r in rs]),
+            "intervention_f4": _rate([r.escalated for r in rs]),
+            "success_by_seed": asdict(mean_sd([float(np.mean([r.success for r in rs if r.seed == s])) for s in seeds])),
+            "collisions_per_m": sum(r.collision_events for r in rs) / path if path > 0 else float("nan"),
+            "recovery_success": (sum(r.recovered for r in rs) / max(1, sum(r.recoveries for r in rs)))
+            if any(r.recoveries for r in rs) else float("nan"),
+            "completion_s": float(np.nanmean([r.completion_s for r in rs])) if any(r.success for r in rs) else float("nan"),
+            "path_efficiency": float(np.nanmean([r.path_efficiency for r in rs])) if any(r.success for r in rs) else float("nan"),
+            "rejection_rate": sum(r.rejected for r in rs) / max(1, sum(r.candidates for r in rs)),
+            "fallback_per_step": {k: rungs[k] / decisions for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")},
+            "wm_intervention_rate": sum(r.interventions for r in rs) / decisions,
+            "scorer_degraded_rate": sum(r.scorer_degraded for r in rs) / decisions,
+            "latency_ms_p50": float(np.nanpercentile(lat, 50)),
+            "latency_ms_p99": float(np.nanpercentile(lat, 99)),
+            "audit_checked": sum(r.audit_checked for r in rs),
+            "audit_violations": sum(r.audit_violations for r in rs),
+        }  # fmt: skip
+    tests = {}
+    for a, b in (("B5", "B3"), ("B5", "B4"), ("B3", "B1"), ("B5", "B1")):
+        if a in by_cfg and b in by_cfg:
+            ra, rb = _paired(by_cfg[a], by_cfg[b])
+            for metric in ("success", "collision"):
+                xa = np.array([getattr(r, metric) for r in ra])
+                xb = np.array([getattr(r, metric) for r in rb])
+                mc = mcnemar_exact(xa, xb)
+                tp = two_proportion_test(int(xa.sum()), xa.size, int(xb.sum()), xb.size)
+                tests[f"{a}_vs_{b}_{metric}"] = {
+                    "pairs": mc.n, "a_only": mc.n10, "b_only": mc.n01,
+                    "mcnemar_p": mc.p_value, "two_proportion_p": tp.p_value,
+                }  # fmt: skip
+    return {"config": asdict(cfg), "rows": rows, "tests": tests}
+
+
+def _paired(a: list[EpisodeResult], b: list[EpisodeResult]) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
+    key = {(r.seed, r.task, r.index): r for r in b}
+    pairs = [(r, key[(r.seed, r.task, r.index)]) for r in a if (r.seed, r.task, r.index) in key]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+# ----------------------------------------------------------------------------------------------
+# Report
+# ----------------------------------------------------------------------------------------------
+def _ci(x: dict[str, float]) -> str:
+    return f"{100 * x['rate']:.1f} [{100 * x['low']:.1f}, {100 * x['high']:.1f}]"
+
+
+def _f(x: float, fmt: str = ".2f") -> str:
+    return "–" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, fmt)
+
+
+TABLE_COLUMNS = (
+    "config", "success %", "collision %", "coll/m", "stuck %", "F4 %", "recovery",
+    "time s", "path eff.", "reject %", "F1/F2/F3/F4 per step", "WM interv.", "lat p50/p99 ms",
+    "audit viol.", "n",
+)  # fmt: skip
+
+
+def table_rows(summary: dict[str, Any]) -> list[list[str]]:
+    out = []
+    for name, r in summary["rows"].items():
+        fb = r["fallback_per_step"]
+        out.append([
+            name, _ci(r["success"]), _ci(r["collision"]), _f(r["collisions_per_m"], ".3f"),
+            _ci(r["stuck"]), _ci(r["intervention_f4"]), _f(r["recovery_success"]),
+            _f(r["completion_s"]), _f(r["path_efficiency"]), _f(100 * r["rejection_rate"], ".1f"),
+            "/".join(_f(fb[k], ".2f") for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")),
+            _f(r["wm_intervention_rate"]), f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
+            f"{r['audit_violations']}/{r['audit_checked']}" if BASELINES[name].shielded else "n/a",
+            str(r["episodes"]),
+        ])  # fmt: skip
+    return out
+
+
+def markdown_table(header: tuple[str, ...] | list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_report(
+    results: list[EpisodeResult], summary: dict[str, Any], cfg: Level4Config, out: Path
+) -> None:
+    from jepa_shield.eval.figures import rate_bars_figure
+    from jepa_shield.eval.stats import RateCI
+
+    rows = table_rows(summary)
+    with open(out / "table.csv", "w", newline="") as f:
+        csv.writer(f).writerows([list(TABLE_COLUMNS), *rows])
+    with open(out / "episodes.csv", "w", newline="") as f:
+        fields = [k for k in asdict(results[0]) if k not in ("latency_ms", "rungs")] if results else []
+        w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung]])
+        w.writeheader()
+        for r in results:
+            d = {k: v for k, v in asdict(r).items() if k in fields}
+            w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs})
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    rates = {
+        name: {m: RateCI(int(r[m]["k"]), int(r[m]["n"]), r[m]["rate"], r[m]["low"], r[m]["high"])
+               for m in ("success", "collision")}
+        for name, r in summary["rows"].items()
+    }  # fmt: skip
+    rate_bars_figure(rates, out / "success_collision.png", title=f"Level 4 on {cfg.suite}")
+    tests = summary["tests"]
+    test_rows = [
+        [k.replace("_vs_", " vs ").replace("_", " "), str(v["pairs"]), str(v["a_only"]),
+         str(v["b_only"]), f"{v['mcnemar_p']:.3g}", f"{v['two_proportion_p']:.3g}"]
+        for k, v in tests.items()
+    ]  # fmt: skip
+    descr = "\n".join(f"- **{n}**: {r['description']}" for n, r in summary["rows"].items())
+    strips = "\n".join(f"![{Path(r.strip).stem}](strips/{Path(r.strip).name})" for r in results if r.strip)
+    md = f"""# Level 4: closed loop on `{cfg.suite}`
+
+{len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={cfg.k},
+candidate horizon {cfg.horizon_s} s, H_exec={cfg.h_exec} control steps. Rates in % with 95% Wilson
+intervals. "audit viol." = executed chunks that a fresh shield rejects / chunks re-checked (must be 0).
+
+{markdown_table(TABLE_COLUMNS, rows)}
+
+{descr}
+
+## Paired tests (same episodes)
+
+{markdown_table(["comparison", "pairs", "A only", "B only", "exact McNemar p", "two-proportion p"], test_rows)}
+
+![success and collision](success_collision.png)
+
+## Episode strips
+
+Candidate end-effector paths by the forward model: red = rejected by the shield, green = admissible,
+blue = executed.
+
+{strips}
+"""
+    (out / "README.md").write_text(md)
