@@ -6,7 +6,9 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from _propose_fixtures import kinematic_forward, observation, start_state
+from _propose_fixtures import SPECS, embodiment, kinematic_forward, observation, start_state
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose import (
@@ -106,3 +108,20 @@ def test_motion_channels_are_used(emb: Embodiment) -> None:
         cand = MAKERS[kind](emb).propose(obs, emb, 8, np.random.default_rng(1))
         motion = cand.actions[..., EE_LINEAR] if tracks_ee(emb) else cand.actions[..., BASE_TWIST]
         assert np.abs(motion).max() > 0.01, kind
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    name=st.sampled_from(sorted(SPECS)),
+    kind=st.sampled_from(["sampler", "skill", "mixture"]),
+    k=st.integers(1, 20),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_any_k_and_seed(name: str, kind: str, k: int, seed: int) -> None:
+    emb = embodiment(name)
+    obs = observation(emb, start_state(emb), goal_for(emb))
+    cand = MAKERS[kind](emb).propose(obs, emb, k, np.random.default_rng(seed))
+    cand.validate()
+    assert cand.actions.shape == (k, H, ACTION_DIM) and len(cand.source) == k
+    assert np.all(np.isfinite(cand.actions)) and np.all(cand.actions[..., ~emb.mask] == 0.0)
+    assert not np.any(command_speed_violations(cand.actions, emb))
