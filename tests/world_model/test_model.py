@@ -167,3 +167,21 @@ def test_satisfies_the_scorer_protocol() -> None:
 
     assert isinstance(make_model(), Scorer)
     _ = (ActionChunks, Observation, torch)
+
+
+def test_scores_with_the_real_embodiment_embedding() -> None:
+    from jepa_shield.embodiment import builtin_names, load_embodiment
+    from jepa_shield.embodiment.embedding import EMBEDDING_DIM
+
+    rng = np.random.default_rng(10)
+    cfg = tiny_config(emb_dim=EMBEDDING_DIM)
+    torch.manual_seed(0)
+    model = WorldModel(cfg, trained_embodiments=["sawyer"])  # default embedder: embed(emb)
+    sawyer = load_embodiment("sawyer")
+    cand = candidates(3, 40, rng, dt=sawyer.dt)
+    model.score(observation(cfg, rng), cand, sawyer).validate(3)
+    others = [n for n in builtin_names() if n != "sawyer"]
+    if others:
+        other = load_embodiment(others[0])
+        with pytest.raises(InputError, match="trained on"):
+            model.score(observation(cfg, rng), replace(cand, dt=other.dt), other)

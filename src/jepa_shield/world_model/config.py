@@ -25,6 +25,13 @@ RISK_HEADS: tuple[str, ...] = ("coll", "stuck", "fail")
 CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs"
 
 
+def _embedding_dim() -> int:
+    """EMBEDDING_DIM of the embodiment embedding (the size e_rob has at run time)."""
+    from jepa_shield.embodiment.embedding import EMBEDDING_DIM
+
+    return int(EMBEDDING_DIM)
+
+
 class ConfigError(ValueError):
     """A malformed configuration file or preset name."""
 
@@ -91,7 +98,7 @@ class WorldModelConfig(_Strict):
     state_dim: int = Field(default=39, gt=0)  # d_s
     goal_dim: int = Field(default=3, ge=0)  # d_g
     action_dim: int = Field(default=ACTION_DIM, gt=0)
-    emb_dim: int = Field(default=32, gt=0)  # EMBEDDING_DIM of the embodiment embedding
+    emb_dim: int = Field(default_factory=_embedding_dim, gt=0)  # EMBEDDING_DIM
     context_frames: int = Field(default=2, ge=1)  # T_c
     horizons_s: tuple[float, ...] = (0.5, 1.0, 2.0)  # H = {h1, h2, h3}
     dt: float = Field(default=0.05, gt=0)  # control period the model is trained at, s
