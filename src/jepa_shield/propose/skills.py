@@ -14,8 +14,9 @@ handful of primitive types, never over candidates.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
@@ -322,12 +323,12 @@ def stop(ctx: SkillContext, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 Primitive = Callable[[SkillContext, int, np.random.Generator], np.ndarray]
-ARM_PRIMITIVES: dict[str, Primitive] = {
+ARM_PRIMITIVES: Mapping[str, Primitive] = MappingProxyType({
     "reach": reach, "grasp": grasp, "press": press, "pull": pull, "push": push, "retreat": retreat,
-}  # fmt: skip
-BASE_PRIMITIVES: dict[str, Primitive] = {
+})  # fmt: skip
+BASE_PRIMITIVES: Mapping[str, Primitive] = MappingProxyType({
     "go_to": go_to, "turn": turn, "back_off": back_off, "stop": stop,
-}  # fmt: skip
+})  # fmt: skip
 
 
 def applicable_primitives(emb: Embodiment) -> dict[str, Primitive]:
