@@ -70,6 +70,7 @@ def test_short_chunks_are_held_still_and_long_ones_cut() -> None:
         (lambda o, c: (o, replace(c, actions=c.actions[0])), "candidates.actions"),
         (lambda o, c: (o, replace(c, actions=np.where(c.actions > 0.4, np.nan, c.actions))), "NaN"),
         (lambda o, c: (o, replace(c, dt=0.1)), "dt"),
+        (lambda o, c: (o, replace(c, dt=0.002)), "blocks"),
         (lambda o, c: ("not an observation", c), "Observation"),
     ],
 )
@@ -77,8 +78,9 @@ def test_score_rejects_bad_input(mutate, match) -> None:  # type: ignore[no-unty
     rng = np.random.default_rng(3)
     model = make_model()
     obs, cand = mutate(observation(model.cfg, rng), candidates(4, 40, rng))
+    emb = sawyer_like(dt=cand.dt) if match == "blocks" else sawyer_like()
     with pytest.raises(InputError, match=match):
-        model.score(obs, cand, sawyer_like())
+        model.score(obs, cand, emb)
 
 
 def test_pixel_model_rejects_missing_short_or_nan_frames() -> None:

@@ -271,6 +271,12 @@ class WorldModel(nn.Module):
         e = self._check_embodiment(emb)
         frames, state, goal = self._observation_tensors(obs)
         actions = self._candidates(cand, emb)  # [K, H, A]
+        readout = self.readout_blocks(cand.dt)
+        if self.cfg.context_blocks + max(readout) > self.cfg.predictor.max_blocks:
+            raise InputError(
+                f"candidates.dt={cand.dt}: the horizons {self.cfg.horizons_s} s need "
+                f"{max(readout)} predictor blocks, more than the model's positions cover"
+            )
         k = actions.shape[0]
         ctx_z = self.encode_context(frames, state)  # [1, C, N, d], one encoder pass
         n = samples * k
@@ -281,7 +287,7 @@ class WorldModel(nn.Module):
             goal.expand(n, -1),
             actions.repeat(samples, 1, 1),  # [S*K, H, A], sample-major
             e.expand(n, -1),
-            self.readout_blocks(cand.dt),
+            readout,
             drop=Drop(active=samples > 1, gen=gen),
         )
         return roll, e, k
