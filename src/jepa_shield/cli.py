@@ -7,6 +7,7 @@ extra only breaks the command that needs it.
 from __future__ import annotations
 
 import logging
+import os
 
 import typer
 
@@ -19,6 +20,9 @@ app.add_typer(bench_app, name="bench")
 
 @app.callback()
 def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging.")) -> None:
+    # Offscreen rendering without a display (Mesa EGL on CPUs, the driver's EGL on GPUs).
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -202,6 +206,21 @@ def demo(
 
     index = run_demo(out, profile, workers)
     typer.echo(f"report -> {index}")
+
+
+@bench_app.command("base-policy")
+def bench_base_policy(
+    suite: str = typer.Option("mw10", help="Task suite."),
+    per_task: int = typer.Option(10, help="Episodes per task."),
+    preset: str = typer.Option("default", help="Perturbation preset (default | mild | expert | noise-only)."),
+    seed: int = typer.Option(0, help="Suite seed (fixes the episodes)."),
+) -> None:
+    """Success and collision rates of the imperfect base policy, per task and overall."""
+    from jepa_shield.sim.rollout import measure_rates, summarise
+
+    for task, (s, c, n) in summarise(measure_rates(suite, per_task, preset, seed)).items():
+        typer.echo(f"{task:18s} success {s:6.1%}  collision {c:6.1%}  (n={n})")
+
 
 def main() -> None:
     app()
