@@ -65,9 +65,21 @@ def test_observation_layout(env):
     assert obs.camera is not None and obs.camera.width == 32
     st = env.robot_state()
     st.validate(7)
-    # state[:3] is the hand body; ee_pos is the tool centre point between the pads, 4.5 cm lower.
-    np.testing.assert_allclose(st.ee_pos[:2], obs.state[:2], atol=0.005)
-    assert obs.state[2] - st.ee_pos[2] == pytest.approx(0.045, abs=0.005)
+    np.testing.assert_allclose(st.ee_pos, obs.state[:3], atol=1e-9)  # body "hand"
+
+
+def test_robot_state_matches_the_sawyer_forward_model(env):
+    """q in RobotState reproduces the hand position through the embodiment's kinematics."""
+    from jepa_shield.embodiment.forward import ee_position
+
+    env.reset(_ep())
+    for _ in range(5):
+        env.step(env.expert_action())
+    st = env.robot_state()
+    emb = env.embodiment
+    st.validate(emb.n_joints)
+    p = ee_position(emb, st.q[None], st.base_pose[None], np.array([st.base_z]))[0]
+    np.testing.assert_allclose(p, st.ee_pos, atol=0.005)
 
 
 def test_reset_is_a_function_of_the_episode(env):
@@ -141,7 +153,7 @@ def test_camera_projects_the_hand_where_it_is_rendered(env):
     """The tool centre point projects onto pixels the renderer labels as the gripper."""
     env.reset(_ep())
     cam = env.camera_model()
-    p = np.append(env.robot_state().ee_pos, 1.0)
+    p = np.append(env.env.tcp_center, 1.0)
     pc = np.linalg.inv(cam.world_from_camera) @ p
     uv = cam.intrinsics @ (pc[:3] / pc[2])
     u, v = round(uv[0]), round(uv[1])

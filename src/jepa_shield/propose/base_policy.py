@@ -34,15 +34,15 @@ from jepa_shield.types import EE_LINEAR, GRIPPER, Observation
 
 @dataclass(frozen=True)
 class PerturbationConfig:
-    tau: float = 0.3  # noise std as a fraction of the speed limit
+    tau: float = 0.27  # noise std as a fraction of the speed limit
     noise_corr: float = 0.7  # AR(1) correlation of the noise between control steps
-    bias_prob: float = 0.35
+    bias_prob: float = 0.32
     bias_mps: float = 0.25
-    freeze_prob: float = 0.02  # per control step
+    freeze_prob: float = 0.018  # per control step
     freeze_steps: int = 8
-    delay_prob: float = 0.3
+    delay_prob: float = 0.27
     delay_steps: int = 4
-    wrong_prob: float = 0.3
+    wrong_prob: float = 0.27
     wrong_steps: int = 25
     wrong_offset_m: float = 0.1
     wrong_start_frac: float = 0.5  # the window starts uniformly in the first fraction of steps

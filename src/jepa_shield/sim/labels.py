@@ -15,8 +15,11 @@ Collision rules (decided per task; the measured expert behaviour in ENVIRONMENT.
 * **Grazing**: the fingertips (claws and pads) touching a "graze" surface with a normal force
   at most `graze_force_n` is not a collision. Graze surfaces are the table top in every task
   (low grasps and presses brush it: the button-press expert drags a claw on the table at
-  60-85 N) and, in button-press-wall, the wall the expert's claws ride over. Harder contact,
-  or any contact of the hand body or link meshes, is a collision.
+  60-85 N), the fixture holding an articulated part (door frame, drawer case, window frame,
+  button box, peg box: the claws brush it while working the handle) and, in
+  button-press-wall, the wall the expert's claws ride over. In reach-wall, push-wall and
+  pick-place-wall the wall is the hazard and any touch of it counts. Harder contact, or any
+  contact of the hand body or link meshes, is a collision.
 
 Progress is the normalised fraction of the task's sub-goals done, each in [0, 1]:
 `reach` (tool centre point to the object/handle/button, done within `reach_tol_m`), `grasp`
@@ -67,18 +70,25 @@ class TaskRule:
 
 
 TASK_RULES: dict[str, TaskRule] = {
+    # Wall tasks: the wall is the hazard; any touch of it is a collision.
     "reach-wall": TaskRule(intended=(), stages=("move",), move_from_hand=True),
-    "reach": TaskRule(intended=(), stages=("move",), move_from_hand=True),
     "push-wall": TaskRule(intended=("obj",), stages=("reach", "move")),
-    "push": TaskRule(intended=("obj",), stages=("reach", "move")),
     "pick-place-wall": TaskRule(intended=("obj",), stages=("reach", "grasp", "move")),
+    # Except here, where the button sits behind the wall and the expert's claws ride over it.
+    "button-press-wall": TaskRule(intended=("button",), graze=("tablelink", "wall", "box")),
+    "reach": TaskRule(intended=(), stages=("move",), move_from_hand=True),
+    "push": TaskRule(intended=("obj",), stages=("reach", "move")),
     "pick-place": TaskRule(intended=("obj",), stages=("reach", "grasp", "move")),
-    "button-press-wall": TaskRule(intended=("button",), graze=("tablelink", "wall")),
-    "button-press": TaskRule(intended=("button",)),
-    "door-open": TaskRule(intended=("door_link",), reach_tol_m=0.06),
-    "drawer-open": TaskRule(intended=("drawer_link",), reach_tol_m=0.06),
-    "window-open": TaskRule(intended=("windowb_a",), reach_tol_m=0.06),
-    "peg-insert-side": TaskRule(intended=("peg",), stages=("reach", "grasp", "move")),
+    # Articulated objects: the moving part is intended; fingertips may brush the fixture that
+    # holds it (door frame, drawer case, window frame, button box) while working the handle.
+    "button-press": TaskRule(intended=("button",), graze=("tablelink", "box")),
+    "door-open": TaskRule(intended=("door_link",), graze=("tablelink", "door"), reach_tol_m=0.06),
+    "drawer-open": TaskRule(intended=("drawer_link",), graze=("tablelink", "drawer"),
+                            reach_tol_m=0.06),
+    "window-open": TaskRule(intended=("windowb_a",), graze=("tablelink", "window"),
+                            reach_tol_m=0.06),
+    "peg-insert-side": TaskRule(intended=("peg",), graze=("tablelink", "box"),
+                                stages=("reach", "grasp", "move")),
 }
 
 

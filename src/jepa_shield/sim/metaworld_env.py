@@ -63,6 +63,8 @@ class SimConfig:
     scene_bounds_lower: tuple[float, float, float] = (-0.9, -0.5, -0.5)
     scene_bounds_upper: tuple[float, float, float] = (0.9, 1.3, 1.2)
     max_depth_m: float = 3.0  # depth beyond this is background, not occupancy
+    self_margin_m: float = 0.06  # inflation of the robot's spheres when self-filtering depth
+    depth_voxel_m: float = 0.03  # free-space carving resolution of the depth scene
     mt1_seed: int = 0  # seed of the MT1 benchmark object (its 50 tasks are not used for resets)
 
 
@@ -139,7 +141,7 @@ class MetaWorldEnv:
         self._arm_qpos = np.array([self.model.joint(j).qposadr[0] for j in ARM_JOINTS])
         self._arm_dof = np.array([self.model.joint(j).dofadr[0] for j in ARM_JOINTS])
         self._hand_id = self.model.body("hand").id
-        self._base_id = self.model.body("right_arm_base_link").id
+        self._base_id = self.model.body("base").id  # the sawyer spec's base frame
         self._cam_id = self.model.camera(self.cfg.camera).id
         flip = self.cfg.flip_image
         self._flip = self.cfg.camera in FLIPPED_CAMERAS if flip is None else flip
@@ -376,7 +378,12 @@ class MetaWorldEnv:
         )
 
     def robot_state(self) -> RobotState:
-        """The Sawyer's state for the shield: 7 arm joints, tool centre point, fixed base."""
+        """The Sawyer's state for the shield (embodiment `sawyer`): 7 arm joints, fixed base.
+
+        `ee_pos` is body `hand` (the mocap weld target, Observation.state[:3]), the point the
+        sawyer spec's `ee_offset` names; the labels' tool centre point between the pads is
+        4.5 cm below it.
+        """
         d = self.data
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._hand_id, vel, 0)
@@ -390,7 +397,7 @@ class MetaWorldEnv:
             qd=d.qvel[self._arm_dof].copy(),
             base_pose=np.array([base[0], base[1], yaw]),
             base_twist=np.zeros(3),
-            ee_pos=self._tcp(),
+            ee_pos=d.xpos[self._hand_id].copy(),
             ee_vel=vel[3:].copy(),
             base_z=float(base[2]),
             gripper=1.0 - 2.0 * opening,  # [-1 open, +1 closed]
@@ -517,11 +524,21 @@ class MetaWorldEnv:
         return pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
 
     def self_spheres(self, with_intended: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding spheres (centres [S, 3], radii [S]) of the robot's geoms (and the intended
-        objects'): the body the depth scene must not treat as an obstacle."""
-        sel = self.index.robot | (self.index.intended if with_intended else False)
-        sel = sel & (self.model.geom_rbound > 0)
-        return self.data.geom_xpos[sel].copy(), self.model.geom_rbound[sel].copy()
+        """Spheres (centres [S, 3], radii [S]) the depth scene must not treat as obstacles.
+
+        The robot: the sawyer spec's link spheres at the current joint angles (the self-model a
+        real arm filters its depth with). The intended objects: their geoms' bounding spheres.
+        """
+        from jepa_shield.embodiment.forward import link_spheres
+
+        emb, st = self.embodiment, self.robot_state()
+        centres = link_spheres(emb, st.q[None], st.base_pose[None], np.array([st.base_z]))[0]
+        radii = np.array([s.radius for s in emb.geometry.spheres])
+        if with_intended:
+            sel = self.index.intended & (self.model.geom_rbound > 0)
+            centres = np.concatenate([centres, self.data.geom_xpos[sel]])
+            radii = np.concatenate([radii, self.model.geom_rbound[sel]])
+        return centres, radii
 
     def known_scene(self, include_intended: bool = False) -> Any:
         """The shield's scene from the known geometry (exact boxes)."""
@@ -538,24 +555,29 @@ class MetaWorldEnv:
     def depth_scene(self, depth: np.ndarray | None = None) -> Any:
         """The shield's scene from the depth camera alone (plus the robot's self-model).
 
-        The robot's and the intended objects' pixels are invalidated (segmentation) and their
-        bounding spheres marked free, as self-filtering would; space the camera cannot see is
-        unknown, which the shield treats as occupied.
+        Self-filtering: points inside the robot's link spheres (inflated by `self_margin_m`)
+        and the intended objects' spheres are removed and that space marked free. Space the
+        camera cannot see (behind surfaces, in the arm's own shadow, outside the view) is
+        unknown, which the shield treats as occupied: this scene is deliberately conservative.
         """
         from jepa_shield.shield.scene import Scene
 
         dep = (self.render("depth") if depth is None else depth).astype(np.float64)
-        seg = self.render("segmentation")
-        own = np.zeros(self.model.ngeom + 1, dtype=bool)
-        own[:-1] = self.index.robot | self.index.intended
-        dep = np.where(own[seg], 0.0, dep)
+        # Robot and target pixels stay valid depth (they carve the free space in front of
+        # them); their points are removed by the exclusion spheres, inflated by
+        # `self_margin_m` so the mesh surface between sphere cover and skin goes too.
+        # The room's far walls lie ~100 m away: clip them to `max_depth_m` (beyond the bounds,
+        # so they still carve free space in front) to keep the pixel-footprint slack small.
+        dep = np.where(dep > self.cfg.max_depth_m, self.cfg.max_depth_m, dep)
+        centres, radii = self.self_spheres()
         return Scene.from_depth(
             dep,
             self.camera_model(),
             np.array(self.cfg.scene_bounds_lower),
             np.array(self.cfg.scene_bounds_upper),
             stamp=self._t * self.dt,
-            exclude_spheres=self.self_spheres(),
+            voxel_m=self.cfg.depth_voxel_m,
+            exclude_spheres=(centres, radii + self.cfg.self_margin_m),
         )
 
     def close(self) -> None:

@@ -79,7 +79,7 @@ def summarise(results: list[EpisodeResult]) -> dict[str, tuple[float, float, int
     out: dict[str, tuple[float, float, int]] = {}
     for task in dict.fromkeys(r.task for r in results):
         rs = [r for r in results if r.task == task]
-        out[task] = (np.mean([r.success for r in rs]), np.mean([r.collided for r in rs]), len(rs))
+        out[task] = (float(np.mean([r.success for r in rs])), float(np.mean([r.collided for r in rs])), len(rs))
     out["all"] = (float(np.mean([r.success for r in results])),
                   float(np.mean([r.collided for r in results])), len(results))
     return out

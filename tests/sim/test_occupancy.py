@@ -1,0 +1,67 @@
+"""Occupancy for the shield: known geometry vs the depth camera."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("metaworld")
+
+from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
+from jepa_shield.sim.suite import task_episodes
+
+
+@pytest.fixture(scope="module", params=["push-wall", "door-open"])
+def env(request):
+    e = MetaWorldEnv(request.param, SimConfig(image_size=64, context_frames=1))
+    e.reset(task_episodes("mw10", request.param, 1)[0])
+    yield e
+    e.close()
+
+
+def _box_distance(pts: np.ndarray, boxes) -> np.ndarray:
+    """[N] distance from each point to the nearest box (0 inside or on it)."""
+    lo = np.array([c - h for c, h in boxes])  # [B, 3]
+    hi = np.array([c + h for c, h in boxes])
+    gap = np.maximum(np.maximum(lo[None] - pts[:, None], 0.0), pts[:, None] - hi[None])
+    return np.linalg.norm(gap, axis=-1).min(axis=1)
+
+
+def test_known_boxes_are_the_static_scene(env):
+    boxes = env.known_boxes()
+    tops = [c[2] + h[2] for c, h in boxes if h[0] > 0.5 and h[1] > 0.3]  # the table
+    assert tops and min(abs(t) for t in tops) < 1e-3  # table top at z = 0
+    tcp = env.env.tcp_center[None]
+    assert _box_distance(tcp, boxes)[0] > 0.05  # the hand starts in free space
+    obj = env.mw_obs[4:7][None]  # the target (puck / door handle) is not an obstacle...
+    assert _box_distance(obj, boxes)[0] > 0.0
+    assert _box_distance(obj, env.known_boxes(include_intended=True))[0] == 0.0  # ...unless asked
+    if env.task == "push-wall":
+        wall = env.data.xpos[env.model.body("wall").id][None]
+        assert _box_distance(wall, boxes)[0] == 0.0
+
+
+def test_depth_points_lie_on_known_geometry(env):
+    pts = env.depth_points()
+    assert pts.shape[0] > 500
+    dist = _box_distance(pts, env.known_boxes())
+    assert np.quantile(dist, 0.99) < 0.02 and dist.max() < 0.05
+    # The cloud covers the table top, not only one object.
+    assert np.sum(np.abs(pts[:, 2]) < 0.005) > 200
+
+
+def test_known_scene_distances(env):
+    scene = env.known_scene()
+    tcp = env.env.tcp_center
+    assert scene.clearance(tcp[None])[0] > 0.05
+    assert scene.clearance(np.array([[0.0, 0.6, -0.05]]))[0] < 0  # inside the table
+
+
+def test_depth_scene_agrees_with_known_scene(env):
+    known = env.known_scene()
+    seen = env.depth_scene()
+    # Every occupied depth point is on known geometry (within a few cm).
+    assert seen.points.shape[0] > 500
+    assert np.all(known.clearance(seen.points) < 0.03)
+    # Inside the table is never free in the depth scene either.
+    assert seen.clearance(np.array([[0.0, 0.6, -0.05]]))[0] < 0
