@@ -216,25 +216,23 @@ def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Frame 0 is the robot base (identity); frame i + 1 is joint i after its rotation/translation.
     """
     n_batch = q.shape[0]
-    rots = np.empty((n_batch, chain.n + 1, 3, 3))
-    pos = np.empty((n_batch, chain.n + 1, 3))
-    rots[:, 0], pos[:, 0] = np.eye(3), 0.0
-    if chain.n == 0:
-        return rots, pos
-    qh = np.where(chain.hinge, q, 0.0)[..., None, None]  # [N, n, 1, 1]
-    m0, mc, ms = chain.rz_basis  # A @ Rz(q) = A E0 + cos(q) A Ec + sin(q) A Es
-    local = m0 + np.cos(qh) * mc + np.sin(qh) * ms  # [N, n, 3, 3]
-    slides = not bool(chain.hinge.all())
-    r_prev: np.ndarray = chain.mount_rot
-    p_prev: np.ndarray = chain.mount_pos
-    for i in range(chain.n):
-        p_i = p_prev + r_prev @ chain.offset_pos[i]
-        r_i = r_prev @ local[:, i]
-        if slides and not chain.hinge[i]:
-            p_i = p_i + r_i[:, :, 2] * q[:, i : i + 1]
-        rots[:, i + 1], pos[:, i + 1] = r_i, p_i
-        r_prev, p_prev = r_i, p_i
-    return rots, pos
+    rots = [np.broadcast_to(np.eye(3), (n_batch, 3, 3))]
+    pos = [np.zeros((n_batch, 3))]
+    if chain.n:
+        qh = np.where(chain.hinge, q, 0.0)[..., None, None]  # [N, n, 1, 1]
+        m0, mc, ms = chain.rz_basis  # A @ Rz(q) = A E0 + cos(q) A Ec + sin(q) A Es
+        local = m0 + np.cos(qh) * mc + np.sin(qh) * ms  # [N, n, 3, 3]
+        slides = not bool(chain.hinge.all())
+        r_prev: np.ndarray = chain.mount_rot
+        p_prev: np.ndarray = np.broadcast_to(chain.mount_pos, (n_batch, 3))
+        for i in range(chain.n):
+            p_prev = p_prev + r_prev @ chain.offset_pos[i]
+            r_prev = r_prev @ local[:, i]
+            if slides and not chain.hinge[i]:
+                p_prev = p_prev + r_prev[:, :, 2] * q[:, i : i + 1]
+            rots.append(r_prev)
+            pos.append(p_prev)
+    return np.stack(rots, axis=1), np.stack(pos, axis=1)
 
 
 def _tool(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -374,7 +372,6 @@ def _arm_ik(
     goal_r = base_from_world @ target_r  # [K, H, 3, 3]
 
     damp = cfg.ik_damping**2 * np.eye(6)
-    ok = np.ones(k_batch, dtype=bool)
     q_t = q0
     for t in range(horizon):
         for _ in range(cfg.ik_iters):
@@ -386,10 +383,13 @@ def _arm_ik(
             q_t = q_t + (jt @ np.linalg.solve(jac @ jt + damp, err[..., None]))[..., 0]
             rots, pos = _chain_frames(chain, q_t)
             tool, tool_rot = _tool(chain, rots, pos)
-        res_p = np.linalg.norm(goal_p[:, t] - tool, axis=-1)
-        cos_r = (np.einsum("kij,kij->k", goal_r[:, t], tool_rot) - 1) / 2  # trace(G R^T)
-        ok &= (res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad))
         q[:, t + 1], all_r[:, t + 1], all_p[:, t + 1] = q_t, rots, pos
+
+    # Residual of every step against its goal, in one batched test.
+    reached_p = all_p[:, 1:, -1] + all_r[:, 1:, -1] @ chain.ee_offset  # [K, H, 3]
+    res_p = np.linalg.norm(goal_p - reached_p, axis=-1)
+    cos_r = (np.einsum("khij,khij->kh", goal_r, all_r[:, 1:, -1]) - 1) / 2  # trace(G R^T)
+    ok = np.all((res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad)), axis=1)
     return q, all_r, all_p, ok
 
 
