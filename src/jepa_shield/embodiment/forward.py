@@ -36,8 +36,15 @@ is where the coupling is bounded).
 Legged (`kind: legged`, base-twist commands): holonomic SE(2) integration of the base pose; base
 height = terrain height under the base + `Geometry.base_height_m` (nominal standing height), or
 constant when no terrain is given (flat ground under the current stance). Gait, foot placement
-and body oscillation are not modelled: the collision spheres cover the trunk and the legs' swing
-envelope, and c5 checks slope/step height under the footprint.
+and body oscillation are not modelled: the collision spheres cover the standing envelope (trunk
+and legs) from `max_step_m` above the ground up, and c5 checks slope/step height under the
+footprint. The trunk is kept level: on a slope of angle a the real envelope tilts, moving its ends
+by up to half its length times sin(a); c5 bounds a by `max_slope_rad`, and `sensor_margin_m`
+absorbs the rest on the gentle slopes the spec admits. Wheeled bases keep a constant height.
+
+Numerics: `ForwardConfig` (damping, tolerances). The array form of the chain is built once per
+spec (`Embodiment.forward_chain`) and is read-only. Joint frames are re-oriented internally so
+that every axis is z; positions and sphere centres are unaffected.
 
 Every model: channels that are not live for the embodiment must be zero; a candidate that
 commands them is marked untracked (and is integrated with them zeroed, i.e. as a controller that
