@@ -38,9 +38,11 @@ height = terrain height under the base + `Geometry.base_height_m` (nominal stand
 constant when no terrain is given (flat ground under the current stance). Gait, foot placement
 and body oscillation are not modelled: the collision spheres cover the standing envelope (trunk
 and legs) from `max_step_m` above the ground up, and c5 checks slope/step height under the
-footprint. The trunk is kept level: on a slope of angle a the real envelope tilts, moving its ends
-by up to half its length times sin(a); c5 bounds a by `max_slope_rad`, and `sensor_margin_m`
-absorbs the rest on the gentle slopes the spec admits. Wheeled bases keep a constant height.
+footprint. The trunk is kept level: on a slope of angle a the real envelope tilts, so its ends
+move by up to half its length times sin(a) (0.18 m for go2 at its 30 deg limit). Low ends only
+make the level cover dip into the uphill ground (a false rejection), but overhead clearance near
+the ends on a slope is under-covered beyond `sensor_margin_m`: a known gap, acceptable only where
+the scene has no overhangs on slopes. Wheeled bases keep a constant height.
 
 Numerics: `ForwardConfig` (damping, tolerances). The array form of the chain is built once per
 spec (`Embodiment.forward_chain`) and is read-only. Joint frames are re-oriented internally so
