@@ -106,3 +106,10 @@ def test_archive_keeps_the_k_best_distinct() -> None:
     small = Archive(4)
     small.add(a[:1], np.array([0.0]))
     assert small.best().shape[0] == 4  # padded with the best
+
+
+def test_presets() -> None:
+    assert MPPIConfig.preset("fast").samples < MPPIConfig.preset("default").samples
+    assert CEMConfig.preset("fast").iterations < CEMConfig.preset("default").iterations
+    with pytest.raises(KeyError):
+        MPPIConfig.preset("huge")

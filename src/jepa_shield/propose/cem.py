@@ -34,6 +34,14 @@ class CEMConfig:
     goal_mode: GoalMode = "observation"  # or "warm_start" (optimise.Problem.build)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
 
+    @staticmethod
+    def preset(name: str) -> CEMConfig:
+        """`default`, or `fast` (2 x 32 rollouts instead of 4 x 64)."""
+        presets = {"default": CEMConfig(), "fast": CEMConfig(samples=32, iterations=2, elites=6)}
+        if name not in presets:
+            raise KeyError(f"unknown preset {name!r}; known: {sorted(presets)}")
+        return presets[name]
+
 
 class CEM:
     def __init__(

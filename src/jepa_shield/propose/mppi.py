@@ -35,6 +35,14 @@ class MPPIConfig:
     goal_mode: GoalMode = "observation"  # or "warm_start" (optimise.Problem.build)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
 
+    @staticmethod
+    def preset(name: str) -> MPPIConfig:
+        """`default`, or `fast` (a third of the rollouts: 2 x 32 instead of 3 x 64)."""
+        presets = {"default": MPPIConfig(), "fast": MPPIConfig(samples=32, iterations=2)}
+        if name not in presets:
+            raise KeyError(f"unknown preset {name!r}; known: {sorted(presets)}")
+        return presets[name]
+
 
 def softmin_weights(costs: np.ndarray, lambda_rel: float) -> np.ndarray:
     """[N] normalised MPPI weights; the scale is the gap between the best and the median cost,
