@@ -221,13 +221,15 @@ def spheres_from_mjcf(
     exclude_bodies: Sequence[str] = (),
     geom_types: Sequence[str] = ("mesh", "box"),
     min_cell_half: float = 0.02,
+    max_cell_half: float = 0.07,
     decimals: int = 4,
 ) -> list[Sphere]:
     """Spheres covering every geom's bounding box in the subtree of `root_body`.
 
     Only geoms of `geom_types` count (MJCF often duplicates a visual mesh with a coarse invisible
     primitive). Each box is cut along its long axes into cells no longer than its second-largest
-    half-extent (at least `min_cell_half`), so a long link gets a row of spheres.
+    half-extent, clamped to [`min_cell_half`, `max_cell_half`], so a long link gets a row of
+    spheres and a bulky one a grid of smaller ones.
 
     Each geom is attached to the nearest chain joint above it ('base' if none). Geoms below a
     joint that is not in the chain (a gripper finger's slide joint) are covered over that joint's
@@ -276,7 +278,8 @@ def spheres_from_mjcf(
             )
         (p0, rot), (p1, _) = ends
         half += np.abs(rot.T @ (p1 - p0)) / 2  # swept over the finger's travel
-        local, r = cover_box(half, max(float(np.sort(half)[1]), min_cell_half))
+        cell = min(max(float(np.sort(half)[1]), min_cell_half), max_cell_half)
+        local, r = cover_box(half, cell)
         for c in (p0 + p1) / 2 + local @ rot.T:
             centres.append(c)
             radii.append(r)
