@@ -173,7 +173,7 @@ def pretrain_encoder(
                 opt.step()
                 sched.step()
                 ema_update(target, online, ema_momentum(step, total, cfg.ema_start, cfg.ema_end))
-                history.append(float(loss))
+                history.append(float(loss.detach()))
                 step += 1
                 bar.update(task, completed=step)
                 if step >= total:

@@ -479,3 +479,32 @@ def pretrain_from_dir(cfg: RunConfig, data_dir: str | Path, out_dir: str | Path)
     ds = WindowDataset(data_dir, "train", wc)
     log.info("pretraining on %d clips", len(ds))
     return pretrain_encoder(ds, enc, cfg.pretrain, out_dir)
+
+
+def evaluate_run(
+    run_dir: str | Path, data_dir: str | Path, split: str = "test"
+) -> dict[str, float]:
+    """Losses, AUROC and Brier of a finished run on one split of a dataset (default: test).
+
+    Adds the positive rate of each label: a constant predictor has AUROC 0.5 and the Brier
+    score rate * (1 - rate) at best.
+    """
+    from jepa_shield.data.windows import WindowConfig, WindowDataset
+
+    run = Path(run_dir)
+    cfg = RunConfig.model_validate(yaml.safe_load((run / "config.yaml").read_text()))
+    m = cfg.model
+    horizons = m.horizon_steps(m.dt)
+    wc = WindowConfig(
+        context_frames=m.context_frames,
+        horizon_steps=max(horizons),
+        horizons=horizons,
+        split_seed=cfg.train.split_seed,
+        **{k: v for k, v in cfg.train.window.items() if k != "split_seed"},
+    )
+    ds = WindowDataset(data_dir, split, wc)  # type: ignore[arg-type]
+    model = WorldModel.load(run / "model.pt", device=cfg.train.device)
+    res = evaluate(model, ds, cfg)
+    for h in ("coll", "stuck", "fail"):
+        res[f"rate_{h}"] = float(np.mean([float(ds[i][f"y_{h}"]) for i in range(len(ds))]))
+    return res
