@@ -118,11 +118,14 @@ class EnergyScorer:
     """B7: rank by the goal-latent distance energy of the world model's predictor (the objective
     V-JEPA 2-AC plans with), without risk heads: lower energy reads as more progress."""
 
-    def __init__(self, model: Any) -> None:
+    def __init__(self, model: Any, goal_obs: Observation | None = None) -> None:
         self.model = model
+        self.goal_obs = goal_obs  # the goal observation, set per episode
 
     def score(self, obs: Observation, cand: ActionChunks, emb: Embodiment) -> RiskEstimate:
-        e = np.asarray(self.model.energy(obs, cand, emb), dtype=np.float64)  # [K]
+        if self.goal_obs is None:
+            raise InputError("energy scorer: no goal observation for this episode")
+        e = np.asarray(self.model.energy(obs, cand, emb, self.goal_obs), dtype=np.float64)  # [K]
         if e.shape != (cand.k,) or not np.all(np.isfinite(e)):
             raise InputError(f"energy: expected finite [{cand.k}], got {e.shape}")
         span = float(e.max() - e.min())

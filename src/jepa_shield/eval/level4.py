@@ -10,6 +10,7 @@ re-checked against C_emb after the fact by a fresh shield (the audit); its viola
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 from collections import Counter
@@ -82,6 +83,7 @@ class EpisodeResult:
     audit_checked: int = 0
     audit_violations: int = 0
     strip: str | None = None
+    initial: str = ""  # hash of the initial observation: equal across configurations (pairing)
 
     @property
     def path_efficiency(self) -> float:
@@ -140,11 +142,14 @@ def run_episodes(
             k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
             conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
         )  # fmt: skip
+        scorer = _scorer(b, cfg, env, env.dt, models)
+        if isinstance(scorer, EnergyScorer):
+            scorer.goal_obs = goal_observation(env)
         ctl = Controller(
-            emb, proposer, _scorer(b, cfg, env, env.dt, models), shield, ctl_cfg,
-            rng=np.random.default_rng([spec.seed, spec.index, 1]),
-        )  # fmt: skip
+            emb, proposer, scorer, shield, ctl_cfg, rng=np.random.default_rng([spec.seed, spec.index, 1])
+        )
         res = EpisodeResult(b.name, task, spec.index, spec.seed)
+        res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
         res.shortest_m = _shortest_path(env)
         record = strip_dir is not None and len(results) < cfg.strips
         frames: list[dict[str, Any]] = []
@@ -201,6 +206,22 @@ def run_episodes(
     return results
 
 
+def goal_observation(env: Any) -> Any:
+    """B7's goal: the last observation of the unperturbed scripted expert from this episode's
+    initial state (the goal image V-JEPA 2-AC plans towards); the simulator is restored after."""
+    snap = env.snapshot()
+    try:
+        obs = env.observation()
+        for _ in range(env.max_steps):
+            res = env.step(env.expert_action())
+            obs = res.obs
+            if res.done or res.labels.success:
+                break
+    finally:
+        env.restore(snap)
+    return obs
+
+
 def _shortest_path(env: Any) -> float:
     """Straight-line lower bound on the hand's path: hand -> object -> goal."""
     tcp, obj, goal = env._geometry()
@@ -213,7 +234,11 @@ def _strip_frame(env: Any, emb: Any, state: Any, rec: Any) -> dict[str, Any]:
     cand = rec.candidates
     frame: dict[str, Any] = {"rgb": env.render("rgb"), "camera": env.camera_model(), "t": rec.stamp}
     if cand is not None:
-        frame["paths"] = rollout(emb, state, cand.actions, cand.dt).ee_pos  # [K, H+1, 3]
+        try:
+            frame["paths"] = rollout(emb, state, cand.actions, cand.dt).ee_pos  # [K, H+1, 3]
+        except Exception as e:  # a figure must never end an evaluation
+            log.warning("strip: no candidate paths (%s)", e)
+            return frame
         frame["admissible"] = (
             rec.verdict.admissible if rec.verdict is not None else np.ones(cand.k, bool)
         )

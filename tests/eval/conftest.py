@@ -1,0 +1,20 @@
+import pytest
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """A world-model run directory with a tiny, untrained state-encoder model for the sawyer."""
+    from jepa_shield.embodiment.embedding import EMBEDDING_DIM
+    from jepa_shield.world_model.config import parse_model_config
+    from jepa_shield.world_model.model import WorldModel
+
+    cfg = parse_model_config({
+        "encoder": {"kind": "state", "state_token_dim": 6},
+        "predictor": {"dim": 16, "depth": 1, "heads": 2, "cond_dim": 16, "max_blocks": 8},
+        "heads": {"hidden": 16, "ensemble": 2, "mc_samples": 1},
+        "state_dim": 18, "goal_dim": 3, "emb_dim": EMBEDDING_DIM,
+        "horizons_s": [0.5], "stride": 10,
+    })  # fmt: skip
+    run = tmp_path_factory.mktemp("run")
+    WorldModel(cfg, trained_embodiments=("sawyer",)).save(run / "model.pt")
+    return run

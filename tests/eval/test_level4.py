@@ -1,0 +1,56 @@
+"""Level 4 end to end with tiny settings: every configuration, pairing, the audit, the report."""
+
+import csv
+import json
+
+import pytest
+
+from jepa_shield.eval.baselines import BASELINES
+from jepa_shield.eval.level4 import Level4Config, run_level4
+
+
+@pytest.fixture(scope="module")
+def report(tiny_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("level4")
+    cfg = Level4Config(
+        episodes=2, configs=tuple(BASELINES), k=4, horizon_s=0.5, h_exec=2, max_steps=6,
+        model_run=str(tiny_run), features_run=str(tiny_run), features_label="tiny test model",
+        strips=1,
+    )  # fmt: skip
+    return out, run_level4(cfg, out)
+
+
+def test_every_configuration_reports_rates_with_intervals(report):
+    out, summary = report
+    assert list(summary["rows"]) == list(BASELINES)
+    for row in summary["rows"].values():
+        assert row["episodes"] == 2
+        s = row["success"]
+        assert 0.0 <= s["low"] <= s["rate"] <= s["high"] <= 1.0
+    for name in ("README.md", "table.csv", "episodes.csv", "summary.json", "success_collision.png"):
+        assert (out / name).stat().st_size > 0
+    assert list((out / "strips").glob("*.png"))
+    assert "B5 vs B3 success" in (out / "README.md").read_text()
+    assert json.loads((out / "summary.json").read_text())["tests"]["B5_vs_B3_success"]["pairs"] == 2
+
+
+def test_episodes_are_paired_across_configurations(report):
+    out, _ = report
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    by_episode: dict[tuple[str, str, str], set[str]] = {}
+    configs: dict[tuple[str, str, str], set[str]] = {}
+    for r in rows:
+        key = (r["seed"], r["task"], r["index"])
+        by_episode.setdefault(key, set()).add(r["initial"])
+        configs.setdefault(key, set()).add(r["config"])
+    assert len(by_episode) == 2
+    assert all(len(h) == 1 for h in by_episode.values())  # same initial state everywhere
+    assert all(c == set(BASELINES) for c in configs.values())
+
+
+def test_shield_audit_finds_no_violation(report):
+    _, summary = report
+    for name, row in summary["rows"].items():
+        if BASELINES[name].shielded:
+            assert row["audit_checked"] > 0 or row["fallback_per_step"]["F1_STOP"] > 0
+            assert row["audit_violations"] == 0
