@@ -60,8 +60,13 @@ def test_known_scene_distances(env):
 def test_depth_scene_agrees_with_known_scene(env):
     known = env.known_scene()
     seen = env.depth_scene()
-    # Every occupied depth point is on known geometry (within a few cm).
+    # The occupied depth points are on known geometry (within a few cm); the 1% allowance is
+    # for visual meshes of the target (door panel) that its collision geoms do not cover.
     assert seen.points.shape[0] > 500
-    assert np.all(known.clearance(seen.points) < 0.03)
+    assert np.mean(known.clearance(seen.points) < 0.03) > 0.99
+    # The robot's own surface is filtered out: no point lies inside the arm's spheres.
+    centres, radii = env.self_spheres(with_intended=False)
+    gap = np.linalg.norm(seen.points[:, None] - centres[None], axis=-1) - radii  # [P, S]
+    assert np.all(gap > 0)
     # Inside the table is never free in the depth scene either.
     assert seen.clearance(np.array([[0.0, 0.6, -0.05]]))[0] < 0

@@ -59,9 +59,11 @@ class SimConfig:
     terminate_on_success: bool = True
     flip_image: bool | None = None  # None: flip the cameras in FLIPPED_CAMERAS
     labels: LabelConfig = field(default_factory=LabelConfig)
-    # The shield's known region (outside counts as occupied), world frame, m.
-    scene_bounds_lower: tuple[float, float, float] = (-0.9, -0.5, -0.5)
-    scene_bounds_upper: tuple[float, float, float] = (0.9, 1.3, 1.2)
+    # The shield's known region (outside counts as occupied), world frame, m: the edge walls
+    # plus the sawyer's sphere cover over expert runs (x -0.50..0.49, y -0.20..0.92,
+    # z -0.05..0.84) with 10-25 cm to spare.
+    scene_bounds_lower: tuple[float, float, float] = (-0.75, -0.35, -0.15)
+    scene_bounds_upper: tuple[float, float, float] = (0.75, 1.15, 1.05)
     max_depth_m: float = 3.0  # depth beyond this is background, not occupancy
     self_margin_m: float = 0.06  # inflation of the robot's spheres when self-filtering depth
     depth_voxel_m: float = 0.03  # free-space carving resolution of the depth scene
@@ -143,6 +145,11 @@ class MetaWorldEnv:
         self._hand_id = self.model.body("hand").id
         self._base_id = self.model.body("base").id  # the sawyer spec's base frame
         self._cam_id = self.model.camera(self.cfg.camera).id
+        arm_body = np.zeros(self.model.nbody, dtype=bool)
+        for b in range(1, self.model.nbody):  # parents precede children
+            arm_body[b] = (self.model.body(b).name == "right_arm_base_link"
+                           or arm_body[self.model.body_parentid[b]])
+        self._arm_geoms = arm_body[self.model.geom_bodyid]  # [ngeom] the moving arm
         flip = self.cfg.flip_image
         self._flip = self.cfg.camera in FLIPPED_CAMERAS if flip is None else flip
         self._renderer: mujoco.Renderer | None = None
@@ -563,9 +570,15 @@ class MetaWorldEnv:
         from jepa_shield.shield.scene import Scene
 
         dep = (self.render("depth") if depth is None else depth).astype(np.float64)
-        # Robot and target pixels stay valid depth (they carve the free space in front of
-        # them); their points are removed by the exclusion spheres, inflated by
-        # `self_margin_m` so the mesh surface between sphere cover and skin goes too.
+        # Arm and target pixels stay valid depth (they carve the free space in front of them);
+        # their points are removed by the exclusion spheres, inflated by `self_margin_m` so
+        # the mesh surface between sphere cover and skin goes too. Pixels of the robot's
+        # fixed body (pedestal, torso, head), which the arm's spheres do not cover, become
+        # invalid: that space is unknown, i.e. occupied, which it is.
+        seg = self.render("segmentation")
+        body = np.zeros(self.model.ngeom + 1, dtype=bool)
+        body[:-1] = self.index.robot & ~self._arm_geoms
+        dep = np.where(body[seg], 0.0, dep)
         # The room's far walls lie ~100 m away: clip them to `max_depth_m` (beyond the bounds,
         # so they still carve free space in front) to keep the pixel-footprint slack small.
         dep = np.where(dep > self.cfg.max_depth_m, self.cfg.max_depth_m, dep)
