@@ -104,7 +104,7 @@ class Reference:
         self.z_band = emb.geofence_z
         hm = scene.heightmap
         self.hm = None if hm is None else (hm.z.tolist(), hm.slope_rad.tolist(), hm.step_m.tolist(),
-                                           hm.origin_xy.tolist(), hm.resolution_m)
+                                           hm.origin_xy.tolist(), hm.resolution_m, hm.grad.tolist())
         poly = C.support_polygon(emb)
         self.support = None if poly is None else poly.tolist()
         self.links = tuple(s.link for s in emb.geometry.spheres)
@@ -143,17 +143,21 @@ class Reference:
                 and self._refine(field, m, b, cm, cb, half, need, depth + 1))
 
     def swept(self, field: Callable[[Vec], float], spheres: list, req: Vec, allow: Vec) -> bool:
-        cache = [[field(p) for p in state] for state in spheres]
-        for state in cache:
-            for s, c in enumerate(state):
-                if not c - req[s] >= 0:
-                    return False
-        for t in range(len(spheres) - 1):
-            for s in range(len(req)):
-                a, b = spheres[t][s], spheres[t + 1][s]
+        n = len(spheres)
+        allow_max = max(allow) if allow else 0.0
+        for s in range(len(req)):
+            track = [spheres[t][s] for t in range(n)]
+            mean = [sum(p[i] for p in track) / n for i in range(3)]
+            spread = max(math.sqrt(sum((p[i] - mean[i]) ** 2 for i in range(3))) for p in track)
+            if field(mean) - spread - allow_max - req[s] >= 0:
+                continue  # the whole sweep of this sphere is far from everything
+            cache = [field(p) for p in track]
+            if not all(c - req[s] >= 0 for c in cache):
+                return False
+            for t in range(n - 1):
+                a, b = track[t], track[t + 1]
                 length = math.sqrt(sum((b[i] - a[i]) ** 2 for i in range(3)))
-                if not self._refine(field, a, b, cache[t][s], cache[t + 1][s], length,
-                                    req[s] + allow[t], 0):
+                if not self._refine(field, a, b, cache[t], cache[t + 1], length, req[s] + allow[t], 0):
                     return False
         return True
 
@@ -231,15 +235,16 @@ class Reference:
             prev_qd, prev_ee = tr["qd"][t], tr["ee_vel"][t]
         return True
 
-    def _height(self, x: float, y: float) -> float:
-        z, _, _, (ox, oy), res = self.hm  # type: ignore[misc]
+    def _gradient(self, x: float, y: float) -> tuple[float, float]:
+        z, _, _, (ox, oy), res, g = self.hm  # type: ignore[misc]
         ny, nx = len(z), len(z[0])
         fx = min(max((x - ox) / res, 0.0), nx - 1.0)
         fy = min(max((y - oy) / res, 0.0), ny - 1.0)
         x0, y0 = min(math.floor(fx), nx - 2), min(math.floor(fy), ny - 2)
         tx, ty = fx - x0, fy - y0
-        return ((1 - ty) * ((1 - tx) * z[y0][x0] + tx * z[y0][x0 + 1])
-                + ty * ((1 - tx) * z[y0 + 1][x0] + tx * z[y0 + 1][x0 + 1]))
+        return tuple(  # type: ignore[return-value]
+            (1 - ty) * ((1 - tx) * g[y0][x0][i] + tx * g[y0][x0 + 1][i])
+            + ty * ((1 - tx) * g[y0 + 1][x0][i] + tx * g[y0 + 1][x0 + 1][i]) for i in range(2))
 
     def c4(self, tr: dict, init_twist: Vec) -> bool:
         emb = self.emb
@@ -256,9 +261,7 @@ class Reference:
             zx, zy = -(h / g) * ax, -(h / g) * ay
             if self.hm is not None:
                 px, py, yaw = tr["base_pose"][t + 1]
-                e = 0.5 * self.hm[4]
-                gx = (self._height(px + e, py) - self._height(px - e, py)) / (2 * e)
-                gy = (self._height(px, py + e) - self._height(px, py - e)) / (2 * e)
+                gx, gy = self._gradient(px, py)
                 c, s = math.cos(-yaw), math.sin(-yaw)
                 zx, zy = zx - h * (c * gx - s * gy), zy - h * (s * gx + c * gy)
             clear = math.inf
@@ -278,7 +281,7 @@ class Reference:
             return True
         if self.hm is None:
             return self.scene.flat_ground_z is not None and min(emb.dynamics.max_slope_rad, emb.dynamics.max_step_m) >= 0
-        z, slope, step, (ox, oy), res = self.hm
+        z, slope, step, (ox, oy), res, _ = self.hm
         ny, nx = len(z), len(z[0])
         fp = [(0.0, 0.0), *[tuple(v) for v in emb.geometry.footprint]]
         radius = max((math.hypot(*v) for v in emb.geometry.footprint), default=0.0)
@@ -347,14 +350,20 @@ def _as_lists(traj: Trajectory) -> dict:
 
 
 # ----------------------------------------------------------------------------------- timing
-def _median_ms(fn: Callable[[], object], reps: int) -> float:
-    fn()  # warm-up
-    ts = []
+def _median_ms(fn: Callable[[], object], reps: int) -> tuple[float, float]:
+    """(median wall-clock ms, median CPU ms of this process) over `reps` calls after a warm-up.
+
+    On a shared, loaded machine the CPU time is what one dedicated core would take; both are
+    printed so the reader can see the contention.
+    """
+    fn()
+    wall, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        ts.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(ts)
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def main() -> None:
@@ -382,18 +391,22 @@ def main() -> None:
         t_shield = _median_ms(lambda: shield.check(state, cand, scene, H_EXEC), args.reps)  # noqa: B023
         t_ref = _median_ms(lambda: ref.check(state, actions, H_EXEC), args.ref_reps)  # noqa: B023
         fails = verdict.passed.shape[0] - verdict.passed.sum(axis=0)
-        rows.append((name, int(verdict.admissible.sum()), t_fwd, t_shield, t_ref, t_ref / t_shield,
-                     " ".join(f"{int(f)}" for f in fails)))
-    print(f"Shield.check, K={K}, H={H}, h_exec={H_EXEC}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
-    print(f"{'embodiment':20s} {'adm':>4s} {'rollout ms':>11s} {'check ms':>9s} {'ref ms':>9s} {'speedup':>8s}  "
-          f"rejections per check c1..c8")
+        rows.append((name, int(verdict.admissible.sum()), t_fwd, t_shield, t_ref,
+                     t_ref[1] / t_shield[1], " ".join(f"{int(f)}" for f in fails)))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"Shield.check, K={K}, H={H}, h_exec={H_EXEC}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
+          f"{os.cpu_count()} cores, load average {load:.1f}; times: median CPU ms (median wall ms)")
+    print(f"{'embodiment':20s} {'adm':>5s} {'rollout':>15s} {'Shield.check':>15s} {'reference':>17s} "
+          f"{'speedup':>8s}  rejections per check c1..c8")
     for name, adm, tf, ts, tr, sp, fails in rows:
-        print(f"{name:20s} {adm:4d}/{K} {tf:9.2f} {ts:9.2f} {tr:9.1f} {sp:7.1f}x  {fails}")
-    assert len(rows[0]) and N_CHECKS == 8
-    worst = max(r[3] for r in rows)
+        print(f"{name:20s} {adm:2d}/{K} {tf[1]:6.2f} ({tf[0]:6.2f}) {ts[1]:6.2f} ({ts[0]:6.2f}) "
+              f"{tr[1]:7.1f} ({tr[0]:7.1f}) {sp:7.1f}x  {fails}")
+    assert N_CHECKS == 8
+    worst_cpu = max(r[3][1] for r in rows)
+    worst_wall = max(r[3][0] for r in rows)
     speedup = min(r[5] for r in rows)
-    print(f"shield K={K} H={H}: worst-case median {worst:.2f} ms (incl. forward model), "
-          f"minimum speedup {speedup:.1f}x over the per-candidate pure-Python reference, same verdicts")
+    print(f"shield K={K} H={H}: worst-case median {worst_cpu:.2f} ms CPU ({worst_wall:.2f} ms wall) incl. "
+          f"forward model; minimum speedup {speedup:.1f}x over the per-candidate pure-Python reference; same verdicts")
 
 
 if __name__ == "__main__":

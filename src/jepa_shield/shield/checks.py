@@ -117,21 +117,42 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, fi
     """Min over states and swept chords of (certified clearance - required) -> [K].
 
     centres [K, T+1, S, 3]; req [S] required clearance of each sphere's centre; allowance [K, T].
+    Broad phase: a sphere's whole motion (states, chords and the allowance around them) lies
+    within spread + max allowance of its mean position, so one query there certifies the sweep
+    when it is far from everything; only the other (candidate, sphere) tracks are swept in detail.
     """
     k, t1, s, _ = centres.shape
-    c = field(centres.reshape(-1, 3)).reshape(k, t1, s)  # [K, T+1, S]
-    margin = np.min(c - req, axis=(1, 2))  # every sampled state
+    mean = np.mean(centres, axis=1)  # [K, S, 3]
+    spread = np.sqrt(np.max(_sq(centres - mean[:, None]), axis=1))  # [K, S]
+    allow_max = np.max(allowance, axis=1) if t1 > 1 else np.zeros(k)  # [K]
+    broad = field(mean.reshape(-1, 3)).reshape(k, s) - spread - allow_max[:, None] - req  # [K, S]
+    sure = broad >= 0
+    margin = np.min(np.where(sure, broad, np.inf), axis=1)  # [K]
+    owner, sph = np.nonzero(~sure)
+    if owner.size:
+        _sweep_tracks(centres[owner, :, sph], req[sph], allowance[owner], owner, margin, field, cfg)
+    return margin
+
+
+def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, owner: np.ndarray,
+                  margin: np.ndarray, field: Field, cfg: SweepConfig) -> None:
+    """Detailed sweep of M sphere tracks [M, T+1, 3] (req [M], allowance [M, T], owner [M] the
+    candidate of each); lowers `margin` [K] in place."""
+    m_tracks, t1, _ = tracks.shape
+    k = margin.shape[0]
+    c = field(tracks.reshape(-1, 3)).reshape(m_tracks, t1)  # [M, T+1]
+    np.minimum.at(margin, owner, np.min(c - req[:, None], axis=1))  # every sampled state
     if t1 < 2:
-        return margin
-    p0, p1 = centres[:, :-1], centres[:, 1:]  # [K, T, S, 3]
-    length = _norm(p1 - p0)  # [K, T, S]
-    need = req + allowance[..., None]  # [K, T, S]
+        return
+    p0, p1 = tracks[:, :-1], tracks[:, 1:]  # [M, T, 3]
+    length = _norm(p1 - p0)  # [M, T]
+    need = req[:, None] + allowance  # [M, T]
     seg = segment_cover_bound(c[:, :-1], c[:, 1:], length) - need
-    margin = np.minimum(margin, np.min(np.where(seg >= 0, seg, np.inf), axis=(1, 2)))
+    np.minimum.at(margin, owner, np.min(np.where(seg >= 0, seg, np.inf), axis=1))
     bad = seg < 0
     if not np.any(bad):
-        return margin
-    kk = np.nonzero(bad)[0]
+        return
+    kk = np.broadcast_to(owner[:, None], bad.shape)[bad]
     a, b = p0[bad], p1[bad]  # [U, 3]
     ca, cb = c[:, :-1][bad], c[:, 1:][bad]
     nd, ln, sb = need[bad], length[bad], seg[bad]
@@ -144,7 +165,7 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, fi
             keep = ~hopeless
             kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
         if kk.size == 0:
-            return margin
+            return
         # Bounded work per candidate (not per batch, so no candidate's verdict depends on others).
         over = np.bincount(kk, minlength=k) > cfg.max_refine
         if np.any(over):
@@ -152,12 +173,12 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, fi
             keep = ~over[kk]
             kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
             if kk.size == 0:
-                return margin
-        m = 0.5 * (a + b)
-        cm = field(m)
+                return
+        mid = 0.5 * (a + b)
+        cm = field(mid)
         half = 0.5 * ln
         kk = np.concatenate([kk, kk])
-        a, b = np.concatenate([a, m]), np.concatenate([m, b])
+        a, b = np.concatenate([a, mid]), np.concatenate([mid, b])
         ca, cb = np.concatenate([ca, cm]), np.concatenate([cm, cb])
         nd, ln = np.concatenate([nd, nd]), np.concatenate([half, half])
         sb = segment_cover_bound(ca, cb, ln) - nd
@@ -166,7 +187,6 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, fi
         kk, a, b, ca, cb, nd, ln, sb = kk[~ok], a[~ok], b[~ok], ca[~ok], cb[~ok], nd[~ok], ln[~ok], sb[~ok]
     if kk.size:
         np.minimum.at(margin, kk, sb)  # not certified at the finest level: fail
-    return margin
 
 
 def _allowance(traj: Trajectory, cfg: SweepConfig) -> np.ndarray:
@@ -176,12 +196,15 @@ def _allowance(traj: Trajectory, cfg: SweepConfig) -> np.ndarray:
 
 
 def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
-                 cfg: SweepConfig = SweepConfig()) -> CheckResult:
-    """c1: swept spheres, inflated by the sensor margin, stay clear of occupied/unknown space."""
+                 cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None) -> CheckResult:
+    """c1: swept spheres, inflated by the sensor margin, stay clear of occupied/unknown space.
+
+    `allowance` [K, T]: the trajectory's `path_allowance` if already computed."""
     if traj.spheres.shape[2] == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c1_no_geometry")
     req = np.asarray(traj.radii, dtype=np.float64) + emb.sensor_margin_m  # [S]
-    margin = swept_margin(traj.spheres, req, _allowance(traj, cfg), scene.clearance, cfg)
+    allow = _allowance(traj, cfg) if allowance is None else allowance
+    margin = swept_margin(traj.spheres, req, allow, scene.clearance, cfg)
     return CheckResult.of(margin, "c1_collision")
 
 
@@ -293,11 +316,13 @@ def zmp_base_frame(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
 
 
 def c4_stability(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
-                 scene: Scene) -> CheckResult:
-    """c4: the ZMP stays inside the support polygon by `stability_margin_m` at every step."""
+                 scene: Scene, support_ccw: np.ndarray | None = None) -> CheckResult:
+    """c4: the ZMP stays inside the support polygon by `stability_margin_m` at every step.
+
+    `support_ccw`: `support_polygon(emb)` if already computed."""
     if not stability_applies(emb):
         return CheckResult.trivial(traj.k)
-    poly = support_polygon(emb)
+    poly = support_polygon(emb) if support_ccw is None else support_ccw
     if poly is None:
         return CheckResult.of(np.full(traj.k, -np.inf), "c4_no_support_polygon")
     if traj.horizon == 0:
@@ -344,6 +369,17 @@ def c5_terrain(traj: Trajectory, emb: Embodiment, scene: Scene) -> CheckResult:
         if scene.flat_ground_z is None:
             return CheckResult.of(np.full(traj.k, -np.inf), "c5_terrain_unknown")
         return CheckResult.of(np.full(traj.k, min(dyn.max_slope_rad, dyn.max_step_m)), "c5_terrain")
+    worst_slope, worst_step = float(np.max(hm.slope_rad)), float(np.max(hm.step_m))
+    if worst_slope <= dyn.max_slope_rad and worst_step <= dyn.max_step_m:
+        # The whole map is traversable: only "stays on the map" remains. Every footprint sample
+        # lies within the footprint radius of a base position on a chord between two states.
+        radius = max((float(np.hypot(*v)) for v in emb.geometry.footprint), default=0.0)
+        lo = hm.origin_xy + radius
+        hi = hm.origin_xy + (np.array(hm.z.shape[::-1]) - 1) * hm.resolution_m - radius
+        xy = traj.base_pose[..., :2]
+        if np.all((xy >= lo) & (xy <= hi)):
+            m = min(dyn.max_slope_rad - worst_slope, dyn.max_step_m - worst_step)
+            return CheckResult.of(np.full(traj.k, m), "c5_slope_step")
     xy = _footprint_samples(traj, emb, 0.5 * hm.resolution_m)
     slope, step, known = hm.lookup(xy)
     margin = np.min(np.minimum(dyn.max_slope_rad - slope, dyn.max_step_m - step), axis=(1, 2))
@@ -376,8 +412,8 @@ def self_collision_pairs(emb: Embodiment, sphere_link: tuple[str, ...]) -> np.nd
     return np.array(pairs, dtype=np.intp).reshape(-1, 2)
 
 
-def c7_self_collision(traj: Trajectory, pairs: np.ndarray,
-                      cfg: SweepConfig = SweepConfig()) -> CheckResult:
+def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = SweepConfig(),
+                      allowance: np.ndarray | None = None) -> CheckResult:
     """c7: non-adjacent link spheres never overlap, along the whole motion.
 
     Two centres moving linearly in a step have a linearly moving difference, so the minimum
@@ -388,7 +424,7 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray,
         return CheckResult.trivial(traj.k)
     sph = traj.spheres  # [K, T+1, S, 3]
     radii = np.asarray(traj.radii, dtype=np.float64)
-    allow = _allowance(traj, cfg)  # [K, T]
+    allow = _allowance(traj, cfg) if allowance is None else allowance  # [K, T]
     # Broad phase: each sphere's whole motion lies in a ball around its mean position; pairs
     # whose balls cannot touch (with the allowance) are certified without the exact test.
     centre = np.mean(sph, axis=1)  # [K, S, 3]
@@ -439,10 +475,17 @@ def fence_field(emb: Embodiment, scene: Scene) -> Field | None:
     if not fences and lo.shape[0] == 0 and not has_band:
         return None
 
+    # A convex fence uses its edge half-planes: 1-Lipschitz, exact inside (where a pass needs
+    # it) and negative outside, which is all the swept bound requires.
+    convex = [convex_ccw(p) for p in fences]
+
     def field(x: np.ndarray) -> np.ndarray:
         c = np.minimum(x[:, 2] - z_lo, z_hi - x[:, 2])
-        for poly in fences:
-            c = np.minimum(c, polygon_signed_distance(x[:, :2], poly))
+        for poly, cvx in zip(fences, convex, strict=True):
+            if cvx is not None:
+                c = np.minimum(c, convex_polygon_clearance(x[:, :2], cvx))
+            else:
+                c = np.minimum(c, polygon_signed_distance(x[:, :2], poly))
         if lo.shape[0]:
             c = np.minimum(c, np.min(box_signed_distance(x, lo, hi), axis=-1))
         return np.where(np.isnan(c), -np.inf, c)
@@ -451,15 +494,15 @@ def fence_field(emb: Embodiment, scene: Scene) -> Field | None:
 
 
 def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
-                cfg: SweepConfig = SweepConfig()) -> CheckResult:
+                cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None) -> CheckResult:
     """c8: every swept sphere stays inside the geofences and height band, outside forbidden boxes."""
     field = fence_field(emb, scene)
     if field is None:
         return CheckResult.trivial(traj.k)
     if traj.spheres.shape[2] == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c8_no_geometry")
-    margin = swept_margin(traj.spheres, np.asarray(traj.radii, dtype=np.float64),
-                          _allowance(traj, cfg), field, cfg)
+    allow = _allowance(traj, cfg) if allowance is None else allowance
+    margin = swept_margin(traj.spheres, np.asarray(traj.radii, dtype=np.float64), allow, field, cfg)
     return CheckResult.of(margin, "c8_geofence")
 
 
@@ -467,18 +510,19 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
 # c6: recursive feasibility of the certified stop
 # ------------------------------------------------------------------------------------------------
 def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np.ndarray,
-                cfg: SweepConfig = SweepConfig()) -> CheckResult:
+                cfg: SweepConfig = SweepConfig(), support_ccw: np.ndarray | None = None) -> CheckResult:
     """c6: the certified braking manoeuvre from the end of the executed prefix passes c1, c4, c5
     and c8 (and the forward model tracks it).
 
     `brake` is the braking trajectory (state 0 = the state at h_exec); init_twist [K, 3] the base
     twist at that state, for the deceleration the ZMP sees.
     """
+    allow = _allowance(brake, cfg)
     subs = (
-        (c1_collision(brake, scene, emb, cfg), "c6_stop_collision"),
-        (c4_stability(brake, emb, init_twist, scene), "c6_stop_stability"),
+        (c1_collision(brake, scene, emb, cfg, allow), "c6_stop_collision"),
+        (c4_stability(brake, emb, init_twist, scene, support_ccw), "c6_stop_stability"),
         (c5_terrain(brake, emb, scene), "c6_stop_terrain"),
-        (c8_geofence(brake, emb, scene, cfg), "c6_stop_geofence"),
+        (c8_geofence(brake, emb, scene, cfg, allow), "c6_stop_geofence"),
     )
     margin = np.min(np.stack([r.margin for r, _ in subs]), axis=0)
     passed = np.all(np.stack([r.passed for r, _ in subs]), axis=0)

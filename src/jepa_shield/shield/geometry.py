@@ -6,6 +6,8 @@ so that a check built from them can only err on the side of rejecting.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -46,17 +48,25 @@ def polygon_signed_distance(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
     xy [..., 2]; poly [E, 2] vertices (any orientation, non-convex allowed) -> [...].
     Inside/outside by the even-odd rule; a point exactly on the boundary has distance 0.
+    One pass per edge over all points (E is small; no reductions over tiny axes).
     """
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    dist = np.min(segment_distance(xy, a, b), axis=-1)  # [...]
-    x, y = xy[..., 0:1], xy[..., 1:2]  # [..., 1]
-    ya, yb = a[:, 1], b[:, 1]
-    straddles = (ya > y) != (yb > y)  # [..., E]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = a[:, 0] + (y - ya) * (b[:, 0] - a[:, 0]) / (yb - ya)
-    crossings = np.sum(straddles & (x < x_cross), axis=-1)
-    inside = (crossings % 2) == 1
+    x, y = xy[..., 0], xy[..., 1]
+    d2 = np.full(x.shape, np.inf)
+    inside = np.zeros(x.shape, dtype=bool)
+    n = poly.shape[0]
+    for i in range(n):
+        ax, ay = float(poly[i, 0]), float(poly[i, 1])
+        bx, by = float(poly[(i + 1) % n, 0]), float(poly[(i + 1) % n, 1])
+        ex, ey = bx - ax, by - ay
+        px, py = x - ax, y - ay
+        t = np.clip((px * ex + py * ey) / max(ex * ex + ey * ey, 1e-300), 0.0, 1.0)
+        dx, dy = px - t * ex, py - t * ey
+        d2 = np.minimum(d2, dx * dx + dy * dy)
+        if ay != by:  # a horizontal edge never straddles a horizontal ray
+            straddles = (ay > y) != (by > y)
+            x_cross = ax + (y - ay) * ex / ey
+            inside ^= straddles & (x < x_cross)
+    dist = np.sqrt(d2)
     return np.where(inside, dist, -dist)
 
 
@@ -78,13 +88,18 @@ def convex_polygon_clearance(xy: np.ndarray, poly_ccw: np.ndarray) -> np.ndarray
     """Min signed distance to the edge lines of a convex CCW polygon: > 0 inside.
 
     Inside a convex polygon this is exactly the distance to the boundary; outside it is negative
-    (a lower bound of minus the distance), so "clearance >= m" is exact for m >= 0.
+    (and 1-Lipschitz everywhere), so "clearance >= m" is exact for every m >= 0.
     xy [..., 2]; poly_ccw [E, 2] -> [...]
     """
-    a = poly_ccw
-    e = np.roll(poly_ccw, -1, axis=0) - a  # [E, 2]
-    n = np.stack([-e[:, 1], e[:, 0]], axis=-1) / np.linalg.norm(e, axis=-1, keepdims=True)
-    return np.min(np.sum((xy[..., None, :] - a) * n, axis=-1), axis=-1)
+    x, y = xy[..., 0], xy[..., 1]
+    out = np.full(x.shape, np.inf)
+    n = poly_ccw.shape[0]
+    for i in range(n):
+        ax, ay = float(poly_ccw[i, 0]), float(poly_ccw[i, 1])
+        ex, ey = float(poly_ccw[(i + 1) % n, 0]) - ax, float(poly_ccw[(i + 1) % n, 1]) - ay
+        norm = math.hypot(ex, ey)
+        out = np.minimum(out, ((x - ax) * -ey + (y - ay) * ex) / norm)
+    return out
 
 
 def segment_cover_bound(c0: np.ndarray, c1: np.ndarray, length: np.ndarray) -> np.ndarray:

@@ -111,6 +111,7 @@ class Heightmap:
     resolution_m: float
     slope_rad: np.ndarray  # [Ny, Nx]
     step_m: np.ndarray  # [Ny, Nx] height range over the 3x3 neighbourhood
+    grad: np.ndarray  # [Ny, Nx, 2] (dz/dx, dz/dy) at the nodes (central differences)
 
     @staticmethod
     def create(z: np.ndarray, origin_xy: Sequence[float], resolution_m: float) -> Heightmap:
@@ -124,9 +125,10 @@ class Heightmap:
         slope = ndimage.maximum_filter(np.arctan(np.hypot(gx, gy)), size=3, mode="nearest")
         step = (ndimage.maximum_filter(zz, size=3, mode="nearest")
                 - ndimage.minimum_filter(zz, size=3, mode="nearest"))
-        for a in (zz, slope, step):
+        grad = np.stack([gx, gy], axis=-1)
+        for a in (zz, slope, step, grad):
             a.setflags(write=False)
-        return Heightmap(zz, _frozen("heightmap.origin_xy", origin_xy, (2,), 1), res, slope, step)
+        return Heightmap(zz, _frozen("heightmap.origin_xy", origin_xy, (2,), 1), res, slope, step, grad)
 
     def _nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ny, nx = self.z.shape
@@ -157,12 +159,17 @@ class Heightmap:
                 + ty * ((1 - tx) * z[y0 + 1, x0] + tx * z[y0 + 1, x0 + 1]))
 
     def gradient(self, xy: np.ndarray) -> np.ndarray:
-        """Finite-difference terrain gradient (dz/dx, dz/dy) at xy [..., 2] -> [..., 2]."""
-        h = 0.5 * self.resolution_m
-        ex, ey = np.array([h, 0.0]), np.array([0.0, h])
-        gx = (self.height(xy + ex) - self.height(xy - ex)) / (2 * h)
-        gy = (self.height(xy + ey) - self.height(xy - ey)) / (2 * h)
-        return np.stack([gx, gy], axis=-1)
+        """Terrain gradient (dz/dx, dz/dy) at xy [..., 2], bilinear in the node gradients -> [..., 2]."""
+        ny, nx = self.z.shape
+        f = (xy - self.origin_xy) / self.resolution_m
+        fx = np.clip(f[..., 0], 0.0, nx - 1.0)
+        fy = np.clip(f[..., 1], 0.0, ny - 1.0)
+        x0 = np.minimum(fx.astype(np.intp), nx - 2)  # fx >= 0: truncation is floor
+        y0 = np.minimum(fy.astype(np.intp), ny - 2)
+        tx, ty = (fx - x0)[..., None], (fy - y0)[..., None]
+        g = self.grad
+        return ((1 - ty) * ((1 - tx) * g[y0, x0] + tx * g[y0, x0 + 1])
+                + ty * ((1 - tx) * g[y0 + 1, x0] + tx * g[y0 + 1, x0 + 1]))
 
 
 @dataclass(frozen=True)
@@ -274,10 +281,17 @@ class Scene:
     def clearance(self, x: np.ndarray) -> np.ndarray:
         """Lower bound of the distance from x [N, 3] to occupied or unknown space -> [N] (m).
 
-        Negative inside obstacles or outside the known region; NaN queries give -inf.
+        Where the result is >= 0 it is a lower bound of the true distance; where the point is
+        inside an obstacle or outside the known region it is negative (not necessarily minus the
+        penetration depth); NaN queries give -inf.
         """
         x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
-        c = inside_box_clearance(x, self.bounds_lower, self.bounds_upper)
+        lo, hi = self.bounds_lower, self.bounds_upper
+        # Distance to the known region's faces: exact inside; outside any negative value will do
+        # (only clearances >= 0 are ever certified, see checks.swept_margin).
+        c = np.minimum(np.minimum(x[:, 0] - lo[0], hi[0] - x[:, 0]),
+                       np.minimum(np.minimum(x[:, 1] - lo[1], hi[1] - x[:, 1]),
+                                  np.minimum(x[:, 2] - lo[2], hi[2] - x[:, 2])))
         if self.boxes_lower.shape[0]:
             c = np.minimum(c, np.min(box_signed_distance(x, self.boxes_lower, self.boxes_upper), -1))
         if self.grid is not None:

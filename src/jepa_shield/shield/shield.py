@@ -71,6 +71,7 @@ class Shield:
         self.config = config or ShieldConfig()
         self._links = tuple(s.link for s in emb.geometry.spheres)
         self._pairs = checks.self_collision_pairs(emb, self._links)
+        self._support = checks.support_polygon(emb)  # None: c4 fails closed where it applies
 
     # ------------------------------------------------------------------------------------ api
     def check(self, state: RobotState, cand: ActionChunks, scene: Scene | None, h_exec: int,
@@ -163,15 +164,16 @@ class Shield:
         init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
         pairs = self._pairs if traj.sphere_link == self._links else checks.self_collision_pairs(
             emb, traj.sphere_link)
+        allow = checks.path_allowance(traj) if sweep.curvature_allowance else np.zeros((k, horizon))
         results = [
-            checks.c1_collision(traj, scene, emb, sweep),
+            checks.c1_collision(traj, scene, emb, sweep, allow),
             checks.c2_joint_limits(traj, emb),
             checks.c3_vel_acc(traj, emb, clean, live, init_qd, init_twist, init_ee),
-            checks.c4_stability(traj, emb, init_twist, scene),
+            checks.c4_stability(traj, emb, init_twist, scene, self._support),
             checks.c5_terrain(traj, emb, scene),
             self._c6(traj, clean, scene, h_exec),
-            checks.c7_self_collision(traj, pairs, sweep),
-            checks.c8_geofence(traj, emb, scene, sweep),
+            checks.c7_self_collision(traj, pairs, sweep, allow),
+            checks.c8_geofence(traj, emb, scene, sweep, allow),
         ]
         return _assemble(results, pre_codes)
 
@@ -189,7 +191,7 @@ class Shield:
         bad = _trajectory_faults(brake, traj.k, brake_cmd.shape[1])
         if np.any(bad):
             brake = _sanitised(brake, bad)
-        result = checks.c6_stopping(brake, emb, scene, twist, self.config.sweep)
+        result = checks.c6_stopping(brake, emb, scene, twist, self.config.sweep, self._support)
         if np.any(bad):
             codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
             result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
