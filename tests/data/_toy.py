@@ -177,4 +177,8 @@ def toy_dt(sim: dict[str, Any]) -> float:
     return ToyEnv.dt
 
 
-TOY = Simulator(make_env, make_policy, toy_episodes, toy_tasks, "sawyer", toy_dt)
+def toy_resolve(perturbation: dict[str, Any], sim: dict[str, Any]) -> dict[str, Any]:
+    return {"perturbation": {"tau": 0.3, **perturbation}, "sim": {"max_steps": 30, **sim}}
+
+
+TOY = Simulator(make_env, make_policy, toy_episodes, toy_tasks, "sawyer", toy_dt, toy_resolve)

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -112,10 +113,16 @@ def test_resume_refuses_other_settings(reference: Path, tmp_path: Path) -> None:
     collect(_cfg(episodes=2), tmp_path, sim=TOY)
     with pytest.raises(DatasetError, match="different collection settings"):
         collect(_cfg(episodes=4, k=8), tmp_path, resume=True, sim=TOY)
+    with pytest.raises(DatasetError, match="different collection settings"):  # a changed default
+        collect(_cfg(episodes=4), tmp_path, resume=True, sim=replace(TOY, resolve=_other_defaults))
     with pytest.raises(DatasetError, match="already exists"):
         collect(_cfg(episodes=4), tmp_path, sim=TOY)
     report = collect(_cfg(episodes=4), tmp_path, resume=True, sim=TOY)
     assert report.committed_now == [2, 3] and report.total_episodes == 4
+
+
+def _other_defaults(perturbation: dict[str, object], sim: dict[str, object]) -> dict[str, object]:
+    return {"perturbation": {"tau": 0.5, **perturbation}, "sim": {"max_steps": 30, **sim}}
 
 
 def _committed(root: Path) -> int:

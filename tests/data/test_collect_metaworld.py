@@ -44,7 +44,7 @@ def test_tiny_metaworld_episode() -> None:
     # and a second episode on the same env (reset by seed) repeats the first.
     assert np.array_equal(plain.action, ep.action) and np.array_equal(plain.state, ep.state)
     assert np.array_equal(plain.images["corner"], ep.images["corner"])
-    assert plain.candidates is not None and plain.candidates.n_sets == 0
+    assert plain.candidates is None
 
 
 def _cli(out: Path, episodes: int, *extra: str) -> list[str]:

@@ -93,6 +93,9 @@ class Simulator:
     tasks: Callable[[str], tuple[str, ...]]  # suite -> task names
     robot_type: str
     dt: Callable[[dict[str, Any]], float]  # sim settings -> control period, s
+    # (perturbation, sim) settings -> the same with every default filled in, so that a resume
+    # notices a changed default as well as a changed flag.
+    resolve: Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]] | None = None
 
 
 def _mw_env(task: str, sim: dict[str, Any]) -> Env:
@@ -130,7 +133,14 @@ def _mw_dt(sim: dict[str, Any]) -> float:
     return 0.0125 * SimConfig(**sim).action_repeat
 
 
-METAWORLD = Simulator(_mw_env, _mw_policy, _mw_episodes, _mw_tasks, "sawyer", _mw_dt)
+def _mw_resolve(perturbation: dict[str, Any], sim: dict[str, Any]) -> dict[str, Any]:
+    from jepa_shield.propose.base_policy import PerturbationConfig
+    from jepa_shield.sim.metaworld_env import SimConfig
+
+    return {"perturbation": asdict(PerturbationConfig(**perturbation)), "sim": asdict(SimConfig(**sim))}
+
+
+METAWORLD = Simulator(_mw_env, _mw_policy, _mw_episodes, _mw_tasks, "sawyer", _mw_dt, _mw_resolve)
 
 
 # --------------------------------------------------------------------------------------------
@@ -496,6 +506,8 @@ def _run_ray(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig, workers: i
 # --------------------------------------------------------------------------------------------
 def _open_dataset(out: Path, cfg: CollectConfig, sim: Simulator, resume: bool) -> DatasetWriter:
     content = cfg.content()
+    if sim.resolve is not None:
+        content["resolved"] = sim.resolve(cfg.perturbation, cfg.sim)
     if resume and (out / "meta" / "info.json").exists():
         writer = DatasetWriter(out, resume=True)
         have = writer.info.get("jepa_shield", {}).get("collection")
