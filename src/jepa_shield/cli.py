@@ -222,6 +222,75 @@ def bench_base_policy(
         typer.echo(f"{task:18s} success {s:6.1%}  collision {c:6.1%}  (n={n})")
 
 
+@app.command()
+def serve(
+    model: str = typer.Option(
+        ..., "--model", help="Training run directory; or preset:NAME (untrained) or stand-in."
+    ),
+    keys: str = typer.Option(..., "--keys", help="Key directory made by `jepa-shield keys`."),
+    bind: str = typer.Option("tcp://127.0.0.1:5555", "--bind", help="ZeroMQ endpoint."),
+    embodiment: list[str] = typer.Option(["sawyer"], "--embodiment", "-e", help="Served robots."),
+    device: str = typer.Option("cpu", "--device", help="Where the world model runs."),
+    allow_remote: bool = typer.Option(False, "--allow-remote", help="Allow a non-loopback bind."),
+    compute_timeout_s: float = typer.Option(1.0, "--compute-timeout-s"),
+) -> None:
+    """Serve world-model rankings to authenticated robots (edge side of the edge-cloud split)."""
+    from jepa_shield.edge import RankingServer, ServerConfig, ServerKeys
+    from jepa_shield.embodiment import load_embodiment
+    from jepa_shield.eval.deploy import build_scorer
+
+    scorer, info, _, _ = build_scorer(model, device)
+    cfg = ServerConfig(compute_timeout_s=compute_timeout_s, allow_remote_bind=allow_remote)
+    embs = [load_embodiment(e) for e in embodiment]
+    server = RankingServer(scorer, embs, ServerKeys.from_dir(keys), bind, cfg)
+    typer.echo(f"serving {info.name} ({info.params / 1e6:.2f} M params) on {bind}; Ctrl-C stops")
+    server.serve_forever()
+
+
+@app.command()
+def keys(
+    out: str = typer.Option(..., "--out", help="Key directory (created if needed)."),
+    client: list[str] = typer.Option(["robot"], "--client", help="Robot key pairs to add."),
+) -> None:
+    """Generate CURVE keys: the server pair (once) and one authorized pair per robot."""
+    from jepa_shield.edge import generate
+
+    for path in generate(out, tuple(client)):
+        typer.echo(str(path))
+
+
+@bench_app.command("deploy")
+def bench_deploy(
+    model: str = typer.Option("preset:cpu-small", "--model", help="Run, preset:NAME, stand-in."),
+    embodiment: str = typer.Option("sawyer", "--embodiment"),
+    k: int = typer.Option(16, "--k"),
+    horizon_s: float = typer.Option(2.0, "--horizon-s"),
+    decisions: int = typer.Option(50, "--decisions"),
+    delta_max_ms: float = typer.Option(300.0, "--delta-max-ms"),
+    device: str = typer.Option("cpu", "--device", help="On-robot column's device."),
+    edge_device: str = typer.Option("cpu", "--edge-device", help="Edge server's device."),
+    threads: int = typer.Option(1, "--threads"),
+    skip_edge: bool = typer.Option(False, "--skip-edge"),
+    out: str | None = typer.Option(None, "--out", help="Write the numbers as JSON here."),
+) -> None:
+    """Deployment table: on-robot vs edge-assisted latency, throughput, memory, timeouts."""
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from jepa_shield.eval.deploy import DeployConfig, run_deploy, write_report
+
+    cfg = DeployConfig(
+        model=model, embodiment=embodiment, k=k, horizon_s=horizon_s, decisions=decisions,
+        delta_max_s=delta_max_ms / 1e3, device=device, edge_device=edge_device, threads=threads,
+        skip_edge=skip_edge,
+    )  # fmt: skip
+    report = run_deploy(cfg)
+    Console(width=140).print(report.table())
+    if out:
+        write_report(report, Path(out))
+
+
 def main() -> None:
     app()
 

@@ -51,7 +51,7 @@ def test_request_round_trip_keeps_every_field() -> None:
     np.testing.assert_array_equal(req.obs.rgb, rgb)
     np.testing.assert_array_equal(req.obs.depth, depth)
     assert req.obs.instruction == "open the door" and req.obs.stamp == 3.0
-    assert not req.cand.actions.flags.writeable  # views of the received frames, read-only
+    assert req.cand.actions.flags.writeable and req.cand.actions.flags.owndata  # a private copy
 
 
 def test_latent_replaces_frames() -> None:

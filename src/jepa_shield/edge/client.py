@@ -93,6 +93,7 @@ class AsyncRanker:
         self.rtt_s: deque[float] = deque(maxlen=self.config.samples)  # ranking round trips
         self.net_s: deque[float] = deque(maxlen=self.config.samples)  # round trip - server time
         self.ping_s: deque[float] = deque(maxlen=self.config.samples)
+        self.server_s: deque[float] = deque(maxlen=self.config.samples)  # queue + compute
         self._cv = threading.Condition()
         self._rid = 0
         self._outbox: deque[tuple[int, list[Any]]] = deque()
@@ -328,6 +329,7 @@ class AsyncRanker:
                 self._store(_Ranking(sub.set_id, sub.digest, reply.risk, sub.t_submit, t_recv))
                 self.rtt_s.append(t_recv - sub.t_submit)
                 self.net_s.append(max(0.0, t_recv - sub.t_submit - h.queue_s - h.compute_s))
+                self.server_s.append(h.queue_s + h.compute_s)
             self._cv.notify_all()
 
     def _store(self, r: _Ranking) -> None:

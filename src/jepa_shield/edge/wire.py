@@ -125,7 +125,7 @@ class ReplyHeader(_Strict):
 
 @dataclass(frozen=True)
 class RankRequest:
-    """A decoded, validated request. Tensors are read-only views of the received frames."""
+    """A decoded, validated request (tensors copied out of the received frames)."""
 
     header: RequestHeader
     obs: Observation
@@ -209,7 +209,7 @@ def _validate_header(model: type[_M], obj: Any) -> _M:
 
 
 def _tensor(spec: TensorSpec, frame: Any, limits: WireLimits) -> np.ndarray:
-    """A read-only array view of `frame`, after checking dtype, shape and byte length."""
+    """The array in `frame`, after checking its dtype, shape and byte length."""
     allowed = _ALLOWED_DTYPES.get(spec.name)
     if allowed is None:
         raise WireError("bad_tensor", f"unknown tensor name {spec.name!r}")
@@ -231,8 +231,9 @@ def _tensor(spec: TensorSpec, frame: Any, limits: WireLimits) -> np.ndarray:
             "bad_length", f"{spec.name}: {buf.nbytes} B received, header says {spec.nbytes} B, "
             f"shape {spec.shape} x {dtype.itemsize} B needs {expected} B",
         )  # fmt: skip
-    arr = np.frombuffer(buf, dtype=dtype).reshape(spec.shape)
-    arr.flags.writeable = False
+    # A private copy: the scorer owns its inputs (torch wants writable arrays) and nothing
+    # keeps the receive buffer alive. Cheap next to scoring (a 3 MiB frame stack: ~0.3 ms).
+    arr = np.frombuffer(buf, dtype=dtype).reshape(spec.shape).copy()
     if dtype.kind == "f":
         bad = np.isnan(arr) if spec.name == "depth" else ~np.isfinite(arr)
         if np.any(bad):
