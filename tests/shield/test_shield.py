@@ -351,3 +351,17 @@ def test_importing_the_shield_does_not_import_torch():
     code = "import sys, jepa_shield.shield; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@_PROP
+@given(_problem())
+def test_each_verdict_is_independent_of_the_other_candidates(problem):
+    boxes, a, _, _, h_exec = problem
+    emb = base_emb()
+    scene = Scene.from_boxes(_boxes_clear_of_start(boxes), [-2, -2, -0.5], [2, 2, 2], 0.0)
+    sh = Shield(emb)
+    full = sh.check(_state(emb), _cand(emb, a), scene, h_exec)
+    for k in range(a.shape[0]):
+        alone = sh.check(_state(emb), _cand(emb, a[k:k + 1]), scene, h_exec)
+        assert alone.passed[0].tolist() == full.passed[k].tolist()
+        assert alone.reasons[0] == full.reasons[k]

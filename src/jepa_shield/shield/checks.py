@@ -445,7 +445,7 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     if traj.horizon:
         r0, d = rel[:, :-1], np.diff(rel, axis=1)  # [N, T, 3]
         dd = np.maximum(_sq(d), 1e-300)
-        t = np.clip(-np.sum(r0 * d, axis=-1) / dd, 0.0, 1.0)
+        t = np.clip(-np.einsum("...i,...i->...", r0, d) / dd, 0.0, 1.0)
         dmin = np.sqrt(_sq(r0 + t[..., None] * d))  # [N, T]
         exact = np.minimum(exact, np.min(dmin - r - 2.0 * allow[near_k], axis=1))
     far = np.ones_like(gap, dtype=bool)
