@@ -38,6 +38,18 @@ def steps_per_second(env: MetaWorldEnv, n: int, seed: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def raw_env_steps_per_second(env: MetaWorldEnv, n: int) -> float:
+    """Meta-World's own `step` with the expert's action, no adapter (the reference)."""
+    env.reset(task_episodes("mw10", env.task, 1)[0])
+    u = env.env
+    t0 = time.perf_counter()
+    for _ in range(n):
+        if u.curr_path_length >= u.max_path_length:
+            env.reset(task_episodes("mw10", env.task, 1)[0])
+        u.step(env.expert_action_metaworld())
+    return n / (time.perf_counter() - t0)
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--task", default="push-wall")
@@ -49,10 +61,12 @@ def main() -> None:
     plain = MetaWorldEnv(a.task, SimConfig(render=False, depth=False, terminate_on_success=False))
     rendered = MetaWorldEnv(a.task, SimConfig(image_size=64, terminate_on_success=False))
     try:
+        raw = raw_env_steps_per_second(plain, 4 * a.steps)
         sps_plain = steps_per_second(plain, a.steps, 0)
         sps_render = steps_per_second(rendered, a.steps, 0)
         repeat = plain.cfg.action_repeat
         print(f"task {a.task}, one core, action repeat {repeat} (Meta-World steps = 4 x control steps)")
+        print(f"raw Meta-World env.step: {raw:7.0f} env steps/s (reference, no labels)")
         print(f"no rendering:        {sps_plain:8.1f} control steps/s  ({sps_plain * repeat:7.0f} env steps/s)")
         print(f"64x64 RGB + depth:   {sps_render:8.1f} control steps/s  ({sps_render * repeat:7.0f} env steps/s)")
 
