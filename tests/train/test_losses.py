@@ -37,7 +37,7 @@ def test_prediction_loss_hand_case_and_stop_gradient() -> None:
     assert z_star.grad is None and z_hat.grad is not None  # the target branch gets no gradient
     s_hat = torch.ones(2, 2, 5)
     with_state = prediction_loss(z_hat, z_star, s_hat, s, torch.tensor([1.0, 0.5]), state_weight=2.0)
-    assert float(with_state) == pytest.approx(3.0 + 2.0 * (1.0 + 0.5))
+    assert float(with_state.detach()) == pytest.approx(3.0 + 2.0 * (1.0 + 0.5))
 
 
 def test_prediction_loss_ignores_targets_past_the_episode_end() -> None:
