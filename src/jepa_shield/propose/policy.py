@@ -46,8 +46,8 @@ class StepPolicy:
     the sub-goal and, over a 1-2 s horizon, leaves the workspace. Choose `hold_s` >= the executed
     prefix (H_exec x dt) and the executed steps are the policy's action unchanged. "decay" is the
     default: over 1 s chunks of the imperfect expert on 53 Meta-World states (five mw10
-    episodes, sawyer j1 range relaxed to the robot's), 38% of "decay" chunks passed the
-    prefilter against 21% of "hold" chunks.
+    episodes, sawyer j1 range relaxed to the robot's), 45% of "decay" chunks passed the
+    prefilter against 19% of "hold" chunks (tests/propose/test_metaworld_slow.py).
     `act` is called once per chunk: a stateful policy (freezes, delayed sub-goals) advances once
     per proposal (wrap it in `CachedPolicy` when several proposers share it).
     """
