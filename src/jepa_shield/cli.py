@@ -88,7 +88,7 @@ def collect(
     candidate_every: int = typer.Option(20, help="Control steps between candidate sets (0: none)."),
     k: int = typer.Option(16, help="Candidates per set."),
     horizon_s: float = typer.Option(2.0, help="Candidate horizon, seconds."),
-    candidates: str = typer.Option("noise", help="Candidate source: noise | rollouts."),
+    candidates: str = typer.Option("noise", help="Candidate source: noise | sampler | rollouts."),
     max_steps: int | None = typer.Option(None, help="Cap on control steps per episode."),
     seed: int = typer.Option(0, help="Suite seed."),
     backend: str = typer.Option("process", help="process | ray."),
@@ -102,9 +102,9 @@ def collect(
                         candidates=CandidateConfig(mode=candidates))  # type: ignore[arg-type]
     r = run_collect(cfg, out, workers=workers, backend=backend, resume=resume, progress=True)  # type: ignore[arg-type]
     rel = r.decision_relevance
-    typer.echo(f"{r.total_episodes} episodes in {out} ({len(r.committed_now)} new, {r.seconds:.1f} s, "
-               f"{r.policy_steps / max(r.seconds, 1e-9):.0f} policy steps/s); success {r.success_rate:.0%}, "
-               f"collided {r.collision_rate:.0%}")
+    typer.echo(f"{r.total_episodes} episodes in {out} ({len(r.committed_now)} new in {r.seconds:.1f} s: "
+               f"{r.policy_steps} policy + {r.branch_steps} candidate-branch control steps); "
+               f"success {r.success_rate:.0%}, collided {r.collision_rate:.0%}")
     typer.echo(f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
                f"candidate sets mixed (collision or stuck), {rel.get('fraction_mixed_collision', float('nan')):.1%} "
                "mixed on collision alone")
