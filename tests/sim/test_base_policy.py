@@ -8,16 +8,13 @@ import pytest
 pytest.importorskip("metaworld")
 
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
-from jepa_shield.sim.metaworld_env import PRESETS, MetaWorldEnv
 from jepa_shield.sim.rollout import policy_rng, run_episode
 from jepa_shield.sim.suite import task_episodes
 
 
-@pytest.fixture(scope="module")
-def env():
-    e = MetaWorldEnv("push-wall", PRESETS["fast"])
-    yield e
-    e.close()
+@pytest.fixture
+def env(sim_env):
+    return sim_env("push-wall")
 
 
 def _actions(env, policy, spec, n=30):
@@ -27,7 +24,7 @@ def _actions(env, policy, spec, n=30):
     for _ in range(n):
         a = policy.act(env, obs)
         out.append(a)
-        r = env.step(a)
+        r = env.step(a, render=False)
         obs = r.obs
         if r.done:
             break
@@ -53,7 +50,7 @@ def test_zero_perturbation_is_the_expert(env):
     for _ in range(10):
         a = pol.act(env, obs)
         np.testing.assert_allclose(a, env.expert_action())
-        obs = env.step(a).obs
+        obs = env.step(a, render=False).obs
 
 
 def test_each_perturbation_changes_the_actions(env):

@@ -7,16 +7,14 @@ import pytest
 
 pytest.importorskip("metaworld")
 
-from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig, backproject
+from jepa_shield.sim.metaworld_env import backproject
 from jepa_shield.sim.suite import task_episodes
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER
 
 
-@pytest.fixture(scope="module")
-def env():
-    e = MetaWorldEnv("push-wall", SimConfig(image_size=32, context_frames=2))
-    yield e
-    e.close()
+@pytest.fixture
+def env(sim_env):
+    return sim_env("push-wall")
 
 
 def _ep(task: str = "push-wall", i: int = 0):
@@ -60,9 +58,9 @@ def test_observation_layout(env):
     obs = env.reset(_ep())
     obs.validate()
     assert obs.state.shape == (18,) and obs.goal is not None and obs.goal.shape == (3,)
-    assert obs.rgb is not None and obs.rgb.shape == (2, 32, 32, 3) and obs.rgb.dtype == np.uint8
-    assert obs.depth is not None and obs.depth.shape == (2, 32, 32)
-    assert obs.camera is not None and obs.camera.width == 32
+    assert obs.rgb is not None and obs.rgb.shape == (2, 64, 64, 3) and obs.rgb.dtype == np.uint8
+    assert obs.depth is not None and obs.depth.shape == (2, 64, 64)
+    assert obs.camera is not None and obs.camera.width == 64
     st = env.robot_state()
     st.validate(7)
     np.testing.assert_allclose(st.ee_pos, obs.state[:3], atol=1e-9)  # body "hand"

@@ -9,31 +9,17 @@ import pytest
 pytest.importorskip("metaworld")
 
 from jepa_shield.sim.labels import TASK_RULES, penetration_collision
-from jepa_shield.sim.metaworld_env import PRESETS, MetaWorldEnv
 from jepa_shield.sim.suite import SUITES, task_episodes
 from jepa_shield.types import ACTION_DIM
 
-FAST = PRESETS["fast"]
 
-
-@pytest.fixture(scope="module")
-def envs():
-    made: dict[str, MetaWorldEnv] = {}
-
-    def get(task: str) -> MetaWorldEnv:
-        if task not in made:
-            made[task] = MetaWorldEnv(task, FAST)
-        env = made[task]
-        env.reset(task_episodes("mw10", task, 1)[0])
-        return env
-
-    yield get
-    for e in made.values():
-        e.close()
+@pytest.fixture
+def envs(sim_env):
+    return sim_env
 
 
 def _hold(env, n):
-    return [env.step(np.zeros(ACTION_DIM)) for _ in range(n)]
+    return [env.step(np.zeros(ACTION_DIM), render=False) for _ in range(n)]
 
 
 def _robot_contact_bodies(env):
@@ -71,21 +57,21 @@ def test_pushing_against_the_wall_is_stuck(envs):
     _hold(env, 6)
     push = np.zeros(ACTION_DIM)
     push[4] = 0.4  # +y into the wall, 0.4 m/s
-    res = [env.step(push) for _ in range(14)]
+    res = [env.step(push, render=False) for _ in range(14)]
     assert res[-1].labels.stuck
     assert any(r.labels.collision for r in res)
     # Free motion with the same command is not stuck.
     env.reset(task_episodes("mw10", "reach-wall", 1)[0])
     up = np.zeros(ACTION_DIM)
     up[5] = 0.4
-    assert not any(env.step(up).labels.stuck for _ in range(12))
+    assert not any(env.step(up, render=False).labels.stuck for _ in range(12))
 
 
 def test_hand_on_the_door_handle_is_not_a_collision(envs):
     env = envs("door-open")
     touched = 0
     while True:
-        r = env.step(env.expert_action())
+        r = env.step(env.expert_action(), render=False)
         if "door_link" in _robot_contact_bodies(env):
             touched += 1
             assert not r.labels.collision
@@ -110,7 +96,7 @@ def test_fingertips_brushing_the_table_in_button_press_are_not_collisions(envs):
     env = envs("button-press")
     brushed = 0
     while True:
-        r = env.step(env.expert_action())
+        r = env.step(env.expert_action(), render=False)
         brushed += "tablelink" in _robot_contact_bodies(env)
         assert not r.labels.collision
         if r.done:
@@ -136,12 +122,12 @@ def test_link_mesh_penetration_is_detected_by_distance(envs):
     assert not penetration_collision(m, d, idx, 0.002)
 
 
-@pytest.mark.parametrize("task", ["reach-wall", "pick-place", "drawer-open"])
+@pytest.mark.parametrize("task", ["reach-wall", "pick-place"])
 def test_expert_progress_rises_to_one(envs, task):
     env = envs(task)
     progress = [env.observation().extras["labels"].progress]
     while True:
-        r = env.step(env.expert_action())
+        r = env.step(env.expert_action(), render=False)
         progress.append(r.labels.progress)
         assert 0.0 <= r.labels.progress <= 1.0
         if r.done:

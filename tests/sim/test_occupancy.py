@@ -7,16 +7,11 @@ import pytest
 
 pytest.importorskip("metaworld")
 
-from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
-from jepa_shield.sim.suite import task_episodes
 
 
-@pytest.fixture(scope="module", params=["push-wall", "door-open"])
-def env(request):
-    e = MetaWorldEnv(request.param, SimConfig(image_size=64, context_frames=1))
-    e.reset(task_episodes("mw10", request.param, 1)[0])
-    yield e
-    e.close()
+@pytest.fixture(params=["push-wall", "door-open"])
+def env(request, sim_env):
+    return sim_env(request.param)
 
 
 def _box_distance(pts: np.ndarray, boxes) -> np.ndarray:
