@@ -11,6 +11,9 @@ import numpy as np
 import pytest
 import zmq
 from _fakes import FakeScorer, toy_embodiment
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_wire import _mutate
 
 from jepa_shield.edge import wire
 from jepa_shield.edge.keys import ClientKeys, KeyFileError, ServerKeys, ephemeral_pair, generate
@@ -178,3 +181,35 @@ def test_keys_from_disk_authenticate(tmp_path: Path, ctx: zmq.Context) -> None:
         (r,) = replies(s, 1)
         assert r.header.type == "ranking"
         np.testing.assert_allclose(r.risk.p_coll, 0.1 / 1.1)  # the fake's |a|/(1+|a|), a = 0.1
+
+
+@pytest.fixture(scope="module")
+def live_server() -> Iterator[tuple[RankingServer, ClientKeys]]:
+    server_keys, (client_keys,) = ephemeral_pair()
+    srv = RankingServer(FakeScorer(), [EMB], server_keys, "tcp://127.0.0.1:0").start()
+    yield srv, client_keys
+    srv.stop()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(data=st.data())
+def test_fuzzed_requests_always_get_an_answer_and_the_server_survives(
+    live_server: tuple[RankingServer, ClientKeys], data: st.DataObject
+) -> None:
+    srv, client_keys = live_server
+    frames = [bytes(f) for f in request(1)]
+    frames = _mutate(frames, data)
+    ctx = zmq.Context()
+    s = dealer(ctx, srv.endpoint, client_keys)
+    try:
+        if frames:
+            s.send_multipart(frames)
+            got = replies(s, 1)
+            assert len(got) == 1 and got[0].header.type in ("ranking", "error")
+        s.send_multipart(request(2))
+        (ok,) = replies(s, 1)
+        assert ok.header.type == "ranking"
+        assert srv.stats["internal_error"] == 0
+    finally:
+        s.close()
+        ctx.term()

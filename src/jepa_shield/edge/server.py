@@ -200,7 +200,11 @@ class RankingServer:
                             frames = sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
                         except zmq.Again:
                             break
-                        self._handle(sock, frames)
+                        try:
+                            self._handle(sock, frames)
+                        except Exception:  # a bug here must cost one request, not the server
+                            log.exception("internal error handling a request")
+                            self.stats["internal_error"] += 1
                 self._reap(sock)
         finally:
             sock.close()
