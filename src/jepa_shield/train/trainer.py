@@ -217,20 +217,33 @@ def evaluate(model: WorldModel, ds: Dataset, cfg: RunConfig) -> dict[str, float]
 
 
 class MetricsCSV:
-    """Append-only CSV with a fixed header (resumed runs keep appending)."""
+    """Append-only CSV with a fixed header (resumed runs keep appending); TensorBoard too when
+    the `tensorboard` package is installed."""
 
     def __init__(self, path: Path, enabled: bool) -> None:
         self.path = path
         self.enabled = enabled
+        self.tb: Any = None
         if enabled and not path.exists():
             with path.open("w", newline="") as f:
                 csv.DictWriter(f, METRIC_FIELDS).writeheader()
+        if enabled:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self.tb = SummaryWriter(str(path.parent / "tensorboard"))
+            except ImportError:
+                self.tb = None
 
     def write(self, row: dict[str, Any]) -> None:
         if not self.enabled:
             return
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, METRIC_FIELDS, extrasaction="ignore").writerow(row)
+        if self.tb is not None:
+            for k, v in row.items():
+                if k not in ("step", "epoch", "split") and isinstance(v, float | int):
+                    self.tb.add_scalar(f"{row['split']}/{k}", v, row["step"])
 
 
 # ---------------------------------------------------------------------------------------------
