@@ -64,6 +64,12 @@ def test_same_episodes_for_any_worker_count(reference: Path, tmp_path: Path) -> 
     assert _same(_episodes(reference), _episodes(tmp_path))
 
 
+def test_batched_commits_hold_the_same_episodes(reference: Path, tmp_path: Path) -> None:
+    collect(_cfg(), tmp_path, sim=TOY, episodes_per_commit=4)
+    assert len(list((tmp_path / "meta/episodes").rglob("file-*.parquet"))) == 2  # 4 + 2 episodes
+    assert _same(_episodes(reference), _episodes(tmp_path))
+
+
 def test_candidate_sets_leave_the_trajectory_untouched(reference: Path, tmp_path: Path) -> None:
     collect(_cfg(candidate_every=0), tmp_path, sim=TOY)
     ref, plain = _episodes(reference), _episodes(tmp_path)

@@ -76,6 +76,12 @@ def _atomic_write(path: Path, write: Any) -> None:
     _fsync_dir(path.parent)
 
 
+def _read_table(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    # ParquetFile rather than pq.read_table: the latter imports pyarrow.dataset (seconds).
+    with pq.ParquetFile(path) as f:
+        return f.read(columns=list(columns) if columns is not None else None)
+
+
 def _write_table(path: Path, table: pa.Table) -> None:
     _atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
 
@@ -309,7 +315,7 @@ def _read_index_files(root: Path) -> list[tuple[int, pa.Table]]:
         match = _FILE_RE.search(path.as_posix())
         if match is None:
             continue
-        out.append((int(match.group(2)), pq.read_table(path)))
+        out.append((int(match.group(2)), _read_table(path)))
     return out
 
 
@@ -394,7 +400,7 @@ class DatasetWriter:
 
     @property
     def tasks(self) -> list[str]:
-        return pq.read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+        return _read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
 
     @property
     def index_rows(self) -> list[dict[str, Any]]:
@@ -524,7 +530,7 @@ class DatasetReader:
         self.info: dict[str, Any] = json.loads(info_path.read_text())
         if self.info.get("codebase_version") != CODEBASE_VERSION:
             raise DatasetError(f"{self.root}: codebase_version {self.info.get('codebase_version')!r}, expected {CODEBASE_VERSION}")
-        self.tasks: list[str] = pq.read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+        self.tasks: list[str] = _read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
         self._rows: dict[int, dict[str, Any]] = {}
         for _, table in _read_index_files(self.root):
             for r in table.to_pylist():
@@ -574,7 +580,7 @@ class DatasetReader:
         path = self.root / rel
         if not path.exists():
             raise DatasetError(f"{self.root}: committed file {rel} is missing")
-        table = pq.read_table(path, columns=list(columns))
+        table = _read_table(path, columns)
         self._cache = (key, table)
         return table
 
@@ -625,5 +631,6 @@ class DatasetReader:
         path = self.root / _template(CANDIDATES_PATH, r["candidates/file_index"], int(self.info["chunks_size"]))
         if not path.exists():
             raise DatasetError(f"{self.root}: committed candidate file {path.name} is missing")
-        table = pq.read_table(path, filters=[("episode_index", "=", episode)])
-        return _candidates_from_table(table)
+        table = _read_table(path)
+        mask = np.asarray(table.column("episode_index").to_numpy() == episode)
+        return _candidates_from_table(table.filter(pa.array(mask)))
