@@ -40,9 +40,12 @@ def test_chain_matches_mjcf(sawyer) -> None:
         SAWYER_XML, NAMES, vel_limits=[v for v, _ in lim], acc_limits=[a for _, a in lim],
         base_body="base",
     )  # fmt: skip
+    # right_j1's upper limit is the robot's (Rethink URDF), not Meta-World's soft -0.5 rad: the
+    # simulated arm rests at or past it (see the spec's sources).
+    relaxed = {"right_j1": (-3.8, 2.2736)}
     for a, b in zip(got, spec, strict=True):
         assert a.name == b.name and a.type == b.type
-        assert (a.lower, a.upper) == (b.lower, b.upper)
+        assert relaxed.get(a.name, (a.lower, a.upper)) == (b.lower, b.upper)
         np.testing.assert_allclose(a.axis, b.axis, atol=1e-9)
         np.testing.assert_allclose(a.parent_pos, b.parent_pos, atol=1e-9)
         np.testing.assert_allclose(a.parent_quat, b.parent_quat, atol=1e-8)

@@ -33,7 +33,7 @@ kinematics:
       parent_quat: [0.5, -0.5, 0.5, 0.5]
       axis: [0.0, 0.0, 1.0]
       lower: -3.8
-      upper: -0.5
+      upper: 2.2736
       vel_limit: 1.328
       acc_limit: 10.0
       torque_limit: 80.0
@@ -269,7 +269,7 @@ forbidden: []
 sources:
   dt: "CONTRACTS: one control step = 4 Meta-World env steps x frame_skip 5 x 0.0025 s = 0.05 s"
   live_channels: "Meta-World action = mocap xyz delta + gripper; the mocap quaternion is held at [1, 0, 1, 0] (sawyer_xyz_env.py), so ee angular velocity is commanded 0"
-  kinematics.joints: "Meta-World MJCF xyz_base.xml: joint ranges, axes and body offsets (right_j1 range is Meta-World's [-3.8, -0.5], narrower than the robot's [-3.8095, 2.2736])"
+  kinematics.joints: "Meta-World MJCF xyz_base.xml: joint ranges, axes and body offsets, except right_j1's upper limit: the robot's 2.2736 rad (Rethink URDF). Meta-World's MJCF narrows it to -0.5 rad as a soft MuJoCo limit that its mocap-driven arm sits at or past in most states, which would make c2 reject every candidate, holding still included"
   kinematics.joints.vel_limit: "Rethink sawyer_description URDF <limit velocity>: 1.74, 1.328, 1.957, 1.957, 3.485, 3.485, 4.545 rad/s"
   kinematics.joints.torque_limit: "Rethink sawyer_description URDF <limit effort>: 80, 80, 40, 40, 9, 9, 9 N m"
   kinematics.joints.acc_limit: "conservative choice: Rethink publishes no joint acceleration limits; 10 rad/s^2 (j0-j3) and 20 rad/s^2 (wrist), the range of Franka's published 7.5-20 rad/s^2 for a cobot of similar size"
