@@ -63,6 +63,11 @@ def test_observation_layout(env):
     assert obs.camera is not None and obs.camera.width == 64
     st = env.robot_state()
     st.validate(7)
+    np.testing.assert_array_equal(obs.extras["robot_state"].q, st.q)
+    targets = obs.extras["skill_targets"]
+    assert targets.shape[1] == 3
+    np.testing.assert_array_equal(targets[0], obs.state[4:7])
+    np.testing.assert_array_equal(targets[-1], obs.goal)
     np.testing.assert_allclose(st.ee_pos, obs.state[:3], atol=1e-9)  # body "hand"
 
 

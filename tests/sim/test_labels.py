@@ -125,7 +125,7 @@ def test_link_mesh_penetration_is_detected_by_distance(envs):
 @pytest.mark.parametrize("task", ["reach-wall", "pick-place"])
 def test_expert_progress_rises_to_one(envs, task):
     env = envs(task)
-    progress = [env.observation().extras["labels"].progress]
+    progress = [env.last_labels.progress]
     while True:
         r = env.step(env.expert_action(), render=False)
         progress.append(r.labels.progress)

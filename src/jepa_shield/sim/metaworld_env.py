@@ -381,8 +381,27 @@ class MetaWorldEnv:
             instruction=self.task.replace("-", " "),
             camera=self.camera_model() if (rgb is not None or depth is not None) else None,
             stamp=self._t * self.dt,
-            extras={"task": self.task, "t": self._t, "labels": self._last_labels},
+            # propose.context conventions: the robot's state, and the points of interest a
+            # perception stack would report (objects, then the goal). Labels stay out: they
+            # are simulator ground truth (StepResult.labels).
+            extras={
+                "task": self.task,
+                "t": self._t,
+                "robot_state": self.robot_state(),
+                "skill_targets": self._skill_targets(),
+            },
         )
+
+    @property
+    def last_labels(self) -> StepLabels:
+        """The labels of the last step (at reset: progress 0, nothing else)."""
+        return self._last_labels
+
+    def _skill_targets(self) -> np.ndarray:
+        """[M, 3] object positions Meta-World reports (second object if present), then the goal."""
+        o = self._mw_obs
+        pts = [o[4:7]] + ([o[11:14]] if np.any(o[11:18] != 0) else []) + [o[36:39]]
+        return np.array(pts, dtype=np.float64)
 
     def robot_state(self) -> RobotState:
         """The Sawyer's state for the shield (embodiment `sawyer`): 7 arm joints, fixed base.
