@@ -80,3 +80,15 @@ def test_run_episode_reports_consistent_counts(env):
     assert res.collided == (res.collision_steps > 0)
     assert 0.0 <= res.final_progress <= 1.0
     assert res.success == (res.final_progress == 1.0)
+
+
+@pytest.mark.slow
+def test_default_preset_is_in_the_papers_regime():
+    """About a minute: the tuned preset on mw10 (5 episodes per task) stays near 50-60% success
+    and at least 10% collision episodes (measured with 10 per task: 57% / 27%)."""
+    from jepa_shield.sim.rollout import measure_rates, summarise
+
+    success, collision, n = summarise(measure_rates("mw10", 5, "default"))["all"]
+    assert n == 50
+    assert 0.40 <= success <= 0.72
+    assert collision >= 0.10
