@@ -115,6 +115,14 @@ def test_sampler_candidates_come_from_the_proposer(tmp_path: Path) -> None:
     assert np.allclose(clip_to_limits(a[:, 1:].astype(np.float64), emb), a[:, 1:], atol=1e-6)
 
 
+@pytest.mark.parametrize("bad", [{"k": 0}, {"horizon_s": 0.0}, {"max_steps": 0}, {"candidate_every": -1},
+                                 {"candidates": CandidateConfig(mode="bogus")}])  # type: ignore[arg-type]
+def test_bad_settings_are_refused(tmp_path: Path, bad: dict[str, object]) -> None:
+    with pytest.raises(DatasetError):
+        collect(_cfg(**bad), tmp_path, sim=TOY)
+    assert not (tmp_path / "meta").exists()
+
+
 def test_resume_refuses_other_settings(reference: Path, tmp_path: Path) -> None:
     collect(_cfg(episodes=2), tmp_path, sim=TOY)
     with pytest.raises(DatasetError, match="different collection settings"):

@@ -189,7 +189,9 @@ class CollectConfig:
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
 
     def validate(self) -> None:
-        if self.episodes < 0 or self.candidate_every < 0 or self.k < 1 or self.horizon_s <= 0:
+        if self.episodes < 0 or self.candidate_every < 0 or self.k < 1 or self.horizon_s <= 0 or (
+            self.max_steps is not None and self.max_steps < 1
+        ):
             raise DatasetError(f"CollectConfig: bad values {self}")
         self.candidates.validate()
 
