@@ -388,19 +388,26 @@ def main() -> None:
             diff = np.argwhere(verdict.passed != ref_passed)
             raise SystemExit(f"{name}: verdicts differ from the reference at (candidate, check) {diff.tolist()}")
         t_fwd = _median_ms(lambda: forward.rollout(emb, state, actions, emb.dt, terrain=scene.terrain), args.reps)  # noqa: B023
+        traj = forward.rollout(emb, state, actions, emb.dt, terrain=scene.terrain)
+        brake_cmd = braking_actions(emb, traj.base_twist[:, H_EXEC - 1], traj.ee_vel[:, H_EXEC - 1], emb.dt,
+                                    gripper=actions[:, H_EXEC - 1, 9])
+        t_brake = _median_ms(lambda: forward.continue_rollout(emb, traj, H_EXEC, brake_cmd, terrain=scene.terrain),  # noqa: B023
+                             args.reps)
         t_shield = _median_ms(lambda: shield.check(state, cand, scene, H_EXEC), args.reps)  # noqa: B023
         t_ref = _median_ms(lambda: ref.check(state, actions, H_EXEC), args.ref_reps)  # noqa: B023
         fails = verdict.passed.shape[0] - verdict.passed.sum(axis=0)
+        t_checks = t_shield[1] - t_fwd[1] - t_brake[1]  # derived: CPU time outside the two rollouts
         rows.append((name, int(verdict.admissible.sum()), t_fwd, t_shield, t_ref,
-                     t_ref[1] / t_shield[1], " ".join(f"{int(f)}" for f in fails)))
+                     t_ref[1] / t_shield[1], " ".join(f"{int(f)}" for f in fails), t_brake, t_checks))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"Shield.check, K={K}, H={H}, h_exec={H_EXEC}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
           f"{os.cpu_count()} cores, load average {load:.1f}; times: median CPU ms (median wall ms)")
-    print(f"{'embodiment':20s} {'adm':>5s} {'rollout':>15s} {'Shield.check':>15s} {'reference':>17s} "
-          f"{'speedup':>8s}  rejections per check c1..c8")
-    for name, adm, tf, ts, tr, sp, fails in rows:
-        print(f"{name:20s} {adm:2d}/{K} {tf[1]:6.2f} ({tf[0]:6.2f}) {ts[1]:6.2f} ({ts[0]:6.2f}) "
-              f"{tr[1]:7.1f} ({tr[0]:7.1f}) {sp:7.1f}x  {fails}")
+    print(f"{'embodiment':20s} {'adm':>5s} {'rollout':>15s} {'brake rollout':>15s} {'Shield.check':>15s} "
+          f"{'checks':>7s} {'reference':>17s} {'speedup':>8s}  rejections per check c1..c8")
+    for name, adm, tf, ts, tr, sp, fails, tb, tc in rows:
+        print(f"{name:20s} {adm:2d}/{K} {tf[1]:6.2f} ({tf[0]:6.2f}) {tb[1]:6.2f} ({tb[0]:6.2f}) "
+              f"{ts[1]:6.2f} ({ts[0]:6.2f}) {tc:7.2f} {tr[1]:7.1f} ({tr[0]:7.1f}) {sp:7.1f}x  {fails}")
+    print("checks = Shield.check CPU minus both rollouts (derived); speedup = reference / Shield.check, CPU")
     assert N_CHECKS == 8
     worst_cpu = max(r[3][1] for r in rows)
     worst_wall = max(r[3][0] for r in rows)
