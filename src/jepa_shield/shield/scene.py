@@ -201,7 +201,9 @@ class _PointField:
     to the nearest point, cap) - slack. A query first reads its nearest node (minus the half
     diagonal); only queries the field cannot resolve beyond `exact_radius_m` go to the KD-tree.
     Results are capped at `exact_radius_m`: required clearances (radius + margin + half a chord)
-    above it are never certified, which is conservative.
+    above it are never certified, which is conservative. Because a node's bound never exceeds the
+    KD-tree's, the result is exactly min(distance to the nearest point - slack, exact_radius_m):
+    the field only decides where the tree is needed, so adding points can only lower it.
     """
 
     tree: cKDTree
