@@ -345,3 +345,15 @@ def test_path_allowance_is_zero_for_pure_translation_and_grows_with_rotation():
     pose[0, :, 2] = [0.0, 0.2, 0.4]
     turning = make_traj(spheres, [0.1], base_pose=pose)
     assert np.all(checks.path_allowance(turning) > 0)
+
+
+@settings(max_examples=10, deadline=None)
+@given(_world_and_path(), st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 1.0)))
+def test_c1_adding_points_never_turns_a_rejection_into_a_pass(world, extra_centre):
+    boxes, pts, r, _ = world
+    traj = make_traj(pts[None, :, None], [0.05])
+    emb = base_emb(sensor_margin_m=r)
+    few = checks.c1_collision(traj, _scene(boxes, as_points_resolution_m=0.08), emb)
+    more = checks.c1_collision(
+        traj, _scene([*boxes, (extra_centre, (0.1, 0.1, 0.1))], as_points_resolution_m=0.08), emb)
+    assert not (more.passed[0] and not few.passed[0])
