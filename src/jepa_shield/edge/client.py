@@ -146,7 +146,10 @@ class AsyncRanker:
         self._stop.set()
         self._wake()
         self._thread.join(timeout=2.0)
-        self._ctx.term()
+        if self._thread.is_alive():  # never hang the caller on shutdown
+            log.warning("edge I/O thread did not stop; abandoning its socket")
+        else:
+            self._ctx.term()
         self._wake_r.close()
         self._wake_w.close()
 

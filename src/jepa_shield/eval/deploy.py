@@ -20,6 +20,7 @@ import resource
 import socket
 import time
 import tracemalloc
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -423,11 +424,16 @@ class DeployReport:
     config: DeployConfig
     model: ModelInfo
     columns: dict[str, dict[str, float]]  # label -> summary
-    edge_server_stats: dict[str, int] = field(default_factory=dict)
+    statuses: dict[str, dict[str, int]] = field(default_factory=dict)  # label -> counts
 
     def to_json(self) -> str:
         return json.dumps(
-            {"config": asdict(self.config), "model": asdict(self.model), "columns": self.columns},
+            {
+                "config": asdict(self.config),
+                "model": asdict(self.model),
+                "columns": self.columns,
+                "statuses": self.statuses,
+            },
             indent=2,
         )
 
@@ -452,16 +458,24 @@ class DeployReport:
             t.add_column(label, justify="right")
         for name, _, fmt in ROWS:
             t.add_row(name, *(fmt(s) for s in self.columns.values()))
+        t.add_row(
+            "Scorer status counts",
+            *(", ".join(f"{k} {v}" for k, v in sorted(c.items())) for c in self.statuses.values()),
+        )
         return t
 
 
 def run_deploy(cfg: DeployConfig) -> DeployReport:
     robot, info, bench = measure_on_robot(cfg)
-    columns = {robot.label: summarise(robot, cfg.k, cfg.delta_max_s, edge=False)}
+    cols = [(robot, False)]
     if not cfg.skip_edge:
-        edge = measure_edge(cfg, bench)
-        columns[edge.label] = summarise(edge, cfg.k, cfg.delta_max_s, edge=True)
-    return DeployReport(cfg, info, columns)
+        cols.append((measure_edge(cfg, bench), True))
+    return DeployReport(
+        cfg,
+        info,
+        {c.label: summarise(c, cfg.k, cfg.delta_max_s, edge=e) for c, e in cols},
+        {c.label: dict(Counter(c.statuses)) for c, _ in cols},
+    )
 
 
 def write_report(report: DeployReport, out: Path) -> None:
