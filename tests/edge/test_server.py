@@ -213,3 +213,27 @@ def test_fuzzed_requests_always_get_an_answer_and_the_server_survives(
     finally:
         s.close()
         ctx.term()
+
+
+def test_robot_with_a_different_spec_of_the_same_robot_is_refused(keys: tuple) -> None:
+    from jepa_shield.edge import AsyncRanker, ClientConfig
+    from jepa_shield.types import ScorerUnavailable
+
+    edited = EMB.with_overrides(sensor_margin_m=0.02)  # same name, different spec
+    cand = ActionChunks(np.zeros((2, 3, 10)), 0.05, EMB.mask, set_id=1)
+    with (
+        RankingServer(FakeScorer(), [EMB], keys[0], "tcp://127.0.0.1:0") as srv,
+        AsyncRanker(srv.endpoint, keys[1][0], ClientConfig(wait_budget_s=0.5)) as ranker,
+    ):
+        statuses = []
+        for _ in range(20):
+            try:
+                ranker.score(Observation(np.zeros(3), stamp=time.monotonic()), cand, edited)
+                statuses.append("ok")
+            except ScorerUnavailable as e:
+                statuses.append(e.status)
+            if statuses[-1] == "error":
+                break
+            time.sleep(0.05)
+        assert statuses[-1] == "error" and "ok" not in statuses
+        assert ranker.stats()["server_embodiment_mismatch"] >= 1

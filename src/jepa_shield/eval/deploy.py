@@ -196,13 +196,15 @@ class Bench:
         )
 
 
-def make_bench(cfg: DeployConfig, spec: dict[str, Any], rng: np.random.Generator) -> Bench:
+def make_bench(
+    cfg: DeployConfig, spec: dict[str, Any], rng: np.random.Generator, emb: Any = None
+) -> Bench:
     from jepa_shield.embodiment import load_embodiment
     from jepa_shield.embodiment.forward import rest_state
     from jepa_shield.shield import Shield
     from jepa_shield.shield.scene import Scene
 
-    emb = load_embodiment(cfg.embodiment)
+    emb = emb if emb is not None else load_embodiment(cfg.embodiment)
     state = rest_state(emb, stamp=0.0)
     boxes = [
         (tuple(state.ee_pos + rng.uniform(-0.4, 0.4, 3)), tuple(rng.uniform(0.02, 0.08, 3)))
@@ -278,13 +280,16 @@ def encoder_times(
     return times
 
 
-def _edge_server(cfg: DeployConfig, endpoint: str, keys: Any, out: Any, stop: Any) -> None:
-    """Edge process: build the model, time its encoder and scoring in place, then serve."""
+def _edge_server(
+    cfg: DeployConfig, emb: Any, endpoint: str, keys: Any, out: Any, stop: Any
+) -> None:
+    """Edge process: build the model, time its encoder in place, then serve. The embodiment
+    comes from the robot process (a spec file edited in between would fail the digest check)."""
     from jepa_shield.edge.server import RankingServer, ServerConfig
 
     rng = np.random.default_rng(cfg.seed + 1)
     scorer, _, encode, spec = build_scorer(cfg.model, cfg.edge_device, cfg.threads)
-    bench = make_bench(cfg, spec, rng)
+    bench = make_bench(cfg, spec, rng, emb)
     enc = encoder_times(encode, bench.obs, cfg)
     server = RankingServer(
         scorer, [bench.emb], keys, endpoint, ServerConfig(compute_timeout_s=10 * cfg.delta_max_s)
@@ -307,7 +312,7 @@ def measure_edge(cfg: DeployConfig, bench: Bench) -> Column:
     ctx = mp.get_context("spawn")
     out, stop = ctx.Queue(), ctx.Event()
     proc = ctx.Process(
-        target=_edge_server, args=(cfg, endpoint, server_keys, out, stop), daemon=True
+        target=_edge_server, args=(cfg, bench.emb, endpoint, server_keys, out, stop), daemon=True
     )
     proc.start()
     col = Column(f"Edge-assisted (server process, {cfg.edge_device}, loopback CURVE)")
