@@ -317,7 +317,7 @@ def measure_edge(cfg: DeployConfig, bench: Bench) -> Column:
     proc.start()
     col = Column(f"Edge-assisted (server process, {cfg.edge_device}, loopback CURVE)")
     try:
-        first = out.get(timeout=600)
+        first = _get(out, proc, 600.0)
         col.encoder_s = list(first["encoder_s"])
         # Wait up to Delta_max for each ranking: a later one would be refused as stale anyway.
         ccfg = ClientConfig(delta_max_s=cfg.delta_max_s, wait_budget_s=cfg.delta_max_s)
@@ -335,7 +335,7 @@ def measure_edge(cfg: DeployConfig, bench: Bench) -> Column:
             col.rtt_s = list(ranker.net_s)
             col.score_s = list(ranker.server_s)  # server-side queue + compute per ranking
         stop.set()
-        last = out.get(timeout=60)
+        last = _get(out, proc, 60.0)
         col.peak_rss_bytes = last["peak_rss_bytes"]
         col.peak_cuda_bytes = last["peak_cuda_bytes"]
     finally:
@@ -344,6 +344,21 @@ def measure_edge(cfg: DeployConfig, bench: Bench) -> Column:
         if proc.is_alive():
             proc.kill()
     return col
+
+
+def _get(out: Any, proc: Any, timeout_s: float) -> dict[str, Any]:
+    """The edge process's next report; fails fast if that process died instead."""
+    import queue
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            got: dict[str, Any] = out.get(timeout=0.5)
+            return got
+        except queue.Empty:
+            if not proc.is_alive():
+                raise RuntimeError(f"edge server process exited ({proc.exitcode})") from None
+    raise RuntimeError("edge server process did not report in time")
 
 
 def _wait_link(ranker: Any, timeout_s: float) -> None:
