@@ -441,13 +441,20 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     # Narrow phase, only for the pairs that may touch.
     rel = sph[near_k, :, i[near_p]] - sph[near_k, :, j[near_p]]  # [N, T+1, 3]
     r = req[near_p][:, None]
-    exact = np.min(np.sqrt(_sq(rel)) - r, axis=1)  # [N]
+    dist = np.sqrt(_sq(rel))  # [N, T+1]
+    exact = np.min(dist - r, axis=1)  # [N]
     if traj.horizon:
-        r0, d = rel[:, :-1], np.diff(rel, axis=1)  # [N, T, 3]
-        dd = np.maximum(_sq(d), 1e-300)
-        t = np.clip(-np.einsum("...i,...i->...", r0, d) / dd, 0.0, 1.0)
-        dmin = np.sqrt(_sq(r0 + t[..., None] * d))  # [N, T]
-        exact = np.minimum(exact, np.min(dmin - r - 2.0 * allow[near_k], axis=1))
+        d = np.diff(rel, axis=1)  # [N, T, 3]
+        need = r + 2.0 * allow[near_k]  # [N, T]
+        # Mid phase: the Lipschitz bound from the two endpoint distances certifies most steps;
+        # the exact point-to-segment distance is computed only where it does not.
+        seg = segment_cover_bound(dist[:, :-1], dist[:, 1:], np.sqrt(_sq(d))) - need  # [N, T]
+        unsure = seg < 0
+        if np.any(unsure):
+            r0, du = rel[:, :-1][unsure], d[unsure]  # [U, 3]
+            t = np.clip(-np.einsum("ui,ui->u", r0, du) / np.maximum(_sq(du), 1e-300), 0.0, 1.0)
+            seg[unsure] = np.sqrt(_sq(r0 + t[:, None] * du)) - need[unsure]
+        exact = np.minimum(exact, np.min(seg, axis=1))
     far = np.ones_like(gap, dtype=bool)
     far[near_k, near_p] = False
     margin = np.min(np.where(far, gap, np.inf), axis=1)
