@@ -170,6 +170,8 @@ class Reference:
             for p in state:
                 reach = max(reach, math.sqrt(sum((p[i] - o[i]) ** 2 for i in range(3))))
         rho = 2.0 * reach + max(radii) if radii else 0.0
+        if radii and tr["q"][0]:
+            rho = max(rho, 1.0)
         out = []
         for t in range(len(pose) - 1):
             dq = sum(abs(tr["q"][t + 1][j] - tr["q"][t][j]) for j in range(len(tr["q"][t])))

@@ -97,13 +97,20 @@ def path_allowance(traj: Trajectory) -> np.ndarray:
     constant rate. For a point at distance <= rho from every rotation axis, |d^2p/ds^2| <=
     rho (sum |dq| + |dyaw|)^2, so the path stays within rho/8 (sum |dq| + |dyaw|)^2 of its chord;
     the base origin's own arc adds at most L |dyaw| / 4 (sagitta of an arc, |dyaw| < 2 rad).
-    rho is bounded by twice the largest sphere distance from the base origin plus the largest
-    radius: every joint axis passes through the sphere cover of the robot (Assumption 1).
+    rho bounds the distance from a sphere centre to every joint origin (the cross terms of the
+    second derivative need origins, not just axes): twice the largest sphere distance from the
+    base origin plus the largest radius, since every joint origin lies inside the robot's sphere
+    cover (Assumption 1). It is at least 1 m per rad so that slide joints (metres, no curvature
+    of their own, cross terms |w x a| <= 1) are covered by the same formula. Between states the
+    base height is taken as linear (legged robots over rough terrain: covered by c5's step limit
+    and the sphere cover of the legs' swing envelope, not by this bound).
     """
     origin = np.concatenate([traj.base_pose[..., :2], traj.base_z[..., None]], axis=-1)  # [K,T+1,3]
     if traj.spheres.shape[2]:
         reach = np.max(_norm(traj.spheres - origin[:, :, None]), axis=(1, 2))
         rho = 2.0 * reach + float(np.max(traj.radii))  # [K]
+        if traj.q.shape[-1]:
+            rho = np.maximum(rho, 1.0)
     else:
         rho = np.zeros(traj.k)
     dq = np.sum(np.abs(np.diff(traj.q, axis=1)), axis=-1) if traj.q.shape[-1] else 0.0  # [K, T]
