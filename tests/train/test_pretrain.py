@@ -72,10 +72,11 @@ class _Frames(torch.utils.data.Dataset):
 
 def test_short_pretraining_lowers_the_loss_and_saves_the_target(tmp_path: Path) -> None:
     cfg = PretrainConfig(epochs=6, batch_size=8, lr=2e-3, predictor_dim=16, predictor_depth=1,
-                         predictor_heads=2, ema_start=0.9)
+                         predictor_heads=2, ema_start=0.9, var_weight=0.5)
     path = pretrain_encoder(_Frames(32), ENC, cfg, tmp_path)
     ckpt = torch.load(path, weights_only=False)
     hist = ckpt["loss_history"]
+    assert ckpt["feature_spread"] > 0
     assert sum(hist[-4:]) / 4 < sum(hist[:4]) / 4
     vit = load_jepa_vit(_E.model_validate({**ENC.model_dump(), "path": str(path)}))
     for k, v in vit.state_dict().items():
@@ -87,3 +88,12 @@ def test_short_pretraining_lowers_the_loss_and_saves_the_target(tmp_path: Path) 
 def test_pretrain_config_rejects_bad_fields() -> None:
     with pytest.raises(ValueError, match="mask_ratio"):
         PretrainConfig(mask_ratio=1.5)
+
+
+def test_variance_hinge_penalises_collapse_only() -> None:
+    from jepa_shield.train.pretrain import variance_hinge
+
+    collapsed = torch.ones(16, 8)
+    spread = torch.randn(16, 8, generator=torch.Generator().manual_seed(0)) * 3.0
+    assert float(variance_hinge(collapsed)) == pytest.approx(1.0 - 0.01, abs=1e-6)
+    assert float(variance_hinge(spread)) < 0.05

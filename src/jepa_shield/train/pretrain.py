@@ -51,6 +51,9 @@ class PretrainConfig(BaseModel):
     ema_start: float = Field(default=0.996, ge=0, le=1)
     ema_end: float = Field(default=1.0, ge=0, le=1)
     single_frame_share: float = Field(default=0.5, ge=0, le=1)
+    # VICReg variance hinge (Bardes, Ponce, LeCun, ICLR 2022) on the online encoder's pooled
+    # features: keeps every channel's spread across the batch >= 1 against collapse; 0 = off.
+    var_weight: float = Field(default=0.0, ge=0)
     seed: int = 0
     device: str = "cpu"
 
@@ -104,6 +107,12 @@ class LatentPredictor(nn.Module):
         return self.out(self.norm(x[:, keep.shape[1] :]))
 
 
+def variance_hinge(features: torch.Tensor, gamma: float = 1.0) -> torch.Tensor:
+    """VICReg variance term: mean over channels of relu(gamma - std across the batch). [B, d]."""
+    std = torch.sqrt(features.var(dim=0) + 1e-4)
+    return F.relu(gamma - std).mean()
+
+
 def jepa_loss(
     online: VideoViT,
     target: VideoViT,
@@ -111,6 +120,7 @@ def jepa_loss(
     clips: torch.Tensor,
     ratio: float,
     gen: torch.Generator,
+    var_weight: float = 0.0,
 ) -> torch.Tensor:
     """Masked latent prediction loss of one batch of clips [B, T, 3, S, S]."""
     b, t = clips.shape[:2]
@@ -119,8 +129,17 @@ def jepa_loss(
         tgt = target(clips)
         tgt = F.layer_norm(tgt, tgt.shape[-1:])
         tgt = torch.gather(tgt, 1, masked[..., None].expand(-1, -1, tgt.shape[-1]))
-    pred = predictor(online(clips, keep=keep), keep, masked)
-    return (pred - tgt).abs().mean()
+    ctx = online(clips, keep=keep)  # [B, n_keep, d]
+    loss = (predictor(ctx, keep, masked) - tgt).abs().mean()
+    if var_weight > 0:
+        loss = loss + var_weight * variance_hinge(ctx.mean(dim=1))
+    return loss
+
+
+@torch.no_grad()
+def feature_spread(vit: VideoViT, clips: torch.Tensor) -> float:
+    """Mean across-sample std of the pooled features: near 0 means a collapsed encoder."""
+    return float(vit(clips[:, -1:]).mean(dim=1).std(dim=0).mean())
 
 
 def _clips(batch: dict[str, torch.Tensor], size: int, max_frames: int) -> torch.Tensor:
@@ -158,6 +177,7 @@ def pretrain_encoder(
         opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(1.0, s / max(1, total))))
     )
     history: list[float] = []
+    spread = float("nan")
     step = 0
     with Progress(disable=False) as bar:
         task = bar.add_task("pretrain jepa-vit", total=total)
@@ -166,7 +186,9 @@ def pretrain_encoder(
                 clips = _clips(batch, enc_cfg.image_size, enc_cfg.vit_max_frames).to(cfg.device)
                 if torch.rand((), generator=gen) < cfg.single_frame_share:
                     clips = clips[:, -1:]
-                loss = jepa_loss(online, target, predictor, clips, cfg.mask_ratio, gen)
+                loss = jepa_loss(
+                    online, target, predictor, clips, cfg.mask_ratio, gen, cfg.var_weight
+                )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -174,6 +196,7 @@ def pretrain_encoder(
                 sched.step()
                 ema_update(target, online, ema_momentum(step, total, cfg.ema_start, cfg.ema_end))
                 history.append(float(loss.detach()))
+                spread = feature_spread(target, clips) if step % 20 == 0 else spread
                 step += 1
                 bar.update(task, completed=step)
                 if step >= total:
@@ -187,13 +210,15 @@ def pretrain_encoder(
         "target_encoder": target.state_dict(),
         "online_encoder": online.state_dict(),
         "loss_history": history,
+        "feature_spread": spread,
     }
     torch.save(payload, path)
     log.info(
-        "pretrained jepa-vit: %d steps, loss %.4f -> %.4f, saved %s",
+        "pretrained jepa-vit: %d steps, loss %.4f -> %.4f, target feature spread %.4f, saved %s",
         step,
         history[0],
         history[-1],
+        spread,
         path,
     )
     return path
