@@ -170,6 +170,14 @@ def _cuda_peak(device: str) -> float:
 
 
 def _rss_bytes() -> float:
+    """Peak resident set size of this process. VmHWM, not ru_maxrss: Linux carries ru_maxrss
+    over fork + exec, so a spawned edge process would report its parent's peak."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) * 1024.0  # kB
+    except OSError:
+        pass
     return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024.0  # Linux: KiB
 
 
