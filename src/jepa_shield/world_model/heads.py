@@ -35,7 +35,7 @@ class EnsembleLinear(nn.Module):
 
 
 class RiskHeads(nn.Module):
-    """Rollout features [B, n_h, D] + e_rob [B, E] -> logits [M, B, 4] (order of `HEADS`)."""
+    """Rollout features [B, n_h, F] + e_rob [B, E] -> logits [M, B, 4] (order of `HEADS`)."""
 
     temperature: torch.Tensor  # [4] buffer, one per head
 
@@ -44,7 +44,9 @@ class RiskHeads(nn.Module):
         self.cfg = cfg
         self.p = p
         h = cfg.hidden
-        self.trunk = nn.Sequential(nn.Linear(n_horizons * feat_dim, h), nn.GELU())
+        self.trunk = nn.Sequential(
+            nn.LayerNorm(n_horizons * feat_dim), nn.Linear(n_horizons * feat_dim, h), nn.GELU()
+        )
         self.adapter = nn.Linear(emb_dim, 2 * h)  # FiLM scale and shift from e_rob
         self.member_hidden = EnsembleLinear(cfg.ensemble, h, h)
         self.member_out = EnsembleLinear(cfg.ensemble, h, len(HEADS))

@@ -71,7 +71,11 @@ class WorldModel(nn.Module):
             emb_dim=cfg.emb_dim,
         )
         self.heads = RiskHeads(
-            cfg.heads, len(cfg.horizons_s), cfg.predictor.dim, cfg.emb_dim, cfg.predictor.dropout
+            cfg.heads,
+            len(cfg.horizons_s),
+            3 * cfg.predictor.dim,
+            cfg.emb_dim,
+            cfg.predictor.dropout,
         )
         self.trained_embodiments: tuple[str, ...] = tuple(sorted(set(trained_embodiments)))
         self.allow_unseen_embodiments = False
@@ -145,7 +149,7 @@ class WorldModel(nn.Module):
         """Outputs for the losses from a TrainBatch (CONTRACTS.md):
 
         z_hat / z_star [B, n_h, N_vis, d], s_hat / s_star [B, n_h, d_s], logits [M, B, 4]
-        (order `HEADS`), features [B, n_h, D].
+        (order `HEADS`), features [B, n_h, 3D].
         """
         state = batch["state"]
         frames = batch.get("frames") if self.encoder.uses_pixels else None

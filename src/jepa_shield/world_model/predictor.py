@@ -110,7 +110,7 @@ class Rollout:
 
     z: torch.Tensor  # [B, n_h, N_vis, d_enc] predicted encoder latents
     state: torch.Tensor  # [B, n_h, d_s] predicted proprioceptive state
-    features: torch.Tensor  # [B, n_h, D] pooled predictor features (input of the heads)
+    features: torch.Tensor  # [B, n_h, 3D] head input: mean visual token | proprio | goal token
 
 
 class Predictor(nn.Module):
@@ -200,6 +200,16 @@ class Predictor(nn.Module):
             x = blk(x, cond, mask, drop, None if caches is None else caches[i])
         return self.norm(x)
 
+    def readout_features(self, h: torch.Tensor) -> torch.Tensor:
+        """Output block [B, N, D] -> [B, 3D]: mean visual token, proprio token, goal token.
+
+        The proprio and goal tokens are kept apart rather than averaged into the visual ones,
+        so the heads read the predicted robot state directly.
+        """
+        return torch.cat(
+            [h[:, : self.n_vis].mean(dim=1), h[:, self.n_vis], h[:, self.n_vis + 1]], -1
+        )
+
     def rollout(
         self,
         ctx_z: torch.Tensor,
@@ -237,7 +247,7 @@ class Predictor(nn.Module):
             z_hat = self.z_out(h[:, : self.n_vis])  # [B, N_vis, d_enc]
             s_hat = self.state_out(h[:, self.n_vis])  # [B, d_s]
             if r in readout:
-                zs[r], ss[r], fs[r] = z_hat, s_hat, h.mean(dim=1)
+                zs[r], ss[r], fs[r] = z_hat, s_hat, self.readout_features(h)
             if r == n_roll:
                 break
             z_next, s_next = z_hat, s_hat
