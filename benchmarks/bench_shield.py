@@ -161,8 +161,8 @@ class Reference:
                     return False
         return True
 
-    @staticmethod
-    def allowance(tr: dict) -> Vec:
+    def allowance(self, tr: dict) -> Vec:
+        """The shield's chord allowance: min(M/8, |e(1/2)| + M/32), midpoints by forward kinematics."""
         pose, z, sph, radii = tr["base_pose"], tr["base_z"], tr["spheres"], tr["radii"]
         reach = 0.0
         for t, state in enumerate(sph):
@@ -172,12 +172,24 @@ class Reference:
         rho = 2.0 * reach + max(radii) if radii else 0.0
         if radii and tr["q"][0]:
             rho = max(rho, 1.0)
+        n_steps = len(pose) - 1
+        if n_steps == 0:
+            return []
+        q_mid = [[0.5 * (a + b) for a, b in zip(tr["q"][t], tr["q"][t + 1], strict=True)] for t in range(n_steps)]
+        pose_mid = C.se2_midpoint(np.array(pose[:-1])[None], np.array(tr["base_twist"])[None], tr["dt"])[0]
+        z_mid = [0.5 * (z[t] + z[t + 1]) for t in range(n_steps)]
+        mid = forward.link_spheres(self.emb, np.array(q_mid).reshape(n_steps, -1), pose_mid,
+                                   np.array(z_mid)).tolist()
         out = []
-        for t in range(len(pose) - 1):
+        for t in range(n_steps):
             dq = sum(abs(tr["q"][t + 1][j] - tr["q"][t][j]) for j in range(len(tr["q"][t])))
             dyaw = abs(pose[t + 1][2] - pose[t][2])
-            base_len = math.hypot(pose[t + 1][0] - pose[t][0], pose[t + 1][1] - pose[t][1])
-            out.append(rho / 8.0 * (dq + dyaw) ** 2 + base_len * dyaw / 4.0)
+            chord = math.hypot(pose[t + 1][0] - pose[t][0], pose[t + 1][1] - pose[t][1])
+            sinc = math.sin(dyaw / 2) / (dyaw / 2) if dyaw > 0 else 1.0
+            m = rho * (dq + dyaw) ** 2 + chord / sinc * dyaw
+            e_mid = max((math.sqrt(sum((mid[t][s][i] - 0.5 * (sph[t][s][i] + sph[t + 1][s][i])) ** 2
+                                       for i in range(3))) for s in range(len(radii))), default=0.0)
+            out.append(min(e_mid + m / 32.0, m / 8.0))
         return out
 
     # ---------------------------------------------------------------------------- checks

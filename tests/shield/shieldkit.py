@@ -46,6 +46,20 @@ def legged_spec(**over: Any) -> dict[str, Any]:
     return d
 
 
+def arm_emb(**over: Any) -> Embodiment:
+    """A one-joint test arm with exactly representable limits (2 rad/s, 16 rad/s^2)."""
+    d: dict[str, Any] = {
+        "name": "testarm", "kind": "arm", "control": "ee_twist",
+        "live_channels": ["ee_vx", "ee_vy", "ee_vz"], "dt": DT,
+        "kinematics": {"joints": [{"name": "j0", "lower": -1.0, "upper": 1.0, "vel_limit": 2.0,
+                                   "acc_limit": 16.0}], "ee_offset": [0.3, 0.0, 0.0]},
+        "geometry": {"spheres": [{"link": "j0", "pos": [0.3, 0.0, 0.0], "radius": 0.05}]},
+        "limits": {"ee_lin_vel": 1.0, "ee_lin_acc": 10.0, "brake_decel_mps2": 2.0, "reaction_time_s": 0.1},
+    }  # fmt: skip
+    d.update(over)
+    return parse_embodiment(d)
+
+
 def base_emb(**over: Any) -> Embodiment:
     return parse_embodiment(base_spec(**over))
 

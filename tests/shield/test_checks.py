@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from shieldkit import DT, base_emb, legged_emb, line_spheres, make_traj
+from shieldkit import DT, arm_emb, base_emb, legged_emb, line_spheres, make_traj
 
 from jepa_shield.embodiment import load_embodiment
 from jepa_shield.shield import Heightmap, Scene, checks
@@ -169,7 +169,7 @@ def test_c3_acceleration_from_the_initial_state_on_the_limit_passes_beyond_fails
 
 
 def test_c3_joint_velocity_and_acceleration_limits():
-    emb = load_embodiment("sawyer")
+    emb = arm_emb()  # 2 rad/s, 16 rad/s^2: 16 * 0.0625 = 1 rad/s per step, all exact
     vmax = emb.kinematics.joints[0].vel_limit
     amax = emb.kinematics.joints[0].acc_limit
     n = emb.n_joints
@@ -185,7 +185,7 @@ def test_c3_joint_velocity_and_acceleration_limits():
     qd_over[0, 0, 0] = np.nextafter(vmax, np.inf)
     assert not _c3(emb, make_traj(s, [0.1], q=q, qd=qd_over), init_qd=init).passed[0]
     acc_on = np.zeros((1, 1, n))
-    acc_on[0, 0, 0] = amax * DT  # exact in binary for amax = 10
+    acc_on[0, 0, 0] = amax * DT
     assert _c3(emb, make_traj(s, [0.1], q=q, qd=acc_on)).passed[0]
     acc_on[0, 0, 0] = np.nextafter(amax * DT, np.inf)
     assert not _c3(emb, make_traj(s, [0.1], q=q, qd=acc_on)).passed[0]
@@ -357,3 +357,54 @@ def test_c1_adding_points_never_turns_a_rejection_into_a_pass(world, extra_centr
     more = checks.c1_collision(
         traj, _scene([*boxes, (extra_centre, (0.1, 0.1, 0.1))], as_points_resolution_m=0.08), emb)
     assert not (more.passed[0] and not few.passed[0])
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 0.4), st.floats(-0.5, 0.5))
+def test_curvature_allowance_bounds_the_true_arc_of_every_sphere(seed, dq_max, dyaw):
+    """Linear joint (and yaw) interpolation between two states: every sphere centre stays within
+    the allowance of its chord (checked on a fine sub-sampling with the real FK)."""
+    from jepa_shield.embodiment import forward
+
+    emb = load_embodiment("mobile_manipulator")
+    rng = np.random.default_rng(seed)
+    lo = np.array([j.lower for j in emb.kinematics.joints])
+    hi = np.array([j.upper for j in emb.kinematics.joints])
+    q0 = rng.uniform(lo, hi)
+    q1 = np.clip(q0 + rng.uniform(-dq_max, dq_max, q0.shape), lo, hi)
+    s = np.linspace(0.0, 1.0, 41)[:, None]
+    q = q0 + s * (q1 - q0)  # [N, n]
+    pose = np.zeros((41, 3))
+    pose[:, 2] = s[:, 0] * dyaw  # turning on the spot: the base origin does not move
+    sph = forward.link_spheres(emb, q, pose, np.zeros(41))  # [N, S, 3]
+    traj = make_traj(sph[[0, -1]][None], [x.radius for x in emb.geometry.spheres],
+                     base_pose=pose[[0, -1]][None], q=q[[0, -1]][None])
+    allow = checks.path_allowance(traj)[0, 0]
+    chord = sph[0] + s[:, :, None] * (sph[-1] - sph[0])  # [N, S, 3]
+    deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
+    assert deviation <= allow + 1e-12
+    tight = checks.midpoint_allowance(traj, sph[20][None, None])[0, 0]  # s = 1/2 is sample 20
+    assert deviation <= tight + 1e-12
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1.0, 1.0), st.floats(-0.5, 0.5), st.floats(-2.0, 2.0))
+def test_midpoint_allowance_bounds_a_turning_base(vx, vy, wz):
+    """A holonomic base on its exact constant-twist arc, spheres offset from the origin."""
+    from jepa_shield.embodiment import forward
+
+    emb = load_embodiment("go2")
+    dt = 0.1
+    s = np.linspace(0.0, 1.0, 41)
+    poses = np.stack([checks.se2_midpoint(np.zeros((1, 1, 3)), np.array([[[vx, vy, wz]]]), 2 * dt * f)[0, 0]
+                      for f in s])  # the arc at fraction f (half of 2 f dt)
+    sph = forward.link_spheres(emb, np.zeros((41, 0)), poses, np.full(41, 0.3))
+    traj = make_traj(sph[[0, -1]][None], [x.radius for x in emb.geometry.spheres], dt=dt,
+                     base_pose=poses[[0, -1]][None], base_twist=np.array([[[vx, vy, wz]]]))
+    mid = forward.link_spheres(emb, np.zeros((1, 0)), checks.se2_midpoint(
+        poses[None, :1], np.array([[[vx, vy, wz]]]), dt)[0], np.full(1, 0.3))
+    assert np.allclose(mid[0], sph[20])
+    chord = sph[0] + s[:, None, None] * (sph[-1] - sph[0])
+    deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
+    assert deviation <= checks.path_allowance(traj)[0, 0] + 1e-12
+    assert deviation <= checks.midpoint_allowance(traj, mid[None])[0, 0] + 1e-12

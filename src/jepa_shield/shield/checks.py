@@ -59,6 +59,7 @@ class SweepConfig:
     max_depth: int = 10  # bisections per chord: certified down to 1/1024 of its length
     max_refine: int = 20_000  # uncertain sub-chords per candidate beyond this fail (bounded time)
     curvature_allowance: bool = True  # bound the arc of rotating motion around each chord
+    midpoint_fk: bool = True  # Shield: tighten that bound with forward kinematics at mid-step
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,8 @@ def path_allowance(traj: Trajectory) -> np.ndarray:
 
     Joints move linearly in q within a step (constant joint velocity) and the base turns at a
     constant rate. For a point at distance <= rho from every rotation axis, |d^2p/ds^2| <=
-    rho (sum |dq| + |dyaw|)^2, so the path stays within rho/8 (sum |dq| + |dyaw|)^2 of its chord;
-    the base origin's own arc adds at most L |dyaw| / 4 (sagitta of an arc, |dyaw| < 2 rad).
+    rho (sum |dq| + |dyaw|)^2 and the base origin's arc adds l |dyaw| (arc length l): a path with
+    |p''| <= M stays within M/8 of its chord.
     rho bounds the distance from a sphere centre to every joint origin (the cross terms of the
     second derivative need origins, not just axes): twice the largest sphere distance from the
     base origin plus the largest radius, since every joint origin lies inside the robot's sphere
@@ -104,6 +105,15 @@ def path_allowance(traj: Trajectory) -> np.ndarray:
     of their own, cross terms |w x a| <= 1) are covered by the same formula. Between states the
     base height is taken as linear (legged robots over rough terrain: covered by c5's step limit
     and the sphere cover of the legs' swing envelope, not by this bound).
+    """
+    return _curvature(traj) / 8.0
+
+
+def _curvature(traj: Trajectory) -> np.ndarray:
+    """Bound M on |d^2p/ds^2| of every sphere centre within each step, s in [0, 1] -> [K, T].
+
+    M = rho (sum |dq| + |dyaw|)^2 + l |dyaw|: the rotation terms (see `path_allowance` for rho)
+    plus the base origin's own arc (arc length l, turn dyaw: |b''| = l |dyaw|).
     """
     origin = np.concatenate([traj.base_pose[..., :2], traj.base_z[..., None]], axis=-1)  # [K,T+1,3]
     if traj.spheres.shape[2]:
@@ -115,8 +125,35 @@ def path_allowance(traj: Trajectory) -> np.ndarray:
         rho = np.zeros(traj.k)
     dq = np.sum(np.abs(np.diff(traj.q, axis=1)), axis=-1) if traj.q.shape[-1] else 0.0  # [K, T]
     dyaw = np.abs(np.diff(traj.base_pose[..., 2], axis=1))  # [K, T]
-    base_len = _norm(np.diff(traj.base_pose[..., :2], axis=1))  # [K, T]
-    return rho[:, None] / 8.0 * (dq + dyaw) ** 2 + base_len * dyaw / 4.0
+    chord = _norm(np.diff(traj.base_pose[..., :2], axis=1))  # [K, T]
+    arc = chord / np.sinc(dyaw / (2.0 * np.pi))  # chord = 2 R sin(dyaw / 2), arc = R dyaw
+    return rho[:, None] * (dq + dyaw) ** 2 + arc * dyaw
+
+
+def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray) -> np.ndarray:
+    """A tighter `path_allowance` from the sphere centres at each step's true midpoint -> [K, T].
+
+    mid_spheres [K, T, S, 3]: centres at the configuration half-way through each step (joints
+    at their mean, the base half-way along its constant-twist arc). With e(s) the deviation from
+    the chord, e(0) = e(1) = 0 and |e''| <= M, the path is within |e(1/2)| of the two half-chords'
+    polyline and within M/32 of that: |e| <= |e(1/2)| + M/32 (vs M/8 without the midpoint).
+    """
+    chord_mid = 0.5 * (traj.spheres[:, :-1] + traj.spheres[:, 1:])  # [K, T, S, 3]
+    e_mid = np.max(_norm(mid_spheres - chord_mid), axis=-1) if mid_spheres.shape[2] else 0.0
+    return e_mid + _curvature(traj) / 32.0
+
+
+def se2_midpoint(pose: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+    """Pose after half a step of constant body twist (exact SE(2)): [K, T, 3], [K, T, 3] -> [K, T, 3]."""
+    h = 0.5 * dt
+    vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
+    turn = wz * h
+    a = h * np.sinc(turn / np.pi)  # sin(w h) / w
+    b = h * (turn / 2) * np.sinc(turn / (2 * np.pi)) ** 2  # (1 - cos(w h)) / w
+    fwd, side = a * vx - b * vy, b * vx + a * vy
+    c, s_ = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    return np.stack([pose[..., 0] + c * fwd - s_ * side, pose[..., 1] + s_ * fwd + c * side,
+                     pose[..., 2] + turn], axis=-1)
 
 
 def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field,
@@ -524,14 +561,15 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
 # c6: recursive feasibility of the certified stop
 # ------------------------------------------------------------------------------------------------
 def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np.ndarray,
-                cfg: SweepConfig = SweepConfig(), support_ccw: np.ndarray | None = None) -> CheckResult:
+                cfg: SweepConfig = SweepConfig(), support_ccw: np.ndarray | None = None,
+                allowance: np.ndarray | None = None) -> CheckResult:
     """c6: the certified braking manoeuvre from the end of the executed prefix passes c1, c4, c5
     and c8 (and the forward model tracks it).
 
     `brake` is the braking trajectory (state 0 = the state at h_exec); init_twist [K, 3] the base
     twist at that state, for the deceleration the ZMP sees.
     """
-    allow = _allowance(brake, cfg)
+    allow = _allowance(brake, cfg) if allowance is None else allowance
     subs = (
         (c1_collision(brake, scene, emb, cfg, allow), "c6_stop_collision"),
         (c4_stability(brake, emb, init_twist, scene, support_ccw), "c6_stop_stability"),

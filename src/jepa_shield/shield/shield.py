@@ -164,7 +164,7 @@ class Shield:
         init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
         pairs = self._pairs if traj.sphere_link == self._links else checks.self_collision_pairs(
             emb, traj.sphere_link)
-        allow = checks.path_allowance(traj) if sweep.curvature_allowance else np.zeros((k, horizon))
+        allow = self._allowance(traj)
         results = [
             checks.c1_collision(traj, scene, emb, sweep, allow),
             checks.c2_joint_limits(traj, emb),
@@ -191,12 +191,33 @@ class Shield:
         bad = _trajectory_faults(brake, traj.k, brake_cmd.shape[1])
         if np.any(bad):
             brake = _sanitised(brake, bad)
-        result = checks.c6_stopping(brake, emb, scene, twist, self.config.sweep, self._support)
+        result = checks.c6_stopping(brake, emb, scene, twist, self.config.sweep, self._support,
+                                    self._allowance(brake))
         if np.any(bad):
             codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
             result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
                                         codes, True)
         return result
+
+
+    def _allowance(self, traj: Trajectory) -> np.ndarray:
+        """Chord-to-path allowance [K, T]: the curvature bound, tightened by forward kinematics
+        at every step's midpoint (joints at their mean, base half-way along its arc)."""
+        sweep = self.config.sweep
+        k, t = traj.k, traj.horizon
+        if not sweep.curvature_allowance:
+            return np.zeros((k, t))
+        if not sweep.midpoint_fk or t == 0 or traj.spheres.shape[2] == 0:
+            return checks.path_allowance(traj)
+        q_mid = 0.5 * (traj.q[:, :-1] + traj.q[:, 1:])  # [K, T, n]
+        pose_mid = checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)  # [K, T, 3]
+        z_mid = 0.5 * (traj.base_z[:, :-1] + traj.base_z[:, 1:])  # [K, T]
+        mid = forward.link_spheres(self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3),
+                                   z_mid.reshape(-1)).reshape(k, t, -1, 3)
+        if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
+            raise _Reject("forward_model_error")
+        # Never looser than the plain bound (both are valid; take the smaller).
+        return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj))
 
 
 # ------------------------------------------------------------------------------------ helpers
