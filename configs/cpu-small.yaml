@@ -32,10 +32,10 @@ model:
   stride: 10            # one predictor block = 10 control steps = 0.5 s
   device: cpu
 train:
-  lr: 3.0e-4
+  lr: 1.0e-3
   weight_decay: 0.05
   batch_size: 32
-  epochs: 5
+  epochs: 8
   warmup_steps: 20
   seed: 0
   tf_start: 1.0
@@ -64,6 +64,7 @@ pretrain:
   batch_size: 32
   lr: 5.0e-4
   mask_ratio: 0.6
+  var_weight: 1.0       # VICReg variance hinge: without it the small encoder collapses
   predictor_dim: 48
   predictor_depth: 2
   ema_start: 0.996

@@ -53,7 +53,7 @@ class PretrainConfig(BaseModel):
     single_frame_share: float = Field(default=0.5, ge=0, le=1)
     # VICReg variance hinge (Bardes, Ponce, LeCun, ICLR 2022) on the online encoder's pooled
     # features: keeps every channel's spread across the batch >= 1 against collapse; 0 = off.
-    var_weight: float = Field(default=0.0, ge=0)
+    var_weight: float = Field(default=1.0, ge=0)
     seed: int = 0
     device: str = "cpu"
 
