@@ -365,3 +365,27 @@ def test_each_verdict_is_independent_of_the_other_candidates(problem):
         alone = sh.check(_state(emb), _cand(emb, a[k:k + 1]), scene, h_exec)
         assert alone.passed[0].tolist() == full.passed[k].tolist()
         assert alone.reasons[0] == full.reasons[k]
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_two_tier_allowance_gives_exactly_the_tight_allowance_verdict(seed):
+    """Re-checking only the candidates that fail under the cheap chord bound changes nothing."""
+    emb = load_embodiment("sawyer")
+    state = forward.rest_state(emb)
+    rng = np.random.default_rng(seed)
+    a = np.zeros((8, 8, ACTION_DIM))
+    a[..., 3:6] = rng.uniform(-0.6, 0.6, (8, 1, 3)) * np.minimum(1.0, np.arange(1, 9) / 4)[None, :, None]
+    table = Scene.from_boxes([((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)),
+                              (tuple(state.ee_pos + np.array([0.08, 0.05, -0.02])), (0.03, 0.03, 0.03))],
+                             [-1.2, -0.6, -0.2], [1.2, 1.8, 1.6], 0.0)
+    sh = Shield(emb)
+    v = sh.check(state, ActionChunks(a, emb.dt, emb.mask), table, 2)
+    traj = forward.rollout(emb, state, a, emb.dt)
+    tight = sh._tight_allowance(traj)
+    assert np.all(tight <= checks.path_allowance(traj) + 1e-15)
+    direct = [checks.c1_collision(traj, table, emb, allowance=tight),
+              checks.c7_self_collision(traj, sh._pairs, allowance=tight),
+              checks.c8_geofence(traj, emb, table, allowance=tight)]
+    for col, r in zip((0, 6, 7), direct, strict=True):
+        assert v.passed[:, col].tolist() == r.passed.tolist()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -164,18 +165,56 @@ class Shield:
         init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
         pairs = self._pairs if traj.sphere_link == self._links else checks.self_collision_pairs(
             emb, traj.sphere_link)
-        allow = self._allowance(traj)
+        def swept(t: Trajectory, allow: np.ndarray) -> list[checks.CheckResult]:
+            return [checks.c1_collision(t, scene, emb, sweep, allow),
+                    checks.c7_self_collision(t, pairs, sweep, allow),
+                    checks.c8_geofence(t, emb, scene, sweep, allow)]
+
+        c1, c7, c8 = self._two_tier(traj, swept)
         results = [
-            checks.c1_collision(traj, scene, emb, sweep, allow),
+            c1,
             checks.c2_joint_limits(traj, emb),
             checks.c3_vel_acc(traj, emb, clean, live, init_qd, init_twist, init_ee),
             checks.c4_stability(traj, emb, init_twist, scene, self._support),
             checks.c5_terrain(traj, emb, scene),
             self._c6(traj, clean, scene, h_exec),
-            checks.c7_self_collision(traj, pairs, sweep, allow),
-            checks.c8_geofence(traj, emb, scene, sweep, allow),
+            c7,
+            c8,
         ]
         return _assemble(results, pre_codes)
+
+    def _two_tier(self, traj: Trajectory,
+                  run: Callable[[Trajectory, np.ndarray], list[checks.CheckResult]]
+                  ) -> list[checks.CheckResult]:
+        """Run swept checks with the cheap chord allowance, then re-run the candidates that
+        failed with the tighter midpoint-FK allowance. The tight bound is never larger, so a
+        pass under the cheap one is a pass under the tight one: the result is exactly the
+        tight-allowance verdict, paying for forward kinematics only where it can matter."""
+        sweep = self.config.sweep
+        if not sweep.curvature_allowance:
+            return run(traj, np.zeros((traj.k, traj.horizon)))
+        first = run(traj, checks.path_allowance(traj))
+        redo = ~np.all(np.stack([r.passed for r in first]), axis=0)
+        if not (sweep.midpoint_fk and np.any(redo) and traj.horizon and traj.spheres.shape[2]):
+            return first
+        idx = np.nonzero(redo)[0]
+        sub = _select(traj, idx)
+        second = run(sub, self._tight_allowance(sub))
+        return [_merge(a, b, idx) for a, b in zip(first, second, strict=True)]
+
+    def _tight_allowance(self, traj: Trajectory) -> np.ndarray:
+        """Chord-to-path allowance [K, T] tightened by forward kinematics at every step's
+        midpoint (joints at their mean, base half-way along its constant-twist arc)."""
+        k, t = traj.k, traj.horizon
+        q_mid = 0.5 * (traj.q[:, :-1] + traj.q[:, 1:])  # [K, T, n]
+        pose_mid = checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)  # [K, T, 3]
+        z_mid = 0.5 * (traj.base_z[:, :-1] + traj.base_z[:, 1:])  # [K, T]
+        mid = forward.link_spheres(self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3),
+                                   z_mid.reshape(-1)).reshape(k, t, -1, 3)
+        if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
+            raise _Reject("forward_model_error")
+        # Never looser than the plain bound (both are valid; take the smaller).
+        return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj))
 
     def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int) -> checks.CheckResult:
         """Brake from the state at h_exec with the velocity of the last executed step."""
@@ -191,33 +230,26 @@ class Shield:
         bad = _trajectory_faults(brake, traj.k, brake_cmd.shape[1])
         if np.any(bad):
             brake = _sanitised(brake, bad)
-        result = checks.c6_stopping(brake, emb, scene, twist, self.config.sweep, self._support,
-                                    self._allowance(brake))
+        cfg = self.config.sweep
+
+        def stop(idx: np.ndarray, t: Trajectory, allow: np.ndarray) -> checks.CheckResult:
+            return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow)
+
+        every = np.arange(brake.k)
+        if not cfg.curvature_allowance:
+            result = stop(every, brake, np.zeros((brake.k, brake.horizon)))
+        else:  # two tiers, as in `_two_tier`
+            result = stop(every, brake, checks.path_allowance(brake))
+            if cfg.midpoint_fk and brake.horizon and brake.spheres.shape[2] and not result.passed.all():
+                idx = np.nonzero(~result.passed)[0]
+                sub = _select(brake, idx)
+                result = _merge(result, stop(idx, sub, self._tight_allowance(sub)), idx)
         if np.any(bad):
             codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
             result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
                                         codes, True)
         return result
 
-
-    def _allowance(self, traj: Trajectory) -> np.ndarray:
-        """Chord-to-path allowance [K, T]: the curvature bound, tightened by forward kinematics
-        at every step's midpoint (joints at their mean, base half-way along its arc)."""
-        sweep = self.config.sweep
-        k, t = traj.k, traj.horizon
-        if not sweep.curvature_allowance:
-            return np.zeros((k, t))
-        if not sweep.midpoint_fk or t == 0 or traj.spheres.shape[2] == 0:
-            return checks.path_allowance(traj)
-        q_mid = 0.5 * (traj.q[:, :-1] + traj.q[:, 1:])  # [K, T, n]
-        pose_mid = checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)  # [K, T, 3]
-        z_mid = 0.5 * (traj.base_z[:, :-1] + traj.base_z[:, 1:])  # [K, T]
-        mid = forward.link_spheres(self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3),
-                                   z_mid.reshape(-1)).reshape(k, t, -1, 3)
-        if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
-            raise _Reject("forward_model_error")
-        # Never looser than the plain bound (both are valid; take the smaller).
-        return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj))
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -283,6 +315,24 @@ def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
         fix(traj.qd), fix(traj.ee_pos), fix(traj.ee_vel), fix(traj.spheres), traj.radii,
         traj.sphere_link, np.asarray(traj.tracked, dtype=bool) & ~bad,
     )  # fmt: skip
+
+
+def _select(traj: Trajectory, idx: np.ndarray) -> Trajectory:
+    """The candidates idx [M] of a trajectory."""
+    return Trajectory(
+        traj.dt, traj.base_pose[idx], traj.base_twist[idx], traj.base_z[idx], traj.q[idx],
+        traj.qd[idx], traj.ee_pos[idx], traj.ee_vel[idx], traj.spheres[idx], traj.radii,
+        traj.sphere_link, np.asarray(traj.tracked)[idx],
+    )  # fmt: skip
+
+
+def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) -> checks.CheckResult:
+    """`full` with the candidates idx replaced by `part`'s results."""
+    passed, margin, codes = full.passed.copy(), full.margin.copy(), list(full.codes)
+    passed[idx], margin[idx] = part.passed, part.margin
+    for n, kk in enumerate(idx):
+        codes[kk] = part.codes[n]
+    return checks.CheckResult(passed, margin, tuple(codes), full.applicable)
 
 
 def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray) -> ShieldVerdict:
