@@ -408,10 +408,11 @@ def summarise(col: Column, k: int, delta_max_s: float, edge: bool) -> dict[str, 
     enc = _q(col.encoder_s, 0.5)
     score = _q(col.score_s, 0.5)
     n = len(col.statuses)
+    # Both columns: the ranking was not available within Delta_max of the request (on-robot:
+    # scoring took longer; edge: no fresh ranking arrived in time), so the decision degraded.
+    # col.score_s of the edge column holds server times, not the robot's wait: use statuses.
     timeouts = (
-        sum(s != "ok" for s in col.statuses)
-        if edge
-        else sum(d > delta_max_s for d in col.decision_s)
+        sum(s != "ok" for s in col.statuses) if edge else sum(t > delta_max_s for t in col.score_s)
     )
     return {
         "encoder_ms": enc * 1e3,
@@ -477,8 +478,8 @@ class DeployReport:
             f"{m.settings}; K={c.k}, horizon {c.horizon_s:g} s, embodiment {c.embodiment}, "
             f"Delta_max={c.delta_max_s * 1e3:.0f} ms, {c.decisions} decisions, "
             f"{c.threads} thread(s)/process. Edge = a second process on this host over loopback: "
-            "its network figures are loopback figures, not a LAN's. On-robot timeouts: "
-            "decisions slower than Delta_max; edge timeouts: decisions without a fresh ranking."
+            "its network figures are loopback figures, not a LAN's. Timeouts: decisions whose "
+            "ranking was not available within Delta_max (they degrade to proposer + shield)."
         )
         t = Table(title=title, caption=caption)
         t.add_column("Metric")
