@@ -14,8 +14,8 @@ import msgpack
 import numpy as np
 import pytest
 import zmq
-from _fakes import CORRUPT, DELAY_MS, DROP, HANG, RAISE, SCORED, ServerProcess, toy_embodiment
-from _loop import LoopLog, recovered, run
+from _edge_fakes import CORRUPT, DELAY_MS, DROP, HANG, RAISE, SCORED, ServerProcess, toy_embodiment
+from _edge_loop import LoopLog, recovered, run
 
 from jepa_shield.edge import wire
 from jepa_shield.edge.client import AsyncRanker, ClientConfig

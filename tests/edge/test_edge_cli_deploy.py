@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _fakes import free_port
-from _loop import recovered, run
+from _edge_fakes import free_port
+from _edge_loop import recovered, run
 
 from jepa_shield.edge import AsyncRanker, ClientConfig, ClientKeys
 from jepa_shield.embodiment import load_embodiment

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from _fakes import DROP, ServerProcess
+from _edge_fakes import DROP, ServerProcess
 
 from jepa_shield.controller import Controller, ControllerConfig
 from jepa_shield.edge.client import AsyncRanker, ClientConfig

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zmq
-from _fakes import FakeScorer, toy_embodiment
+from _edge_fakes import FakeScorer, toy_embodiment
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_wire import _mutate
+from test_edge_wire import _mutate
 
 from jepa_shield.edge import wire
 from jepa_shield.edge.keys import ClientKeys, KeyFileError, ServerKeys, ephemeral_pair, generate

@@ -5,7 +5,7 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 import pytest
-from _fakes import toy_embodiment
+from _edge_fakes import toy_embodiment
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
