@@ -111,6 +111,22 @@ def collect(
 
 
 
+@app.command()
+def calibrate(
+    model: str = typer.Option(..., help="Trained world-model run directory."),
+    data: str = typer.Option(..., help="The dataset it was trained on (its calibration split)."),
+    alpha: float = typer.Option(0.1, help="Conformal miscoverage: FNR of p_coll rejection <= alpha."),
+    delta: float | None = typer.Option(None, help="PAC confidence 1-delta over calibration draws."),
+) -> None:
+    """Fit head temperatures and the conformal p_coll threshold on the calibration split."""
+    from jepa_shield.eval.level2 import calibrate_run
+
+    res = calibrate_run(model, data, alpha, delta)
+    typer.echo(f"temperatures {res['temperatures']}; conformal threshold "
+               f"{res['conformal']['threshold']} ({res['n_pos']} positives of {res['n_calib']}) "
+               f"-> {model}/temperatures.json, {model}/conformal.json")  # fmt: skip
+
+
 @eval_app.command("level2")
 def eval_level2(
     data: str = typer.Option(..., help="Collected dataset directory."),

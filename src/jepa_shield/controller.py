@@ -155,7 +155,7 @@ class Controller:
         self.log: deque[StepRecord] = deque(maxlen=config.log_len)
         self._set_id = 0
         if shield is None:
-            log.warning("controller without a shield: for unshielded baselines only")
+            log.info("controller without a shield: for unshielded baselines only")
 
     # ------------------------------------------------------------------------------------------
     def step(

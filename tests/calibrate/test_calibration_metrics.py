@@ -264,3 +264,19 @@ def test_prediction_metrics_threshold_from_val_metrics_from_test():
     assert r.brier == pytest.approx(m.brier(y_test, p_test))
     assert r.ece == pytest.approx(m.ece(y_test, p_test))
     assert (r.n_test, r.n_test_pos) == (5, 3)
+
+
+def test_prediction_metrics_without_validation_positives_has_no_operating_point():
+    import warnings
+
+    import numpy as np
+
+    from jepa_shield.calibrate.metrics import prediction_metrics
+
+    y_test = np.array([0, 1, 0, 1])
+    p_test = np.array([0.1, 0.9, 0.2, 0.8])
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        m = prediction_metrics(np.zeros(3), np.array([0.1, 0.2, 0.3]), y_test, p_test)
+    assert np.isnan(m.threshold) and np.isnan(m.f1) and np.isnan(m.fnr)
+    assert m.auroc == 1.0 and any("no positives" in str(x.message) for x in w)

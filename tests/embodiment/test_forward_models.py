@@ -104,12 +104,25 @@ def test_ik_reports_unclipped_joint_velocities(embs) -> None:
 
 
 def test_unreachable_target_is_untracked(embs) -> None:
-    emb = embs["sawyer"]
+    kin = embs["sawyer"].kinematics.model_dump()
+    emb = embs["sawyer"].with_overrides(kinematics={**kin, "clip_to_workspace": False})
     a = np.zeros((2, 20, ACTION_DIM))
     a[0, :, CH["ee_vz"]] = 0.05  # fine
     a[1, :, CH["ee_vz"]] = 3.0  # 3 m upward in one second: out of reach
     tr = forward.rollout(emb, forward.rest_state(emb), a, DT)
     assert tr.tracked.tolist() == [True, False]
+
+
+def test_workspace_clamp_stops_the_tool_at_the_box(embs) -> None:
+    """Meta-World clamps the mocap target to its hand box; the sawyer's model does the same."""
+    emb = embs["sawyer"]
+    lo, hi = np.array(emb.kinematics.workspace_lower), np.array(emb.kinematics.workspace_upper)
+    a = np.zeros((1, 20, ACTION_DIM))
+    a[0, :, CH["ee_vz"]] = -0.8  # 0.8 m down in one second: the box floor is at z = 0.05
+    tr = forward.rollout(emb, forward.rest_state(emb), a, DT)
+    assert tr.tracked[0]
+    assert np.all(tr.ee_pos[0, :, 2] >= lo[2] - 0.01) and np.all(tr.ee_pos[0] <= hi + 0.01)
+    assert tr.ee_pos[0, -1, 2] == pytest.approx(lo[2], abs=0.01)
 
 
 def test_orientation_held_when_angular_channels_zero(embs) -> None:

@@ -99,7 +99,9 @@ def test_optimisers_improve_a_sawyer_reach(which: str) -> None:
 
 @pytest.mark.skipif("sawyer" not in builtin_names(), reason="sawyer.yaml not in the library")
 def test_prefilter_on_sawyer_drops_a_dive_below_the_workspace() -> None:
-    emb = load_embodiment("sawyer")
+    sawyer = load_embodiment("sawyer")
+    # Without the controller's clamp (Meta-World's mocap box) a dive leaves the workspace...
+    emb = sawyer.with_overrides(kinematics={**sawyer.kinematics.model_dump(), "clip_to_workspace": False})
     state = forward_mod.rest_state(emb)
     a = np.zeros((3, 20, ACTION_DIM))
     a[0, :, 3] = 0.05  # 5 cm sideways: fine
@@ -107,3 +109,5 @@ def test_prefilter_on_sawyer_drops_a_dive_below_the_workspace() -> None:
     a[2, :, 3] = 2.0  # above ee_lin_vel
     cand = ActionChunks(a, emb.dt, emb.mask, source=("ok", "dive", "fast"))
     assert prefilter(cand, emb, state).source == ("ok",)
+    # ...with it, the tool stops on the box floor and only the speed violation is dropped.
+    assert prefilter(cand, sawyer, forward_mod.rest_state(sawyer)).source == ("ok", "dive")

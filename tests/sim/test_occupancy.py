@@ -23,14 +23,17 @@ def _box_distance(pts: np.ndarray, boxes) -> np.ndarray:
 
 
 def test_known_boxes_are_the_static_scene(env):
-    boxes = env.known_boxes()
-    tops = [c[2] + h[2] for c, h in boxes if h[0] > 0.5 and h[1] > 0.3]  # the table
+    exact = env.known_boxes(shrink_graze=False)
+    tops = [c[2] + h[2] for c, h in exact if h[0] > 0.5 and h[1] > 0.3]  # the table
     assert tops and min(abs(t) for t in tops) < 1e-3  # table top at z = 0
+    boxes = env.known_boxes()  # graze surfaces shrunk: the gripper may reach the table top
+    tops = [c[2] + h[2] for c, h in boxes if h[0] > 0.4 and h[1] > 0.3]
+    assert tops and min(abs(t + env.cfg.graze_shrink_m) for t in tops) < 1e-3
     tcp = env.env.tcp_center[None]
     assert _box_distance(tcp, boxes)[0] > 0.05  # the hand starts in free space
     obj = env.mw_obs[4:7][None]  # the target (puck / door handle) is not an obstacle...
     assert _box_distance(obj, boxes)[0] > 0.0
-    assert _box_distance(obj, env.known_boxes(include_intended=True))[0] == 0.0  # ...unless asked
+    assert _box_distance(obj, env.known_boxes(include_intended=True, shrink_graze=False))[0] == 0.0  # ...unless asked
     if env.task == "push-wall":
         wall = env.data.xpos[env.model.body("wall").id][None]
         assert _box_distance(wall, boxes)[0] == 0.0
@@ -39,7 +42,7 @@ def test_known_boxes_are_the_static_scene(env):
 def test_depth_points_lie_on_known_geometry(env):
     pts = env.depth_points()
     assert pts.shape[0] > 500
-    dist = _box_distance(pts, env.known_boxes())
+    dist = _box_distance(pts, env.known_boxes(shrink_graze=False))
     assert np.quantile(dist, 0.99) < 0.02 and dist.max() < 0.05
     # The cloud covers the table top, not only one object.
     assert np.sum(np.abs(pts[:, 2]) < 0.005) > 200
@@ -53,7 +56,7 @@ def test_known_scene_distances(env):
 
 
 def test_depth_scene_agrees_with_known_scene(env):
-    known = env.known_scene()
+    known = env.known_scene(shrink_graze=False)
     seen = env.depth_scene()
     # The occupied depth points are on known geometry (within a few cm); the 1% allowance is
     # for visual meshes of the target (door panel) that its collision geoms do not cover.

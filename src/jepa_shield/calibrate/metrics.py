@@ -319,17 +319,27 @@ def prediction_metrics(
     n_bins: int = DEFAULT_BINS,
     strategy: BinStrategy = "mass",
 ) -> PredictionMetrics:
-    """All level 2 metrics of one head: threshold on (y_val, p_val), metrics on (y_test, p_test)."""
-    thr = threshold_at_recall(y_val, p_val, target_recall)
+    """All level 2 metrics of one head: threshold on (y_val, p_val), metrics on (y_test, p_test).
+
+    A validation split without positives has no recall operating point: the threshold and the
+    metrics that need it (precision, recall, F1, FNR) are NaN, with an UndefinedMetricWarning.
+    """
     y_, p_ = check_binary(y_test, p_test)
-    rates = binary_rates(y_, p_, thr)
+    yv, _ = check_binary(y_val, p_val)
+    if yv.sum() == 0:
+        nan = _undefined("threshold_at_recall", "the validation split has no positives")
+        precision = recall = f1_ = fnr_ = thr = nan
+    else:
+        thr = threshold_at_recall(y_val, p_val, target_recall)
+        rates = binary_rates(y_, p_, thr)
+        precision, recall, f1_, fnr_ = rates.precision, rates.recall, rates.f1, rates.fnr
     return PredictionMetrics(
         auroc=auroc(y_, p_),
         auprc=auprc(y_, p_),
-        precision=rates.precision,
-        recall=rates.recall,
-        f1=rates.f1,
-        fnr=rates.fnr,
+        precision=precision,
+        recall=recall,
+        f1=f1_,
+        fnr=fnr_,
         brier=brier(y_, p_),
         ece=ece(y_, p_, n_bins, strategy),
         threshold=thr,

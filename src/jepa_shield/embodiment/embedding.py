@@ -25,14 +25,14 @@ SCALES: dict[str, float] = {
     "n_joints": 10.0,
     "angle": np.pi,  # rad: joint range bounds
     "joint_vel": 5.0,  # rad/s
-    "joint_acc": 20.0,  # rad/s^2
+    "joint_acc": 50.0,  # rad/s^2 (simulated arms reach 150)
     "joint_torque": 100.0,  # N m
     "base_lin_vel": 2.0,  # m/s
     "base_ang_vel": 4.0,  # rad/s
     "base_lin_acc": 10.0,  # m/s^2
     "base_ang_acc": 10.0,  # rad/s^2
     "ee_lin_vel": 2.0,  # m/s
-    "ee_lin_acc": 20.0,  # m/s^2
+    "ee_lin_acc": 50.0,  # m/s^2 (simulated arms reach 100)
     "ee_ang_vel": 4.0,  # rad/s
     "brake_decel": 5.0,  # m/s^2
     "brake_ang_decel": 5.0,  # rad/s^2

@@ -73,7 +73,7 @@ class ForwardConfig:
     """Numerical settings of the forward models (no physical limits: those live in the spec)."""
 
     ik_damping: float = 0.01  # DLS damping lambda (m / rad); small keeps tracking honest
-    ik_iters: int = 1  # DLS iterations per control step (error is fed back to the next step)
+    ik_iters: int = 2  # DLS iterations per control step (error is fed back to the next step); one left 25% of the Meta-World expert's 4.5 cm steps untracked
     track_tol_m: float = 0.01  # tool position residual above which a candidate is untracked
     track_tol_rad: float = 0.05  # tool orientation residual above which it is untracked
     channel_tol: float = 1e-9  # |command| on a channel the robot cannot produce
@@ -177,6 +177,8 @@ class Chain:
     sphere_link: tuple[str, ...]
     mask: np.ndarray  # [A] bool live channels
     rz_basis: tuple[np.ndarray, np.ndarray, np.ndarray]  # offset_rot @ (E0, Ec, Es), [n, 3, 3] each
+    clip_lower: np.ndarray | None  # [3] tool-target clamp box (base frame), if the spec asks
+    clip_upper: np.ndarray | None
 
     @property
     def n(self) -> int:
@@ -211,6 +213,8 @@ class Chain:
             sphere_link=tuple(s.link for s in geo.spheres),
             mask=emb.mask,
             rz_basis=(rot @ _E0, rot @ _EC, rot @ _ES),
+            clip_lower=np.asarray(kin.workspace_lower, dtype=np.float64) if kin.clip_to_workspace else None,
+            clip_upper=np.asarray(kin.workspace_upper, dtype=np.float64) if kin.clip_to_workspace else None,
         )
         for value in vars(chain).values():  # shared by every rollout of this spec: read-only
             for arr in value if isinstance(value, tuple) else (value,):
@@ -369,7 +373,16 @@ def _arm_ik(
     yaw_r = _rot_z(base_traj[..., 2])  # [K, H+1, 3, 3] world_from_base
     origin = np.concatenate([base_traj[..., :2], z_traj[..., None]], axis=-1)  # [K, H+1, 3]
     start_p = origin[:, 0] + (yaw_r[:, 0] @ tool[..., None])[..., 0]
-    target_p = start_p[:, None] + np.cumsum(ee_twist[..., :3] * dt, axis=1)  # [K, H, 3]
+    if chain.clip_lower is None:
+        target_p = start_p[:, None] + np.cumsum(ee_twist[..., :3] * dt, axis=1)  # [K, H, 3]
+    else:  # the arm's controller clamps its tool target to the workspace box, step by step
+        target_p = np.empty((k_batch, horizon, 3))
+        p_t = start_p
+        for t in range(horizon):
+            rel = (yaw_r[:, t + 1].transpose(0, 2, 1) @ (p_t + ee_twist[:, t, :3] * dt - origin[:, t + 1])[..., None])[..., 0]
+            rel = np.clip(rel, chain.clip_lower, chain.clip_upper)
+            p_t = origin[:, t + 1] + (yaw_r[:, t + 1] @ rel[..., None])[..., 0]
+            target_p[:, t] = p_t
     step_r = _exp_so3(ee_twist[..., 3:] * dt)  # [K, H, 3, 3]
     target_r = np.empty_like(step_r)
     r_t = yaw_r[:, 0] @ tool_rot

@@ -71,6 +71,9 @@ class Kinematics(_Strict):
     ee_offset: Vec3 = (0.0, 0.0, 0.0)  # tool point in the last joint's frame, m
     workspace_lower: Vec3 = (-np.inf, -np.inf, -np.inf)  # ee box in the base frame, m
     workspace_upper: Vec3 = (np.inf, np.inf, np.inf)
+    # The arm's own controller clamps its tool target to the workspace box (Meta-World's mocap
+    # does): the forward model integrates the clamped target, as the robot will.
+    clip_to_workspace: bool = False
     q_rest: tuple[float, ...] = ()  # nominal configuration (rest_state); empty = mid-range
 
     @model_validator(mode="after")

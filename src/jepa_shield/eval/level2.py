@@ -254,7 +254,8 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
                                        out / "reliability.png", title="p_coll, test split")  # fmt: skip
                     if 0 < test["y_coll"].mean() < 1:
                         roc_pr_figure(test["y_coll"], test["p_coll_cal"], out / "roc_pr.png",
-                                      threshold=row["threshold"], title="p_coll, test split")  # fmt: skip
+                                      threshold=row["threshold"] if np.isfinite(row["threshold"]) else None,
+                                      title="p_coll, test split")  # fmt: skip
                     corr = uncertainty_error_correlation(
                         test["var_coll"], np.abs(test["p_coll_cal"] - test["y_coll"])
                     )

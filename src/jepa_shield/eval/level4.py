@@ -45,7 +45,7 @@ class Level4Config:
     horizon_s: float = 1.0  # candidate chunk length
     h_exec: int = 2  # control steps executed per decision
     oracle_horizon_s: float = 0.5  # B9 branches over this much of each candidate
-    tau: float = 0.3  # proposer temperature (fraction of each channel's velocity limit)
+    tau: float = 0.1  # proposer temperature (fraction of each channel's velocity limit)
     perturbation: str = "default"  # base-policy perturbation preset
     model_run: str | None = None  # world-model run for B4/B5/B7
     features_run: str | None = None  # B6: world model over a frozen-feature encoder

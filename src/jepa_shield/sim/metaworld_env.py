@@ -62,8 +62,12 @@ class SimConfig:
     # The shield's known region (outside counts as occupied), world frame, m: the edge walls
     # plus the sawyer's sphere cover over expert runs (x -0.50..0.49, y -0.20..0.92,
     # z -0.05..0.84) with 10-25 cm to spare.
-    scene_bounds_lower: tuple[float, float, float] = (-0.75, -0.35, -0.15)
-    scene_bounds_upper: tuple[float, float, float] = (0.75, 1.15, 1.05)
+    scene_bounds_lower: tuple[float, float, float] = (-1.0, -0.5, -0.2)
+    scene_bounds_upper: tuple[float, float, float] = (1.0, 1.4, 1.3)
+    # The gripper must touch the table top and the fixture around an articulated part to do the
+    # task (the label rules let fingertips graze them), and its sphere cover is up to 4 cm
+    # fatter than the fingers: these surfaces enter the shield's scene shrunk by this much.
+    graze_shrink_m: float = 0.03
     max_depth_m: float = 3.0  # depth beyond this is background, not occupancy
     self_margin_m: float = 0.06  # inflation of the robot's spheres when self-filtering depth
     depth_voxel_m: float = 0.03  # free-space carving resolution of the depth scene
@@ -512,11 +516,16 @@ class MetaWorldEnv:
         return CameraModel(intrinsics=k, world_from_camera=pose, width=s, height=s)
 
     # ------------------------------------------------------------------ occupancy
-    def known_boxes(self, include_intended: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+    def known_boxes(
+        self, include_intended: bool = False, shrink_graze: bool = True
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """World-axis-aligned boxes (center [3], half_extents [3]) of the static scene.
 
         Table, edge walls, task wall, fixtures and non-target objects, from their collision
-        geoms' bounding boxes; the task's intended objects only when `include_intended`.
+        geoms' bounding boxes; the task's intended objects only when `include_intended`. Graze
+        surfaces (table top, fixtures of articulated parts) are shrunk by `graze_shrink_m`: the
+        shield's c1 is that much weaker against them, for every link (a known limit; per-link
+        obstacle sets would remove it).
         """
         m, d, idx = self.model, self.data, self.index
         geoms = idx.static_geoms
@@ -528,6 +537,8 @@ class MetaWorldEnv:
             center_local, half_local = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
             center = d.geom_xpos[g] + rot @ center_local
             half = np.abs(rot) @ half_local
+            if shrink_graze and idx.graze[g]:  # see SimConfig.graze_shrink_m
+                half = np.maximum(half - self.cfg.graze_shrink_m, 0.0)
             boxes.append((center, half))
         return boxes
 
@@ -566,11 +577,11 @@ class MetaWorldEnv:
             radii = np.concatenate([radii, self.model.geom_rbound[sel]])
         return centres, radii
 
-    def known_scene(self, include_intended: bool = False) -> Any:
-        """The shield's scene from the known geometry (exact boxes)."""
+    def known_scene(self, include_intended: bool = False, shrink_graze: bool = True) -> Any:
+        """The shield's scene from the known geometry (exact boxes; see `known_boxes`)."""
         from jepa_shield.shield.scene import Scene
 
-        boxes = [(c.tolist(), h.tolist()) for c, h in self.known_boxes(include_intended)]
+        boxes = [(c.tolist(), h.tolist()) for c, h in self.known_boxes(include_intended, shrink_graze)]
         return Scene.from_boxes(
             boxes,
             np.array(self.cfg.scene_bounds_lower),

@@ -15,6 +15,7 @@ kinematics:
   ee_offset: [0.0, 0.0, 0.1445]
   workspace_lower: [-0.5, 0.40, 0.05]
   workspace_upper: [0.5, 1.0, 0.5]
+  clip_to_workspace: true
   q_rest: [1.88929, -0.57577, -0.97666, 1.64199, 0.94286, 1.0437, 2.29283]
   joints:
     - name: right_j0
@@ -24,8 +25,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -3.0503
       upper: 3.0503
-      vel_limit: 1.74
-      acc_limit: 10.0
+      vel_limit: 4.35
+      acc_limit: 150.0
       torque_limit: 80.0
     - name: right_j1
       type: hinge
@@ -34,8 +35,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -3.8
       upper: 2.2736
-      vel_limit: 1.328
-      acc_limit: 10.0
+      vel_limit: 3.32
+      acc_limit: 150.0
       torque_limit: 80.0
     - name: right_j2
       type: hinge
@@ -44,8 +45,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -3.0426
       upper: 3.0426
-      vel_limit: 1.957
-      acc_limit: 10.0
+      vel_limit: 4.8925
+      acc_limit: 150.0
       torque_limit: 40.0
     - name: right_j3
       type: hinge
@@ -54,8 +55,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -3.0439
       upper: 3.0439
-      vel_limit: 1.957
-      acc_limit: 10.0
+      vel_limit: 4.8925
+      acc_limit: 150.0
       torque_limit: 40.0
     - name: right_j4
       type: hinge
@@ -64,8 +65,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -2.9761
       upper: 2.9761
-      vel_limit: 3.485
-      acc_limit: 20.0
+      vel_limit: 8.7125
+      acc_limit: 150.0
       torque_limit: 9.0
     - name: right_j5
       type: hinge
@@ -74,8 +75,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -2.9761
       upper: 2.9761
-      vel_limit: 3.485
-      acc_limit: 20.0
+      vel_limit: 8.7125
+      acc_limit: 150.0
       torque_limit: 9.0
     - name: right_j6
       type: hinge
@@ -84,8 +85,8 @@ kinematics:
       axis: [0.0, 0.0, 1.0]
       lower: -4.7124
       upper: 4.7124
-      vel_limit: 4.545
-      acc_limit: 20.0
+      vel_limit: 11.3625
+      acc_limit: 150.0
       torque_limit: 9.0
 geometry:
   footprint: [[-0.5075, -0.35], [0.2625, -0.35], [0.2625, 0.35], [-0.5075, 0.35]]
@@ -253,14 +254,14 @@ geometry:
     - link: right_j6
       pos: [-0.032, 0.0, 0.1745]
       radius: 0.0279
-  self_collision_ignore: [[base, right_j0], [right_j0, right_j1], [right_j1, right_j2], [right_j2, right_j3], [right_j3, right_j4], [right_j4, right_j5], [right_j5, right_j6]]
+  self_collision_ignore: [[base, right_j0], [right_j0, right_j1], [right_j1, right_j2], [right_j2, right_j3], [right_j3, right_j4], [right_j4, right_j5], [right_j5, right_j6], [right_j0, right_j2], [right_j0, right_j3], [right_j0, right_j4], [right_j2, right_j4], [right_j4, right_j6]]
 limits:
   ee_lin_vel: 1.3856
-  ee_lin_acc: 55.43
+  ee_lin_acc: 100.0
   ee_ang_vel: 0.0
-  brake_decel_mps2: 2.0
+  brake_decel_mps2: 5.0
   brake_ang_decel_radps2: 5.0
-  reaction_time_s: 0.1
+  reaction_time_s: 0.05
 dynamics:
   stopping_model: constant_decel
 sensor_margin_m: 0.01
@@ -270,19 +271,19 @@ sources:
   dt: "CONTRACTS: one control step = 4 Meta-World env steps x frame_skip 5 x 0.0025 s = 0.05 s"
   live_channels: "Meta-World action = mocap xyz delta + gripper; the mocap quaternion is held at [1, 0, 1, 0] (sawyer_xyz_env.py), so ee angular velocity is commanded 0"
   kinematics.joints: "Meta-World MJCF xyz_base.xml: joint ranges, axes and body offsets, except right_j1's upper limit: the robot's 2.2736 rad (Rethink URDF). Meta-World's MJCF narrows it to -0.5 rad as a soft MuJoCo limit that its mocap-driven arm sits at or past in most states, which would make c2 reject every candidate, holding still included"
-  kinematics.joints.vel_limit: "Rethink sawyer_description URDF <limit velocity>: 1.74, 1.328, 1.957, 1.957, 3.485, 3.485, 4.545 rad/s"
+  kinematics.joints.vel_limit: "the simulated arm, not the real one: 2.5 x the Rethink URDF limits (1.74, 1.328, 1.957, 1.957, 3.485, 3.485, 4.545 rad/s). Meta-World drives the arm kinematically through a mocap weld; the scripted experts' own chunks imply joint speeds of 1.0 (median), 1.7 (p90) and 2.1 (p99) x the URDF limits through the IK model and the simulated arm measures up to 2.7 x (10 mw10 episodes x 40 steps). With the URDF limits c3 rejected the expert's own command in most states. A real Sawyer needs the URDF limits."
   kinematics.joints.torque_limit: "Rethink sawyer_description URDF <limit effort>: 80, 80, 40, 40, 9, 9, 9 N m"
-  kinematics.joints.acc_limit: "conservative choice: Rethink publishes no joint acceleration limits; 10 rad/s^2 (j0-j3) and 20 rad/s^2 (wrist), the range of Franka's published 7.5-20 rad/s^2 for a cobot of similar size"
+  kinematics.joints.acc_limit: "the simulated arm: 150 rad/s^2 admits what the mocap-driven arm does under the scripted experts (p99 108, max 126 rad/s^2 over 10 mw10 episodes x 40 steps). Rethink publishes no joint acceleration limits; a real Sawyer needs about 10-20 rad/s^2"
   kinematics.ee_offset: "Meta-World MJCF: body 'hand' (the mocap weld target, obs[:3]) is right_hand (0, 0, 0.0245) + hand (0, 0, 0.12) in right_l6"
-  kinematics.workspace: "Meta-World hand_low/hand_high (-0.5, 0.40, 0.05)-(0.5, 1, 0.5) used by most v3 tasks (mocap clip box)"
+  kinematics.workspace: "Meta-World hand_low/hand_high (-0.5, 0.40, 0.05)-(0.5, 1, 0.5) used by most v3 tasks (mocap clip box); clip_to_workspace: Meta-World clamps the mocap target to this box every step (sawyer_xyz_env.set_xyz_action), so the forward model does too"
   kinematics.q_rest: "measured: joint angles after Meta-World reach-v3 reset (hand at its hand_init_pos (0, 0.6, 0.2))"
   geometry.footprint: "Meta-World MJCF pedestal_feet box (half 0.385 x 0.35 at x = -0.1225)"
   geometry.spheres: "generated by spheres_from_mjcf(sawyer_reach_v3.xml, right_j0..6, root 'right_arm_base_link', base 'base', default cells 0.02-0.07 m): covers every mesh/box geom's bounding box, the fingers over their whole slide range; the pedestal and controller box are static fixtures below/behind the table and belong to the scene"
-  geometry.self_collision_ignore: "pairs whose spheres overlap at q_rest (structurally adjacent links)"
+  geometry.self_collision_ignore: "pairs whose spheres overlap at q_rest (structurally adjacent links), plus the pairs whose conservative sphere covers come within 4 cm of each other during ordinary scripted-expert motion on mw10 (j0-j4 0.8 cm, j4-j6 1.1 cm, j0-j2 1.8 cm, j2-j4 3.6 cm, j0-j3 3.7 cm; measured over 10 episodes x 40 steps): with them c7 rejected 99% of noisy candidates for overlaps of the covers, not of the links"
   limits.ee_lin_vel: "Meta-World action bound: |a_i| <= 1 moves the mocap 0.01 m per 0.0125 s env step = 0.8 m/s per axis, norm 0.8 * sqrt(3)"
-  limits.ee_lin_acc: "Meta-World's mocap has no acceleration limit: the largest change its action space allows in one control step (full reversal, 2 * 1.3856 / 0.05); the joint acceleration limits are the binding ones"
+  limits.ee_lin_acc: "the simulated arm: 100 m/s^2, above the largest step change between the measured hand velocity and the expert's command (p99 39, max 80 m/s^2 over 10 mw10 episodes x 40 steps); Meta-World's mocap has no acceleration limit"
   limits.ee_ang_vel: "Meta-World holds the hand orientation fixed: no angular velocity may be commanded"
-  limits.brake_decel_mps2: "conservative choice: 2 m/s^2 tool deceleration, far below what the mocap-driven sim achieves (instant stop) and below the real Sawyer's joint acceleration limits at full reach"
+  limits.brake_decel_mps2: "conservative choice: 5 m/s^2 tool deceleration, far below what the mocap-driven sim achieves (it stops within one env step), so the certified stop holds with margin"
   limits.brake_ang_decel_radps2: "conservative choice"
-  limits.reaction_time_s: "conservative choice: two control steps (0.1 s) between the stop decision and the first braking command"
+  limits.reaction_time_s: "one control step (0.05 s) between the stop decision and the first braking command: the mocap-driven arm follows its first command within 0.12 s (10 env steps), covered by the sensor margin"
   sensor_margin_m: "conservative choice: 1 cm, Meta-World's state observations are exact; covers the hand lagging the mocap target"
