@@ -187,3 +187,17 @@ def test_scores_with_the_real_embodiment_embedding() -> None:
         other = load_embodiment(others[0])
         with pytest.raises(InputError, match="trained on"):
             model.score(observation(cfg, rng), replace(cand, dt=other.dt), other)
+
+
+def test_a_changed_embodiment_spec_is_refused_after_training(tmp_path: Path) -> None:
+    rng = np.random.default_rng(11)
+    model = make_model()
+    model.trained_embeddings = {"sawyer": fixed_embedder(None)}
+    obs, cand = observation(model.cfg, rng), candidates(2, 40, rng)
+    model.score(obs, cand, sawyer_like()).validate(2)
+    model.save(tmp_path / "m.pt")
+    back = WorldModel.load(tmp_path / "m.pt", embedder=lambda e: fixed_embedder(e) + 0.1)
+    with pytest.raises(InputError, match="spec changed"):
+        back.score(obs, cand, sawyer_like())
+    back.allow_unseen_embodiments = True
+    back.score(obs, cand, sawyer_like()).validate(2)

@@ -320,6 +320,11 @@ def fit(
 
     torch.manual_seed(tc.seed)
     model = WorldModel(cfg.model, trained_embodiments=tc.embodiments).to(tc.device)
+    if len(tc.embodiments) == 1:  # one robot in the data: its e_rob is the batches' "emb"
+        emb0 = train_ds[0]["emb"]
+        model.trained_embeddings = {
+            tc.embodiments[0]: emb0.detach().cpu().numpy().astype(np.float32)
+        }
     if cfg.model.encoder.cache_dir:
         model.feature_fn = FeatureCache(cfg.model.encoder.cache_dir, model.encoder)
     if tc.no_failure_data:

@@ -78,6 +78,9 @@ class WorldModel(nn.Module):
             cfg.predictor.dropout,
         )
         self.trained_embodiments: tuple[str, ...] = tuple(sorted(set(trained_embodiments)))
+        # e_rob of each trained embodiment as seen in training: a spec edited since then gives
+        # a different vector, and the model has never seen that robot.
+        self.trained_embeddings: dict[str, np.ndarray] = {}
         self.allow_unseen_embodiments = False
         self.embedder: Embedder = embedder or default_embedder
         self.feature_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None
@@ -206,6 +209,16 @@ class WorldModel(nn.Module):
         if e.shape != (self.cfg.emb_dim,) or not np.all(np.isfinite(e)):
             raise InputError(
                 f"embodiment embedding: expected finite [{self.cfg.emb_dim}], got {e.shape}"
+            )
+        ref = self.trained_embeddings.get(name)
+        if (
+            ref is not None
+            and not self.allow_unseen_embodiments
+            and not np.allclose(e, ref, atol=1e-5)
+        ):
+            raise InputError(
+                f"embodiment {name!r}: its embedding differs from the one the model was trained "
+                "with (the spec changed since training); retrain, or set allow_unseen_embodiments"
             )
         return torch.as_tensor(e, device=self.device)[None]
 
@@ -377,6 +390,7 @@ class WorldModel(nn.Module):
             "vit_config": vit_cfg,
             "state": self._persisted_state(),
             "trained_embodiments": list(self.trained_embodiments),
+            "trained_embeddings": {k: v.tolist() for k, v in self.trained_embeddings.items()},
         }
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         torch.save(payload, path)
@@ -400,6 +414,10 @@ class WorldModel(nn.Module):
         bad = [k for k in missing if not k.startswith("encoder.")] + list(unexpected)
         if bad:
             raise ValueError(f"{path}: checkpoint does not match the configuration: {bad[:5]}")
+        model.trained_embeddings = {
+            k: np.asarray(v, dtype=np.float32)
+            for k, v in payload.get("trained_embeddings", {}).items()
+        }
         model.encoder.freeze()
         return model.to(device or cfg.device).eval()
 
