@@ -9,6 +9,7 @@ prefix that a fresh shield admits, or the certified stop.
 import time
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -132,3 +133,13 @@ def test_executed_action_always_passes_the_shield_or_is_the_certified_stop(seed,
     for _ in range(3):
         d = ctl.step(obs, state, scene, now=state.stamp)
         assert_dominated(d, state, scene, emb, h_exec, ctl.log[-1].candidates)
+
+
+@pytest.mark.slow
+@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(SCORERS), h_exec=st.integers(1, 3))
+def test_dominance_thorough(seed, kind, h_exec):
+    """The same property over 3000 examples (9000 control steps); `make test-slow`."""
+    test_executed_action_always_passes_the_shield_or_is_the_certified_stop.hypothesis.inner_test(
+        seed, kind, h_exec
+    )

@@ -89,11 +89,13 @@ def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
         f = sets[f"first_{name}"][mask].astype(float)
         r = sets[f"random_{name}"][mask].astype(float)
         o = sets[f"oracle_{name}"][mask].astype(float)
-        if name == "progress":
-            p_first = paired_wilcoxon(s, f).p_value
-        else:
-            p_first = mcnemar_exact(s.astype(bool), f.astype(bool)).p_value
-        p_random = paired_wilcoxon(s, r).p_value
+        p_first = p_random = float("nan")  # paired tests need at least two sets
+        if s.size >= 2:
+            if name == "progress":
+                p_first = paired_wilcoxon(s, f).p_value
+            else:
+                p_first = mcnemar_exact(s.astype(bool), f.astype(bool)).p_value
+            p_random = paired_wilcoxon(s, r).p_value
         out.append([name, f"{s.mean():.3f}", f"{f.mean():.3f}", f"{r.mean():.3f}", f"{o.mean():.3f}",
                     f"{p_first:.3g}", f"{p_random:.3g}"])  # fmt: skip
     return out
