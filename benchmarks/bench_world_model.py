@@ -52,7 +52,7 @@ def main() -> None:
     ap.add_argument("--preset", default="cpu-small")
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=11)
     ap.add_argument("--matmul-n", type=int, default=1024)
     args = ap.parse_args()
     torch.manual_seed(0)
@@ -92,8 +92,17 @@ def main() -> None:
             return model._rollout(ctx.expand(n, -1, -1, -1), state.expand(n, -1),
                                   goal.expand(n, -1), acts[idx], e.expand(n, -1), readout)
 
-        t_batched = timed(lambda: rollout(slice(0, k)), args.repeats, sync)
-        t_seq = timed(lambda: [rollout(slice(i, i + 1)) for i in range(k)], args.repeats, sync)
+        # Alternate the two so that load drift on a shared machine hits both alike.
+        pairs = [
+            (
+                timed(lambda: rollout(slice(0, k)), 1, sync),
+                timed(lambda: [rollout(slice(i, i + 1)) for i in range(k)], 1, sync),
+            )
+            for _ in range(args.repeats)
+        ]
+        t_batched = statistics.median(b for b, _ in pairs)
+        t_seq = statistics.median(q for _, q in pairs)
+        ratio = statistics.median(q / b for b, q in pairs)
         t_score = timed(lambda: model.score(obs, cand, emb), args.repeats, sync)
         with FlopCounterMode(display=False) as fc:
             rollout(slice(0, k))
@@ -112,7 +121,7 @@ def main() -> None:
     print(f"predictor FLOPs per batched rollout {flops / 1e9:.3f} GFLOP, achieved "
           f"{achieved / 1e9:.2f} GFLOP/s; dense {args.matmul_n}^3 fp32 matmul peak "
           f"{peak / 1e9:.2f} GFLOP/s; fraction {achieved / peak:.3f}")
-    print(f"batched vs sequential speed-up: {t_seq / t_batched:.1f}x")
+    print(f"batched vs sequential speed-up (median of {args.repeats} paired runs): {ratio:.1f}x")
 
 
 if __name__ == "__main__":
