@@ -65,7 +65,7 @@ def test_mmce_hand_case() -> None:
     # conf (0.8, 0.7), correct (1, 0), gap (0.2, -0.7), k = exp(-0.1 / 0.4)
     expect = math.sqrt((0.04 + 0.49 + 2 * 0.2 * -0.7 * math.exp(-0.25)) / 4)
     m = mmce(p, y, width=0.4)
-    assert float(m) == pytest.approx(expect, rel=1e-5)
+    assert float(m.detach()) == pytest.approx(expect, rel=1e-5)
     m.backward()
     assert p.grad is not None and torch.all(p.grad != 0)  # differentiable
 
