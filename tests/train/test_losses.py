@@ -104,7 +104,7 @@ def test_total_loss_is_the_weighted_sum_and_calibration_switches_off() -> None:
     total, terms = total_loss(out, batch, cfg)
     assert set(terms) == {"pred", "prog", "coll", "stuck", "fail", "cal", "rank"}
     lam = {"pred": 1, "prog": 1, "coll": 1, "stuck": 1, "fail": 1, "cal": 0.5, "rank": 0.3}
-    assert float(total) == pytest.approx(sum(lam[k] * float(v) for k, v in terms.items()), rel=1e-6)
+    assert float(total.detach()) == pytest.approx(sum(lam[k] * float(v.detach()) for k, v in terms.items()), rel=1e-6)
     _, off = total_loss(out, batch, LossConfig(calibration="none"))
     assert "cal" not in off and "rank" not in off
     total.backward()
