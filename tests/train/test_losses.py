@@ -109,3 +109,21 @@ def test_total_loss_is_the_weighted_sum_and_calibration_switches_off() -> None:
     assert "cal" not in off and "rank" not in off
     total.backward()
     assert out["logits"].grad is not None
+
+
+def test_rank_loss_over_candidate_sets_hand_case() -> None:
+    from jepa_shield.train.candidates import candidate_outranks
+    from jepa_shield.train.losses import candidate_rank_loss
+
+    batch = {"cand_prog": torch.tensor([[0.5, 0.5, 0.5]]), "cand_coll": torch.tensor([[0.0, 1.0, 0.0]]),
+             "cand_stuck": torch.tensor([[0.0, 0.0, 1.0]]), "cand_success": torch.zeros(1, 3)}
+    better = candidate_outranks(batch, (1.0, 0.5, 0.25, 0.0))  # costs -0.5, 0.0, -0.25
+    assert better[0].tolist() == [[False, True, True], [False, False, False], [False, True, False]]
+    # a model that predicts p_coll = 0.5 for all: J equal, every ordered pair pays the margin
+    logits = torch.zeros(2, 1, 3, 4)
+    assert float(candidate_rank_loss(logits, better, LossConfig(rank_margin=0.1, rank_cost=(1.0, 0.5, 0.25, 0.0)))) == pytest.approx(0.1)
+    # batched rank_loss equals the per-set one
+    cost = torch.tensor([[0.3, 0.25], [0.1, 0.5]])
+    b2 = torch.tensor([[[False, True], [False, False]]] * 2)
+    both = float(rank_loss(cost, b2, 0.1))
+    assert both == pytest.approx((0.15 + 0.0) / 2)

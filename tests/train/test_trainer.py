@@ -104,7 +104,7 @@ def test_no_failure_data_drops_failed_windows() -> None:
 
 def test_train_from_a_collected_dataset_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The thin path: WindowDataset of a LeRobot-layout directory -> a run."""
-    from jepa_shield.data import DatasetInfo, DatasetWriter, Episode, windows
+    from jepa_shield.data import CandidateSets, DatasetInfo, DatasetWriter, Episode, windows
     from jepa_shield.train.trainer import train_from_dir
     from jepa_shield.types import ACTION_DIM
 
@@ -122,8 +122,23 @@ def test_train_from_a_collected_dataset_directory(tmp_path: Path, monkeypatch: p
             stuck=rng.random(t) < 0.1, success=np.r_[np.zeros(t - 1, bool), i % 2 == 0],
             images={"corner": rng.integers(0, 256, size=(t, 16, 16, 3), dtype=np.uint8)},
             goal=rng.normal(size=(t, 2)).astype(np.float32),
+            candidates=CandidateSets(
+                frame_index=np.array([5, 20], np.int64),
+                actions=rng.normal(size=(2, 4, 40, ACTION_DIM)).astype(np.float32),
+                collision=rng.random((2, 4)) < 0.4, progress=rng.random((2, 4)).astype(np.float32),
+                success=np.zeros((2, 4), bool), stuck=rng.random((2, 4)) < 0.3,
+                steps=np.full((2, 4), 40, np.int64)),
         ))  # fmt: skip
     w.commit(eps)
-    cfg = tiny_run(epochs=1, batch_size=16, window={"stride": 5})
+    cfg = tiny_run(epochs=1, batch_size=16, window={"stride": 5}, losses={"rank": 0.5})
     summary = train_from_dir(cfg, tmp_path / "data", tmp_path / "run")
     assert summary["step"] >= 1 and (tmp_path / "run" / "model.pt").exists()
+    rows = [r for r in csv.DictReader((tmp_path / "run" / "metrics.csv").open()) if r["split"] == "train"]
+    assert all(float(r["rank"]) >= 0 for r in rows)  # L_rank over the recorded candidate sets
+    from jepa_shield.data.windows import WindowConfig
+    from jepa_shield.train.candidates import CandidateSetDataset
+
+    sets = CandidateSetDataset(tmp_path / "data", "train", WindowConfig(context_frames=2))
+    assert len(sets) == 2 * len(sets.windows.episodes)
+    item = sets[0]
+    assert item["cand_actions"].shape == (4, 40, ACTION_DIM) and item["frames"].shape == (2, 3, 16, 16)

@@ -201,3 +201,21 @@ def test_a_changed_embodiment_spec_is_refused_after_training(tmp_path: Path) -> 
         back.score(obs, cand, sawyer_like())
     back.allow_unseen_embodiments = True
     back.score(obs, cand, sawyer_like()).validate(2)
+
+
+def test_forward_candidates_matches_score() -> None:
+    rng = np.random.default_rng(12)
+    model = make_model(tiny_config(heads={"mc_samples": 1}))
+    obs, cand = observation(model.cfg, rng), candidates(5, 40, rng)
+    r = model.score(obs, cand, sawyer_like())
+    batch = {
+        "state": torch.as_tensor(obs.state, dtype=torch.float32)[None],
+        "goal": torch.as_tensor(obs.goal, dtype=torch.float32)[None],
+        "emb": torch.as_tensor(fixed_embedder(None))[None],
+        "cand_actions": torch.as_tensor(cand.actions, dtype=torch.float32)[None],
+    }
+    with torch.no_grad():
+        logits = model.forward_candidates(batch)  # [M, 1, K, 4]
+    assert logits.shape == (model.cfg.heads.ensemble, 1, 5, 4)
+    p = torch.sigmoid(logits).mean(dim=0)[0]
+    np.testing.assert_allclose(p[:, 1].numpy(), r.p_coll, rtol=1e-5, atol=1e-6)

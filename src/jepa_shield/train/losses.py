@@ -113,13 +113,28 @@ def mmce(probs: torch.Tensor, y: torch.Tensor, width: float = 0.4) -> torch.Tens
 def rank_loss(cost: torch.Tensor, better: torch.Tensor, margin: float) -> torch.Tensor:
     """Mean over pairs with better[i, j] (i outranks j) of max(0, margin - (J_j - J_i)).
 
-    cost J [B] (lower is better), better [B, B] bool. Zero when no pair is ordered.
+    cost J [..., B] (lower is better), better [..., B, B] bool (leading dims: one candidate set
+    each). Zero when no pair is ordered.
     """
-    hinge = F.relu(margin - (cost[None, :] - cost[:, None]))  # [i, j]
+    hinge = F.relu(margin - (cost[..., None, :] - cost[..., :, None]))  # [..., i, j]
     n = better.sum()
     if n == 0:
         return cost.sum() * 0.0
     return (hinge * better.to(hinge.dtype)).sum() / n
+
+
+def predicted_cost(probs: torch.Tensor, weights: tuple[float, ...]) -> torch.Tensor:
+    """J from probabilities [..., 4] (order `HEADS`), the risk part of Eq. "score": [...]."""
+    wp, wc, ws, wf = weights
+    return -wp * probs[..., 0] + wc * probs[..., 1] + ws * probs[..., 2] + wf * probs[..., 3]
+
+
+def candidate_rank_loss(
+    logits: torch.Tensor, better: torch.Tensor, cfg: LossConfig
+) -> torch.Tensor:
+    """L_rank over recorded candidate sets: logits [M, B, K, 4], better [B, K, K]."""
+    j = predicted_cost(torch.sigmoid(logits).mean(dim=0), cfg.rank_cost)  # [B, K]
+    return rank_loss(j, better, cfg.rank_margin)
 
 
 def realised_cost(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
@@ -175,8 +190,7 @@ def total_loss(
             / 3
         )
     if cfg.rank > 0:
-        wp, wc, ws, wf = cfg.rank_cost
-        j = -wp * probs[:, 0] + wc * probs[:, 1] + ws * probs[:, 2] + wf * probs[:, 3]
+        j = predicted_cost(probs, cfg.rank_cost)
         terms["rank"] = rank_loss(j, outranks(batch, cfg.rank_cost), cfg.rank_margin)
     lam = {
         "pred": cfg.pred, "prog": cfg.prog, "coll": cfg.coll, "stuck": cfg.stuck,

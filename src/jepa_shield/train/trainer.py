@@ -31,7 +31,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from torch.utils.data import DataLoader, Dataset, Subset
 from torch.utils.data._utils.collate import default_collate
 
-from jepa_shield.train.losses import LossConfig, total_loss
+from jepa_shield.train.candidates import candidate_outranks
+from jepa_shield.train.losses import LossConfig, candidate_rank_loss, total_loss
 from jepa_shield.train.pretrain import PretrainConfig
 from jepa_shield.world_model.config import ConfigError, WorldModelConfig, _format, read_yaml
 from jepa_shield.world_model.encoders import FeatureCache
@@ -72,6 +73,7 @@ class TrainConfig(BaseModel):
     split_seed: int = 0
     window: dict[str, Any] = {}  # extra WindowConfig fields for the data helper
     stop_after_steps: int | None = Field(default=None, gt=0)  # simulated interruption (tests)
+    rank_sets_per_step: int = Field(default=4, gt=0)  # recorded candidate sets per step (L_rank)
 
 
 class RunConfig(BaseModel):
@@ -288,14 +290,25 @@ def train(
     return fit(cfg, train_ds, val_ds, out_dir, resume)[1]
 
 
+def _candidate_batch(cand_ds: Dataset, step: int, cfg: TrainConfig) -> dict[str, torch.Tensor]:
+    """This step's recorded candidate sets; a function of (seed, step), so resume is exact."""
+    gen = torch.Generator().manual_seed(cfg.seed * 7919 + step)
+    idx = torch.randint(len(cand_ds), (cfg.rank_sets_per_step,), generator=gen)  # type: ignore[arg-type]
+    return to_device(default_collate([cand_ds[int(i)] for i in idx]), cfg.device)
+
+
 def fit(
     cfg: RunConfig,
     train_ds: Dataset,
     val_ds: Dataset | None,
     out_dir: str | Path,
     resume: bool = True,
+    cand_ds: Dataset | None = None,
 ) -> tuple[WorldModel, dict[str, Any]]:
     """`train`, also returning this process's model (every DDP rank holds a replica).
+
+    With `cand_ds` (recorded candidate sets, `train.candidates.CandidateSetDataset`) and
+    `losses.rank > 0`, L_rank is computed over those sets instead of across windows.
 
     Writes to `out_dir`: config.yaml, metrics.csv, ckpt_last.pt (resume point), model.pt
     (final `WorldModel.save`), summary.json.
@@ -355,6 +368,8 @@ def fit(
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
     metrics = MetricsCSV(out / "metrics.csv", enabled=rank == 0)
+    use_sets = cand_ds is not None and tc.losses.rank > 0 and len(cand_ds) > 0  # type: ignore[arg-type]
+    window_losses = tc.losses.model_copy(update={"rank": 0.0}) if use_sets else tc.losses
 
     model.train()
     step = start
@@ -382,7 +397,15 @@ def fit(
             for raw in loader:
                 batch = to_device(raw, tc.device)
                 tf = teacher_forcing(step, total, tc)
-                loss, terms = total_loss(net(batch, tf), batch, tc.losses)
+                loss, terms = total_loss(net(batch, tf), batch, window_losses)
+                if use_sets:
+                    assert cand_ds is not None
+                    cb = _candidate_batch(cand_ds, step, tc)
+                    better = candidate_outranks(cb, tc.losses.rank_cost)
+                    terms["rank"] = candidate_rank_loss(
+                        model.forward_candidates(cb), better, tc.losses
+                    )
+                    loss = loss + tc.losses.rank * terms["rank"]
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, tc.grad_clip)
@@ -478,7 +501,13 @@ def train_from_dir(
     """`jepa-shield train`: WindowDatasets of DIR's train/val episodes -> a trained run."""
     train_ds, val_ds = build_datasets(data_dir, cfg)
     log.info("windows: %d train, %d val", len(train_ds), len(val_ds))  # type: ignore[arg-type]
-    return train(cfg, train_ds, val_ds, out_dir, resume=resume)
+    cand_ds = None
+    if cfg.train.losses.rank > 0:
+        from jepa_shield.train.candidates import CandidateSetDataset
+
+        cand_ds = CandidateSetDataset(data_dir, "train", train_ds.cfg)  # type: ignore[attr-defined]
+        log.info("L_rank over %d recorded candidate sets", len(cand_ds))
+    return fit(cfg, train_ds, val_ds, out_dir, resume=resume, cand_ds=cand_ds)[1]
 
 
 def pretrain_from_dir(cfg: RunConfig, data_dir: str | Path, out_dir: str | Path) -> Path:

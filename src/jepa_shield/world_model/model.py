@@ -189,6 +189,31 @@ class WorldModel(nn.Module):
             "features": roll.features,
         }
 
+    def forward_candidates(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Logits [M, B, K, 4] of B recorded candidate sets ("cand_actions" [B, K, H, A]),
+        each set rolled out from its own observation (the L_rank training path)."""
+        state = batch["state"]
+        frames = batch.get("frames") if self.encoder.uses_pixels else None
+        ctx_z = self.encode_context(frames, state)  # [B, C, N, d]
+        b, k = batch["cand_actions"].shape[:2]
+
+        def rep(x: torch.Tensor) -> torch.Tensor:  # [B, ...] -> [B*K, ...], set-major
+            return x.repeat_interleave(k, dim=0)
+
+        roll = self._rollout(
+            rep(ctx_z),
+            rep(state),
+            rep(batch["goal"]),
+            batch["cand_actions"].flatten(0, 1),
+            rep(batch["emb"]),
+            self.readout_blocks(self.cfg.dt),
+            drop=Drop(active=self.training),
+        )
+        logits = self.heads(
+            roll.features, rep(batch["emb"]), self.cfg.embodiment_conditioning, Drop(self.training)
+        )  # [M, B*K, 4]
+        return logits.unflatten(1, (b, k))
+
     # ------------------------------------------------------------------------------------
     # scoring path (the Scorer protocol)
     # ------------------------------------------------------------------------------------

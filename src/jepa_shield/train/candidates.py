@@ -1,0 +1,72 @@
+"""Recorded candidate sets as training items for L_rank (paper Eq. "rank").
+
+The collector restores the simulator at a sampled step t and executes K candidate chunks open
+loop, recording what each one really did (collision, stuck, progress, success within its
+horizon). Within one set every candidate starts from the same state, so the realised outcomes
+order the candidates, and the pairwise margin loss teaches the model to rank them the same way
+(the motivation of Sudhakar et al.: pairwise supervision from success/failure rollouts is what
+lets a critic discriminate the small differences that matter).
+
+Item ("CandidateBatch", batched by the DataLoader):
+  "frames" [T_c, 3, S, S], "state" [d_s], "goal" [d_g], "emb" [E] as in TrainBatch;
+  "cand_actions" [K, H, A]; "cand_coll", "cand_stuck", "cand_success" [K] float; "cand_prog" [K].
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from jepa_shield.data.windows import WindowConfig, WindowDataset, _frames
+
+
+class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
+    """One item per recorded candidate set of the episodes of one split."""
+
+    def __init__(
+        self, root: str | Path, split: str, cfg: WindowConfig, emb: np.ndarray | None = None
+    ) -> None:
+        # The window dataset resolves the split, the camera and the embedding the same way.
+        self.windows = WindowDataset(root, split, cfg, emb=emb)  # type: ignore[arg-type]
+        self.cfg = cfg
+        self.sets: list[tuple[int, int]] = []  # (episode, set index)
+        self._cands = {}
+        for e in self.windows.episodes:
+            c = self.windows.reader.load_candidates(e)
+            if c is None:
+                continue
+            self._cands[e] = c
+            self.sets += [(e, m) for m in range(c.n_sets)]
+
+    def __len__(self) -> int:
+        return len(self.sets)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        e, m = self.sets[i]
+        c = self._cands[e]
+        ep = self.windows._eps[e]
+        t = int(c.frame_index[m])
+        n = ep.length
+        ctx = np.clip(np.arange(t - self.cfg.context_frames + 1, t + 1), 0, n - 1)
+        goal = ep.goal[t] if ep.goal is not None else np.zeros(0, np.float32)
+        return {
+            "frames": _frames(ep.images[self.windows.camera][ctx]),
+            "state": torch.from_numpy(ep.state[t].astype(np.float32)),
+            "goal": torch.from_numpy(np.asarray(goal, np.float32)),
+            "emb": torch.from_numpy(self.windows.emb),
+            "cand_actions": torch.from_numpy(c.actions[m].astype(np.float32)),  # [K, H, A]
+            "cand_coll": torch.from_numpy(c.collision[m].astype(np.float32)),
+            "cand_stuck": torch.from_numpy(c.stuck[m].astype(np.float32)),
+            "cand_success": torch.from_numpy(c.success[m].astype(np.float32)),
+            "cand_prog": torch.from_numpy(c.progress[m].astype(np.float32)),
+        }
+
+
+def candidate_outranks(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
+    """[B, K, K] bool: within each set, candidate i's realised outcome beats candidate j's."""
+    wp, wc, ws, _ = weights  # no per-candidate failure label: an episode fails once
+    cost = -wp * batch["cand_prog"] + wc * batch["cand_coll"] + ws * batch["cand_stuck"]  # [B, K]
+    return cost[..., :, None] < cost[..., None, :] - 1e-6
