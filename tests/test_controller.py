@@ -255,3 +255,18 @@ def test_decision_log_records_each_step():
     for _ in range(3):
         ctl.step(OBS, state(), None)
     assert len(ctl.log) == 3 and ctl.log[-1].risk is not None and ctl.counts["CANDIDATE"] == 3
+
+
+def test_scorer_without_deadline_runs_inline_in_the_callers_thread():
+    import threading
+
+    seen = []
+
+    class Recording:
+        def score(self, obs, cand, emb):
+            seen.append(threading.current_thread())
+            return risk([0.9, 0.1, 0.9, 0.9])
+
+    ctl = make([0.1, 0.2, 0.3, 0.4], Recording(), scorer_timeout_s=None)
+    d = ctl.step(OBS, state(), None)
+    assert d.chosen == 1 and seen == [threading.current_thread()]

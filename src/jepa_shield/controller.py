@@ -61,7 +61,9 @@ class ControllerConfig:
     h_exec: int = 1  # control steps executed before replanning (receding horizon)
     weights: ScoreWeights = ScoreWeights()
     gate: GateConfig = GateConfig()
-    scorer_timeout_s: float = 0.25
+    # Deadline of the scorer call. None runs it inline without one: only for offline scorers
+    # that must not run beside the control loop (B9's oracle steps the same simulator).
+    scorer_timeout_s: float | None = 0.25
     # Split-conformal rejection rule on p_coll (calibrate/conformal.py); it only removes candidates.
     conformal_threshold: float | None = None
     # "score": arg-min J_k; "proposer": proposer order (B3); "random": random order (B8).
@@ -94,7 +96,7 @@ class _ScorerRunner:
     _pending: threading.Thread | None = field(default=None, init=False)
 
     def __call__(
-        self, obs: Observation, cand: ActionChunks, emb: Embodiment, timeout_s: float
+        self, obs: Observation, cand: ActionChunks, emb: Embodiment, timeout_s: float | None
     ) -> tuple[str, RiskEstimate | None]:
         if self._pending is not None and self._pending.is_alive():
             return "busy", None
@@ -106,12 +108,15 @@ class _ScorerRunner:
             except BaseException as e:
                 box["error"] = e
 
-        thread = threading.Thread(target=run, name="scorer", daemon=True)
-        thread.start()
-        thread.join(timeout_s)
-        if thread.is_alive():
-            self._pending = thread
-            return "timeout", None
+        if timeout_s is None:  # inline, no deadline: offline scorers that share the simulator
+            run()
+        else:
+            thread = threading.Thread(target=run, name="scorer", daemon=True)
+            thread.start()
+            thread.join(timeout_s)
+            if thread.is_alive():
+                self._pending = thread
+                return "timeout", None
         err = box.get("error")
         if isinstance(err, ScorerUnavailable):
             return err.status, None

@@ -48,7 +48,7 @@ PROFILES: dict[str, DemoProfile] = {
     ),
     # The README's main command: about 30 minutes on 2 cores without a GPU.
     "default": DemoProfile(
-        collect_episodes=40, candidate_every=10, pretrain_epochs=2, train_epochs=3,
+        collect_episodes=80, candidate_every=20, pretrain_epochs=2, train_epochs=3,
         level2_seeds=(0, 1, 2),
         level2_rows=("random", "rule-based", "single-frame", "state", "no-action",
                      "no-calibration-loss", "full"),

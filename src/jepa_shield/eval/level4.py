@@ -44,7 +44,7 @@ class Level4Config:
     k: int = 16
     horizon_s: float = 1.0  # candidate chunk length
     h_exec: int = 2  # control steps executed per decision
-    oracle_horizon_s: float = 0.5  # B9 branches over this much of each candidate
+    oracle_horizon_s: float = 0.25  # B9 branches over this much of each candidate
     tau: float = 0.1  # proposer temperature (fraction of each channel's velocity limit)
     perturbation: str = "default"  # base-policy perturbation preset
     model_run: str | None = None  # world-model run for B4/B5/B7
@@ -52,6 +52,9 @@ class Level4Config:
     features_label: str = "frozen-feature encoder"
     conformal_threshold: float | None = None
     workers: int = 1
+    # Generous in simulation: a shared CPU must not turn scorer latency into degraded steps
+    # (deployment latency is measured by `jepa-shield bench deploy`).
+    scorer_timeout_s: float = 5.0
     strips: int = 2  # episodes of B5 (or the first shielded config) rendered as strips
     max_steps: int | None = None  # control steps per episode (default: the task's own limit)
 
@@ -141,6 +144,8 @@ def run_episodes(
         ctl_cfg = ControllerConfig(
             k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
             conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
+            # The oracle steps this episode's simulator: inline, never beside the loop.
+            scorer_timeout_s=None if b.scorer == "oracle" else cfg.scorer_timeout_s,
         )  # fmt: skip
         scorer = _scorer(b, cfg, env, env.dt, models)
         if isinstance(scorer, EnergyScorer):
