@@ -155,7 +155,7 @@ def run_episodes(
         )
         res = EpisodeResult(b.name, task, spec.index, spec.seed)
         res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
-        res.shortest_m = _shortest_path(env)
+        res.shortest_m = _shortest_path(obs)
         record = strip_dir is not None and len(results) < cfg.strips
         frames: list[dict[str, Any]] = []
         prev_coll, after_recover = False, False
@@ -227,10 +227,11 @@ def goal_observation(env: Any) -> Any:
     return obs
 
 
-def _shortest_path(env: Any) -> float:
-    """Straight-line lower bound on the hand's path: hand -> object -> goal."""
-    tcp, obj, goal = env._geometry()
-    return float(np.linalg.norm(obj - tcp) + np.linalg.norm(goal - obj))
+def _shortest_path(obs: Any) -> float:
+    """Straight-line lower bound on the hand's path: hand -> object -> goal (Meta-World's state
+    layout: hand xyz at [0:3], object xyz at [4:7])."""
+    hand, obj, goal = obs.state[0:3], obs.state[4:7], obs.goal
+    return float(np.linalg.norm(obj - hand) + np.linalg.norm(goal - obj))
 
 
 def _strip_frame(env: Any, emb: Any, state: Any, rec: Any) -> dict[str, Any]:
