@@ -214,11 +214,17 @@ def evaluate_row(
     val_cal, _ = _calibrate(preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["val"]["l_coll"])
     preds["test"]["p_coll_cal"] = cal
     preds["val"]["p_coll_cal"] = val_cal
+    # The operating point comes from the validation split; when it holds no positive (a few
+    # held-out episodes can), from the calibration split, which is just as disjoint from test.
+    op_split = "val" if preds["val"]["y_coll"].any() else "calib"
+    op_p = val_cal if op_split == "val" else _calibrate(
+        preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["calib"]["l_coll"])[0]
     pm = prediction_metrics(
-        preds["val"]["y_coll"], val_cal, preds["test"]["y_coll"], cal, cfg.target_recall
+        preds[op_split]["y_coll"], op_p, preds["test"]["y_coll"], cal, cfg.target_recall
     )
     row = {"row": name, "seed": seed, "temperature": t, **{k: getattr(pm, k) for k in METRICS},
-           "threshold": pm.threshold, "n_test": int(preds["test"]["y_coll"].size),
+           "threshold": pm.threshold, "threshold_split": op_split,
+           "n_test": int(preds["test"]["y_coll"].size),
            "pos_rate_test": float(preds["test"]["y_coll"].mean())}  # fmt: skip
     return row, preds
 
@@ -264,7 +270,8 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
                     row["copy_err"] = test["copy_err"].mean(0).tolist()
                 progress.advance(bar)
     with open(out / "per_seed.csv", "w", newline="") as f:
-        keys = ["row", "seed", *METRICS, "temperature", "threshold", "n_test", "pos_rate_test"]
+        keys = ["row", "seed", *METRICS, "temperature", "threshold", "threshold_split", "n_test",
+                "pos_rate_test"]
         dw = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         dw.writeheader()
         dw.writerows(results)
@@ -286,8 +293,9 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
     md = f"""# Level 2: frozen-encoder risk prediction (collision head)
 
 Mean ± sd over seeds {list(cfg.seeds)}; test split, {results[0]['n_test']} windows, positive rate
-{100 * pos:.1f}%. Threshold for F1/FNR chosen on the validation split at recall {cfg.target_recall};
-probabilities temperature-scaled on the calibration split.
+{100 * pos:.1f}%. Threshold for F1/FNR chosen at recall {cfg.target_recall} on the
+{'/'.join(sorted({r['threshold_split'] for r in results}))} split (validation, or calibration when
+the validation episodes hold no collision); probabilities temperature-scaled on the calibration split.
 
 {markdown_table(header, table)}
 {extra}

@@ -1,0 +1,49 @@
+"""The whole pipeline on the smoke profile: a real (tiny) collected dataset through pretraining,
+training, calibration and levels 2, 3 and 4 into one report."""
+
+import csv
+import json
+
+import pytest
+
+from jepa_shield.eval.demo import PROFILES, run_demo
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    return out, run_demo(out, "smoke", workers=1)
+
+
+def test_index_links_every_level(report):
+    out, index = report
+    text = index.read_text()
+    for section in ("## Data", "## Calibration", "## Level 2", "## Level 3", "## Level 4"):
+        assert section in text
+    assert "(not run)" not in text
+
+
+def test_level2_report_has_every_row_and_per_example_predictions(report):
+    out, _ = report
+    rows = list(csv.reader(open(out / "level2" / "table.csv")))
+    assert [r[0] for r in rows[1:]] == list(PROFILES["smoke"].level2_rows)
+    preds = list(csv.DictReader(open(out / "level2" / "predictions.csv")))
+    assert preds and {p["split"] for p in preds} == {"val", "test"}
+    assert all(0.0 <= float(p["p_calibrated"]) <= 1.0 for p in preds)
+    assert (out / "level2" / "reliability.png").stat().st_size > 0
+
+
+def test_level3_reports_latent_error_per_horizon(report):
+    out, _ = report
+    summary = json.loads((out / "level3" / "summary.json").read_text())
+    assert set(summary["latent_error"]) == {"0.5 s", "1 s", "2 s"}
+    assert all(v >= 0 for v in summary["latent_error"].values())
+
+
+def test_level4_audit_is_clean_and_a_rerun_resumes(report):
+    out, _ = report
+    summary = json.loads((out / "level4" / "summary.json").read_text())
+    assert sum(r["audit_violations"] for r in summary["rows"].values()) == 0
+    marks = sorted(p.stem for p in (out / ".stages").glob("*.json"))
+    assert "level4" in marks and "collect" in marks
+    assert run_demo(out, "smoke", workers=1).exists()  # every stage is skipped this time
