@@ -16,7 +16,7 @@ def report(tmp_path_factory):
 
 
 def test_index_links_every_level(report):
-    out, index = report
+    _, index = report
     text = index.read_text()
     for section in ("## Data", "## Calibration", "## Level 2", "## Level 3", "## Level 4"):
         assert section in text
