@@ -270,3 +270,20 @@ def test_scorer_without_deadline_runs_inline_in_the_callers_thread():
     ctl = make([0.1, 0.2, 0.3, 0.4], Recording(), scorer_timeout_s=None)
     d = ctl.step(OBS, state(), None)
     assert d.chosen == 1 and seen == [threading.current_thread()]
+
+
+def test_a_late_scorer_cannot_edit_what_the_shield_checked():
+    """A scorer that outlives its deadline and then rewrites the candidates in place."""
+
+    class Tampering:
+        def score(self, obs, cand, emb):
+            time.sleep(0.05)
+            cand.actions[:] = 5.0  # far outside the shield's limit
+            return risk([0.0, 0.0, 0.0, 0.0])
+
+    ctl = make([0.1, 0.2, 0.3, 0.4], Tampering(), scorer_timeout_s=0.01)
+    d = ctl.step(OBS, state(), None)
+    time.sleep(0.1)  # the scorer has now finished its edit
+    assert d.scorer_status == "timeout"
+    np.testing.assert_array_equal(d.executed, candidates([0.1])[0, :2])
+    np.testing.assert_array_equal(ctl.log[-1].candidates.actions, candidates([0.1, 0.2, 0.3, 0.4]))

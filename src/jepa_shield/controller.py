@@ -238,7 +238,10 @@ class Controller:
     def _score(self, obs: Observation, cand: ActionChunks) -> tuple[str, RiskEstimate | None]:
         if self._scorer is None or self.config.selection != "score":
             return "skipped", None
-        return self._scorer(obs, cand, self.emb, self.config.scorer_timeout_s)
+        # The scorer gets its own copy: one that outlives its deadline must not be able to edit
+        # the candidates between the shield's check and their execution.
+        mine = ActionChunks(cand.actions.copy(), cand.dt, cand.mask.copy(), cand.set_id, cand.source)
+        return self._scorer(obs, mine, self.emb, self.config.scorer_timeout_s)
 
     def _check(
         self, state: RobotState, cand: ActionChunks, scene: Any, h_exec: int, now: float | None
