@@ -221,7 +221,10 @@ class Controller:
     def _propose(self, obs: Observation, state: RobotState) -> ActionChunks | None:
         try:
             cand = self.proposer.propose(obs, self.emb, self.config.k, self.rng)
-            cand = ActionChunks(cand.actions, cand.dt, cand.mask, self._set_id, cand.source)
+            # Our own copy: what the shield checks is exactly what executes.
+            actions = np.array(cand.actions, dtype=np.float64, copy=True)
+            cand = ActionChunks(actions, cand.dt, np.array(cand.mask, copy=True), self._set_id,
+                                tuple(cand.source))  # fmt: skip
             cand.validate()
             if self.prefilter is not None:
                 cand = self.prefilter(cand, self.emb, state)
