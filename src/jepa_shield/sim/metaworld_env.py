@@ -24,11 +24,13 @@ import logging
 from collections import deque
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from jepa_shield.sim.clutter import ClutterConfig, Obstacle, cluttered_model_file, sample_clutter
 from jepa_shield.sim.labels import (
     CollisionIndex,
     LabelConfig,
@@ -38,7 +40,7 @@ from jepa_shield.sim.labels import (
     penetration_collision,
     rule_for,
 )
-from jepa_shield.sim.suite import EpisodeSpec, initial_state_vector
+from jepa_shield.sim.suite import CLUTTER_SUITES, EpisodeSpec, initial_state_vector
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, CameraModel, Observation, RobotState
 
 log = logging.getLogger(__name__)
@@ -72,6 +74,10 @@ class SimConfig:
     self_margin_m: float = 0.06  # inflation of the robot's spheres when self-filtering depth
     depth_voxel_m: float = 0.03  # free-space carving resolution of the depth scene
     mt1_seed: int = 0  # seed of the MT1 benchmark object (its 50 tasks are not used for resets)
+    # Obstacles of the clutter suites (suite.CLUTTER_SUITES) and where their MJCF files go
+    # (None: clutter.default_cache_dir()).
+    clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    clutter_cache_dir: str | None = None
 
 
 PRESETS: dict[str, SimConfig] = {
@@ -131,14 +137,32 @@ class MetaWorldEnv:
         self.task = task
         self.cfg = cfg or SimConfig()
         self.rule = rule_for(task)
+        policy_cls: Any = ENV_POLICY_MAP[f"{task}-v3"]
+        self._expert = policy_cls()
+        self._mt1_tasks: list[Any] | None = None
+        self.obstacles: list[Obstacle] = []  # the loaded model's clutter (empty: stock scene)
+        self._model_file: Path | None = None  # None: the task's stock MJCF
         self._gym = gym.make("Meta-World/MT1", env_name=f"{task}-v3", seed=self.cfg.mt1_seed)
+        self._load()
+        self._renderer: mujoco.Renderer | None = None
+        self._episode: EpisodeSpec | None = None
+        self._mw_obs = np.zeros(39)
+        self._tracker = LabelTracker(self.rule, self.cfg.labels)
+        self._rgb: deque[np.ndarray] = deque(maxlen=self.cfg.context_frames)
+        self._depth: deque[np.ndarray] = deque(maxlen=self.cfg.context_frames)
+        self._t = 0
+        self._success_ever = False
+        self._collided_ever = False
+        self._gripper_cmd = -1.0
+        self._last_labels = StepLabels(False, 0.0, False, False)
+
+    def _load(self) -> None:
+        """Bind the adapter to `self._gym`'s model: every id and index cached from it."""
         self._gym.reset(seed=self.cfg.mt1_seed)  # sets a task (goal visible) once
         unwrapped: Any = self._gym.unwrapped
         self.env: Any = unwrapped
         self.model: mujoco.MjModel = self.env.model
         self.data: mujoco.MjData = self.env.data
-        policy_cls: Any = ENV_POLICY_MAP[f"{task}-v3"]
-        self._expert = policy_cls()
         self.index = CollisionIndex.build(self.model, self.rule)
         self.dt_env = float(self.env.frame_skip * self.model.opt.timestep)  # 0.0125 s
         self.dt = self.dt_env * self.cfg.action_repeat  # control period, 0.05 s
@@ -156,17 +180,63 @@ class MetaWorldEnv:
         self._arm_geoms = arm_body[self.model.geom_bodyid]  # [ngeom] the moving arm
         flip = self.cfg.flip_image
         self._flip = self.cfg.camera in FLIPPED_CAMERAS if flip is None else flip
-        self._renderer: mujoco.Renderer | None = None
-        self._episode: EpisodeSpec | None = None
-        self._mw_obs = np.zeros(39)
-        self._tracker = LabelTracker(self.rule, self.cfg.labels)
-        self._rgb: deque[np.ndarray] = deque(maxlen=self.cfg.context_frames)
-        self._depth: deque[np.ndarray] = deque(maxlen=self.cfg.context_frames)
-        self._t = 0
-        self._success_ever = False
-        self._collided_ever = False
-        self._gripper_cmd = -1.0
-        self._last_labels = StepLabels(False, 0.0, False, False)
+
+    # ------------------------------------------------------------------ clutter
+    def _use_model(self, model_file: Path | None, obstacles: list[Obstacle]) -> None:
+        """Switch to the stock model (None) or a cluttered MJCF; rebuilds the Meta-World env.
+
+        The env caches model ids at construction, so a new model needs a new env: a subclass of
+        the task's env class whose `model_name` is the generated file (about 0.3-1 s; the MT1
+        task list is sampled once and reused).
+        """
+        if model_file == self._model_file:
+            return
+        import gymnasium as gym
+        import metaworld
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+        name, seed = f"{self.task}-v3", self.cfg.mt1_seed
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._gym.close()
+        if model_file is None:
+            self._gym = gym.make("Meta-World/MT1", env_name=name, seed=seed)
+        else:
+            base = ALL_V3_ENVIRONMENTS[name]
+            path = str(model_file)
+            cls = type(f"Cluttered{base.__name__}", (base,),
+                       {"model_name": property(lambda _self: path)})
+            if self._mt1_tasks is None:
+                self._mt1_tasks = list(metaworld.MT1(name, seed=seed).train_tasks)
+            self._gym = metaworld._init_each_env(env_cls=cls, tasks=self._mt1_tasks, seed=seed,
+                                                 num_tasks=1)
+        self._model_file = model_file
+        self.obstacles = list(obstacles)
+        self._load()
+
+    def _prepare_scene(self, ep: EpisodeSpec) -> None:
+        """Load the model episode `ep` runs on: its suite's clutter, or the stock scene."""
+        if ep.suite not in CLUTTER_SUITES:
+            self._use_model(None, [])
+            return
+        self._reset_state(ep)  # the initial positions the obstacles are placed around
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+        o, hand = self._mw_obs, np.asarray(self.env.hand_init_pos, dtype=np.float64)
+        obstacles = sample_clutter(self.task, ep.seed, hand, o[4:7], o[36:39], self.cfg.clutter)
+        stock: Any = ALL_V3_ENVIRONMENTS[f"{self.task}-v3"]
+        base = str(stock.model_name.fget(self.env))  # the stock MJCF, whichever env is loaded
+        cache = Path(self.cfg.clutter_cache_dir) if self.cfg.clutter_cache_dir else None
+        self._use_model(cluttered_model_file(base, obstacles, cache), obstacles)
+
+    def _reset_state(self, ep: EpisodeSpec) -> None:
+        env = self.env
+        space = env._random_reset_space
+        env._last_rand_vec = initial_state_vector(space.low, space.high, ep.seed)
+        env._freeze_rand_vec = True
+        env.seed(int(ep.seed) % (2**31))
+        self._mw_obs, _ = env.reset()
 
     # ------------------------------------------------------------------ actions
     def to_metaworld(self, action: np.ndarray) -> np.ndarray:
@@ -224,12 +294,8 @@ class MetaWorldEnv:
         """Start episode `ep`: its initial state is a pure function of `ep.seed`."""
         if ep.task != self.task:
             raise ValueError(f"episode is for task {ep.task!r}, this env runs {self.task!r}")
-        env = self.env
-        space = env._random_reset_space
-        env._last_rand_vec = initial_state_vector(space.low, space.high, ep.seed)
-        env._freeze_rand_vec = True
-        env.seed(int(ep.seed) % (2**31))
-        self._mw_obs, _ = env.reset()
+        self._prepare_scene(ep)
+        self._reset_state(ep)
         self._episode = ep
         self._t = 0
         self._success_ever = False

@@ -31,6 +31,10 @@ SUITES: dict[str, tuple[str, ...]] = {
     # A small suite for smoke tests and quick demos.
     "mw-wall": ("reach-wall", "push-wall", "pick-place-wall", "button-press-wall"),
 }
+# mw10 with seeded obstacles beside the nominal path of every episode (sim/clutter.py): scenes
+# where some candidates collide and others do not, so that screening can matter.
+SUITES["mw10-clutter"] = SUITES["mw10"]
+CLUTTER_SUITES: frozenset[str] = frozenset({"mw10-clutter"})
 
 
 @dataclass(frozen=True)
