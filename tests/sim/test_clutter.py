@@ -6,7 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jepa_shield.sim.clutter import CLUTTER_BODY_PREFIX, ClutterConfig, Obstacle, sample_clutter
+from jepa_shield.sim.clutter import (
+    CLUTTER_BODY_PREFIX,
+    ClutterConfig,
+    Obstacle,
+    _point_segment_distance,
+    sample_clutter,
+)
 from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
 from jepa_shield.sim.suite import SUITES, episodes, task_episodes
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER
@@ -40,8 +46,8 @@ def test_suite_is_mw10_with_the_same_episodes():
 def test_clutter_is_deterministic_and_respects_the_keepouts():
     cfg = ClutterConfig()
     hand, obj, goal = np.array([0, 0.6, 0.2]), np.array([0.1, 0.75, 0.02]), np.array([-0.1, 0.85, 0.1])
-    scenes = [sample_clutter(TASK, s, hand, obj, goal, cfg) for s in range(30)]
-    assert scenes[3] == sample_clutter(TASK, 3, hand, obj, goal, cfg)
+    scenes = [sample_clutter("push-wall", s, hand, obj, goal, cfg) for s in range(30)]
+    assert scenes[3] == sample_clutter("push-wall", 3, hand, obj, goal, cfg)
     assert len({tuple(o.center for o in sc) for sc in scenes}) > 25  # seeds differ
     counts = [len(sc) for sc in scenes]
     assert min(counts) >= 1 and max(counts) <= cfg.n_max
@@ -51,6 +57,8 @@ def test_clutter_is_deterministic_and_respects_the_keepouts():
             for p in (hand, obj, goal):
                 assert np.linalg.norm(xy - p[:2]) >= r + cfg.keepout_m - 1e-9
             assert o.center[2] == pytest.approx(o.half_size[2])  # stands on the table top
+            transport = _point_segment_distance(xy, obj[:2], goal[:2])
+            assert transport >= r + cfg.transport_clearance_m - 1e-9  # the object can travel
 
 
 def test_episode_gives_the_same_scene_and_stock_suite_has_none(env):

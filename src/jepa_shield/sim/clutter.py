@@ -13,12 +13,14 @@ the same scene for every configuration):
   uniform in the config's ranges (boxes and cylinders are tall posts, low walls are long, thin
   and low enough for the hand to pass over);
 * its anchor is a uniform point on the nominal path, the xy polyline hand start -> object ->
-  goal (segment chosen in proportion to its length); the obstacle is pushed sideways off the
-  path, to a random side, so that the gap between the path line and its footprint is uniform
-  in `[gap_min_m, gap_max_m]`; low walls run parallel to the path;
+  goal (hand start -> goal for reach tasks; segment chosen in proportion to its length); the
+  obstacle is pushed sideways off the path, to a random side, so that the gap between the
+  path line and its footprint is uniform in `[gap_min_m, gap_max_m]` (beside the object ->
+  goal segment: shifted up to its transport clearance); low walls run parallel to the path;
 * a draw is rejected (and redrawn, up to `max_tries` times per obstacle) if its footprint lies
   within `keepout_m` of the hand start, the object or the goal, within `transport_clearance_m`
-  of the object -> goal segment (the object must still be able to travel), overlaps another
+  (per task: `transport_overrides`) of the object -> goal segment (the object, and the part an
+  articulated task moves, must still be able to travel), overlaps another
   obstacle, or leaves the table area `table_lower`..`table_upper`.
 
 Footprints are bounded by a circle (radius: a box's half diagonal, a wall's half length), so
@@ -58,10 +60,18 @@ class ClutterConfig:
     wall_half_length_m: tuple[float, float] = (0.05, 0.10)
     wall_half_thickness_m: float = 0.01
     wall_height_m: tuple[float, float] = (0.03, 0.07)
-    gap_min_m: float = 0.0  # path line to footprint edge
-    gap_max_m: float = 0.06
+    # Path line to footprint edge. The hand is about 4 cm wide either side of its centre: the
+    # exact nominal path passes, a few centimetres of deviation hits.
+    gap_min_m: float = 0.03
+    gap_max_m: float = 0.08
     keepout_m: float = 0.07  # footprint edge to hand start, object and goal (xy)
-    transport_clearance_m: float = 0.04  # footprint edge to the object -> goal segment (xy)
+    # Footprint edge to the object -> goal segment (xy): room for the object and the hand
+    # behind it, and for the parts an articulated task moves (the door leaf swings about its
+    # hinge, the drawer box and window sash are 20-30 cm wide), per task where it differs.
+    transport_clearance_m: float = 0.08
+    transport_overrides: tuple[tuple[str, float], ...] = (
+        ("door-open", 0.25), ("drawer-open", 0.15), ("window-open", 0.15),
+    )
     separation_m: float = 0.01  # between obstacle footprints
     table_lower: tuple[float, float] = (-0.45, 0.35)  # xy area obstacles may stand in, m
     table_upper: tuple[float, float] = (0.45, 0.95)
@@ -104,11 +114,17 @@ def clutter_rng(episode_seed: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(episode_seed), _SALT]))
 
 
-def _draw(rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray]) -> Obstacle:
-    """One obstacle beside the xy polyline `path` (not yet checked against the keep-outs)."""
+def _draw(rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray],
+          min_gaps_m: list[float]) -> Obstacle:
+    """One obstacle beside the xy polyline `path` (not yet checked against the keep-outs).
+
+    Beside segment i the gap is uniform in [g_i, g_i + gap_max_m - gap_min_m], g_i =
+    `min_gaps_m[i]`.
+    """
     segs = [(path[i], path[i + 1]) for i in range(len(path) - 1)]
     lengths = np.array([np.linalg.norm(b - a) for a, b in segs]) + 1e-9
-    a, b = segs[int(rng.choice(len(segs), p=lengths / lengths.sum()))]
+    seg = int(rng.choice(len(segs), p=lengths / lengths.sum()))
+    a, b = segs[seg]
     anchor = a + rng.uniform(0.1, 0.9) * (b - a)
     along = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
     normal = np.array([-along[1], along[0]]) * rng.choice([-1.0, 1.0])
@@ -124,7 +140,7 @@ def _draw(rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray]) 
         side_extent = w if kind == "cylinder" else float(np.hypot(w, w))
         if kind == "box":
             yaw = float(rng.uniform(0.0, np.pi / 2))
-    gap = float(rng.uniform(cfg.gap_min_m, cfg.gap_max_m))
+    gap = min_gaps_m[seg] + float(rng.uniform(0.0, cfg.gap_max_m - cfg.gap_min_m))
     xy = anchor + normal * (gap + side_extent)
     center = (float(xy[0]), float(xy[1]), cfg.table_top_z_m + half[2])
     # 0.1 mm / 0.1 mrad: the MJCF writer keeps six significant digits, so the model holds
@@ -137,15 +153,15 @@ def _r4(v: tuple[float, ...]) -> tuple[float, float, float]:
     return (a, b, c)
 
 
-def _admissible(o: Obstacle, placed: list[Obstacle], cfg: ClutterConfig, hand: np.ndarray,
-                obj: np.ndarray, goal: np.ndarray) -> bool:
+def _admissible(o: Obstacle, placed: list[Obstacle], cfg: ClutterConfig, clearance_m: float,
+                hand: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> bool:
     xy, r = np.array(o.center[:2]), o.footprint_radius_m
     lo, hi = np.array(cfg.table_lower), np.array(cfg.table_upper)
     if np.any(xy - r < lo) or np.any(xy + r > hi):
         return False
     if any(np.linalg.norm(xy - p) < r + cfg.keepout_m for p in (hand, obj, goal)):
         return False
-    if _point_segment_distance(xy, obj, goal) < r + cfg.transport_clearance_m:
+    if _point_segment_distance(xy, obj, goal) < r + clearance_m:
         return False
     return all(np.linalg.norm(xy - np.array(q.center[:2])) >= r + q.footprint_radius_m
                + cfg.separation_m for q in placed)
@@ -158,21 +174,24 @@ def sample_clutter(task: str, episode_seed: int, hand_start: np.ndarray, obj: np
     `hand_start`, `obj`, `goal` are world positions [3] (m) of the episode's initial state (the
     initial state is itself a function of the episode seed, see `suite.initial_state_vector`).
     For reach tasks the object is not part of the task; the path then runs hand -> goal.
-    `task` is accepted for per-task distributions; the default one is shared by all tasks.
+    `task` selects its transport clearance (`ClutterConfig.transport_overrides`).
     """
-    del task
     cfg = cfg or ClutterConfig()
+    clearance = dict(cfg.transport_overrides).get(task, cfg.transport_clearance_m)
     rng = clutter_rng(episode_seed)
     # Rounded to 1 mm so that last-bit differences of the reset (which settles the hand in
     # whatever model is loaded) cannot change the scene.
     h, o, g = (np.round(np.asarray(p, dtype=np.float64)[:2], 3) for p in (hand_start, obj, goal))
-    path = [h, o, g]
+    if task.startswith("reach"):  # the hand itself travels to the goal; no object is moved
+        path, gaps, clearance, o = [h, g], [cfg.gap_min_m], 0.0, g
+    else:  # beside the transport segment the obstacles keep its clearance
+        path, gaps = [h, o, g], [cfg.gap_min_m, max(cfg.gap_min_m, clearance + 0.005)]
     n = int(rng.integers(cfg.n_min, cfg.n_max + 1))
     placed: list[Obstacle] = []
     for _ in range(n):
         for _ in range(cfg.max_tries):
-            cand = _draw(rng, cfg, path)
-            if _admissible(cand, placed, cfg, h, o, g):
+            cand = _draw(rng, cfg, path, gaps)
+            if _admissible(cand, placed, cfg, clearance, h, o, g):
                 placed.append(cand)
                 break
     return placed
