@@ -14,6 +14,10 @@ State vector `Observation.state` (d_s = 18), Meta-World's current-frame observat
   [11:18] object 2 position + quaternion (zeros where the task has one object).
 `Observation.goal` (d_g = 3) is the task's goal position (m, world).
 
+Clutter suites (`suite.CLUTTER_SUITES`, e.g. `mw10-clutter`): `reset` samples the episode's
+obstacles (`sim/clutter.py`) and, when they differ from the loaded model's, rebuilds the
+Meta-World env on the cluttered MJCF (an env per episode: measured cost in `_use_model`).
+
 The adapter steps `env.unwrapped` directly, so no wrapper counter (TimeLimit, auto-terminate)
 drifts when it branches from snapshots; the 500-step limit is enforced here.
 """
@@ -186,8 +190,10 @@ class MetaWorldEnv:
         """Switch to the stock model (None) or a cluttered MJCF; rebuilds the Meta-World env.
 
         The env caches model ids at construction, so a new model needs a new env: a subclass of
-        the task's env class whose `model_name` is the generated file (about 0.3-1 s; the MT1
-        task list is sampled once and reused).
+        the task's env class whose `model_name` is the generated file. Measured on one core:
+        a stock reset 9 ms, a clutter reset with the rebuild about 0.2 s (the MJCF is written
+        once per scene and cached; the first clutter episode of an adapter also samples the
+        MT1 task list, about 1 s, which is reused).
         """
         if model_file == self._model_file:
             return
