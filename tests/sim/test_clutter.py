@@ -53,12 +53,20 @@ def test_clutter_is_deterministic_and_respects_the_keepouts():
     assert min(counts) >= 1 and max(counts) <= cfg.n_max
     for sc in scenes:
         for o in sc:
-            xy, r = np.array(o.center[:2]), o.footprint_radius_m
+            # Footprint edge to the points, by dense sampling of the footprint's own area.
+            u = np.linspace(-1, 1, 41)
+            grid = np.stack(np.meshgrid(u, u), -1).reshape(-1, 2) * np.array(o.half_size[:2])
+            c, s_ = np.cos(o.yaw_rad), np.sin(o.yaw_rad)
+            area = grid @ np.array([[c, s_], [-s_, c]]) + np.array(o.center[:2])
+            if o.kind == "cylinder":
+                area = area[np.linalg.norm(grid, axis=1) <= o.half_size[0]]
             for p in (hand, obj, goal):
-                assert np.linalg.norm(xy - p[:2]) >= r + cfg.keepout_m - 1e-9
+                assert np.min(np.linalg.norm(area - p[:2], axis=1)) >= cfg.keepout_m - 1e-3
             assert o.center[2] == pytest.approx(o.half_size[2])  # stands on the table top
-            transport = _point_segment_distance(xy, obj[:2], goal[:2])
-            assert transport >= r + cfg.transport_clearance_m - 1e-9  # the object can travel
+            transport = min(_point_segment_distance(q, obj[:2], goal[:2]) for q in area[::7])
+            assert transport >= cfg.transport_clearance_m - 2e-3  # the object can travel
+    kinds = {o.kind for sc in scenes for o in sc}
+    assert kinds == {"box", "cylinder", "wall"}
 
 
 def test_episode_gives_the_same_scene_and_stock_suite_has_none(env):

@@ -23,8 +23,8 @@ the same scene for every configuration):
   articulated task moves, must still be able to travel), overlaps another
   obstacle, or leaves the table area `table_lower`..`table_upper`.
 
-Footprints are bounded by a circle (radius: a box's half diagonal, a wall's half length), so
-the keep-out is conservative. Obstacles can still intersect a task fixture (door frame, drawer
+Keep-outs use the exact footprint (circle or yawed rectangle; the transport segment sampled
+every 5 mm); obstacle-obstacle separation and the table area use bounding circles. Obstacles can still intersect a task fixture (door frame, drawer
 case); they are static, so that only makes the fixture bigger.
 
 The cluttered model is the task's MJCF with the obstacles added as static geoms of new world
@@ -96,6 +96,17 @@ class Obstacle:
             return self.half_size[0]
         return float(np.hypot(self.half_size[0], self.half_size[1]))
 
+    def footprint_distance(self, xy: np.ndarray) -> np.ndarray:
+        """Distances [N] from points xy [N, 2] to the footprint (0 inside): a circle for a
+        cylinder, the yawed rectangle for a box or wall."""
+        d = np.atleast_2d(xy) - np.asarray(self.center[:2])  # [N, 2]
+        if self.kind == "cylinder":
+            return np.maximum(np.linalg.norm(d, axis=1) - self.half_size[0], 0.0)
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        local = d @ np.array([[c, -s], [s, c]])  # [N, 2] in the obstacle's frame
+        out = np.maximum(np.abs(local) - np.asarray(self.half_size[:2]), 0.0)
+        return np.linalg.norm(out, axis=1)
+
     def mujoco_geom(self) -> tuple[int, list[float]]:
         """(mjtGeom type, size vector) as MJCF wants them."""
         if self.kind == "cylinder":
@@ -153,15 +164,20 @@ def _r4(v: tuple[float, ...]) -> tuple[float, float, float]:
     return (a, b, c)
 
 
+def _segment_points(a: np.ndarray, b: np.ndarray, step_m: float = 0.005) -> np.ndarray:
+    n = max(2, int(np.ceil(np.linalg.norm(b - a) / step_m)) + 1)
+    return a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)  # [n, 2]
+
+
 def _admissible(o: Obstacle, placed: list[Obstacle], cfg: ClutterConfig, clearance_m: float,
                 hand: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> bool:
     xy, r = np.array(o.center[:2]), o.footprint_radius_m
     lo, hi = np.array(cfg.table_lower), np.array(cfg.table_upper)
     if np.any(xy - r < lo) or np.any(xy + r > hi):
         return False
-    if any(np.linalg.norm(xy - p) < r + cfg.keepout_m for p in (hand, obj, goal)):
+    if np.any(o.footprint_distance(np.stack([hand, obj, goal])) < cfg.keepout_m):
         return False
-    if _point_segment_distance(xy, obj, goal) < r + clearance_m:
+    if np.any(o.footprint_distance(_segment_points(obj, goal)) < clearance_m):
         return False
     return all(np.linalg.norm(xy - np.array(q.center[:2])) >= r + q.footprint_radius_m
                + cfg.separation_m for q in placed)
