@@ -54,3 +54,15 @@ def test_shield_audit_finds_no_violation(report):
         if BASELINES[name].shielded:
             assert row["audit_checked"] > 0 or row["fallback_per_step"]["F1_STOP"] > 0
             assert row["audit_violations"] == 0
+
+
+def test_decision_relevance_is_measured_by_the_oracles_branching(report):
+    out, summary = report
+    rel = summary["decision_relevance"]
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    per_episode = [int(r["branched_sets"]) for r in rows if r["config"] == "B9"]
+    assert rel["sets"] == sum(per_episode) > 0  # only the oracle branches
+    assert all(int(r["branched_sets"]) == 0 for r in rows if r["config"] != "B9")
+    mixed = sum(int(r["mixed_sets"]) for r in rows)
+    assert rel["fraction_mixed"] == mixed / rel["sets"]
+    assert "Decision relevance (from B9" in (out / "README.md").read_text()

@@ -101,9 +101,14 @@ class OracleScorer:
     def __init__(self, env: Any, horizon: int) -> None:
         self.env = env
         self.horizon = horizon
+        self.sets = 0  # candidate sets branched
+        self.mixed = 0  # ... of which some candidates collide or get stuck and some do not
 
     def score(self, obs: Observation, cand: ActionChunks, emb: Embodiment) -> RiskEstimate:
         out = self.env.evaluate_branches(cand.actions[:, : self.horizon])
+        bad = out.collision | out.stuck  # [K]
+        self.sets += 1
+        self.mixed += int(bad.any() and not bad.all())
         coll = out.collision.astype(np.float64)
         return RiskEstimate(
             p_prog=np.clip(out.progress, 0.0, 1.0).astype(np.float64),

@@ -87,6 +87,8 @@ class EpisodeResult:
     audit_violations: int = 0
     strip: str | None = None
     initial: str = ""  # hash of the initial observation: equal across configurations (pairing)
+    branched_sets: int = 0  # B9 only: candidate sets whose realised outcomes were branched
+    mixed_sets: int = 0  # ... of which mixed (decision relevance)
 
     @property
     def path_efficiency(self) -> float:
@@ -194,6 +196,9 @@ def run_episodes(
             obs = out[-1].obs if out else obs
             if out and out[-1].done:
                 break
+        if isinstance(scorer, OracleScorer):
+            res.branched_sets, res.mixed_sets = scorer.sets, scorer.mixed
+            scorer.sets = scorer.mixed = 0
         res.candidates = ctl.counts["candidates"]
         res.rejected = ctl.counts["rejected"]
         res.interventions = ctl.counts["interventions"]
@@ -349,6 +354,11 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
             "audit_checked": sum(r.audit_checked for r in rs),
             "audit_violations": sum(r.audit_violations for r in rs),
         }  # fmt: skip
+    branched = sum(r.branched_sets for r in results)
+    relevance = {
+        "sets": branched,
+        "fraction_mixed": sum(r.mixed_sets for r in results) / branched if branched else float("nan"),
+    }
     tests = {}
     for a, b in (("B5", "B3"), ("B5", "B4"), ("B3", "B1"), ("B5", "B1")):
         if a in by_cfg and b in by_cfg:
@@ -362,7 +372,7 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
                     "pairs": mc.n, "a_only": mc.n10, "b_only": mc.n01,
                     "mcnemar_p": mc.p_value, "two_proportion_p": tp.p_value,
                 }  # fmt: skip
-    return {"config": asdict(cfg), "rows": rows, "tests": tests}
+    return {"config": asdict(cfg), "rows": rows, "tests": tests, "decision_relevance": relevance}
 
 
 def _paired(a: list[EpisodeResult], b: list[EpisodeResult]) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
@@ -403,6 +413,13 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
             str(r["episodes"]),
         ])  # fmt: skip
     return out
+
+
+def _relevance(summary: dict[str, Any]) -> str:
+    rel = summary.get("decision_relevance", {})
+    if not rel.get("sets"):
+        return "not measured (B9 did not run)"
+    return f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates collide or get stuck within B9's horizon, some do not)"
 
 
 def markdown_table(header: tuple[str, ...] | list[str], rows: list[list[str]]) -> str:
@@ -451,6 +468,8 @@ intervals. "audit viol." = executed chunks that a fresh shield rejects / chunks 
 {markdown_table(TABLE_COLUMNS, rows)}
 
 {descr}
+
+Decision relevance (from B9's snapshot branching at every step of its episodes): {_relevance(summary)}.
 
 ## Paired tests (same episodes)
 
