@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from jepa_shield.embodiment import Embodiment
-from jepa_shield.fallback import FallbackConfig, FallbackLadder, ShieldLike
+from jepa_shield.fallback import FallbackConfig, FallbackLadder, ShieldLike, StepContext
 from jepa_shield.score import ScoreWeights, score_candidates
 from jepa_shield.types import (
     ActionChunks,
@@ -310,9 +310,10 @@ class Controller:
         try:
             if self.shield is None:
                 raise RuntimeError("no shield to check fallback manoeuvres against")
-            fa = self.fallback.act(
+            ctx = StepContext(
                 state, scene, self.shield, h_exec, obs, self.proposer, self.config.k, self.rng, now
             )
+            fa = self.fallback.act(ctx)
             rung, executed = fa.rung, fa.actions
         except Exception as e:  # F1 needs nothing but the spec and the state
             log.error("fallback ladder failed (%s); certified stop", e)

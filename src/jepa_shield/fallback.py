@@ -68,6 +68,21 @@ class FallbackConfig:
 
 
 @dataclass(frozen=True)
+class StepContext:
+    """What the rungs need to know about the control step that found no admissible candidate."""
+
+    state: RobotState
+    scene: Any
+    shield: ShieldLike
+    h_exec: int
+    obs: Observation
+    proposer: Proposer | None
+    k: int
+    rng: np.random.Generator
+    now: float | None = None
+
+
+@dataclass(frozen=True)
 class FallbackAction:
     rung: Rung
     actions: np.ndarray  # [h, A], h <= H_exec: exactly what the shield checked
@@ -121,35 +136,21 @@ class FallbackLadder:
         out[:n] = brake[:n]
         return out
 
-    def act(
-        self,
-        state: RobotState,
-        scene: Any,
-        shield: ShieldLike,
-        h_exec: int,
-        obs: Observation,
-        proposer: Proposer | None,
-        k: int,
-        rng: np.random.Generator,
-        now: float | None = None,
-    ) -> FallbackAction:
-        if is_moving(state, self.config.rest_speed):
-            return self._count(FallbackAction(Rung.F1_STOP, self.stop(state, h_exec)))
-        recovered = self._recover(state, scene, shield, h_exec, now)
-        if recovered is not None:
-            return self._count(recovered)
-        replanned = self._replan(state, scene, shield, h_exec, obs, proposer, k, rng, now)
-        if replanned is not None:
-            return self._count(replanned)
-        return self._count(self._escalate(state, h_exec))
+    def act(self, ctx: StepContext) -> FallbackAction:
+        if is_moving(ctx.state, self.config.rest_speed):
+            return self._count(FallbackAction(Rung.F1_STOP, self.stop(ctx.state, ctx.h_exec)))
+        for rung in (self._recover, self._replan):
+            action = rung(ctx)
+            if action is not None:
+                return self._count(action)
+        return self._count(self._escalate(ctx.state, ctx.h_exec))
 
     def _count(self, fa: FallbackAction) -> FallbackAction:
         self.counts[fa.rung.name] += 1
         return fa
 
-    def _recover(
-        self, state: RobotState, scene: Any, shield: ShieldLike, h_exec: int, now: float | None
-    ) -> FallbackAction | None:
+    def _recover(self, ctx: StepContext) -> FallbackAction | None:
+        h_exec = ctx.h_exec
         n = min(self._since_admissible, self.config.recover_steps, len(self._executed))
         if n == 0:
             return None
@@ -157,7 +158,7 @@ class FallbackLadder:
         reverse = -past[::-1].copy()
         reverse[:, -1] = past[::-1, -1]  # the gripper keeps its command: reversing it drops things
         chunk = ActionChunks(reverse[None], self.emb.dt, self.emb.mask, source=("recover",))
-        verdict = shield.check(state, chunk, scene, min(h_exec, n), now)
+        verdict = ctx.shield.check(ctx.state, chunk, ctx.scene, min(h_exec, n), ctx.now)
         if not verdict.admissible[0]:
             return None
         steps = min(h_exec, n)
@@ -167,24 +168,14 @@ class FallbackLadder:
         # Exactly the prefix the shield checked: padding with zeros would be an unchecked stop.
         return FallbackAction(Rung.F2_RECOVER, reverse[:steps].copy())
 
-    def _replan(
-        self,
-        state: RobotState,
-        scene: Any,
-        shield: ShieldLike,
-        h_exec: int,
-        obs: Observation,
-        proposer: Proposer | None,
-        k: int,
-        rng: np.random.Generator,
-        now: float | None,
-    ) -> FallbackAction | None:
+    def _replan(self, ctx: StepContext) -> FallbackAction | None:
+        proposer, h_exec = ctx.proposer, ctx.h_exec
         if proposer is None:
             return None
         try:
             widen = getattr(proposer, "widened", None)
             prop = widen(self.config.replan_tau_scale) if callable(widen) else proposer
-            cand = prop.propose(obs, self.emb, self.config.replan_factor * k, rng)
+            cand = prop.propose(ctx.obs, self.emb, self.config.replan_factor * ctx.k, ctx.rng)
             cand.validate()
         except Exception as e:  # a failing proposer is one more reason to escalate
             log.warning("F3 replan: proposer failed: %s", e)
@@ -192,7 +183,7 @@ class FallbackLadder:
         h = max(h_exec, round(cand.horizon * self.config.replan_horizon_factor))
         h = min(h, cand.horizon)
         short = ActionChunks(cand.actions[:, :h], cand.dt, cand.mask, cand.set_id, cand.source)
-        verdict = shield.check(state, short, scene, h_exec, now)
+        verdict = ctx.shield.check(ctx.state, short, ctx.scene, h_exec, ctx.now)
         idx = np.flatnonzero(verdict.admissible)
         if idx.size == 0:
             return None
