@@ -293,14 +293,22 @@ def _check_batch(emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: 
         )
 
 
-def link_spheres(
+def _batch_fk(
     emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
-) -> np.ndarray:
-    """World collision sphere centres [N, S, 3] for configurations q [N, n] (radii: spec order)."""
+) -> tuple[Chain, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Validated inputs and chain frames for a batch of configurations q [N, n]."""
     q, base_pose, base_z = (np.asarray(a, dtype=np.float64) for a in (q, base_pose, base_z))
     _check_batch(emb, q, base_pose, base_z)
     chain = emb.forward_chain
     rots, pos = _chain_frames(chain, q)
+    return chain, rots, pos, base_pose, base_z
+
+
+def link_spheres(
+    emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
+) -> np.ndarray:
+    """World collision sphere centres [N, S, 3] for configurations q [N, n] (radii: spec order)."""
+    chain, rots, pos, base_pose, base_z = _batch_fk(emb, q, base_pose, base_z)
     return _world(base_pose, base_z, _spheres_base(chain, rots, pos))
 
 
@@ -308,10 +316,7 @@ def ee_position(
     emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
 ) -> np.ndarray:
     """World tool point [N, 3] (the base frame origin + ee_offset for robots without an arm)."""
-    q, base_pose, base_z = (np.asarray(a, dtype=np.float64) for a in (q, base_pose, base_z))
-    _check_batch(emb, q, base_pose, base_z)
-    chain = emb.forward_chain
-    rots, pos = _chain_frames(chain, q)
+    chain, rots, pos, base_pose, base_z = _batch_fk(emb, q, base_pose, base_z)
     tool, _ = _tool(chain, rots, pos)
     return _world(base_pose, base_z, tool[:, None])[:, 0]
 

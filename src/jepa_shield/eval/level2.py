@@ -164,20 +164,9 @@ def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
             "n_pos": int(pred["y_coll"].sum())}  # fmt: skip
 
 
-def window_config(rc: Any) -> Any:
-    """The windows a run configuration was trained on: its context, horizons and split seed."""
-    from jepa_shield.data.windows import WindowConfig
-
-    m = rc.model
-    return WindowConfig(**{
-        "context_frames": m.context_frames, "horizon_steps": max(m.horizon_steps(m.dt)),
-        "horizons": m.horizon_steps(m.dt), "split_seed": rc.train.split_seed, **rc.train.window,
-    })  # fmt: skip
-
-
 def _split(run: Path, data_dir: str, split: str) -> Any:
     from jepa_shield.data.windows import WindowDataset
-    from jepa_shield.train.trainer import load_run_config
+    from jepa_shield.train.trainer import load_run_config, window_config
 
     return WindowDataset(data_dir, split, window_config(load_run_config(run / "config.yaml")))  # type: ignore[arg-type]
 
@@ -189,7 +178,7 @@ def evaluate_row(
     """Train (if a model row) and evaluate one row for one seed."""
     from jepa_shield.calibrate.metrics import prediction_metrics
     from jepa_shield.data.windows import WindowDataset
-    from jepa_shield.train.trainer import build_datasets, train
+    from jepa_shield.train.trainer import build_datasets, train, window_config
     from jepa_shield.world_model.model import load_run
 
     base = run_config(cfg, over or {}, seed)

@@ -103,9 +103,9 @@ def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
 
 def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Config = Level3Config()) -> dict[str, Any]:
     from jepa_shield.data.windows import WindowDataset
-    from jepa_shield.eval.level2 import predict, window_config
+    from jepa_shield.eval.level2 import predict
     from jepa_shield.eval.level4 import markdown_table
-    from jepa_shield.train.trainer import load_run_config
+    from jepa_shield.train.trainer import load_run_config, window_config
     from jepa_shield.world_model.model import load_run
 
     out = Path(out_dir)

@@ -121,13 +121,13 @@ def without_failures(ds: Dataset) -> Dataset:
     return Subset(ds, keep)
 
 
-def build_datasets(data_dir: str | Path, cfg: RunConfig) -> tuple[Dataset, Dataset]:
-    """Train/val `WindowDataset`s of a collected dataset (episode splits by the data helper)."""
-    from jepa_shield.data.windows import WindowConfig, WindowDataset
+def window_config(cfg: RunConfig) -> Any:
+    """The windows a run trains and is evaluated on: exactly the model's context and horizons;
+    the rest (stride, end policy, ...) is up to the YAML's `train.window`."""
+    from jepa_shield.data.windows import WindowConfig
 
     m = cfg.model
     horizons = m.horizon_steps(m.dt)
-    # The windows must serve exactly the model's context and horizons; the rest is up to YAML.
     wfields: dict[str, Any] = {
         "context_frames": m.context_frames,
         "horizon_steps": max(horizons),
@@ -135,7 +135,14 @@ def build_datasets(data_dir: str | Path, cfg: RunConfig) -> tuple[Dataset, Datas
         "split_seed": cfg.train.split_seed,
         **cfg.train.window,
     }
-    wc = WindowConfig(**wfields)
+    return WindowConfig(**wfields)
+
+
+def build_datasets(data_dir: str | Path, cfg: RunConfig) -> tuple[Dataset, Dataset]:
+    """Train/val `WindowDataset`s of a collected dataset (episode splits by the data helper)."""
+    from jepa_shield.data.windows import WindowDataset
+
+    wc = window_config(cfg)
     log.info("window configuration: %s", wc)
     return WindowDataset(data_dir, "train", wc), WindowDataset(data_dir, "val", wc)
 
@@ -536,20 +543,11 @@ def evaluate_run(
     Adds the positive rate of each label: a constant predictor has AUROC 0.5 and the Brier
     score rate * (1 - rate) at best.
     """
-    from jepa_shield.data.windows import WindowConfig, WindowDataset
+    from jepa_shield.data.windows import WindowDataset
 
     run = Path(run_dir)
     cfg = RunConfig.model_validate(yaml.safe_load((run / "config.yaml").read_text()))
-    m = cfg.model
-    horizons = m.horizon_steps(m.dt)
-    wc = WindowConfig(
-        context_frames=m.context_frames,
-        horizon_steps=max(horizons),
-        horizons=horizons,
-        split_seed=cfg.train.split_seed,
-        **{k: v for k, v in cfg.train.window.items() if k != "split_seed"},
-    )
-    ds = WindowDataset(data_dir, split, wc)  # type: ignore[arg-type]
+    ds = WindowDataset(data_dir, split, window_config(cfg))  # type: ignore[arg-type]
     model = WorldModel.load(run / "model.pt", device=cfg.train.device)
     res = evaluate(model, ds, cfg)
     for h in ("coll", "stuck", "fail"):
