@@ -143,6 +143,16 @@ def _mw_resolve(perturbation: dict[str, Any], sim: dict[str, Any]) -> dict[str, 
 METAWORLD = Simulator(_mw_env, _mw_policy, _mw_episodes, _mw_tasks, "sawyer", _mw_dt, _mw_resolve)
 
 
+def simulator_for(suite: str) -> Simulator:
+    """The simulator family a suite runs in: robosuite suites are named `rs-...`, every other
+    suite is Meta-World's."""
+    if suite.startswith("rs-"):
+        from jepa_shield.sim.robosuite_env import ROBOSUITE
+
+        return ROBOSUITE
+    return METAWORLD
+
+
 # --------------------------------------------------------------------------------------------
 # Configuration.
 # --------------------------------------------------------------------------------------------
@@ -535,7 +545,7 @@ def collect(
     workers: int = 1,
     backend: Literal["process", "ray"] = "process",
     resume: bool = False,
-    sim: Simulator = METAWORLD,
+    sim: Simulator | None = None,
     progress: bool = False,
     episodes_per_commit: int = 1,
 ) -> CollectReport:
@@ -545,6 +555,7 @@ def collect(
     worker owning its environments. Episodes are committed as they finish, in completion order.
     """
     cfg.validate()
+    sim = sim or simulator_for(cfg.suite)
     # Mesa's llvmpipe renderer starts a thread per core by default; next to one collector per
     # core those threads only contend (measured: 64x64 frames 1.5x slower in wall time).
     # Workers inherit this.
