@@ -15,6 +15,7 @@ Run: .venv/bin/python scripts/robosuite_specs.py  (writes src/jepa_shield/embodi
 
 from __future__ import annotations
 
+import itertools
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -212,7 +213,7 @@ def rest_overlaps(data: dict) -> list[list[str]]:
     r = np.array([s.radius for s in emb.geometry.spheres])
     links = [s.link for s in emb.geometry.spheres]
     names = ["base", *(j.name for j in emb.kinematics.joints)]
-    pairs = {tuple(sorted(p)) for p in zip(names[:-1], names[1:], strict=True)}
+    pairs = {tuple(sorted(p)) for p in itertools.pairwise(names)}
     close = np.linalg.norm(c[:, None] - c[None], axis=-1) < r[:, None] + r[None]
     for i, j in zip(*np.nonzero(close), strict=True):
         if links[i] != links[j]:
