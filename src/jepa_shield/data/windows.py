@@ -187,3 +187,76 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
 def _frames(rgb: np.ndarray) -> torch.Tensor:
     """[N, S, S, 3] uint8 -> [N, 3, S, S] float32 in [0, 1]."""
     return torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))).float().div_(255.0)
+
+
+class PooledWindows(Dataset[dict[str, torch.Tensor]]):
+    """The windows of one split of several datasets (one per embodiment), served as one dataset.
+
+    Each part keeps its own episode split (drawn over that dataset's episodes with the same
+    `split_seed`, so splits stay disjoint within every dataset) and its own e_rob: every item's
+    "emb" is the embedding of the robot that recorded it, and "dataset" [] int64 says which part
+    it came from. The parts must agree on what the world model reads: control rate, state and
+    goal widths, and frame size, else a `DatasetError` names the mismatch (the shared 18-d state
+    layout makes state widths equal across the built-in adapters).
+    """
+
+    def __init__(
+        self,
+        roots: list[str | Path] | tuple[str | Path, ...],
+        split: Split,
+        cfg: WindowConfig | None = None,
+        embs: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        if not roots:
+            raise DatasetError("PooledWindows: no dataset directories")
+        self.cfg = cfg or WindowConfig()
+        self.parts: list[WindowDataset] = []
+        for root in roots:
+            robot = DatasetReader(root).info["robot_type"]
+            emb = (embs or {}).get(robot)
+            self.parts.append(WindowDataset(root, split, self.cfg, emb=emb))
+        _check_compatible(self.parts, [str(r) for r in roots])
+        self.robot_types: tuple[str, ...] = tuple(p.reader.info["robot_type"] for p in self.parts)
+        self._offsets = np.cumsum([0, *(len(p) for p in self.parts)])  # [P+1]
+
+    @property
+    def embeddings(self) -> dict[str, np.ndarray]:
+        """robot_type -> the e_rob its items carry (what a model trained on them has seen)."""
+        out: dict[str, np.ndarray] = {}
+        for robot, part in zip(self.robot_types, self.parts, strict=True):
+            if robot in out and not np.array_equal(out[robot], part.emb):
+                raise DatasetError(f"PooledWindows: two datasets of {robot!r} with different embeddings")
+            out[robot] = part.emb
+        return out
+
+    def __len__(self) -> int:
+        return int(self._offsets[-1])
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        p = int(np.searchsorted(self._offsets, i, side="right")) - 1
+        item = self.parts[p][i - int(self._offsets[p])]
+        item["dataset"] = torch.tensor(p, dtype=torch.int64)
+        return item
+
+
+def _check_compatible(parts: list[WindowDataset], names: list[str]) -> None:
+    """The pooled datasets agree on everything a batch needs to stack (shapes) and on the rate."""
+    ref = parts[0]
+    for part, name in zip(parts[1:], names[1:], strict=True):
+        if not np.isclose(part.reader.fps, ref.reader.fps):
+            raise DatasetError(f"{name}: {part.reader.fps} fps, {names[0]} has {ref.reader.fps} (windows are in control steps)")
+        keys = {"state": "observation.state", "goal": "observation.goal"}
+        for what, key in keys.items():
+            a, b = _shape(part, key), _shape(ref, key)
+            if a != b:
+                raise DatasetError(f"{name}: {what} shape {a}, {names[0]} has {b}; pooled data must share the layout")
+        a, b = _shape(part, f"observation.images.{part.camera}"), _shape(ref, f"observation.images.{ref.camera}")
+        if a != b:
+            raise DatasetError(f"{name}: frames of shape {a}, {names[0]} has {b}")
+
+
+def _shape(part: WindowDataset, key: str) -> list[int] | None:
+    shape = part.reader.features.get(key, {}).get("shape")
+    return list(shape) if shape is not None else None

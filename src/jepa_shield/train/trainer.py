@@ -138,13 +138,36 @@ def window_config(cfg: RunConfig) -> Any:
     return WindowConfig(**wfields)
 
 
-def build_datasets(data_dir: str | Path, cfg: RunConfig) -> tuple[Dataset, Dataset]:
-    """Train/val `WindowDataset`s of a collected dataset (episode splits by the data helper)."""
-    from jepa_shield.data.windows import WindowDataset
+DataDirs = str | Path | Sequence[str | Path]
+
+
+def data_dirs(data_dir: DataDirs) -> list[str | Path]:
+    """One dataset directory or several (pooled) as a list."""
+    return [data_dir] if isinstance(data_dir, str | Path) else list(data_dir)
+
+
+def build_datasets(data_dir: DataDirs, cfg: RunConfig) -> tuple[Dataset, Dataset]:
+    """Train/val `WindowDataset`s of a collected dataset (episode splits by the data helper).
+
+    Several directories are pooled (`PooledWindows`): each dataset is split on its own and its
+    items carry its own robot's e_rob.
+    """
+    from jepa_shield.data.windows import PooledWindows, WindowDataset
 
     wc = window_config(cfg)
     log.info("window configuration: %s", wc)
-    return WindowDataset(data_dir, "train", wc), WindowDataset(data_dir, "val", wc)
+    dirs = data_dirs(data_dir)
+    if len(dirs) == 1:
+        return WindowDataset(dirs[0], "train", wc), WindowDataset(dirs[0], "val", wc)
+    return PooledWindows(dirs, "train", wc), PooledWindows(dirs, "val", wc)
+
+
+def data_embodiments(data_dir: DataDirs) -> tuple[str, ...]:
+    """The robot types the datasets were recorded with, in order, without repeats."""
+    from jepa_shield.data.lerobot import DatasetReader
+
+    robots = [str(DatasetReader(d).info["robot_type"]) for d in data_dirs(data_dir)]
+    return tuple(dict.fromkeys(robots))
 
 
 def infer_dims(cfg: RunConfig, ds: Dataset) -> RunConfig:
@@ -340,7 +363,10 @@ def fit(
 
     torch.manual_seed(tc.seed)
     model = WorldModel(cfg.model, trained_embodiments=tc.embodiments).to(tc.device)
-    if len(tc.embodiments) == 1:  # one robot in the data: its e_rob is the batches' "emb"
+    named = getattr(train_ds, "embeddings", None)  # pooled data: e_rob of every robot in it
+    if isinstance(named, dict):
+        model.trained_embeddings = {k: np.asarray(v, np.float32) for k, v in named.items()}
+    elif len(tc.embodiments) == 1:  # one robot in the data: its e_rob is the batches' "emb"
         emb0 = train_ds[0]["emb"]
         model.trained_embeddings = {
             tc.embodiments[0]: emb0.detach().cpu().numpy().astype(np.float32)
@@ -502,17 +528,36 @@ def run_config_with(
         raise ConfigError(_format(e, str(config))) from e
 
 
+def with_data_embodiments(cfg: RunConfig, data_dir: DataDirs) -> RunConfig:
+    """`train.embodiments` set to the robots the data was recorded with (the model's scorer
+    refuses others), replacing the configuration's list where it names other robots."""
+    robots = data_embodiments(data_dir)
+    if tuple(cfg.train.embodiments) == robots:
+        return cfg
+    log.info("train.embodiments %s -> %s (the datasets' robot types)", cfg.train.embodiments, robots)
+    return cfg.model_copy(update={"train": cfg.train.model_copy(update={"embodiments": robots})})
+
+
 def train_from_dir(
-    cfg: RunConfig, data_dir: str | Path, out_dir: str | Path, resume: bool = True
+    cfg: RunConfig, data_dir: DataDirs, out_dir: str | Path, resume: bool = True
 ) -> dict[str, Any]:
-    """`jepa-shield train`: WindowDatasets of DIR's train/val episodes -> a trained run."""
+    """`jepa-shield train`: WindowDatasets of DIR's train/val episodes -> a trained run.
+
+    Several directories train one model on their pooled windows (one embodiment each, or more
+    datasets of one), every window conditioned on its own robot's e_rob.
+    """
+    cfg = with_data_embodiments(cfg, data_dir)
     train_ds, val_ds = build_datasets(data_dir, cfg)
     log.info("windows: %d train, %d val", len(train_ds), len(val_ds))  # type: ignore[arg-type]
-    cand_ds = None
+    cand_ds: Dataset | None = None
     if cfg.train.losses.rank > 0:
+        from torch.utils.data import ConcatDataset
+
         from jepa_shield.train.candidates import CandidateSetDataset
 
-        cand_ds = CandidateSetDataset(data_dir, "train", train_ds.cfg)  # type: ignore[attr-defined]
+        wc = window_config(cfg)
+        parts = [CandidateSetDataset(d, "train", wc) for d in data_dirs(data_dir)]
+        cand_ds = parts[0] if len(parts) == 1 else ConcatDataset(parts)
         log.info("L_rank over %d recorded candidate sets", len(cand_ds))
     return fit(cfg, train_ds, val_ds, out_dir, resume=resume, cand_ds=cand_ds)[1]
 
