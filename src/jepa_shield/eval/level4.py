@@ -57,6 +57,9 @@ class Level4Config:
     scorer_timeout_s: float = 5.0
     strips: int = 2  # episodes of B5 (or the first shielded config) rendered as strips
     max_steps: int | None = None  # control steps per episode (default: the task's own limit)
+    # Onboarding experiments: let the world model score a robot it was not trained on (its
+    # e_rob from the spec alone); off by default, the scorer then refuses such robots.
+    allow_unseen_embodiments: bool = False
 
 
 @dataclass
@@ -112,6 +115,7 @@ def _scorer(b: Baseline, cfg: Level4Config, env: Any, dt: float, models: dict[st
         raise ValueError(f"{b.name} needs a world-model run ({'features_run' if b.scorer == 'frozen_features' else 'model_run'})")
     if run not in models:
         models[run] = load_run(run)
+        models[run].allow_unseen_embodiments = cfg.allow_unseen_embodiments
     model = models[run]
     return EnergyScorer(model) if b.scorer == "energy" else model
 
@@ -121,14 +125,15 @@ def run_episodes(
 ) -> list[EpisodeResult]:
     """All episodes of one task under one configuration (one simulator, created once)."""
     from jepa_shield.controller import Controller, ControllerConfig
-    from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
+    from jepa_shield.data.collect import simulator_for
     from jepa_shield.propose.policy import StepPolicy
     from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
     from jepa_shield.shield import Shield
-    from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
 
     b = get_baseline(b_name)
-    env = MetaWorldEnv(task, SimConfig())
+    sim = simulator_for(cfg.suite)
+    env: Any = sim.make_env(task, {})  # the simulator's default settings
+    perturbation = _perturbation(cfg.perturbation)
     emb = env.embodiment
     audit = Shield(emb)
     models: dict[str, Any] = {}
@@ -137,7 +142,7 @@ def run_episodes(
     for spec in specs:
         obs = env.reset(spec)
         rng = np.random.default_rng([spec.seed, spec.index])
-        policy = ImperfectExpert(PerturbationConfig.preset(cfg.perturbation), rng)
+        policy = sim.make_policy(perturbation, rng)
         policy.reset(env)
         proposer = PolicySampler(
             StepPolicy(partial(policy.act, env)), SamplerConfig(tau=cfg.tau, horizon=horizon)
@@ -216,6 +221,15 @@ def run_episodes(
     return results
 
 
+def _perturbation(preset: str) -> dict[str, Any]:
+    """A base-policy perturbation preset as the simulator's policy factory takes it: the
+    default preset is the simulator's own default (each family tunes its expert's rates);
+    another preset is Meta-World's `PerturbationConfig` preset of that name, field by field."""
+    from jepa_shield.propose.base_policy import PerturbationConfig
+
+    return {} if preset == "default" else asdict(PerturbationConfig.preset(preset))
+
+
 def goal_observation(env: Any) -> Any:
     """B7's goal: the last observation of the unperturbed scripted expert from this episode's
     initial state (the goal image V-JEPA 2-AC plans towards); the simulator is restored after."""
@@ -265,8 +279,9 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
     """Run every configuration on the same episodes and write the report; returns its summary."""
     from rich.progress import Progress
 
-    from jepa_shield.sim.suite import episodes
+    from jepa_shield.data.collect import simulator_for
 
+    episodes = simulator_for(cfg.suite).episodes
     out = Path(out_dir)
     (out / "strips").mkdir(parents=True, exist_ok=True)
     for name in cfg.configs:
