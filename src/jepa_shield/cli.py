@@ -42,7 +42,9 @@ def embodiments() -> None:
 @app.command()
 def train(
     config: str = typer.Option("configs/cpu-small.yaml", help="Run configuration (YAML or preset)."),
-    data: str = typer.Option(..., help="Collected dataset directory (LeRobot v3.0 layout)."),
+    data: list[str] = typer.Option(
+        ..., help="Collected dataset directory (LeRobot v3.0 layout); repeat to pool datasets."
+    ),
     out: str = typer.Option(..., help="Run directory (resumed if it holds a checkpoint)."),
     encoder: str | None = typer.Option(None, help="Encoder weights: jepa-vit .pt or HF dir."),
     ablation: list[str] = typer.Option(
@@ -56,7 +58,7 @@ def train(
     from jepa_shield.train.trainer import run_config_with, train_from_dir
 
     cfg = run_config_with(config, encoder, ablation, epochs, device)
-    summary = train_from_dir(cfg, data, out, resume=resume)
+    summary = train_from_dir(cfg, data[0] if len(data) == 1 else data, out, resume=resume)
     typer.echo(f"trained {summary['step']} steps -> {out}/model.pt; val {summary.get('val', {})}")
 
 
@@ -195,6 +197,39 @@ def eval_level4(
     summary = run_level4(cfg, out)
     violations = sum(r["audit_violations"] for r in summary["rows"].values())
     typer.echo(f"level 4 report -> {out}/README.md; shield audit violations: {violations}")
+
+
+@eval_app.command("cross-embodiment")
+def eval_cross_embodiment(
+    data: list[str] = typer.Option(..., help="NAME=DIR, one per embodiment (the last is held out)."),
+    out: str = typer.Option(..., help="Report directory."),
+    onboard: str | None = typer.Option(None, help="Held-out embodiment NAME (default: the last)."),
+    config: str = typer.Option("configs/cpu-state.yaml", help="Run configuration of every model."),
+    seeds: list[int] = typer.Option([0], help="Training seeds."),
+    epochs: int | None = typer.Option(None, help="Override train.epochs."),
+    suite: list[str] = typer.Option([], help="NAME=SUITE: run level 4 for that embodiment."),
+    level4_episodes: int = typer.Option(0, help="Level 4 episodes per configuration (0: none)."),
+    configs: list[str] = typer.Option(["B1", "B3", "B4", "B5", "B9"], help="Level 4 configurations."),
+    k: int = typer.Option(8, help="Level 4 candidates per step."),
+    horizon_s: float = typer.Option(1.0, help="Level 4 candidate horizon, seconds."),
+    max_steps: int | None = typer.Option(None, help="Level 4 control steps per episode."),
+    workers: int = typer.Option(1, help="Level 4 worker processes."),
+) -> None:
+    """Pooled vs per-embodiment world models, no-e_rob ablation, onboarding (level 2, level 4)."""
+    import sys
+
+    from jepa_shield.eval.cross_embodiment import CrossEmbodimentConfig, command_line, pairs
+    from jepa_shield.eval.cross_embodiment import run_cross_embodiment as run
+
+    cfg = CrossEmbodimentConfig(
+        data=pairs(data), onboard=onboard, config=config, seeds=tuple(seeds),
+        train_overrides={"epochs": epochs} if epochs else {}, suites=pairs(suite),
+        level4_episodes=level4_episodes, level4_configs=tuple(c.upper() for c in configs), k=k,
+        horizon_s=horizon_s, max_steps=max_steps, workers=workers,
+        command=command_line(["jepa-shield", *sys.argv[1:]]),
+    )  # fmt: skip
+    run(cfg, out)
+    typer.echo(f"cross-embodiment report -> {out}/README.md")
 
 
 @eval_app.command("power")
