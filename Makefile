@@ -15,6 +15,7 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
 	$(PIP) torch==2.13.0
 	$(PIP) -e '.[model,sim,edge,dev]'
+	$(PIP) --no-deps robosuite==1.5.2
 	touch $@
 
 install: $(VENV)/.installed

@@ -2,8 +2,9 @@
 
 The shield checks the state sequence {x_tau} these models predict, so they carry Assumption 1
 ("Shield validity"): the model must be conservative with respect to the true robot. Each model is
-kinematic, NumPy only, free of learned parameters, and batched over the K candidates (the loops
-below run over joints or horizon steps, never over candidates).
+kinematic, free of learned parameters, and batched over the K candidates: NumPy where the work
+vectorises, compiled kernels (kernels.py) for the loops over joints, IK iterations and horizon
+steps that it does not.
 
 Models and what they assume
 ---------------------------
@@ -61,6 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jepa_shield.embodiment import kernels
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
 from jepa_shield.types import ACTION_DIM, BASE_TWIST, EE_ANGULAR, EE_LINEAR, InputError, RobotState
@@ -80,6 +82,8 @@ class ForwardConfig:
 
 
 DEFAULT_CONFIG = ForwardConfig()
+_NO_CLIP = np.zeros(3)  # placeholder bounds for arms whose controller does not clamp
+_NO_CLIP.setflags(write=False)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -113,27 +117,6 @@ def _exp_so3(rotvec: np.ndarray) -> np.ndarray:
     a = np.sinc(theta / np.pi)
     b = 0.5 * np.sinc(theta / (2 * np.pi)) ** 2
     return np.eye(3) + a * k + b * (k @ k)
-
-
-def _vee_skew(rot: np.ndarray) -> np.ndarray:
-    """sin(theta) * axis of [..., 3, 3] rotations: the rotation vector to first order.
-
-    Enough for the per-step IK error (small by construction); large errors are caught by the
-    trace-based residual test, which is exact.
-    """
-    return 0.5 * np.stack(
-        [rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0],
-         rot[..., 1, 0] - rot[..., 0, 1]], axis=-1,
-    )  # fmt: skip
-
-
-def _rot_z(yaw: np.ndarray) -> np.ndarray:
-    """[...] -> [..., 3, 3]."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    z, o = np.zeros_like(yaw), np.ones_like(yaw)
-    return np.stack(
-        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
-    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -177,6 +160,7 @@ class Chain:
     sphere_link: tuple[str, ...]
     mask: np.ndarray  # [A] bool live channels
     rz_basis: tuple[np.ndarray, np.ndarray, np.ndarray]  # offset_rot @ (E0, Ec, Es), [n, 3, 3] each
+    fk: kernels.FK  # (offset_pos, *rz_basis, hinge, mount_pos, mount_rot): the kernels' view
     clip_lower: np.ndarray | None  # [3] tool-target clamp box (base frame), if the spec asks
     clip_upper: np.ndarray | None
 
@@ -200,19 +184,24 @@ class Chain:
         raw = np.array([sp.pos for sp in geo.spheres], dtype=np.float64).reshape(-1, 3)
         sph = np.einsum("sji,sj->si", np.array(p)[frames], raw) if len(frames) else raw
         rot = np.array(off_rot, dtype=np.float64).reshape(-1, 3, 3)
+        off = np.array(off_pos, dtype=np.float64).reshape(-1, 3)
+        hinge = np.array([j.type == "hinge" for j in joints], dtype=bool)
+        mount_pos, mount_rot = np.asarray(kin.mount_pos, dtype=np.float64), _quat_to_rot(kin.mount_quat)
+        basis = (rot @ _E0, rot @ _EC, rot @ _ES)
         chain = Chain(
-            offset_pos=np.array(off_pos, dtype=np.float64).reshape(-1, 3),
+            offset_pos=off,
             offset_rot=rot,
-            hinge=np.array([j.type == "hinge" for j in joints], dtype=bool),
-            mount_pos=np.asarray(kin.mount_pos, dtype=np.float64),
-            mount_rot=_quat_to_rot(kin.mount_quat),
+            hinge=hinge,
+            mount_pos=mount_pos,
+            mount_rot=mount_rot,
             ee_offset=p[-1].T @ np.asarray(kin.ee_offset, dtype=np.float64),
             sphere_frame=frames,
-            sphere_pos=sph,
+            sphere_pos=np.ascontiguousarray(sph),
             radii=np.array([s.radius for s in geo.spheres], dtype=np.float64),
             sphere_link=tuple(s.link for s in geo.spheres),
             mask=emb.mask,
-            rz_basis=(rot @ _E0, rot @ _EC, rot @ _ES),
+            rz_basis=basis,
+            fk=(off, *basis, hinge, mount_pos, mount_rot),
             clip_lower=np.asarray(kin.workspace_lower, dtype=np.float64) if kin.clip_to_workspace else None,
             clip_upper=np.asarray(kin.workspace_upper, dtype=np.float64) if kin.clip_to_workspace else None,
         )
@@ -229,23 +218,9 @@ def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Frame 0 is the robot base (identity); frame i + 1 is joint i after its rotation/translation.
     """
     n_batch = q.shape[0]
-    rots = [np.broadcast_to(np.eye(3), (n_batch, 3, 3))]
-    pos = [np.zeros((n_batch, 3))]
-    if chain.n:
-        qh = np.where(chain.hinge, q, 0.0)[..., None, None]  # [N, n, 1, 1]
-        m0, mc, ms = chain.rz_basis  # A @ Rz(q) = A E0 + cos(q) A Ec + sin(q) A Es
-        local = m0 + np.cos(qh) * mc + np.sin(qh) * ms  # [N, n, 3, 3]
-        slides = not bool(chain.hinge.all())
-        r_prev: np.ndarray = chain.mount_rot
-        p_prev: np.ndarray = np.broadcast_to(chain.mount_pos, (n_batch, 3))
-        for i in range(chain.n):
-            p_prev = p_prev + r_prev @ chain.offset_pos[i]
-            r_prev = r_prev @ local[:, i]
-            if slides and not chain.hinge[i]:
-                p_prev = p_prev + r_prev[:, :, 2] * q[:, i : i + 1]
-            rots.append(r_prev)
-            pos.append(p_prev)
-    return np.stack(rots, axis=1), np.stack(pos, axis=1)
+    rots, pos = np.empty((n_batch, chain.n + 1, 3, 3)), np.empty((n_batch, chain.n + 1, 3))
+    kernels.frames_batch(chain.fk, np.ascontiguousarray(q, dtype=np.float64), rots, pos)
+    return rots, pos
 
 
 def _tool(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -254,33 +229,14 @@ def _tool(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, 
     return pos[:, -1] + r_last @ chain.ee_offset, r_last
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.stack(
-        [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1,
-    )  # fmt: skip
-
-
-def _jacobian(chain: Chain, rots: np.ndarray, pos: np.ndarray, tool: np.ndarray) -> np.ndarray:
-    """Geometric Jacobian of the tool point in the base frame: [N, 6, n]."""
-    z = rots[:, 1:, :, 2]  # [N, n, 3] joint axes (z of each re-oriented frame)
-    jv = np.where(chain.hinge[:, None], _cross(z, tool[:, None, :] - pos[:, 1:]), z)
-    jw = np.where(chain.hinge[:, None], z, 0.0)
-    return np.concatenate([jv, jw], axis=-1).transpose(0, 2, 1)
-
-
-def _world(base_pose: np.ndarray, base_z: np.ndarray, p_base: np.ndarray) -> np.ndarray:
-    """Base-frame points p_base [N, M, 3] -> world, for base poses [N, 3] and heights [N]."""
-    c, s = np.cos(base_pose[:, 2])[:, None], np.sin(base_pose[:, 2])[:, None]
-    x = base_pose[:, 0:1] + c * p_base[..., 0] - s * p_base[..., 1]
-    y = base_pose[:, 1:2] + s * p_base[..., 0] + c * p_base[..., 1]
-    return np.stack([x, y, base_z[:, None] + p_base[..., 2]], axis=-1)
-
-
-def _spheres_base(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """Sphere centres in the base frame: [N, S, 3]."""
-    f = chain.sphere_frame
-    return pos[:, f] + np.einsum("nsij,sj->nsi", rots[:, f], chain.sphere_pos)
+def _place(chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray,
+           base_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World sphere centres [N, S, 3] and tool points [N, 3] of N configurations' frames."""
+    n_batch = rots.shape[0]
+    spheres, ee = np.empty((n_batch, chain.radii.shape[0], 3)), np.empty((n_batch, 3))
+    kernels.place(rots, pos, chain.sphere_frame, chain.sphere_pos, chain.ee_offset,
+                  np.ascontiguousarray(base_pose), np.ascontiguousarray(base_z), spheres, ee)
+    return spheres, ee
 
 
 def _check_batch(emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray) -> None:
@@ -309,7 +265,7 @@ def link_spheres(
 ) -> np.ndarray:
     """World collision sphere centres [N, S, 3] for configurations q [N, n] (radii: spec order)."""
     chain, rots, pos, base_pose, base_z = _batch_fk(emb, q, base_pose, base_z)
-    return _world(base_pose, base_z, _spheres_base(chain, rots, pos))
+    return _place(chain, rots, pos, base_pose, base_z)[0]
 
 
 def ee_position(
@@ -317,8 +273,7 @@ def ee_position(
 ) -> np.ndarray:
     """World tool point [N, 3] (the base frame origin + ee_offset for robots without an arm)."""
     chain, rots, pos, base_pose, base_z = _batch_fk(emb, q, base_pose, base_z)
-    tool, _ = _tool(chain, rots, pos)
-    return _world(base_pose, base_z, tool[:, None])[:, 0]
+    return _place(chain, rots, pos, base_pose, base_z)[1]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -371,46 +326,18 @@ def _arm_ik(
     all_r = np.empty((k_batch, horizon + 1, *rots.shape[1:]))
     all_p = np.empty((k_batch, horizon + 1, *pos.shape[1:]))
     q = np.empty((k_batch, horizon + 1, chain.n))
-    all_r[:, 0], all_p[:, 0], q[:, 0] = rots, pos, q0
     tool, tool_rot = _tool(chain, rots, pos)
 
-    # World tool targets for every step, then re-expressed in the (moving) base frame.
-    yaw_r = _rot_z(base_traj[..., 2])  # [K, H+1, 3, 3] world_from_base
-    origin = np.concatenate([base_traj[..., :2], z_traj[..., None]], axis=-1)  # [K, H+1, 3]
-    start_p = origin[:, 0] + (yaw_r[:, 0] @ tool[..., None])[..., 0]
-    if chain.clip_lower is None:
-        target_p = start_p[:, None] + np.cumsum(ee_twist[..., :3] * dt, axis=1)  # [K, H, 3]
-    else:  # the arm's controller clamps its tool target to the workspace box, step by step
-        target_p = np.empty((k_batch, horizon, 3))
-        p_t = start_p
-        for t in range(horizon):
-            rel = (yaw_r[:, t + 1].transpose(0, 2, 1) @ (p_t + ee_twist[:, t, :3] * dt - origin[:, t + 1])[..., None])[..., 0]
-            rel = np.clip(rel, chain.clip_lower, chain.clip_upper)
-            p_t = origin[:, t + 1] + (yaw_r[:, t + 1] @ rel[..., None])[..., 0]
-            target_p[:, t] = p_t
-    step_r = _exp_so3(ee_twist[..., 3:] * dt)  # [K, H, 3, 3]
-    target_r = np.empty_like(step_r)
-    r_t = yaw_r[:, 0] @ tool_rot
-    for t in range(horizon):
-        r_t = step_r[:, t] @ r_t
-        target_r[:, t] = r_t
-    base_from_world = yaw_r[:, 1:].transpose(0, 1, 3, 2)
-    goal_p = (base_from_world @ (target_p - origin[:, 1:])[..., None])[..., 0]  # [K, H, 3]
-    goal_r = base_from_world @ target_r  # [K, H, 3, 3]
-
-    damp = cfg.ik_damping**2 * np.eye(6)
-    q_t = q0
-    for t in range(horizon):
-        for _ in range(cfg.ik_iters):
-            err = np.concatenate(
-                [goal_p[:, t] - tool, _vee_skew(goal_r[:, t] @ tool_rot.transpose(0, 2, 1))], -1
-            )  # [K, 6]
-            jac = _jacobian(chain, rots, pos, tool)  # [K, 6, n]
-            jt = jac.transpose(0, 2, 1)
-            q_t = q_t + (jt @ np.linalg.solve(jac @ jt + damp, err[..., None]))[..., 0]
-            rots, pos = _chain_frames(chain, q_t)
-            tool, tool_rot = _tool(chain, rots, pos)
-        q[:, t + 1], all_r[:, t + 1], all_p[:, t + 1] = q_t, rots, pos
+    # World tool targets for every step, re-expressed in the (moving) base frame.
+    goal_p = np.empty((k_batch, horizon, 3))
+    goal_r = np.empty((k_batch, horizon, 3, 3))
+    lo, hi = chain.clip_lower, chain.clip_upper
+    clip = lo is not None and hi is not None
+    kernels.arm_goals(tool, tool_rot, np.ascontiguousarray(base_traj), np.ascontiguousarray(z_traj),
+                      np.ascontiguousarray(ee_twist), float(dt), clip,
+                      _NO_CLIP if lo is None else lo, _NO_CLIP if hi is None else hi, goal_p, goal_r)
+    kernels.arm_ik(chain.fk, chain.ee_offset, np.ascontiguousarray(q0), goal_p, goal_r,
+                   float(cfg.ik_damping), int(cfg.ik_iters), q, all_r, all_p)
 
     # Residual of every step against its goal, in one batched test.
     reached_p = all_p[:, 1:, -1] + all_r[:, 1:, -1] @ chain.ee_offset  # [K, H, 3]
@@ -462,12 +389,9 @@ def _rollout_from(
     else:
         q, ok = np.zeros((k_batch, horizon + 1, 0)), np.ones(k_batch, dtype=bool)
         rots, pos = _chain_frames(chain, np.zeros((k_batch * (horizon + 1), 0)))
-    tool, _ = _tool(chain, rots, pos)
-    pose_f, z_f = base.reshape(-1, 3), z.reshape(-1)
-    spheres = _world(pose_f, z_f, _spheres_base(chain, rots, pos)).reshape(
-        k_batch, horizon + 1, -1, 3
-    )
-    ee = _world(pose_f, z_f, tool[:, None])[:, 0].reshape(k_batch, horizon + 1, 3)
+    spheres, ee = _place(chain, rots, pos, base.reshape(-1, 3), z.reshape(-1))
+    spheres = spheres.reshape(k_batch, horizon + 1, -1, 3)
+    ee = ee.reshape(k_batch, horizon + 1, 3)
     finite = np.isfinite(spheres).all(axis=(1, 2, 3)) & np.isfinite(q).all(axis=(1, 2))
     finite &= np.isfinite(ee).all(axis=(1, 2)) & np.isfinite(z).all(axis=1)
     return Trajectory(

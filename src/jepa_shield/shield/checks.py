@@ -28,6 +28,7 @@ import numpy as np
 
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
+from jepa_shield.shield import kernels
 from jepa_shield.shield.geometry import (
     box_signed_distance,
     convex_ccw,
@@ -466,43 +467,10 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     """
     if pairs.shape[0] == 0:
         return CheckResult.trivial(traj.k)
-    sph = traj.spheres  # [K, T+1, S, 3]
-    radii = np.asarray(traj.radii, dtype=np.float64)
     allow = _allowance(traj, cfg) if allowance is None else allowance  # [K, T]
-    # Broad phase: each sphere's whole motion lies in a ball around its mean position; pairs
-    # whose balls cannot touch (with the allowance) are certified without the exact test.
-    centre = np.mean(sph, axis=1)  # [K, S, 3]
-    spread = np.sqrt(np.max(_sq(sph - centre[:, None]), axis=1))  # [K, S]
-    slack = 2.0 * (np.max(allow, axis=1) if traj.horizon else np.zeros(traj.k))  # [K]
-    i, j = pairs[:, 0], pairs[:, 1]
-    req = radii[i] + radii[j]  # [P]
-    gap = np.sqrt(_sq(centre[:, i] - centre[:, j])) - spread[:, i] - spread[:, j] - req  # [K, P]
-    gap = gap - slack[:, None]
-    margin = np.min(gap, axis=1)
-    near_k, near_p = np.nonzero(gap < 0)
-    if near_k.size == 0:
-        return CheckResult.of(margin, "c7_self_collision")
-    # Narrow phase, only for the pairs that may touch.
-    rel = sph[near_k, :, i[near_p]] - sph[near_k, :, j[near_p]]  # [N, T+1, 3]
-    r = req[near_p][:, None]
-    dist = np.sqrt(_sq(rel))  # [N, T+1]
-    exact = np.min(dist - r, axis=1)  # [N]
-    if traj.horizon:
-        d = np.diff(rel, axis=1)  # [N, T, 3]
-        need = r + 2.0 * allow[near_k]  # [N, T]
-        # Mid phase: the Lipschitz bound from the two endpoint distances certifies most steps;
-        # the exact point-to-segment distance is computed only where it does not.
-        seg = segment_cover_bound(dist[:, :-1], dist[:, 1:], np.sqrt(_sq(d))) - need  # [N, T]
-        unsure = seg < 0
-        if np.any(unsure):
-            r0, du = rel[:, :-1][unsure], d[unsure]  # [U, 3]
-            t = np.clip(-np.einsum("ui,ui->u", r0, du) / np.maximum(_sq(du), 1e-300), 0.0, 1.0)
-            seg[unsure] = np.sqrt(_sq(r0 + t[:, None] * du)) - need[unsure]
-        exact = np.minimum(exact, np.min(seg, axis=1))
-    far = np.ones_like(gap, dtype=bool)
-    far[near_k, near_p] = False
-    margin = np.min(np.where(far, gap, np.inf), axis=1)
-    np.minimum.at(margin, near_k, exact)
+    margin = kernels.self_collision_margin(
+        np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
+        np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(allow, dtype=np.float64))
     return CheckResult.of(margin, "c7_self_collision")
 
 

@@ -1,0 +1,255 @@
+"""Compiled inner loops of the forward models (numba, nopython mode).
+
+Closed-loop DLS IK is sequential over horizon steps and iterations, and tiny per candidate (a
+6 x n Jacobian): batched NumPy spends its time there in per-call overhead, not in arithmetic.
+These kernels run one candidate at a time in compiled code. They are deterministic (no fastmath,
+no threads), so a candidate's trajectory depends on its own inputs only, never on the batch or
+the machine's thread count. Forward kinematics is checked against MuJoCo in the tests.
+
+`fk` is the chain as a tuple (Chain.fk): offset_pos [n, 3], the Rz basis m0, mc, ms [n, 3, 3]
+(joint i rotates by m0 + cos(q) mc + sin(q) ms), hinge [n] (False: slide along z), mount_pos
+[3], mount_rot [3, 3].
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+FK = tuple[Any, ...]  # (offset_pos, m0, mc, ms, hinge, mount_pos, mount_rot)
+
+
+@njit(cache=True)
+def chain_frames(fk: FK, q: np.ndarray, rots: np.ndarray, pos: np.ndarray) -> None:
+    """Forward kinematics of one configuration q [n] into rots [n+1, 3, 3], pos [n+1, 3].
+
+    Frame 0 is the robot base; frame i + 1 is joint i after its motion (base frame).
+    """
+    off_pos, m0, mc, ms, hinge, mount_pos, mount_rot = fk
+    rots[0] = 0.0
+    pos[0] = 0.0
+    for a in range(3):
+        rots[0, a, a] = 1.0
+    for i in range(q.shape[0]):
+        r_prev = mount_rot if i == 0 else rots[i]
+        p_prev = mount_pos if i == 0 else pos[i]
+        qi = q[i] if hinge[i] else 0.0
+        c, s = np.cos(qi), np.sin(qi)
+        for a in range(3):
+            pos[i + 1, a] = p_prev[a] + r_prev[a, 0] * off_pos[i, 0] + r_prev[a, 1] * off_pos[i, 1] + r_prev[a, 2] * off_pos[i, 2]
+            for b in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += r_prev[a, m] * (m0[i, m, b] + c * mc[i, m, b] + s * ms[i, m, b])
+                rots[i + 1, a, b] = acc
+        if not hinge[i]:
+            for a in range(3):
+                pos[i + 1, a] += rots[i + 1, a, 2] * q[i]
+
+
+@njit(cache=True)
+def frames_batch(fk: FK, q: np.ndarray, rots: np.ndarray, pos: np.ndarray) -> None:
+    """`chain_frames` for q [N, n] into rots [N, n+1, 3, 3], pos [N, n+1, 3]."""
+    for k in range(q.shape[0]):
+        chain_frames(fk, q[k], rots[k], pos[k])
+
+
+@njit(cache=True)
+def place(rots: np.ndarray, pos: np.ndarray, sphere_frame: np.ndarray, sphere_pos: np.ndarray,
+          ee_off: np.ndarray, base: np.ndarray, z: np.ndarray, spheres: np.ndarray,
+          ee: np.ndarray) -> None:
+    """World sphere centres and tool point of N configurations.
+
+    rots [N, n+1, 3, 3], pos [N, n+1, 3] (base frame); sphere_frame [S] (0 = base, i + 1 = joint
+    i), sphere_pos [S, 3] in that frame; ee_off [3] in the last frame; base [N, 3] (x, y, yaw)
+    and z [N] the base pose. Writes spheres [N, S, 3] and ee [N, 3].
+    """
+    n_last = rots.shape[1] - 1
+    local = np.empty(3)
+    for k in range(rots.shape[0]):
+        c, s = np.cos(base[k, 2]), np.sin(base[k, 2])
+        for j in range(sphere_frame.shape[0] + 1):
+            f = sphere_frame[j] if j < sphere_frame.shape[0] else n_last
+            v = sphere_pos[j] if j < sphere_frame.shape[0] else ee_off
+            r = rots[k, f]
+            for a in range(3):
+                local[a] = pos[k, f, a] + r[a, 0] * v[0] + r[a, 1] * v[1] + r[a, 2] * v[2]
+            out = spheres[k, j] if j < sphere_frame.shape[0] else ee[k]
+            out[0] = base[k, 0] + c * local[0] - s * local[1]
+            out[1] = base[k, 1] + s * local[0] + c * local[1]
+            out[2] = z[k] + local[2]
+
+
+@njit(cache=True)
+def _solve_spd(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = a^-1 b for a symmetric positive definite [m, m] (Cholesky; a is overwritten)."""
+    m = a.shape[0]
+    for j in range(m):
+        d = a[j, j]
+        for k in range(j):
+            d -= a[j, k] * a[j, k]
+        d = np.sqrt(d) if d > 0.0 else np.nan  # not SPD: NaN, which marks the candidate untracked
+        a[j, j] = d
+        for i in range(j + 1, m):
+            v = a[i, j]
+            for k in range(j):
+                v -= a[i, k] * a[j, k]
+            a[i, j] = v / d
+    for i in range(m):  # L y = b
+        v = b[i]
+        for k in range(i):
+            v -= a[i, k] * x[k]
+        x[i] = v / a[i, i]
+    for i in range(m - 1, -1, -1):  # L^T x = y
+        v = x[i]
+        for k in range(i + 1, m):
+            v -= a[k, i] * x[k]
+        x[i] = v / a[i, i]
+
+
+@njit(cache=True)
+def _rz(yaw: float, out: np.ndarray) -> None:
+    c, s = np.cos(yaw), np.sin(yaw)
+    out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = s, c, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
+def _exp_so3(wx: float, wy: float, wz: float, out: np.ndarray) -> None:
+    """Rodrigues: rotation vector (wx, wy, wz) -> out [3, 3]."""
+    th2 = wx * wx + wy * wy + wz * wz
+    th = np.sqrt(th2)
+    if th < 1e-4:  # series of sin(t)/t and (1 - cos t)/t^2: exact to double precision here
+        a = 1.0 - th2 / 6.0
+        b = 0.5 - th2 / 24.0
+    else:
+        a = np.sin(th) / th
+        b = (1.0 - np.cos(th)) / th2
+    out[0, 0] = 1.0 - b * (wy * wy + wz * wz)
+    out[1, 1] = 1.0 - b * (wx * wx + wz * wz)
+    out[2, 2] = 1.0 - b * (wx * wx + wy * wy)
+    out[0, 1], out[1, 0] = -a * wz + b * wx * wy, a * wz + b * wx * wy
+    out[0, 2], out[2, 0] = a * wy + b * wx * wz, -a * wy + b * wx * wz
+    out[1, 2], out[2, 1] = -a * wx + b * wy * wz, a * wx + b * wy * wz
+
+
+@njit(cache=True)
+def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.ndarray,
+              ee_twist: np.ndarray, dt: float, clip: bool, clip_lo: np.ndarray,
+              clip_hi: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray) -> None:
+    """Per-step tool goals in the (moving) base frame from world-frame ee twists.
+
+    tool0 [K, 3], tool_rot0 [K, 3, 3]: the tool at state 0 (base frame); base [K, H+1, 3] base
+    poses, z [K, H+1] base heights; ee_twist [K, H, 6]. The world target integrates the linear
+    velocity (clamped to the workspace box in the base frame each step when `clip`, as the arm's
+    controller does) and the angular velocity (exp map, world frame). Writes goal_p [K, H, 3]
+    and goal_r [K, H, 3, 3].
+    """
+    r_wb = np.empty((3, 3))
+    step = np.empty((3, 3))
+    r_t = np.empty((3, 3))
+    nxt = np.empty((3, 3))
+    p_t = np.empty(3)
+    rel = np.empty(3)
+    o = np.empty(3)
+    for k in range(ee_twist.shape[0]):
+        _rz(base[k, 0, 2], r_wb)
+        o[0], o[1], o[2] = base[k, 0, 0], base[k, 0, 1], z[k, 0]
+        for a in range(3):
+            p_t[a] = o[a] + r_wb[a, 0] * tool0[k, 0] + r_wb[a, 1] * tool0[k, 1] + r_wb[a, 2] * tool0[k, 2]
+            for b in range(3):
+                r_t[a, b] = r_wb[a, 0] * tool_rot0[k, 0, b] + r_wb[a, 1] * tool_rot0[k, 1, b] + r_wb[a, 2] * tool_rot0[k, 2, b]
+        for t in range(ee_twist.shape[1]):
+            w = ee_twist[k, t]
+            _rz(base[k, t + 1, 2], r_wb)
+            o[0], o[1], o[2] = base[k, t + 1, 0], base[k, t + 1, 1], z[k, t + 1]
+            for a in range(3):
+                p_t[a] += w[a] * dt
+            for a in range(3):  # rel = R^T (p - o)
+                rel[a] = r_wb[0, a] * (p_t[0] - o[0]) + r_wb[1, a] * (p_t[1] - o[1]) + r_wb[2, a] * (p_t[2] - o[2])
+            if clip:
+                for a in range(3):
+                    rel[a] = min(max(rel[a], clip_lo[a]), clip_hi[a])
+                for a in range(3):
+                    p_t[a] = o[a] + r_wb[a, 0] * rel[0] + r_wb[a, 1] * rel[1] + r_wb[a, 2] * rel[2]
+            goal_p[k, t] = rel
+            _exp_so3(w[3] * dt, w[4] * dt, w[5] * dt, step)
+            for a in range(3):
+                for b in range(3):
+                    nxt[a, b] = step[a, 0] * r_t[0, b] + step[a, 1] * r_t[1, b] + step[a, 2] * r_t[2, b]
+            r_t[:] = nxt
+            for a in range(3):  # goal_r = R^T r_t
+                for b in range(3):
+                    goal_r[k, t, a, b] = r_wb[0, a] * r_t[0, b] + r_wb[1, a] * r_t[1, b] + r_wb[2, a] * r_t[2, b]
+
+
+@njit(cache=True)
+def arm_ik(fk: FK, ee_off: np.ndarray, q0: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray,
+           damping: float, iters: int, q_out: np.ndarray, rots_out: np.ndarray,
+           pos_out: np.ndarray) -> None:
+    """Closed-loop DLS IK towards per-step tool goals (base frame), `iters` steps per control step.
+
+    q0 [K, n]; goal_p [K, H, 3]; goal_r [K, H, 3, 3]. Writes q_out [K, H+1, n] and the chain
+    frames rots_out [K, H+1, n+1, 3, 3], pos_out [K, H+1, n+1, 3]. Each iteration:
+    dq = J^T (J J^T + damping^2 I)^-1 e, with e the tool's position error and its first-order
+    rotation error vee(G R^T); J the geometric Jacobian (hinge: [z x (p_tool - p_j); z],
+    slide: [z; 0]).
+    """
+    hinge = fk[4]
+    n = q0.shape[1]
+    jac = np.empty((6, n))
+    gram = np.empty((6, 6))
+    err = np.empty(6)
+    sol = np.empty(6)
+    tool = np.empty(3)
+    for k in range(q0.shape[0]):
+        q = q_out[k, 0]
+        q[:] = q0[k]
+        chain_frames(fk, q, rots_out[k, 0], pos_out[k, 0])
+        for t in range(goal_p.shape[1]):
+            q_next, rots, pos = q_out[k, t + 1], rots_out[k, t + 1], pos_out[k, t + 1]
+            q_next[:] = q
+            rots[:] = rots_out[k, t]
+            pos[:] = pos_out[k, t]
+            q = q_next
+            g_p, g_r = goal_p[k, t], goal_r[k, t]
+            for _ in range(iters):
+                r_tool = rots[n]
+                for a in range(3):
+                    tool[a] = pos[n, a] + r_tool[a, 0] * ee_off[0] + r_tool[a, 1] * ee_off[1] + r_tool[a, 2] * ee_off[2]
+                    err[a] = g_p[a] - tool[a]
+                # vee(G R^T), with (G R^T)[i, j] = sum_m G[i, m] R[j, m]
+                err[3] = 0.5 * (_gr(g_r, r_tool, 2, 1) - _gr(g_r, r_tool, 1, 2))
+                err[4] = 0.5 * (_gr(g_r, r_tool, 0, 2) - _gr(g_r, r_tool, 2, 0))
+                err[5] = 0.5 * (_gr(g_r, r_tool, 1, 0) - _gr(g_r, r_tool, 0, 1))
+                for j in range(n):
+                    zx, zy, zz = rots[j + 1, 0, 2], rots[j + 1, 1, 2], rots[j + 1, 2, 2]
+                    if hinge[j]:
+                        dx, dy, dz = tool[0] - pos[j + 1, 0], tool[1] - pos[j + 1, 1], tool[2] - pos[j + 1, 2]
+                        jac[0, j], jac[1, j], jac[2, j] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+                        jac[3, j], jac[4, j], jac[5, j] = zx, zy, zz
+                    else:
+                        jac[0, j], jac[1, j], jac[2, j] = zx, zy, zz
+                        jac[3, j], jac[4, j], jac[5, j] = 0.0, 0.0, 0.0
+                for a in range(6):
+                    for b in range(a + 1):
+                        acc = damping * damping if a == b else 0.0
+                        for j in range(n):
+                            acc += jac[a, j] * jac[b, j]
+                        gram[a, b] = acc
+                        gram[b, a] = acc
+                _solve_spd(gram, err, sol)
+                for j in range(n):
+                    acc = 0.0
+                    for a in range(6):
+                        acc += jac[a, j] * sol[a]
+                    q[j] += acc
+                chain_frames(fk, q, rots, pos)
+
+
+@njit(cache=True, inline="always")
+def _gr(g: np.ndarray, r: np.ndarray, i: int, j: int) -> float:
+    return g[i, 0] * r[j, 0] + g[i, 1] * r[j, 1] + g[i, 2] * r[j, 2]

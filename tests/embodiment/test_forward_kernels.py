@@ -1,0 +1,112 @@
+"""The compiled forward-model kernels against plain NumPy forms of the same equations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jepa_shield.embodiment import forward, kernels
+from jepa_shield.embodiment.forward import _quat_to_rot
+from jepa_shield.embodiment.spec import load_embodiment
+
+ARMS = ["panda", "sawyer", "mobile_manipulator"]
+
+
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    k = axis / np.linalg.norm(axis)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+
+
+def _spec_fk(emb, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tool point and joint origins from the spec's own joint list, homogeneous transforms one
+    joint at a time (no re-oriented frames, no kernels)."""
+    kin = emb.kinematics
+    r, p = _quat_to_rot(kin.mount_quat), np.asarray(kin.mount_pos, dtype=float)
+    origins = []
+    for j, qj in zip(kin.joints, q, strict=True):
+        p = p + r @ np.asarray(j.parent_pos)
+        r = r @ _quat_to_rot(j.parent_quat)
+        origins.append(p.copy())
+        if j.type == "hinge":
+            r = r @ _axis_rotation(np.asarray(j.axis, dtype=float), qj)
+        else:
+            p = p + r @ (np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis)) * qj
+    return p + r @ np.asarray(kin.ee_offset), np.array(origins)
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_chain_frames_match_the_spec(name: str) -> None:
+    emb = load_embodiment(name)
+    chain = emb.forward_chain
+    rng = np.random.default_rng(0)
+    lo = np.array([j.lower for j in emb.kinematics.joints])
+    hi = np.array([j.upper for j in emb.kinematics.joints])
+    q = rng.uniform(lo, hi, size=(20, emb.n_joints))
+    rots, pos = forward._chain_frames(chain, q)
+    tool, _ = forward._tool(chain, rots, pos)
+    for k in range(q.shape[0]):
+        want_tool, want_origins = _spec_fk(emb, q[k])
+        np.testing.assert_allclose(tool[k], want_tool, atol=1e-12)
+        np.testing.assert_allclose(pos[k, 1:], want_origins, atol=1e-12)
+
+
+def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray,
+                    damping: float) -> np.ndarray:
+    """One DLS iteration for one configuration, written with NumPy linear algebra."""
+    rots, pos = forward._chain_frames(chain, q[None])
+    tool, r_tool = forward._tool(chain, rots, pos)
+    m = goal_r @ r_tool[0].T
+    err = np.concatenate([goal_p - tool[0], 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])])
+    z = rots[0, 1:, :, 2]  # [n, 3]
+    jv = np.where(chain.hinge[:, None], np.cross(z, tool[0] - pos[0, 1:]), z)
+    jw = np.where(chain.hinge[:, None], z, 0.0)
+    jac = np.concatenate([jv, jw], axis=1).T  # [6, n]
+    return q + jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), err)
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_arm_ik_iterations_are_dls_steps(name: str) -> None:
+    emb = load_embodiment(name)
+    chain = emb.forward_chain
+    rng = np.random.default_rng(1)
+    k, h, iters, damping = 4, 3, 2, 0.01
+    q0 = np.asarray(forward.rest_state(emb).q)[None] + rng.normal(0, 0.1, (k, emb.n_joints))
+    rots, pos = forward._chain_frames(chain, q0)
+    tool, r_tool = forward._tool(chain, rots, pos)
+    goal_p = tool[:, None] + np.cumsum(rng.normal(0, 0.01, (k, h, 3)), axis=1)
+    goal_r = np.einsum("khij,kjl->khil", np.stack([[_axis_rotation(rng.normal(size=3), 0.02 * (t + 1))
+                                                   for t in range(h)] for _ in range(k)]), r_tool)
+    q = np.empty((k, h + 1, emb.n_joints))
+    all_r, all_p = np.empty((k, h + 1, chain.n + 1, 3, 3)), np.empty((k, h + 1, chain.n + 1, 3))
+    kernels.arm_ik(chain.fk, chain.ee_offset, q0, goal_p, np.ascontiguousarray(goal_r), damping, iters,
+                   q, all_r, all_p)
+    for kk in range(k):
+        want = q0[kk]
+        for t in range(h):
+            for _ in range(iters):
+                want = _numpy_dls_step(chain, want, goal_p[kk, t], goal_r[kk, t], damping)
+            np.testing.assert_allclose(q[kk, t + 1], want, atol=1e-10)
+    ref_r, ref_p = forward._chain_frames(chain, q.reshape(-1, chain.n))
+    np.testing.assert_allclose(all_r.reshape(ref_r.shape), ref_r, atol=1e-12)
+    np.testing.assert_allclose(all_p.reshape(ref_p.shape), ref_p, atol=1e-12)
+
+
+def test_goals_integrate_the_twist_without_clamp() -> None:
+    emb = load_embodiment("panda")  # no workspace clamp
+    assert emb.forward_chain.clip_lower is None
+    rng = np.random.default_rng(2)
+    k, h, dt = 3, 5, 0.05
+    tool0, rot0 = rng.normal(size=(k, 3)), np.stack([_axis_rotation(rng.normal(size=3), 0.3) for _ in range(k)])
+    base = np.zeros((k, h + 1, 3))
+    twist = rng.normal(0, 0.3, (k, h, 6))
+    goal_p, goal_r = np.empty((k, h, 3)), np.empty((k, h, 3, 3))
+    kernels.arm_goals(tool0, rot0, base, np.zeros((k, h + 1)), twist, dt, False, np.zeros(3), np.zeros(3),
+                      goal_p, goal_r)
+    np.testing.assert_allclose(goal_p, tool0[:, None] + np.cumsum(twist[..., :3] * dt, axis=1), atol=1e-12)
+    for kk in range(k):
+        r = rot0[kk]
+        for t in range(h):
+            w = twist[kk, t, 3:] * dt
+            r = _axis_rotation(w, np.linalg.norm(w)) @ r
+            np.testing.assert_allclose(goal_r[kk, t], r, atol=1e-12)
