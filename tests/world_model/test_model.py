@@ -219,3 +219,31 @@ def test_forward_candidates_matches_score() -> None:
     assert logits.shape == (model.cfg.heads.ensemble, 1, 5, 4)
     p = torch.sigmoid(logits).mean(dim=0)[0]
     np.testing.assert_allclose(p[:, 1].numpy(), r.p_coll, rtol=1e-5, atol=1e-6)
+
+
+PIXEL = {"kind": "jepa-vit", "image_size": 16, "vit_patch": 8, "vit_dim": 16, "vit_depth": 1,
+         "vit_heads": 2}
+
+
+@pytest.mark.parametrize("encoder", [{"kind": "state"}, PIXEL], ids=["state", "jepa-vit"])
+def test_batched_score_equals_per_candidate_calls_under_mc_dropout(encoder: dict) -> None:
+    """K=1 calls of score give each candidate the estimate it gets in the batched call, every
+    field including u, with MC-dropout on: the masks are drawn per sample and shared by the
+    candidates, and the history blocks (two context frames for jepa-vit) run once per sample."""
+    rng = np.random.default_rng(13)
+    model = make_model(tiny_config(encoder=encoder, heads={"mc_samples": 3}))
+    assert model.cfg.context_blocks == (2 if encoder["kind"] == "jepa-vit" else 1)
+    obs, cand = observation(model.cfg, rng), candidates(6, 40, rng)
+    batched = model.score(obs, cand, sawyer_like())
+    assert np.all(batched.u > 0)  # MC-dropout samples do disagree
+    for k in (5, 0, 3):
+        one = model.score(obs, cand.select(np.array([k])), sawyer_like())
+        for f in ("p_prog", "p_coll", "p_stuck", "p_fail", "u"):
+            np.testing.assert_allclose(
+                getattr(one, f)[0], getattr(batched, f)[k], rtol=1e-5, atol=1e-7, err_msg=f
+            )
+    # a reordered candidate set permutes the estimates and changes nothing else
+    perm = np.array([2, 0, 5, 1, 4, 3])
+    shuffled = model.score(obs, cand.select(perm), sawyer_like())
+    np.testing.assert_allclose(shuffled.p_coll, batched.p_coll[perm], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(shuffled.u, batched.u[perm], rtol=1e-5, atol=1e-7)

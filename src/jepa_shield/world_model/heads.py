@@ -22,7 +22,8 @@ from jepa_shield.world_model.predictor import Drop, dropout
 
 
 class EnsembleLinear(nn.Module):
-    """M independent linear maps applied in one einsum: [M, B, i] -> [M, B, o]."""
+    """M independent linear maps in one einsum: [M, B, i] (or one input [B, i] that every
+    member reads, as one [B, i] x [i, M*o] matrix multiply) -> [M, B, o]."""
 
     def __init__(self, members: int, d_in: int, d_out: int) -> None:
         super().__init__()
@@ -31,6 +32,8 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(members, 1, d_out))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 2:
+            return torch.einsum("bi,mio->mbo", x, self.weight) + self.bias
         return torch.einsum("mbi,mio->mbo", x, self.weight) + self.bias
 
 
@@ -65,8 +68,7 @@ class RiskHeads(nn.Module):
         if use_emb:
             scale, shift = self.adapter(emb).chunk(2, dim=-1)
             x = x * (1 + scale) + shift
-        x = dropout(x, self.p, drop.active, drop.gen)
-        x = x.expand(self.cfg.ensemble, -1, -1)  # [M, B, h]
+        x = dropout(x, self.p, drop.active, drop.gen, drop.samples)  # [B, h]
         return self.member_out(self.act(self.member_hidden(x)))  # [M, B, 4]
 
     def probabilities(self, logits: torch.Tensor) -> torch.Tensor:

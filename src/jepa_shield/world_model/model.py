@@ -1,7 +1,8 @@
 """`WorldModel`: frozen encoder + block-causal AdaLN predictor + risk heads, as a `Scorer`.
 
 `score(obs, cand, emb)` encodes the observation once, rolls all K candidates (times the
-MC-dropout samples) out in ONE batched forward pass and returns the `RiskEstimate`
+MC-dropout samples) out in ONE batched forward pass (the observation's history blocks once per
+MC sample, shared by the K candidates) and returns the `RiskEstimate`
 (p_prog, p_coll, p_stuck, p_fail, u) per candidate. `forward(batch, teacher_forcing)` is the
 training path over a `TrainBatch` dict (CONTRACTS.md) and returns what the losses need.
 
@@ -200,10 +201,10 @@ class WorldModel(nn.Module):
         def rep(x: torch.Tensor) -> torch.Tensor:  # [B, ...] -> [B*K, ...], set-major
             return x.repeat_interleave(k, dim=0)
 
-        roll = self._rollout(
-            rep(ctx_z),
-            rep(state),
-            rep(batch["goal"]),
+        roll = self._rollout(  # one context per set, its K candidates share the history
+            ctx_z,
+            state,
+            batch["goal"],
             batch["cand_actions"].flatten(0, 1),
             rep(batch["emb"]),
             self.readout_blocks(self.cfg.dt),
@@ -305,7 +306,7 @@ class WorldModel(nn.Module):
             raise InputError(f"candidates.dt={cand.dt} differs from the embodiment's dt={emb_dt}")
         return torch.as_tensor(a, device=self.device)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def _score_rollout(
         self, obs: Observation, cand: ActionChunks, emb: Any, samples: int
     ) -> tuple[Rollout, torch.Tensor, int]:
@@ -323,18 +324,18 @@ class WorldModel(nn.Module):
         ctx_z = self.encode_context(frames, state)  # [1, C, N, d], one encoder pass
         n = samples * k
         gen = torch.Generator(device=self.device).manual_seed(self.cfg.seed)
-        roll = self._rollout(
-            ctx_z.expand(n, -1, -1, -1),
-            state.expand(n, -1),
-            goal.expand(n, -1),
+        roll = self._rollout(  # one context per MC sample, shared by its K candidates
+            ctx_z.expand(samples, -1, -1, -1),
+            state.expand(samples, -1),
+            goal.expand(samples, -1),
             actions.repeat(samples, 1, 1),  # [S*K, H, A], sample-major
             e.expand(n, -1),
             readout,
-            drop=Drop(active=samples > 1, gen=gen),
+            drop=Drop(active=samples > 1, gen=gen, samples=samples),
         )
         return roll, e, k
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def score(self, obs: Observation, cand: ActionChunks, emb: Any) -> RiskEstimate:
         """r_hat per candidate (paper Eq. "heads"); all K in one batched pass. Raises InputError."""
         was_training = self.training
@@ -347,7 +348,7 @@ class WorldModel(nn.Module):
                 roll.features,
                 e.expand(mc * k, -1),
                 self.cfg.embodiment_conditioning,
-                Drop(active=mc > 1, gen=gen),
+                Drop(active=mc > 1, gen=gen, samples=mc),
             )  # [M, mc*K, 4]
             probs = self.heads.probabilities(logits).reshape(-1, k, len(HEADS))  # [M*mc, K, 4]
             u = uncertainty(
@@ -366,7 +367,7 @@ class WorldModel(nn.Module):
             u=np.maximum(u.double().cpu().numpy(), 0.0),
         )
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def energy(
         self, obs: Observation, cand: ActionChunks, emb: Any, goal_obs: Observation
     ) -> np.ndarray:

@@ -12,11 +12,20 @@ actions. The rollout is autoregressive in latent space,
 its prediction appended as the next block, so no decoder and no pixels are ever produced.
 With teacher forcing, a predicted block is replaced by the stop-gradient target where one
 exists, per sample with probability `teacher_forcing` (annealed to 0 by the trainer).
+
+Scoring rolls K candidates out from ONE observation. The history blocks (every context block
+but the current one) carry no action, so they are identical for all K: they run once per
+context and their keys/values are broadcast to the candidates (shared-prefix batching, as in
+batched sampling from one prompt). The AdaLN modulations of every block are computed in one
+pass before the rollout, and so are the MC-dropout masks: one draw per MC sample, shared by
+all candidates of that sample (common random numbers), so a candidate's score does not depend
+on which other candidates share its batch.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -25,14 +34,30 @@ from torch import nn
 from jepa_shield.world_model.config import PredictorConfig
 
 
-def dropout(x: torch.Tensor, p: float, active: bool, gen: torch.Generator | None) -> torch.Tensor:
-    """Inverted dropout whose masks come from `gen` (reproducible MC-dropout at score time)."""
+def dropout(
+    x: torch.Tensor, p: float, active: bool, gen: torch.Generator | None, samples: int = 1
+) -> torch.Tensor:
+    """Inverted dropout. With `gen` (MC-dropout at score time) the mask is drawn per MC sample
+    and shared by the rows of that sample: x [S * K, ...] sample-major, mask [S, 1, ...]."""
     if not active or p == 0.0:
         return x
     if gen is None:
         return F.dropout(x, p, training=True)
-    keep = torch.rand(x.shape, generator=gen, device=x.device) >= p
-    return x * keep.to(x.dtype) / (1.0 - p)
+    keep = torch.rand((samples, 1, *x.shape[1:]), generator=gen, device=x.device) >= p
+    return apply_mask(x, keep.to(x.dtype) / (1.0 - p))
+
+
+def apply_mask(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """x [S * K, ...] times a per-sample mask [S, 1, ...] (broadcast over the K rows)."""
+    return (x.unflatten(0, (mask.shape[0], -1)) * mask).flatten(0, 1)
+
+
+def repeat_groups(x: torch.Tensor, k: int) -> torch.Tensor:
+    """[G, ...] -> [G * K, ...], group-major (row g * K + j is a copy of row g); a view when
+    G = 1."""
+    if k == 1:
+        return x
+    return x[:, None].expand(x.shape[0], k, *x.shape[1:]).flatten(0, 1)
 
 
 def block_causal_mask(
@@ -51,10 +76,14 @@ def block_causal_mask(
 
 @dataclass
 class Drop:
-    """How dropout behaves in one forward pass (training, or MC-dropout sampling at score)."""
+    """How dropout behaves in one forward pass (training, or MC-dropout sampling at score).
+
+    With `gen`, the batch is `samples` MC samples, sample-major, and every mask is drawn per
+    sample from `gen` (reproducible, shared by the candidates of a sample)."""
 
     active: bool = False
     gen: torch.Generator | None = None
+    samples: int = 1
 
 
 class AdaLNBlock(nn.Module):
@@ -75,20 +104,21 @@ class AdaLNBlock(nn.Module):
     def forward(
         self,
         x: torch.Tensor,
-        cond: torch.Tensor,
+        mods: torch.Tensor,
         mask: torch.Tensor | None,
         drop: Drop,
         cache: dict[str, torch.Tensor] | None = None,
+        drop_masks: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """x [B, nb, N, D] (new blocks); cond [B, nb, C] (one condition per block).
+        """x [B, nb, N, D] (new blocks); mods [B, nb, 6D] (`modulation` of each block's condition).
 
         `cache` holds the keys/values of earlier blocks and is extended with these: block
         causality means earlier blocks never change when later ones arrive, so an
-        autoregressive rollout processes only its newest block.
+        autoregressive rollout processes only its newest block. `drop_masks` [2, S, 1, nb, N, D]
+        are pre-drawn MC-dropout masks of the two residual branches (else `drop` decides).
         """
         b, nb, n, d = x.shape
-        mods = self.modulation(cond)[:, :, None]  # [B, nb, 1, 6D]
-        sh1, sc1, g1, sh2, sc2, g2 = mods.chunk(6, dim=-1)
+        sh1, sc1, g1, sh2, sc2, g2 = mods[:, :, None].chunk(6, dim=-1)  # [B, nb, 1, D] each
         h = self.norm1(x) * (1 + sc1) + sh1
         qkv = self.qkv(h).reshape(b, nb * n, 3, self.heads, d // self.heads)
         q, k, v = qkv.permute(2, 0, 3, 1, 4)  # [B, heads, L, d/heads] each
@@ -99,9 +129,15 @@ class AdaLNBlock(nn.Module):
             cache["k"], cache["v"] = k, v
         a = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
         a = self.proj(a.transpose(1, 2).reshape(b, nb, n, d))
-        x = x + (1 + g1) * dropout(a, self.p, drop.active, drop.gen)
+        x = x + (1 + g1) * self._drop(a, drop, None if drop_masks is None else drop_masks[0])
         h = self.norm2(x) * (1 + sc2) + sh2
-        return x + (1 + g2) * dropout(self.mlp(h), self.p, drop.active, drop.gen)
+        m = self.mlp(h)
+        return x + (1 + g2) * self._drop(m, drop, None if drop_masks is None else drop_masks[1])
+
+    def _drop(self, x: torch.Tensor, drop: Drop, mask: torch.Tensor | None) -> torch.Tensor:
+        if mask is not None:
+            return apply_mask(x, mask)
+        return dropout(x, self.p, drop.active, drop.gen, drop.samples)
 
 
 @dataclass
@@ -179,25 +215,58 @@ class Predictor(nn.Module):
             cond = cond + self.emb_in(emb)[:, None]
         return cond
 
+    def modulations(self, cond: torch.Tensor) -> list[torch.Tensor]:
+        """AdaLN shift/scale/gate of every layer for every block at once: cond [B, T, C] ->
+        one [B, T, 6D] per layer (a rollout then never runs a conditioning layer per step)."""
+        return [cast(AdaLNBlock, blk).modulation(cond) for blk in self.blocks]
+
+    def dropout_masks(self, drop: Drop, n_blocks: int, device: torch.device) -> torch.Tensor | None:
+        """MC-dropout masks of every layer, branch and block of a rollout, drawn at once:
+        [depth, 2, S, 1, n_blocks, N, D] (scaled), or None when the pass draws no masks from a
+        generator. One draw whose shape depends on neither K nor how the blocks are batched."""
+        p = self.cfg.dropout
+        if not drop.active or drop.gen is None or p == 0.0:
+            return None
+        shape = (
+            len(self.blocks),
+            2,
+            drop.samples,
+            1,
+            n_blocks,
+            self.tokens_per_block,
+            self.cfg.dim,
+        )
+        keep = torch.rand(shape, generator=drop.gen, device=device) >= p
+        return keep.to(self.pos_block.dtype) / (1.0 - p)
+
     # -- one pass and the rollout ---------------------------------------------------------
     def run(
         self,
         blocks: torch.Tensor,
-        cond: torch.Tensor,
+        cond: torch.Tensor | None,
         drop: Drop,
         caches: list[dict[str, torch.Tensor]] | None = None,
         n_past: int = 0,
+        *,
+        mods: list[torch.Tensor] | None = None,
+        masks: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """blocks [B, nb, N, D] at positions n_past.., cond [B, nb, C] -> outputs [B, nb, N, D].
 
         With `caches` (one dict per layer) earlier blocks come from the cache, so only the new
-        blocks are computed; without, `blocks` is the whole sequence.
+        blocks are computed; without, `blocks` is the whole sequence. `mods` (per layer
+        [B, nb, 6D], from `modulations`) replaces `cond`; `masks` [depth, 2, S, 1, nb, N, D]
+        are these blocks' pre-drawn dropout masks.
         """
         nb, n = blocks.shape[1], blocks.shape[2]
+        if mods is None:
+            assert cond is not None, "run needs cond or mods"
+            mods = self.modulations(cond)
         x = blocks + self.pos_token + self.pos_block[n_past : n_past + nb, None]
         mask = None if nb == 1 else block_causal_mask(nb, n, x.device, n_past)
         for i, blk in enumerate(self.blocks):
-            x = blk(x, cond, mask, drop, None if caches is None else caches[i])
+            cache = None if caches is None else caches[i]
+            x = blk(x, mods[i], mask, drop, cache, None if masks is None else masks[i])
         return self.norm(x)
 
     def readout_features(self, h: torch.Tensor) -> torch.Tensor:
@@ -209,6 +278,45 @@ class Predictor(nn.Module):
         return torch.cat(
             [h[:, : self.n_vis].mean(dim=1), h[:, self.n_vis], h[:, self.n_vis + 1]], -1
         )
+
+    def _context(
+        self,
+        blocks: list[torch.Tensor],
+        k: int,
+        mods: list[torch.Tensor],
+        masks: torch.Tensor | None,
+        drop: Drop,
+        caches: list[dict[str, torch.Tensor]],
+    ) -> torch.Tensor:
+        """Context blocks (each [G, N, D], oldest first) -> output of the current block [G*K, N, D].
+
+        With one candidate per context the context is one pass. With K > 1 the history blocks
+        run once per context at batch G and their keys/values are broadcast to the K
+        candidates; only the current block, conditioned on each candidate's first action
+        chunk, runs at batch G * K.
+        """
+        n_ctx = len(blocks)
+
+        def sl(lo: int, hi: int, rows: slice = slice(None)) -> dict[str, Any]:
+            return {
+                "mods": [m[rows, lo:hi] for m in mods],
+                "masks": None if masks is None else masks[..., lo:hi, :, :],
+            }
+
+        if k == 1:
+            return self.run(torch.stack(blocks, 1), None, drop, caches, **sl(0, n_ctx))[:, -1]
+        if n_ctx > 1:  # history: rows g * K of the mods are those of context g
+            self.run(
+                torch.stack(blocks[:-1], 1),
+                None,
+                drop,
+                caches,
+                **sl(0, n_ctx - 1, slice(None, None, k)),
+            )
+            for c in caches:
+                c["k"], c["v"] = repeat_groups(c["k"], k), repeat_groups(c["v"], k)
+        cur = repeat_groups(blocks[-1], k)[:, None]  # [G*K, 1, N, D]
+        return self.run(cur, None, drop, caches, n_ctx - 1, **sl(n_ctx - 1, n_ctx))[:, 0]
 
     def rollout(
         self,
@@ -227,22 +335,30 @@ class Predictor(nn.Module):
     ) -> Rollout:
         """Autoregressive latent rollout over R = actions.shape[1] blocks.
 
-        ctx_z [B, C, N_vis, d_enc] (oldest first), state [B, d_s], goal [B, d_g],
-        actions [B, R, stride * A], emb [B, E]; `readout` = 1-based rollout steps to return;
-        `targets` maps a rollout step to its stop-gradient (z* [B, N_vis, d], s* [B, d_s]).
+        ctx_z [G, C, N_vis, d_enc] (oldest first), state [G, d_s], goal [G, d_g]: G contexts;
+        actions [G*K, R, stride * A] and emb [G*K, E]: K candidates per context, group-major
+        (row g * K + j is candidate j of context g; emb identical within a group). `readout`
+        = 1-based rollout steps to return; `targets` maps a rollout step to its stop-gradient
+        (z* [B, N_vis, d], s* [B, d_s]) with B = G * K.
         """
         drop = drop or Drop()
-        b, n_ctx = ctx_z.shape[:2]
-        goal_tok = self.goal_token(goal)
+        g, n_ctx = ctx_z.shape[:2]
+        b, n_roll = actions.shape[:2]
+        if b % g:
+            raise ValueError(f"rollout: {b} action rows are not a multiple of {g} contexts")
+        k = b // g
+        goal_tok = self.goal_token(goal)  # [G, D]
+        cond = self.conditions(actions, emb, n_ctx, use_action, use_emb)  # [B, n_ctx-1+R, C]
+        mods = self.modulations(cond)
+        masks = self.dropout_masks(drop, n_ctx - 1 + n_roll, ctx_z.device)
+        caches: list[dict[str, torch.Tensor]] = [{} for _ in self.blocks]
         blocks = [
             self.tokens(ctx_z[:, i], state if i == n_ctx - 1 else None, goal_tok)
             for i in range(n_ctx)
         ]
-        cond = self.conditions(actions, emb, n_ctx, use_action, use_emb)  # [B, n_ctx-1+R, C]
-        caches: list[dict[str, torch.Tensor]] = [{} for _ in self.blocks]
-        h = self.run(torch.stack(blocks, dim=1), cond[:, :n_ctx], drop, caches)[:, -1]
+        h = self._context(blocks, k, mods, masks, drop, caches)  # [B, N, D]
+        goal_tok = repeat_groups(goal_tok, k)
         zs, ss, fs = {}, {}, {}
-        n_roll = actions.shape[1]
         for r in range(1, n_roll + 1):
             z_hat = self.z_out(h[:, : self.n_vis])  # [B, N_vis, d_enc]
             s_hat = self.state_out(h[:, self.n_vis])  # [B, d_s]
@@ -258,7 +374,10 @@ class Predictor(nn.Module):
                 s_next = torch.where(use_gt[:, None], s_star, s_hat)
             j = n_ctx - 1 + r  # position of the new block
             new = self.tokens(z_next, s_next, goal_tok)[:, None]  # [B, 1, N, D]
-            h = self.run(new, cond[:, j : j + 1], drop, caches, n_past=j)[:, 0]
+            step_masks = None if masks is None else masks[..., j : j + 1, :, :]
+            h = self.run(
+                new, None, drop, caches, j, mods=[m[:, j : j + 1] for m in mods], masks=step_masks
+            )[:, 0]
         return Rollout(
             z=torch.stack([zs[r] for r in readout], dim=1),
             state=torch.stack([ss[r] for r in readout], dim=1),
