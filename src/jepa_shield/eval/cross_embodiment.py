@@ -296,7 +296,8 @@ def _fmt(values: list[float], digits: int = 3) -> str:
 def level2_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
     header = ["embodiment", "model", "AUROC", "AUPRC", "F1", "FNR@rec", "Brier", "ECE",
               "AUROC stuck", "AUROC fail", "latent err (copy)", "test windows (coll %)"]  # fmt: skip
-    keys = list(dict.fromkeys((r["embodiment"], r["model"]) for r in rows))
+    order = list(dict.fromkeys(r["embodiment"] for r in rows))
+    keys = sorted(dict.fromkeys((r["embodiment"], r["model"]) for r in rows), key=lambda k: order.index(k[0]))
     table = []
     for emb, model in keys:
         rs = [r for r in rows if (r["embodiment"], r["model"]) == (emb, model)]
