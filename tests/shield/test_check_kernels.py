@@ -1,12 +1,13 @@
-"""The compiled c7 kernel against a brute-force form of the same bound."""
+"""The compiled shield kernels against the NumPy forms of the same bounds (and brute force)."""
 
 from __future__ import annotations
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from shieldkit import arm_emb
 
-from jepa_shield.shield import kernels
+from jepa_shield.shield import Heightmap, Scene, checks, kernels
 
 
 def _brute_force(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, allow: np.ndarray) -> np.ndarray:
@@ -40,3 +41,132 @@ def test_self_collision_margin_is_the_exact_bound_or_below(seed: int, k: int, t:
     assert np.all(got <= want + 1e-12)
     failing = want < 0
     np.testing.assert_allclose(got[failing], want[failing], atol=1e-12)
+
+
+# ------------------------------------------------------------------ swept clearance (c1, c8)
+def _tracks(rng: np.random.Generator, k: int, t: int, s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    start = rng.uniform(-0.6, 0.6, (k, 1, s, 3))
+    centres = start + np.cumsum(rng.normal(0, 0.08, (k, t + 1, s, 3)), axis=1)
+    return centres, rng.uniform(0.01, 0.1, s), rng.uniform(0, 0.01, (k, t))
+
+
+def _assert_same_verdict(got: np.ndarray, want: np.ndarray) -> None:
+    """Same pass/fail; identical margin where a candidate passes (failing margins are any
+    negative number: the refinement order may settle them on different sub-chords)."""
+    np.testing.assert_array_equal(got >= 0, want >= 0)
+    ok = want >= 0
+    np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-12)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.integers(0, 6), st.integers(1, 4),
+       st.integers(0, 4), st.integers(1, 10))
+def test_compiled_sweep_equals_numpy_sweep_on_box_scenes(seed, k, t, s, n_boxes, depth) -> None:
+    rng = np.random.default_rng(seed)
+    centres, req, allow = _tracks(rng, k, t, s)
+    lo = rng.uniform(-0.8, 0.6, (n_boxes, 3))
+    boxes = [(tuple(a + h), tuple(h)) for a, h in zip(lo, rng.uniform(0.01, 0.3, (n_boxes, 3)), strict=True)]
+    scene = Scene.from_boxes(boxes, [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], 0.0)
+    cfg = checks.SweepConfig(max_depth=depth, max_refine=50)
+    want = checks.swept_margin(centres, req, allow, scene.clearance, cfg)
+    prim = checks.scene_primitive_field(scene)
+    assert prim is not None
+    got = kernels.swept_margin(centres, req, allow, prim, depth, 50)
+    _assert_same_verdict(got, want)
+
+
+def _convex_polygon(rng: np.random.Generator) -> np.ndarray:
+    n = int(rng.integers(3, 8))
+    angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+    angles = angles if np.all(np.diff(angles) > 1e-3) else np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = rng.uniform(0.4, 1.2)
+    poly = rng.uniform(-0.2, 0.2, 2) + r * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return poly[::-1] if rng.random() < 0.5 else poly  # either orientation
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.integers(0, 6), st.integers(1, 4))
+def test_compiled_sweep_equals_numpy_sweep_on_fences(seed, k, t, s) -> None:
+    rng = np.random.default_rng(seed)
+    centres, req, allow = _tracks(rng, k, t, s)
+    fences = [_convex_polygon(rng) for _ in range(int(rng.integers(0, 3)))]
+    lo = rng.uniform(-0.8, 0.6, (int(rng.integers(0, 3)), 3))
+    forbidden = [(tuple(a), tuple(a + h)) for a, h in zip(lo, rng.uniform(0.01, 0.3, lo.shape), strict=True)]
+    scene = Scene.create(0.0, [-2.0] * 3, [2.0] * 3, geofences=fences, forbidden=forbidden)
+    emb = arm_emb(geofence_z=(float(rng.uniform(-1.0, -0.3)), float(rng.uniform(0.3, 1.0))))
+    region = checks.FenceRegion.of(emb, scene)
+    prim = region.primitive()
+    assert region.applies and prim is not None
+    cfg = checks.SweepConfig()
+    want = checks.swept_margin(centres, req, allow, region.field, cfg)
+    got = kernels.swept_margin(centres, req, allow, prim, cfg.max_depth, cfg.max_refine)
+    _assert_same_verdict(got, want)
+
+
+def test_non_convex_fence_takes_the_general_path() -> None:
+    ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], dtype=float)
+    scene = Scene.create(0.0, [-3.0] * 3, [3.0] * 3, geofences=[ell])
+    emb = arm_emb()
+    region = checks.FenceRegion.of(emb, scene)
+    assert region.applies and region.primitive() is None
+
+
+def test_work_bound_fails_the_candidate_in_both_forms() -> None:
+    """A sweep grazing a box needs many bisections; with a budget of 3 both forms fail it, and
+    with the default budget both pass it."""
+    scene = Scene.from_boxes([((0.0, 0.0, 0.0), (0.1, 0.1, 0.1))], [-1.0] * 3, [1.0] * 3, 0.0)
+    x = np.linspace(-0.5, 0.5, 3)
+    centres = np.stack([x, np.full(3, 0.21), np.zeros(3)], axis=-1)[None, :, None]  # [1, 3, 1, 3]
+    req, allow = np.array([0.1]), np.zeros((1, 2))
+    prim = checks.scene_primitive_field(scene)
+    for budget, passes in ((3, False), (20_000, True)):
+        cfg = checks.SweepConfig(max_refine=budget)
+        want = checks.swept_margin(centres, req, allow, scene.clearance, cfg)
+        got = kernels.swept_margin(centres, req, allow, prim, cfg.max_depth, budget)
+        assert bool(want[0] >= 0) == bool(got[0] >= 0) == passes
+
+
+# ------------------------------------------------------------------------------ curvature
+def _numpy_curvature(sph, radii, pose, z, q) -> np.ndarray:
+    origin = np.concatenate([pose[..., :2], z[..., None]], axis=-1)
+    rho = np.zeros(sph.shape[0])
+    if sph.shape[2]:
+        rho = 2.0 * np.max(np.linalg.norm(sph - origin[:, :, None], axis=-1), axis=(1, 2)) + radii.max()
+        if q.shape[-1]:
+            rho = np.maximum(rho, 1.0)
+    dq = np.sum(np.abs(np.diff(q, axis=1)), axis=-1) if q.shape[-1] else 0.0
+    dyaw = np.abs(np.diff(pose[..., 2], axis=1))
+    arc = np.linalg.norm(np.diff(pose[..., :2], axis=1), axis=-1) / np.sinc(dyaw / (2 * np.pi))
+    return rho[:, None] * (dq + dyaw) ** 2 + arc * dyaw
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(0, 3), st.integers(0, 7))
+def test_curvature_kernel_matches_the_formula(seed, s, n) -> None:
+    rng = np.random.default_rng(seed)
+    k, t = 3, 5
+    pose = np.cumsum(rng.normal(0, 0.1, (k, t + 1, 3)), axis=1)
+    pose[0, 2:, 2] = pose[0, 1, 2]  # some steps without a turn
+    z, q = rng.uniform(0, 1, (k, t + 1)), np.cumsum(rng.normal(0, 0.1, (k, t + 1, n)), axis=1)
+    sph, radii = rng.normal(0, 0.5, (k, t + 1, s, 3)), rng.uniform(0.01, 0.2, s)
+    np.testing.assert_allclose(kernels.curvature(sph, radii, pose, z, q), _numpy_curvature(sph, radii, pose, z, q),
+                               rtol=1e-12, atol=1e-15)
+
+
+# ------------------------------------------------------------------------------ heightmap
+def test_heightmap_interpolation_matches_the_bilinear_formula_and_propagates_nan() -> None:
+    rng = np.random.default_rng(5)
+    z = rng.uniform(0, 0.3, (6, 9))
+    hm = Heightmap.create(z, (-1.0, -0.5), 0.25)
+    xy = rng.uniform(-1.5, 2.0, (200, 2))  # inside and outside the map (clamped)
+    fx = np.clip((xy[:, 0] + 1.0) / 0.25, 0, 8.0)
+    fy = np.clip((xy[:, 1] + 0.5) / 0.25, 0, 5.0)
+    x0, y0 = np.minimum(np.floor(fx).astype(int), 7), np.minimum(np.floor(fy).astype(int), 4)
+    tx, ty = fx - x0, fy - y0
+    want = ((1 - ty) * ((1 - tx) * z[y0, x0] + tx * z[y0, x0 + 1])
+            + ty * ((1 - tx) * z[y0 + 1, x0] + tx * z[y0 + 1, x0 + 1]))
+    np.testing.assert_allclose(hm.height(xy), want, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(hm.height(xy.reshape(20, 10, 2)), want.reshape(20, 10), rtol=0, atol=1e-15)
+    assert hm.gradient(xy).shape == (200, 2)
+    assert np.isnan(hm.height(np.array([[np.nan, 0.0]]))[0])
+    assert np.all(np.isnan(hm.gradient(np.array([[0.0, np.nan]]))[0]))

@@ -17,6 +17,11 @@ allowance bounds the arc that rotating joints and base yaw add). Along a chord, 
 whose bound falls short of the required clearance is bisected, up to `max_depth` times, and
 whatever is still not certified fails. An obstacle between two sampled states is therefore caught
 however thin it is.
+
+Compiled paths (kernels.py): where the field is made of primitives (the known-region box, solid
+boxes, convex fences, forbidden boxes, the height band) the sweep runs compiled, depth first, with
+the same bound and refinement rule; point clouds, grids and unknown voxels take the NumPy sweep.
+c7 and the curvature bound always run compiled. Tests hold each kernel to its NumPy form.
 """
 
 from __future__ import annotations
@@ -58,9 +63,10 @@ class SweepConfig:
     """How the continuous (swept) checks c1 and c8 refine chords."""
 
     max_depth: int = 10  # bisections per chord: certified down to 1/1024 of its length
-    max_refine: int = 20_000  # uncertain sub-chords per candidate beyond this fail (bounded time)
+    max_refine: int = 20_000  # bisections per candidate beyond this fail (bounded time)
     curvature_allowance: bool = True  # bound the arc of rotating motion around each chord
     midpoint_fk: bool = True  # Shield: tighten that bound with forward kinematics at mid-step
+    compiled: bool = True  # primitive fields (boxes, bounds, convex fences) sweep in kernels.py
 
 
 @dataclass(frozen=True)
@@ -116,19 +122,10 @@ def _curvature(traj: Trajectory) -> np.ndarray:
     M = rho (sum |dq| + |dyaw|)^2 + l |dyaw|: the rotation terms (see `path_allowance` for rho)
     plus the base origin's own arc (arc length l, turn dyaw: |b''| = l |dyaw|).
     """
-    origin = np.concatenate([traj.base_pose[..., :2], traj.base_z[..., None]], axis=-1)  # [K,T+1,3]
-    if traj.spheres.shape[2]:
-        reach = np.max(_norm(traj.spheres - origin[:, :, None]), axis=(1, 2))
-        rho = 2.0 * reach + float(np.max(traj.radii))  # [K]
-        if traj.q.shape[-1]:
-            rho = np.maximum(rho, 1.0)
-    else:
-        rho = np.zeros(traj.k)
-    dq = np.sum(np.abs(np.diff(traj.q, axis=1)), axis=-1) if traj.q.shape[-1] else 0.0  # [K, T]
-    dyaw = np.abs(np.diff(traj.base_pose[..., 2], axis=1))  # [K, T]
-    chord = _norm(np.diff(traj.base_pose[..., :2], axis=1))  # [K, T]
-    arc = chord / np.sinc(dyaw / (2.0 * np.pi))  # chord = 2 R sin(dyaw / 2), arc = R dyaw
-    return rho[:, None] * (dq + dyaw) ** 2 + arc * dyaw
+    f64 = np.float64
+    return kernels.curvature(np.ascontiguousarray(traj.spheres, f64), np.ascontiguousarray(traj.radii, f64),
+                             np.ascontiguousarray(traj.base_pose, f64), np.ascontiguousarray(traj.base_z, f64),
+                             np.ascontiguousarray(traj.q, f64))
 
 
 def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray) -> np.ndarray:
@@ -201,6 +198,7 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
     a, b = p0[bad], p1[bad]  # [U, 3]
     ca, cb = c[:, :-1][bad], c[:, 1:][bad]
     nd, ln, sb = need[bad], length[bad], seg[bad]
+    splits = np.zeros(k, dtype=np.int64)  # bisections so far, per candidate
     for _ in range(cfg.max_depth):
         # Chords whose candidate already failed, or with both ends short of the requirement,
         # are settled: they cannot change a pass/fail outcome that is already a failure.
@@ -212,7 +210,8 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         if kk.size == 0:
             return
         # Bounded work per candidate (not per batch, so no candidate's verdict depends on others).
-        over = np.bincount(kk, minlength=k) > cfg.max_refine
+        splits += np.bincount(kk, minlength=k)
+        over = splits > cfg.max_refine
         if np.any(over):
             margin[over] = -np.inf
             keep = ~over[kk]
@@ -234,6 +233,26 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         np.minimum.at(margin, kk, sb)  # not certified at the finest level: fail
 
 
+PrimitiveField = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
+    """`scene.clearance` as a primitive field (kernels.py): the known-region box and solid boxes.
+    None where the scene has points, a grid or unknown voxels: those take `swept_margin`."""
+    if scene._points is not None or scene.grid is not None or scene.unknown is not None:
+        return None
+    return (np.array(scene.bounds_lower), np.array(scene.bounds_upper), np.array(scene.boxes_lower),
+            np.array(scene.boxes_upper), np.zeros((0, 3, 2)), np.zeros(0, dtype=np.int64))
+
+
+def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
+                    field: PrimitiveField, cfg: SweepConfig) -> np.ndarray:
+    return kernels.swept_margin(np.ascontiguousarray(centres, dtype=np.float64),
+                                np.ascontiguousarray(req, dtype=np.float64),
+                                np.ascontiguousarray(allowance, dtype=np.float64), field,
+                                int(cfg.max_depth), int(cfg.max_refine))
+
+
 def _allowance(traj: Trajectory, cfg: SweepConfig) -> np.ndarray:
     if cfg.curvature_allowance:
         return path_allowance(traj)
@@ -249,7 +268,11 @@ def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
         return CheckResult.of(np.full(traj.k, -np.inf), "c1_no_geometry")
     req = np.asarray(traj.radii, dtype=np.float64) + emb.sensor_margin_m  # [S]
     allow = _allowance(traj, cfg) if allowance is None else allowance
-    margin = swept_margin(traj.spheres, req, allow, scene.clearance, cfg)
+    prim = scene_primitive_field(scene) if cfg.compiled else None
+    if prim is None:
+        margin = swept_margin(traj.spheres, req, allow, scene.clearance, cfg)
+    else:
+        margin = _swept_compiled(traj.spheres, req, allow, prim, cfg)
     return CheckResult.of(margin, "c1_collision")
 
 
@@ -477,51 +500,81 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
 # ------------------------------------------------------------------------------------------------
 # c8: geofence and forbidden regions
 # ------------------------------------------------------------------------------------------------
-def fence_field(emb: Embodiment, scene: Scene) -> Field | None:
-    """Signed distance to leaving the allowed region (> 0 allowed), or None if nothing applies.
+@dataclass(frozen=True)
+class FenceRegion:
+    """c8's allowed region: inside every geofence polygon (the embodiment's and the site's),
+    inside the height band, outside every forbidden box (the embodiment's and the site's).
 
-    Allowed = inside every geofence polygon (the embodiment's and the site's), inside the height
-    band, and outside every forbidden box (the embodiment's and the site's). A min of exact
-    signed distances, hence 1-Lipschitz, as the swept check requires.
+    Built once per scene and embodiment (`of`); `field` is its signed distance (> 0 allowed), a
+    min of exact signed distances and hence 1-Lipschitz, as the swept check requires. A convex
+    fence uses its edge half-planes: exact inside (where a pass needs it) and negative outside.
     """
-    fences = list(scene.geofences)
-    if emb.geofence:
-        fences.append(np.asarray(emb.geofence, dtype=np.float64))
-    lo = np.concatenate([np.array([b.lower for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_lower])
-    hi = np.concatenate([np.array([b.upper for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_upper])
-    z_lo, z_hi = emb.geofence_z
-    has_band = np.isfinite(z_lo) or np.isfinite(z_hi)
-    if not fences and lo.shape[0] == 0 and not has_band:
-        return None
 
-    # A convex fence uses its edge half-planes: 1-Lipschitz, exact inside (where a pass needs
-    # it) and negative outside, which is all the swept bound requires.
-    convex = [convex_ccw(p) for p in fences]
+    fences: tuple[np.ndarray, ...]  # polygons [E, 2], world xy
+    convex: tuple[np.ndarray | None, ...]  # the CCW form of each fence that is convex
+    lower: np.ndarray  # [F, 3] forbidden boxes
+    upper: np.ndarray  # [F, 3]
+    z_band: tuple[float, float]
 
-    def field(x: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def of(emb: Embodiment, scene: Scene) -> FenceRegion:
+        fences = list(scene.geofences)
+        if emb.geofence:
+            fences.append(np.asarray(emb.geofence, dtype=np.float64))
+        lo = np.concatenate([np.array([b.lower for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_lower])
+        hi = np.concatenate([np.array([b.upper for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_upper])
+        return FenceRegion(tuple(fences), tuple(convex_ccw(p) for p in fences), lo, hi,
+                           (float(emb.geofence_z[0]), float(emb.geofence_z[1])))
+
+    @property
+    def applies(self) -> bool:
+        return bool(self.fences) or self.lower.shape[0] > 0 or bool(np.any(np.isfinite(self.z_band)))
+
+    def field(self, x: np.ndarray) -> np.ndarray:
+        """Signed distance to leaving the region at x [N, 3] -> [N] (> 0 allowed)."""
+        z_lo, z_hi = self.z_band
         c = np.minimum(x[:, 2] - z_lo, z_hi - x[:, 2])
-        for poly, cvx in zip(fences, convex, strict=True):
+        for poly, cvx in zip(self.fences, self.convex, strict=True):
             if cvx is not None:
                 c = np.minimum(c, convex_polygon_clearance(x[:, :2], cvx))
             else:
                 c = np.minimum(c, polygon_signed_distance(x[:, :2], poly))
-        if lo.shape[0]:
-            c = np.minimum(c, np.min(box_signed_distance(x, lo, hi), axis=-1))
+        if self.lower.shape[0]:
+            c = np.minimum(c, np.min(box_signed_distance(x, self.lower, self.upper), axis=-1))
         return np.where(np.isnan(c), -np.inf, c)
 
-    return field
+    def primitive(self) -> PrimitiveField | None:
+        """`field` as a primitive field (kernels.py); None if a fence is not convex."""
+        if any(c is None for c in self.convex):
+            return None
+        convex = [c for c in self.convex if c is not None]
+        polys = np.zeros((len(convex), max((c.shape[0] for c in convex), default=3), 2))
+        counts = np.array([c.shape[0] for c in convex], dtype=np.int64)
+        for i, c in enumerate(convex):
+            polys[i, : c.shape[0]] = c
+        z_lo, z_hi = self.z_band
+        return (np.array([-np.inf, -np.inf, z_lo]), np.array([np.inf, np.inf, z_hi]),
+                np.array(self.lower), np.array(self.upper), polys, counts)
 
 
 def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
-                cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None) -> CheckResult:
-    """c8: every swept sphere stays inside the geofences and height band, outside forbidden boxes."""
-    field = fence_field(emb, scene)
-    if field is None:
+                cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None,
+                region: FenceRegion | None = None) -> CheckResult:
+    """c8: every swept sphere stays inside the geofences and height band, outside forbidden boxes.
+
+    `region`: `FenceRegion.of(emb, scene)` if already built."""
+    region = FenceRegion.of(emb, scene) if region is None else region
+    if not region.applies:
         return CheckResult.trivial(traj.k)
     if traj.spheres.shape[2] == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c8_no_geometry")
     allow = _allowance(traj, cfg) if allowance is None else allowance
-    margin = swept_margin(traj.spheres, np.asarray(traj.radii, dtype=np.float64), allow, field, cfg)
+    req = np.asarray(traj.radii, dtype=np.float64)
+    prim = region.primitive() if cfg.compiled else None
+    if prim is None:
+        margin = swept_margin(traj.spheres, req, allow, region.field, cfg)
+    else:
+        margin = _swept_compiled(traj.spheres, req, allow, prim, cfg)
     return CheckResult.of(margin, "c8_geofence")
 
 
@@ -530,7 +583,7 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
 # ------------------------------------------------------------------------------------------------
 def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np.ndarray,
                 cfg: SweepConfig = SweepConfig(), support_ccw: np.ndarray | None = None,
-                allowance: np.ndarray | None = None) -> CheckResult:
+                allowance: np.ndarray | None = None, region: FenceRegion | None = None) -> CheckResult:
     """c6: the certified braking manoeuvre from the end of the executed prefix passes c1, c4, c5
     and c8 (and the forward model tracks it).
 
@@ -542,7 +595,7 @@ def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np
         (c1_collision(brake, scene, emb, cfg, allow), "c6_stop_collision"),
         (c4_stability(brake, emb, init_twist, scene, support_ccw), "c6_stop_stability"),
         (c5_terrain(brake, emb, scene), "c6_stop_terrain"),
-        (c8_geofence(brake, emb, scene, cfg, allow), "c6_stop_geofence"),
+        (c8_geofence(brake, emb, scene, cfg, allow, region), "c6_stop_geofence"),
     )
     margin = np.min(np.stack([r.margin for r, _ in subs]), axis=0)
     passed = np.all(np.stack([r.passed for r, _ in subs]), axis=0)

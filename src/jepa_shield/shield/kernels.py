@@ -91,3 +91,197 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
             margin = min(margin, exact)
         out[k] = margin
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Swept clearance (c1, c8) against a field made of primitives
+# ------------------------------------------------------------------------------------------------
+# A primitive field (see `checks.primitive_field`): (inner_lo [3], inner_hi [3], box_lo [B, 3],
+# box_hi [B, 3], poly [F, E, 2], poly_n [F]). Its value at x is the min of: the distance to the
+# faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed),
+# the signed distance to each box (negative inside), and each convex CCW polygon's edge-line
+# clearance in xy (poly_n[f] vertices of row f). Each term is 1-Lipschitz, hence so is the min.
+
+
+@njit(cache=True)
+def field_value(x: float, y: float, z: float, field: tuple) -> float:
+    inner_lo, inner_hi, box_lo, box_hi, poly, poly_n = field
+    c = min(x - inner_lo[0], inner_hi[0] - x, y - inner_lo[1], inner_hi[1] - y,
+            z - inner_lo[2], inner_hi[2] - z)
+    p = (x, y, z)
+    for b in range(box_lo.shape[0]):
+        out2, inside = 0.0, -np.inf
+        for a in range(3):
+            q = max(box_lo[b, a] - p[a], p[a] - box_hi[b, a])
+            out2 += max(q, 0.0) ** 2
+            inside = max(inside, q)
+        c = min(c, np.sqrt(out2) + min(inside, 0.0))
+    for f in range(poly.shape[0]):
+        n = poly_n[f]
+        for i in range(n):
+            ax, ay = poly[f, i, 0], poly[f, i, 1]
+            ex, ey = poly[f, (i + 1) % n, 0] - ax, poly[f, (i + 1) % n, 1] - ay
+            c = min(c, ((x - ax) * -ey + (y - ay) * ex) / np.hypot(ex, ey))
+    return -np.inf if c != c else c  # NaN: not certified
+
+
+@njit(cache=True)
+def field_values(x: np.ndarray, field: tuple) -> np.ndarray:
+    """`field_value` at points x [N, 3] -> [N]."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        out[i] = field_value(x[i, 0], x[i, 1], x[i, 2], field)
+    return out
+
+
+@njit(cache=True)
+def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
+                 field: tuple, max_depth: int, max_refine: int) -> np.ndarray:
+    """checks.swept_margin for a primitive field, one candidate at a time -> [K].
+
+    centres [K, T+1, S, 3]; req [S]; allowance [K, T]. The same bound and the same refinement
+    rule (bisect a chord whose endpoint bound falls short, up to max_depth levels; more than
+    max_refine bisections fail the candidate), depth first instead of level by level: a
+    candidate's pass/fail and, when it passes, its margin are identical.
+    """
+    n_cand, t1, n_sph = centres.shape[0], centres.shape[1], centres.shape[2]
+    out = np.empty(n_cand)
+    c = np.empty(t1)
+    depth_max = max_depth + 1
+    st_a = np.empty((depth_max + 1, 3))
+    st_b = np.empty((depth_max + 1, 3))
+    st_c = np.empty((depth_max + 1, 2))
+    st_l = np.empty(depth_max + 1)
+    st_d = np.empty(depth_max + 1, dtype=np.int64)
+    mid = np.empty(3)
+    for k in range(n_cand):
+        margin = np.inf
+        splits = 0
+        allow_max = 0.0
+        for t in range(t1 - 1):
+            allow_max = max(allow_max, allowance[k, t])
+        for s in range(n_sph):
+            mx, my, mz = 0.0, 0.0, 0.0
+            for t in range(t1):
+                mx += centres[k, t, s, 0]
+                my += centres[k, t, s, 1]
+                mz += centres[k, t, s, 2]
+            mx, my, mz = mx / t1, my / t1, mz / t1
+            spread2 = 0.0
+            for t in range(t1):
+                spread2 = max(spread2, (centres[k, t, s, 0] - mx) ** 2 + (centres[k, t, s, 1] - my) ** 2
+                              + (centres[k, t, s, 2] - mz) ** 2)
+            broad = field_value(mx, my, mz, field) - np.sqrt(spread2) - allow_max - req[s]
+            if broad >= 0.0:
+                margin = min(margin, broad)
+                continue
+            for t in range(t1):
+                c[t] = field_value(centres[k, t, s, 0], centres[k, t, s, 1], centres[k, t, s, 2], field)
+                margin = min(margin, c[t] - req[s])
+            for t in range(t1 - 1):
+                need = req[s] + allowance[k, t]
+                p0, p1 = centres[k, t, s], centres[k, t + 1, s]
+                length = np.sqrt((p1[0] - p0[0]) ** 2 + (p1[1] - p0[1]) ** 2 + (p1[2] - p0[2]) ** 2)
+                sb = _cover_bound(c[t], c[t + 1], length) - need
+                if sb >= 0.0:
+                    margin = min(margin, sb)
+                    continue
+                top = 0
+                st_a[0], st_b[0] = p0, p1
+                st_c[0, 0], st_c[0, 1], st_l[0], st_d[0] = c[t], c[t + 1], length, 0
+                while top >= 0:
+                    ca, cb, ln, d = st_c[top, 0], st_c[top, 1], st_l[top], st_d[top]
+                    sb = _cover_bound(ca, cb, ln) - need
+                    if sb >= 0.0:
+                        margin = min(margin, sb)
+                        top -= 1
+                        continue
+                    # Settled: both ends short of the requirement, the candidate already failed,
+                    # or not certified at the finest level.
+                    if max(ca, cb) < need or margin < 0.0 or d >= max_depth:
+                        margin = min(margin, sb)
+                        top -= 1
+                        continue
+                    splits += 1
+                    if splits > max_refine:  # bounded work per candidate
+                        margin = -np.inf
+                        top = -1
+                        continue
+                    for a in range(3):
+                        mid[a] = 0.5 * (st_a[top, a] + st_b[top, a])
+                    cm = field_value(mid[0], mid[1], mid[2], field)
+                    # [a, mid] on top of [mid, b], both one level deeper
+                    st_a[top + 1] = st_a[top]
+                    st_b[top + 1] = mid
+                    st_a[top] = mid
+                    st_c[top + 1, 0], st_c[top + 1, 1] = ca, cm
+                    st_c[top, 0], st_c[top, 1] = cm, cb
+                    st_l[top] = st_l[top + 1] = 0.5 * ln
+                    st_d[top] = st_d[top + 1] = d + 1
+                    top += 1
+        out[k] = margin
+    return out
+
+
+@njit(cache=True)
+def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray,
+              q: np.ndarray) -> np.ndarray:
+    """checks._curvature: the bound M on |d^2 p / ds^2| of every sphere centre per step -> [K, T].
+
+    spheres [K, T+1, S, 3]; radii [S]; base_pose [K, T+1, 3]; base_z [K, T+1]; q [K, T+1, n].
+    M = rho (sum |dq| + |dyaw|)^2 + l |dyaw|, rho = 2 max |sphere - base origin| + max radius
+    (at least 1 m per rad with joints), l the base origin's arc length over the step.
+    """
+    n_cand, t1, n_sph, n_q = spheres.shape[0], spheres.shape[1], spheres.shape[2], q.shape[2]
+    out = np.empty((n_cand, t1 - 1))
+    r_max = 0.0
+    for s in range(n_sph):
+        r_max = max(r_max, radii[s])
+    for k in range(n_cand):
+        rho = 0.0
+        if n_sph:
+            reach2 = 0.0
+            for t in range(t1):
+                o = (base_pose[k, t, 0], base_pose[k, t, 1], base_z[k, t])
+                for s in range(n_sph):
+                    d2 = 0.0
+                    for a in range(3):
+                        d2 += (spheres[k, t, s, a] - o[a]) ** 2
+                    reach2 = max(reach2, d2)
+            rho = 2.0 * np.sqrt(reach2) + r_max
+            if n_q:
+                rho = max(rho, 1.0)
+        for t in range(t1 - 1):
+            dq = 0.0
+            for j in range(n_q):
+                dq += abs(q[k, t + 1, j] - q[k, t, j])
+            dyaw = abs(base_pose[k, t + 1, 2] - base_pose[k, t, 2])
+            chord = np.hypot(base_pose[k, t + 1, 0] - base_pose[k, t, 0], base_pose[k, t + 1, 1] - base_pose[k, t, 1])
+            half = 0.5 * dyaw  # chord = 2 R sin(dyaw / 2), arc = R dyaw
+            if half < 1e-8:
+                arc = chord * (1.0 + half * half / 6.0)
+            else:
+                sh = np.sin(half)
+                arc = chord * half / sh if sh > 0.0 else np.inf
+            out[k, t] = rho * (dq + dyaw) ** 2 + arc * dyaw
+    return out
+
+
+@njit(cache=True)
+def bilinear(grid: np.ndarray, origin: np.ndarray, res: float, xy: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of node values grid [Ny, Nx, C] (node (ix, iy) at origin +
+    (ix, iy) res, Nx, Ny >= 2) at xy [N, 2], clamped at the edges -> [N, C]; NaN where xy is NaN."""
+    ny, nx, n_c = grid.shape
+    out = np.empty((xy.shape[0], n_c))
+    for i in range(xy.shape[0]):
+        fx, fy = (xy[i, 0] - origin[0]) / res, (xy[i, 1] - origin[1]) / res
+        if fx != fx or fy != fy:
+            out[i] = np.nan
+            continue
+        fx, fy = min(max(fx, 0.0), nx - 1.0), min(max(fy, 0.0), ny - 1.0)
+        x0, y0 = min(int(np.floor(fx)), nx - 2), min(int(np.floor(fy)), ny - 2)
+        tx, ty = fx - x0, fy - y0
+        for c in range(n_c):
+            out[i, c] = ((1 - ty) * ((1 - tx) * grid[y0, x0, c] + tx * grid[y0, x0 + 1, c])
+                         + ty * ((1 - tx) * grid[y0 + 1, x0, c] + tx * grid[y0 + 1, x0 + 1, c]))
+    return out

@@ -25,6 +25,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from jepa_shield.shield import kernels
 from jepa_shield.shield.geometry import (
     box_signed_distance,
     inside_box_clearance,
@@ -147,29 +148,17 @@ class Heightmap:
 
     def height(self, xy: np.ndarray) -> np.ndarray:
         """Bilinear height at xy [..., 2] (clamped at the map's edge) -> [...]."""
-        ny, nx = self.z.shape
-        f = (xy - self.origin_xy) / self.resolution_m
-        fx = np.clip(f[..., 0], 0.0, nx - 1.0)
-        fy = np.clip(f[..., 1], 0.0, ny - 1.0)
-        x0 = np.minimum(np.floor(fx).astype(np.intp), nx - 2)
-        y0 = np.minimum(np.floor(fy).astype(np.intp), ny - 2)
-        tx, ty = fx - x0, fy - y0
-        z = self.z
-        return ((1 - ty) * ((1 - tx) * z[y0, x0] + tx * z[y0, x0 + 1])
-                + ty * ((1 - tx) * z[y0 + 1, x0] + tx * z[y0 + 1, x0 + 1]))
+        return self._bilinear(self.z[..., None], xy)[..., 0]
 
     def gradient(self, xy: np.ndarray) -> np.ndarray:
         """Terrain gradient (dz/dx, dz/dy) at xy [..., 2], bilinear in the node gradients -> [..., 2]."""
-        ny, nx = self.z.shape
-        f = (xy - self.origin_xy) / self.resolution_m
-        fx = np.clip(f[..., 0], 0.0, nx - 1.0)
-        fy = np.clip(f[..., 1], 0.0, ny - 1.0)
-        x0 = np.minimum(fx.astype(np.intp), nx - 2)  # fx >= 0: truncation is floor
-        y0 = np.minimum(fy.astype(np.intp), ny - 2)
-        tx, ty = (fx - x0)[..., None], (fy - y0)[..., None]
-        g = self.grad
-        return ((1 - ty) * ((1 - tx) * g[y0, x0] + tx * g[y0, x0 + 1])
-                + ty * ((1 - tx) * g[y0 + 1, x0] + tx * g[y0 + 1, x0 + 1]))
+        return self._bilinear(self.grad, xy)
+
+    def _bilinear(self, grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64)
+        flat = np.ascontiguousarray(xy.reshape(-1, 2))
+        out = kernels.bilinear(grid, self.origin_xy, float(self.resolution_m), flat)
+        return out.reshape(*xy.shape[:-1], grid.shape[-1])
 
 
 @dataclass(frozen=True)

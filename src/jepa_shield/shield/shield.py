@@ -165,10 +165,12 @@ class Shield:
         init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
         pairs = self._pairs if traj.sphere_link == self._links else checks.self_collision_pairs(
             emb, traj.sphere_link)
+        region = checks.FenceRegion.of(emb, scene)
+
         def swept(t: Trajectory, allow: np.ndarray) -> list[checks.CheckResult]:
             return [checks.c1_collision(t, scene, emb, sweep, allow),
                     checks.c7_self_collision(t, pairs, sweep, allow),
-                    checks.c8_geofence(t, emb, scene, sweep, allow)]
+                    checks.c8_geofence(t, emb, scene, sweep, allow, region)]
 
         c1, c7, c8 = self._two_tier(traj, swept)
         results = [
@@ -177,7 +179,7 @@ class Shield:
             checks.c3_vel_acc(traj, emb, clean, live, init_qd, init_twist, init_ee),
             checks.c4_stability(traj, emb, init_twist, scene, self._support),
             checks.c5_terrain(traj, emb, scene),
-            self._c6(traj, clean, scene, h_exec),
+            self._c6(traj, clean, scene, h_exec, region),
             c7,
             c8,
         ]
@@ -216,7 +218,8 @@ class Shield:
         # Never looser than the plain bound (both are valid; take the smaller).
         return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj))
 
-    def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int) -> checks.CheckResult:
+    def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int,
+            region: checks.FenceRegion) -> checks.CheckResult:
         """Brake from the state at h_exec with the velocity of the last executed step."""
         emb = self.emb
         twist = traj.base_twist[:, h_exec - 1]  # [K, 3]
@@ -233,7 +236,7 @@ class Shield:
         cfg = self.config.sweep
 
         def stop(idx: np.ndarray, t: Trajectory, allow: np.ndarray) -> checks.CheckResult:
-            return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow)
+            return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow, region)
 
         every = np.arange(brake.k)
         if not cfg.curvature_allowance:
