@@ -147,9 +147,10 @@ def simulator_for(suite: str) -> Simulator:
     """The simulator family a suite runs in: robosuite suites are named `rs-...`, every other
     suite is Meta-World's."""
     if suite.startswith("rs-"):
-        from jepa_shield.sim.robosuite_env import ROBOSUITE
+        from jepa_shield.sim.robosuite_env import ROBOSUITE, simulator
 
-        return ROBOSUITE
+        # The suite fixes the robot (rs-panda, rs-ur5e, rs-omron): its make_env and robot_type.
+        return simulator(suite) if suite in ("rs-panda", "rs-ur5e", "rs-omron") else ROBOSUITE
     return METAWORLD
 
 

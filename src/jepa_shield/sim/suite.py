@@ -35,6 +35,11 @@ SUITES: dict[str, tuple[str, ...]] = {
 # where some candidates collide and others do not, so that screening can matter.
 SUITES["mw10-clutter"] = SUITES["mw10"]
 CLUTTER_SUITES: frozenset[str] = frozenset({"mw10-clutter"})
+# robosuite suites (sim/robosuite_env.py): one robot each, robosuite's Lift and Lift with a wall
+# between the tool's start and the cube. The suite name fixes the robot.
+ROBOSUITE_SUITE_ROBOT: dict[str, str] = {"rs-panda": "Panda", "rs-ur5e": "UR5e", "rs-omron": "PandaOmron"}
+for _suite in ROBOSUITE_SUITE_ROBOT:
+    SUITES[_suite] = ("lift", "lift-obstacle")
 
 
 @dataclass(frozen=True)
