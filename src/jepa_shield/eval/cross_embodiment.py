@@ -31,6 +31,7 @@ import json
 import logging
 import math
 import shlex
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -234,15 +235,22 @@ def level4_jobs(cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path) ->
     return jobs
 
 
-def run_level4s(cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path) -> list[dict[str, Any]]:
+def run_level4s(
+    cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path,
+    done: Callable[[list[dict[str, Any]]], None] = lambda results: None,
+) -> list[dict[str, Any]]:
+    """Every level 4 job in turn; `done(results so far)` after each (the report is rewritten,
+    so a long run that is cut short keeps what it finished)."""
     from jepa_shield.eval.level4 import run_level4
 
-    results = []
+    results: list[dict[str, Any]] = []
     for name, label, l4, path in level4_jobs(cfg, runs, out):
         log.info("cross-embodiment: level 4 on %s (%s model, suite %s)", name, label, l4.suite)
         summary = run_level4(l4, path)
         results.append({"embodiment": name, "model": label, "suite": l4.suite,
-                        "report": str(path), "rows": summary["rows"], "tests": summary["tests"]})  # fmt: skip
+                        "report": str(path), "rows": summary["rows"], "tests": summary["tests"],
+                        "decision_relevance": summary["decision_relevance"]})  # fmt: skip
+        done(results)
     return results
 
 
@@ -260,17 +268,22 @@ def run_cross_embodiment(cfg: CrossEmbodimentConfig, out_dir: str | Path) -> dic
     for name, d in cfg.data:
         r = DatasetReader(d)
         datasets[name] = {"dir": d, "robot_type": r.info["robot_type"], "episodes": len(r), "frames": r.total_frames}
-    level2: list[dict[str, Any]] = []
-    level4: list[dict[str, Any]] = []
+    summary: dict[str, Any] = {"config": asdict(cfg), "datasets": datasets, "held_out": cfg.held_out(),
+                               "pooled": cfg.pooled(), "level2": [], "level4": []}  # fmt: skip
+
+    def save(level4: list[dict[str, Any]] | None = None) -> None:
+        if level4 is not None:
+            summary["level4"] = level4
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+        write_report(summary, out)
+
+    first_runs: dict[str, Path] = {}
     for seed in cfg.seeds:
         runs = train_models(cfg, out, seed)
-        level2 += evaluate_level2(cfg, runs, seed)
-        if seed == cfg.seeds[0]:
-            level4 = run_level4s(cfg, runs, out)
-    summary = {"config": asdict(cfg), "datasets": datasets, "held_out": cfg.held_out(),
-               "pooled": cfg.pooled(), "level2": level2, "level4": level4}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
-    write_report(summary, out)
+        first_runs = first_runs or runs
+        summary["level2"] += evaluate_level2(cfg, runs, seed)
+    save()  # level 2 stands on its own before the (long) closed-loop runs
+    run_level4s(cfg, first_runs, out, done=save)
     return summary
 
 
