@@ -203,8 +203,15 @@ def build(r: RobotSpec, path: Path, body: dict) -> dict:
     return data
 
 
+REST_GAP_M = 0.03  # link pairs whose covers come this close at q_rest may touch
+
+
 def rest_overlaps(data: dict) -> list[list[str]]:
-    """Link pairs whose spheres overlap at q_rest, plus consecutive links of the chain."""
+    """Link pairs whose spheres come within REST_GAP_M at q_rest, plus consecutive links.
+
+    The covers are conservative (1 cm over the meshes): links that nearly touch at rest (the
+    Panda's links 3 and 5 across its elbow) overlap under ordinary motion while the meshes do not.
+    """
     from jepa_shield.embodiment.forward import link_spheres
 
     emb = parse_embodiment(data)
@@ -214,7 +221,7 @@ def rest_overlaps(data: dict) -> list[list[str]]:
     links = [s.link for s in emb.geometry.spheres]
     names = ["base", *(j.name for j in emb.kinematics.joints)]
     pairs = {tuple(sorted(p)) for p in itertools.pairwise(names)}
-    close = np.linalg.norm(c[:, None] - c[None], axis=-1) < r[:, None] + r[None]
+    close = np.linalg.norm(c[:, None] - c[None], axis=-1) < r[:, None] + r[None] + REST_GAP_M
     for i, j in zip(*np.nonzero(close), strict=True):
         if links[i] != links[j]:
             pairs.add(tuple(sorted((links[i], links[j]))))
