@@ -21,74 +21,107 @@ def _cover_bound(c0: float, c1: float, length: float) -> float:
 
 @njit(cache=True)
 def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
-                          allow: np.ndarray) -> np.ndarray:
+                          allow: np.ndarray, group: np.ndarray) -> np.ndarray:
     """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j.
 
     sph [K, T+1, S, 3] centres, radii [S], pairs [P, 2], allow [K, T] each path's chord
-    allowance. Broad phase: a sphere's whole motion lies within its spread of its mean, so a
-    pair whose balls stay apart by more than twice the largest allowance is certified by that
-    gap. Narrow phase (the others): the centres' difference moves linearly within a step, so the
-    minimum distance over the step is a point-to-segment distance, needing 2x the allowance.
+    allowance, group [S] the link (any grouping) of each sphere. Broad phases: a sphere's whole
+    motion lies within its spread of its mean, and a group's within the ball around its members'
+    balls; two balls apart by more than twice the largest allowance certify every pair inside
+    them by that gap (a lower bound). Narrow phase (the rest): the centres' difference moves
+    linearly within a step, so the minimum distance over the step is exactly a point-to-segment
+    distance, which must clear r_i + r_j plus 2x the allowance.
     """
     n_cand, t1, n_sph = sph.shape[0], sph.shape[1], sph.shape[2]
+    n_grp = 0
+    for s in range(n_sph):
+        n_grp = max(n_grp, group[s] + 1)
     out = np.empty(n_cand)
     centre = np.empty((n_sph, 3))
     spread = np.empty(n_sph)
-    rel = np.empty((t1, 3))
-    dist = np.empty(t1)
+    g_centre = np.empty((n_grp, 3))
+    g_radius = np.empty(n_grp)
+    g_count = np.empty(n_grp)
+    g_gap = np.empty((n_grp, n_grp))
+    rel = np.empty((2, 3))  # a step's start difference and its change
     for k in range(n_cand):
-        for s in range(n_sph):
-            for a in range(3):
-                acc = 0.0
-                for t in range(t1):
-                    acc += sph[k, t, s, a]
-                centre[s, a] = acc / t1
-            worst = 0.0
-            for t in range(t1):
+        centre[:] = 0.0
+        spread[:] = 0.0
+        for t in range(t1):  # memory order: states, then spheres
+            for s in range(n_sph):
+                for a in range(3):
+                    centre[s, a] += sph[k, t, s, a]
+        centre /= t1
+        for t in range(t1):
+            for s in range(n_sph):
                 d2 = 0.0
                 for a in range(3):
                     d2 += (sph[k, t, s, a] - centre[s, a]) ** 2
-                worst = max(worst, d2)
-            spread[s] = np.sqrt(worst)
+                spread[s] = max(spread[s], d2)
+        spread[:] = np.sqrt(spread)
         slack = 0.0
         for t in range(t1 - 1):
             slack = max(slack, 2.0 * allow[k, t])
+        g_centre[:] = 0.0
+        g_count[:] = 0.0
+        g_radius[:] = 0.0
+        for s in range(n_sph):
+            g_centre[group[s]] += centre[s]
+            g_count[group[s]] += 1.0
+        for g in range(n_grp):
+            if g_count[g] > 0:
+                g_centre[g] /= g_count[g]
+        for s in range(n_sph):
+            g = group[s]
+            d = np.sqrt((centre[s, 0] - g_centre[g, 0]) ** 2 + (centre[s, 1] - g_centre[g, 1]) ** 2
+                        + (centre[s, 2] - g_centre[g, 2]) ** 2)
+            g_radius[g] = max(g_radius[g], d + spread[s] + radii[s])
+        for g in range(n_grp):
+            for h in range(n_grp):
+                g_gap[g, h] = np.sqrt((g_centre[g, 0] - g_centre[h, 0]) ** 2 + (g_centre[g, 1] - g_centre[h, 1]) ** 2
+                                      + (g_centre[g, 2] - g_centre[h, 2]) ** 2) - g_radius[g] - g_radius[h] - slack
         margin = np.inf
         for p in range(pairs.shape[0]):
             i, j = pairs[p, 0], pairs[p, 1]
+            gap = g_gap[group[i], group[j]]
+            if gap >= 0.0:
+                margin = min(margin, gap)
+                continue
             req = radii[i] + radii[j]
             d2 = 0.0
             for a in range(3):
                 d2 += (centre[i, a] - centre[j, a]) ** 2
-            gap = np.sqrt(d2) - spread[i] - spread[j] - req - slack
+            need = spread[i] + spread[j] + req + slack
+            if d2 >= (need + max(margin, 0.0)) ** 2:  # certified, and not below the margin so far
+                continue
+            gap = np.sqrt(d2) - need
             if gap >= 0.0:
                 margin = min(margin, gap)
                 continue
-            exact = np.inf
-            for t in range(t1):
+            # Narrow phase: the exact minimum distance over each step; a sqrt only where it
+            # can lower the margin found so far.
+            if t1 == 1:
                 d2 = 0.0
                 for a in range(3):
-                    rel[t, a] = sph[k, t, i, a] - sph[k, t, j, a]
-                    d2 += rel[t, a] ** 2
-                dist[t] = np.sqrt(d2)
-                exact = min(exact, dist[t] - req)
+                    d2 += (sph[k, 0, i, a] - sph[k, 0, j, a]) ** 2
+                margin = min(margin, np.sqrt(d2) - req)
             for t in range(t1 - 1):
                 need = req + 2.0 * allow[k, t]
-                du2 = 0.0
+                dot, du2 = 0.0, 0.0
                 for a in range(3):
-                    du2 += (rel[t + 1, a] - rel[t, a]) ** 2
-                seg = _cover_bound(dist[t], dist[t + 1], np.sqrt(du2)) - need
-                if seg < 0.0:  # the Lipschitz bound does not certify the step: exact distance
-                    dot = 0.0
-                    for a in range(3):
-                        dot += rel[t, a] * (rel[t + 1, a] - rel[t, a])
-                    u = min(max(-dot / max(du2, 1e-300), 0.0), 1.0)
-                    d2 = 0.0
-                    for a in range(3):
-                        d2 += (rel[t, a] + u * (rel[t + 1, a] - rel[t, a])) ** 2
-                    seg = np.sqrt(d2) - need
-                exact = min(exact, seg)
-            margin = min(margin, exact)
+                    r0 = sph[k, t, i, a] - sph[k, t, j, a]
+                    du = sph[k, t + 1, i, a] - sph[k, t + 1, j, a] - r0
+                    rel[0, a], rel[1, a] = r0, du
+                    dot += r0 * du
+                    du2 += du * du
+                u = min(max(-dot / max(du2, 1e-300), 0.0), 1.0)
+                d2 = 0.0
+                for a in range(3):
+                    d2 += (rel[0, a] + u * rel[1, a]) ** 2
+                bound = need + margin
+                if bound <= 0.0 or d2 >= bound * bound:
+                    continue
+                margin = np.sqrt(d2) - need
         out[k] = margin
     return out
 

@@ -167,12 +167,11 @@ class Shield:
             emb, traj.sphere_link)
         region = checks.FenceRegion.of(emb, scene)
 
-        def swept(t: Trajectory, allow: np.ndarray) -> list[checks.CheckResult]:
-            return [checks.c1_collision(t, scene, emb, sweep, allow),
-                    checks.c7_self_collision(t, pairs, sweep, allow),
-                    checks.c8_geofence(t, emb, scene, sweep, allow, region)]
-
-        c1, c7, c8 = self._two_tier(traj, swept)
+        c1, c7, c8 = self._two_tier(traj, [
+            lambda t, allow: checks.c1_collision(t, scene, emb, sweep, allow),
+            lambda t, allow: checks.c7_self_collision(t, pairs, sweep, allow),
+            lambda t, allow: checks.c8_geofence(t, emb, scene, sweep, allow, region),
+        ])
         results = [
             c1,
             checks.c2_joint_limits(traj, emb),
@@ -186,23 +185,31 @@ class Shield:
         return _assemble(results, pre_codes)
 
     def _two_tier(self, traj: Trajectory,
-                  run: Callable[[Trajectory, np.ndarray], list[checks.CheckResult]]
+                  runs: list[Callable[[Trajectory, np.ndarray], checks.CheckResult]]
                   ) -> list[checks.CheckResult]:
-        """Run swept checks with the cheap chord allowance, then re-run the candidates that
-        failed with the tighter midpoint-FK allowance. The tight bound is never larger, so a
-        pass under the cheap one is a pass under the tight one: the result is exactly the
-        tight-allowance verdict, paying for forward kinematics only where it can matter."""
+        """Run swept checks with the cheap chord allowance, then re-run each check on the
+        candidates it failed with the tighter midpoint-FK allowance. The tight bound is never
+        larger, so a pass under the cheap one is a pass under the tight one: pass/fail is exactly
+        the tight-allowance verdict, paying for forward kinematics only where it can matter."""
         sweep = self.config.sweep
         if not sweep.curvature_allowance:
-            return run(traj, np.zeros((traj.k, traj.horizon)))
-        first = run(traj, checks.path_allowance(traj))
-        redo = ~np.all(np.stack([r.passed for r in first]), axis=0)
-        if not (sweep.midpoint_fk and np.any(redo) and traj.horizon and traj.spheres.shape[2]):
+            return [run(traj, np.zeros((traj.k, traj.horizon))) for run in runs]
+        cheap = checks.path_allowance(traj)
+        first = [run(traj, cheap) for run in runs]
+        failed = np.stack([~r.passed for r in first])  # [checks, K]
+        if not (sweep.midpoint_fk and failed.any() and traj.horizon and traj.spheres.shape[2]):
             return first
-        idx = np.nonzero(redo)[0]
+        idx = np.nonzero(failed.any(axis=0))[0]
         sub = _select(traj, idx)
-        second = run(sub, self._tight_allowance(sub))
-        return [_merge(a, b, idx) for a, b in zip(first, second, strict=True)]
+        tight = self._tight_allowance(sub)
+        out = []
+        for run, res, fail in zip(runs, first, failed, strict=True):
+            pick = np.nonzero(fail[idx])[0]  # positions within idx
+            if pick.size == 0:
+                out.append(res)
+            else:
+                out.append(_merge(res, run(_select(sub, pick), tight[pick]), idx[pick]))
+        return out
 
     def _tight_allowance(self, traj: Trajectory) -> np.ndarray:
         """Chord-to-path allowance [K, T] tightened by forward kinematics at every step's
