@@ -96,7 +96,7 @@ def test_compiled_sweep_equals_numpy_sweep_on_fences(seed, k, t, s) -> None:
     scene = Scene.create(0.0, [-2.0] * 3, [2.0] * 3, geofences=fences, forbidden=forbidden)
     emb = arm_emb(geofence_z=(float(rng.uniform(-1.0, -0.3)), float(rng.uniform(0.3, 1.0))))
     region = checks.FenceRegion.of(emb, scene)
-    prim = region.primitive()
+    prim = region.primitive
     assert region.applies and prim is not None
     cfg = checks.SweepConfig()
     want = checks.swept_margin(centres, req, allow, region.field, cfg)
@@ -109,7 +109,7 @@ def test_non_convex_fence_takes_the_general_path() -> None:
     scene = Scene.create(0.0, [-3.0] * 3, [3.0] * 3, geofences=[ell])
     emb = arm_emb()
     region = checks.FenceRegion.of(emb, scene)
-    assert region.applies and region.primitive() is None
+    assert region.applies and region.primitive is None
 
 
 def test_work_bound_fails_the_candidate_in_both_forms() -> None:
@@ -171,3 +171,23 @@ def test_heightmap_interpolation_matches_the_bilinear_formula_and_propagates_nan
     assert hm.gradient(xy).shape == (200, 2)
     assert np.isnan(hm.height(np.array([[np.nan, 0.0]]))[0])
     assert np.all(np.isnan(hm.gradient(np.array([[0.0, np.nan]]))[0]))
+
+
+# ------------------------------------------------------------------------------------ ZMP
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 6))
+def test_zmp_kernel_matches_the_cart_table_formula(seed, t) -> None:
+    rng = np.random.default_rng(seed)
+    k, h, dt, g = 4, 0.4, 0.05, checks.GRAVITY_MPS2
+    twist, init = rng.normal(0, 0.5, (k, t, 3)), rng.normal(0, 0.5, (k, 3))
+    yaw, grad = rng.uniform(-3, 3, (k, t)), rng.normal(0, 0.1, (k, t, 2))
+    poly = np.array([[-0.3, -0.2], [0.3, -0.2], [0.3, 0.2], [-0.3, 0.2]])
+    dv = np.diff(np.concatenate([init[:, None], twist], axis=1)[..., :2], axis=1) / dt
+    acc = np.stack([dv[..., 0] - twist[..., 2] * twist[..., 1], dv[..., 1] + twist[..., 2] * twist[..., 0]], -1)
+    c, s = np.cos(yaw), np.sin(yaw)
+    grad_b = np.stack([c * grad[..., 0] + s * grad[..., 1], -s * grad[..., 0] + c * grad[..., 1]], -1)
+    zmp = -(h / g) * acc - h * grad_b  # [K, T, 2]
+    edges = [np.min(((zmp[..., 0] - a[0]) * -(b[1] - a[1]) + (zmp[..., 1] - a[1]) * (b[0] - a[0]))
+                    / np.hypot(*(b - a)), axis=1) for a, b in zip(poly, np.roll(poly, -1, 0), strict=True)]
+    want = np.min(np.stack(edges), axis=0)
+    np.testing.assert_allclose(kernels.zmp_margin(twist, init, dt, h, yaw, grad, poly), want, atol=1e-12)

@@ -45,7 +45,7 @@ from jepa_shield.shield.geometry import (
 from jepa_shield.shield.scene import Scene
 from jepa_shield.types import EE_ANGULAR, EE_LINEAR, GRIPPER
 
-GRAVITY_MPS2 = 9.81
+GRAVITY_MPS2 = kernels.GRAVITY_MPS2
 Field = Callable[[np.ndarray], np.ndarray]  # x [N, 3] -> lower bound of signed clearance [N]
 
 
@@ -82,12 +82,15 @@ class CheckResult:
         """passed = margin >= 0 (the boundary rule); `override` [K] forces failures."""
         m = np.asarray(margin, dtype=np.float64)
         passed = m >= 0  # NaN compares False: fails
-        codes = [code if not p else "" for p in passed]
         if override is not None:
             m = np.where(override, -np.inf, m)
-            codes = [override_code if o else c for o, c in zip(override, codes, strict=True)]
+        codes = ("",) * m.shape[0]
+        if not passed.all() or (override is not None and override.any()):
+            codes = tuple(override_code if override is not None and override[i] else "" if p else code
+                          for i, p in enumerate(passed.tolist()))
+        if override is not None:
             passed = passed & ~override
-        return CheckResult(passed, m, tuple(codes), applicable)
+        return CheckResult(passed, m, codes, applicable)
 
     @staticmethod
     def trivial(k: int) -> CheckResult:
@@ -361,31 +364,10 @@ def support_polygon(emb: Embodiment) -> np.ndarray | None:
     return convex_ccw(np.asarray(poly, dtype=np.float64)) if poly else None
 
 
-def zmp_base_frame(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
-                   scene: Scene) -> np.ndarray:
-    """Cart-table ZMP in the base frame at every step -> [K, T, 2].
-
-    The centre of mass sits at height h above the base origin; the base origin's acceleration in
-    the (rotating) base frame is dv/dt + w x v, and a terrain gradient tilts gravity:
-    zmp = -(h / g) a - h grad z.
-    """
-    h = emb.dynamics.com_height_m
-    tw = traj.base_twist  # [K, T, 3]
-    dv = np.diff(_with_initial(init_twist, tw)[..., :2], axis=1) / traj.dt  # [K, T, 2]
-    wz = tw[..., 2]
-    acc = np.stack([dv[..., 0] - wz * tw[..., 1], dv[..., 1] + wz * tw[..., 0]], axis=-1)
-    zmp = -(h / GRAVITY_MPS2) * acc
-    if scene.heightmap is not None:
-        xy = traj.base_pose[:, 1:, :2]
-        grad_w = scene.heightmap.gradient(xy)  # [K, T, 2] world frame
-        r_bw = rot2(-traj.base_pose[:, 1:, 2])  # [K, T, 2, 2]
-        zmp = zmp - h * np.einsum("ktij,ktj->kti", r_bw, grad_w)
-    return zmp
-
-
 def c4_stability(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
                  scene: Scene, support_ccw: np.ndarray | None = None) -> CheckResult:
-    """c4: the ZMP stays inside the support polygon by `stability_margin_m` at every step.
+    """c4: the cart-table ZMP (kernels.zmp_margin) stays inside the support polygon by
+    `stability_margin_m` at every step.
 
     `support_ccw`: `support_polygon(emb)` if already computed."""
     if not stability_applies(emb):
@@ -395,9 +377,15 @@ def c4_stability(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
         return CheckResult.of(np.full(traj.k, -np.inf), "c4_no_support_polygon")
     if traj.horizon == 0:
         return CheckResult.of(np.full(traj.k, np.inf), "c4_zmp")
-    zmp = zmp_base_frame(traj, emb, init_twist, scene)
-    margin = np.min(convex_polygon_clearance(zmp, poly), axis=1) - emb.dynamics.stability_margin_m
-    return CheckResult.of(margin, "c4_zmp")
+    k, t = traj.k, traj.horizon
+    xy = traj.base_pose[:, 1:, :2]  # [K, T, 2] where each step ends
+    grad = np.zeros((k, t, 2)) if scene.heightmap is None else scene.heightmap.gradient(xy)
+    f64 = np.float64
+    zmp = kernels.zmp_margin(np.ascontiguousarray(traj.base_twist, f64), np.ascontiguousarray(init_twist, f64),
+                             float(traj.dt), float(emb.dynamics.com_height_m),
+                             np.ascontiguousarray(traj.base_pose[:, 1:, 2]), np.ascontiguousarray(grad, f64),
+                             np.ascontiguousarray(poly, f64))
+    return CheckResult.of(zmp - emb.dynamics.stability_margin_m, "c4_zmp")
 
 
 def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> np.ndarray:
@@ -518,6 +506,7 @@ class FenceRegion:
     lower: np.ndarray  # [F, 3] forbidden boxes
     upper: np.ndarray  # [F, 3]
     z_band: tuple[float, float]
+    primitive: PrimitiveField | None  # the same region for kernels.py; None if a fence is not convex
 
     @staticmethod
     def of(emb: Embodiment, scene: Scene) -> FenceRegion:
@@ -526,8 +515,9 @@ class FenceRegion:
             fences.append(np.asarray(emb.geofence, dtype=np.float64))
         lo = np.concatenate([np.array([b.lower for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_lower])
         hi = np.concatenate([np.array([b.upper for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_upper])
-        return FenceRegion(tuple(fences), tuple(convex_ccw(p) for p in fences), lo, hi,
-                           (float(emb.geofence_z[0]), float(emb.geofence_z[1])))
+        convex = tuple(convex_ccw(p) for p in fences)
+        z_band = (float(emb.geofence_z[0]), float(emb.geofence_z[1]))
+        return FenceRegion(tuple(fences), convex, lo, hi, z_band, _fence_primitive(convex, lo, hi, z_band))
 
     @property
     def applies(self) -> bool:
@@ -546,18 +536,19 @@ class FenceRegion:
             c = np.minimum(c, np.min(box_signed_distance(x, self.lower, self.upper), axis=-1))
         return np.where(np.isnan(c), -np.inf, c)
 
-    def primitive(self) -> PrimitiveField | None:
-        """`field` as a primitive field (kernels.py); None if a fence is not convex."""
-        if any(c is None for c in self.convex):
-            return None
-        convex = [c for c in self.convex if c is not None]
-        polys = np.zeros((len(convex), max((c.shape[0] for c in convex), default=3), 2))
-        counts = np.array([c.shape[0] for c in convex], dtype=np.int64)
-        for i, c in enumerate(convex):
-            polys[i, : c.shape[0]] = c
-        z_lo, z_hi = self.z_band
-        return (np.array([-np.inf, -np.inf, z_lo]), np.array([np.inf, np.inf, z_hi]),
-                np.array(self.lower), np.array(self.upper), polys, counts)
+
+def _fence_primitive(convex: tuple[np.ndarray | None, ...], lower: np.ndarray, upper: np.ndarray,
+                     z_band: tuple[float, float]) -> PrimitiveField | None:
+    """A fence region as a primitive field (kernels.py); None if a fence is not convex."""
+    if any(c is None for c in convex):
+        return None
+    polys_ccw = [c for c in convex if c is not None]
+    polys = np.zeros((len(polys_ccw), max((c.shape[0] for c in polys_ccw), default=3), 2))
+    for i, c in enumerate(polys_ccw):
+        polys[i, : c.shape[0]] = c
+    counts = np.array([c.shape[0] for c in polys_ccw], dtype=np.int64)
+    return (np.array([-np.inf, -np.inf, z_band[0]]), np.array([np.inf, np.inf, z_band[1]]),
+            np.array(lower), np.array(upper), polys, counts)
 
 
 def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
@@ -573,7 +564,7 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
         return CheckResult.of(np.full(traj.k, -np.inf), "c8_no_geometry")
     allow = _allowance(traj, cfg) if allowance is None else allowance
     req = np.asarray(traj.radii, dtype=np.float64)
-    prim = region.primitive() if cfg.compiled else None
+    prim = region.primitive if cfg.compiled else None
     if prim is None:
         margin = swept_margin(traj.spheres, req, allow, region.field, cfg)
     else:
@@ -603,10 +594,10 @@ def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np
     margin = np.min(np.stack([r.margin for r, _ in subs]), axis=0)
     passed = np.all(np.stack([r.passed for r, _ in subs]), axis=0)
     untracked = ~np.asarray(brake.tracked, dtype=bool)
-    codes = []
-    for kk in range(brake.k):
-        first = next((code for r, code in subs if not r.passed[kk]), "")
-        codes.append("c6_stop_untracked" if untracked[kk] else first)
     ok = passed & ~untracked
+    codes = ("",) * brake.k
+    if not ok.all():
+        codes = tuple("c6_stop_untracked" if untracked[kk] else
+                      next((code for r, code in subs if not r.passed[kk]), "") for kk in range(brake.k))
     margin = np.where(~ok & (margin >= 0), -np.inf, margin)
-    return CheckResult(ok, margin, tuple(codes), True)
+    return CheckResult(ok, margin, codes, True)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+GRAVITY_MPS2 = 9.81
+
 
 @njit(cache=True, inline="always")
 def _cover_bound(c0: float, c1: float, length: float) -> float:
@@ -317,4 +319,39 @@ def bilinear(grid: np.ndarray, origin: np.ndarray, res: float, xy: np.ndarray) -
         for c in range(n_c):
             out[i, c] = ((1 - ty) * ((1 - tx) * grid[y0, x0, c] + tx * grid[y0, x0 + 1, c])
                          + ty * ((1 - tx) * grid[y0 + 1, x0, c] + tx * grid[y0 + 1, x0 + 1, c]))
+    return out
+
+
+@njit(cache=True)
+def zmp_margin(twist: np.ndarray, init_twist: np.ndarray, dt: float, com_height: float,
+               yaw: np.ndarray, grad: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """c4's margin [K] before the stability margin: min over steps of the ZMP's clearance to
+    the edges of the convex CCW support polygon poly [E, 2] (base frame; > 0 inside).
+
+    twist [K, T, 3] base twists (base frame), init_twist [K, 3] the one before step 0; yaw
+    [K, T] the base yaw and grad [K, T, 2] the terrain gradient (world frame) at each step's end.
+    Cart-table model with the centre of mass at com_height h: the base origin's acceleration in
+    the rotating base frame is dv/dt + w x v, and a slope tilts gravity, so
+    zmp = -(h / g) a - h R(-yaw) grad z.
+    """
+    g = GRAVITY_MPS2
+    n_cand, horizon, n_edge = twist.shape[0], twist.shape[1], poly.shape[0]
+    out = np.empty(n_cand)
+    for k in range(n_cand):
+        worst = np.inf
+        px, py = init_twist[k, 0], init_twist[k, 1]
+        for t in range(horizon):
+            vx, vy, wz = twist[k, t, 0], twist[k, t, 1], twist[k, t, 2]
+            ax = (vx - px) / dt - wz * vy
+            ay = (vy - py) / dt + wz * vx
+            px, py = vx, vy
+            c, s = np.cos(yaw[k, t]), np.sin(yaw[k, t])
+            gx, gy = c * grad[k, t, 0] + s * grad[k, t, 1], -s * grad[k, t, 0] + c * grad[k, t, 1]
+            zx = -(com_height / g) * ax - com_height * gx
+            zy = -(com_height / g) * ay - com_height * gy
+            for i in range(n_edge):
+                x0, y0 = poly[i, 0], poly[i, 1]
+                ex, ey = poly[(i + 1) % n_edge, 0] - x0, poly[(i + 1) % n_edge, 1] - y0
+                worst = min(worst, ((zx - x0) * -ey + (zy - y0) * ex) / np.hypot(ex, ey))
+        out[k] = worst
     return out

@@ -305,11 +305,13 @@ def _trajectory_faults(traj: Trajectory, k: int, horizon: int) -> np.ndarray:
         raise _Reject("forward_model_error")
     if not np.all(np.isfinite(traj.radii)) or np.any(np.asarray(traj.radii) < 0):
         raise _Reject("forward_model_error")
-    finite = np.ones(k, dtype=bool)
+    # A sum is finite iff every term is (NaN and inf propagate); an overflow to inf would only
+    # reject a candidate, which is the safe side.
+    total = np.zeros(k)
     for a in (traj.base_pose, traj.base_twist, traj.base_z, traj.q, traj.qd, traj.ee_pos,
               traj.ee_vel, traj.spheres):
-        finite &= np.all(np.isfinite(a.reshape(k, -1)), axis=1)
-    return ~finite
+        total += np.reshape(a, (k, -1)).sum(axis=1)
+    return ~np.isfinite(total)
 
 
 def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
@@ -354,10 +356,8 @@ def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray) -> Shiel
     passed[pre_bad] = False
     margin[pre_bad] = -np.inf
     applicable = np.array([r.applicable for r in results], dtype=bool)
-    reasons: list[tuple[str, ...]] = []
-    for kk in range(passed.shape[0]):
-        if pre_bad[kk]:
-            reasons.append((str(pre_codes[kk]),))
-        else:
-            reasons.append(tuple(r.codes[kk] for r in results if r.codes[kk]))
-    return ShieldVerdict(passed=passed, margin=margin, applicable=applicable, reasons=tuple(reasons))
+    failed = ~passed.all(axis=1)
+    reasons = tuple(
+        ((str(pre_codes[kk]),) if pre_bad[kk] else tuple(r.codes[kk] for r in results if r.codes[kk]))
+        if failed[kk] else () for kk in range(passed.shape[0]))
+    return ShieldVerdict(passed=passed, margin=margin, applicable=applicable, reasons=reasons)
