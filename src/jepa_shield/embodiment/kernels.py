@@ -32,21 +32,30 @@ def chain_frames(fk: FK, q: np.ndarray, rots: np.ndarray, pos: np.ndarray) -> No
     pos[0] = 0.0
     for a in range(3):
         rots[0, a, a] = 1.0
+    local = np.empty((3, 3))
     for i in range(q.shape[0]):
-        r_prev = mount_rot if i == 0 else rots[i]
-        p_prev = mount_pos if i == 0 else pos[i]
         qi = q[i] if hinge[i] else 0.0
         c, s = np.cos(qi), np.sin(qi)
-        for a in range(3):
-            pos[i + 1, a] = p_prev[a] + r_prev[a, 0] * off_pos[i, 0] + r_prev[a, 1] * off_pos[i, 1] + r_prev[a, 2] * off_pos[i, 2]
+        for m in range(3):
             for b in range(3):
-                acc = 0.0
-                for m in range(3):
-                    acc += r_prev[a, m] * (m0[i, m, b] + c * mc[i, m, b] + s * ms[i, m, b])
-                rots[i + 1, a, b] = acc
+                local[m, b] = m0[i, m, b] + c * mc[i, m, b] + s * ms[i, m, b]
+        if i == 0:
+            _advance(mount_rot, mount_pos, off_pos[i], local, rots[1], pos[1])
+        else:
+            _advance(rots[i], pos[i], off_pos[i], local, rots[i + 1], pos[i + 1])
         if not hinge[i]:
             for a in range(3):
                 pos[i + 1, a] += rots[i + 1, a, 2] * q[i]
+
+
+@njit(cache=True, inline="always")
+def _advance(r: np.ndarray, p: np.ndarray, off: np.ndarray, local: np.ndarray, r_out: np.ndarray,
+             p_out: np.ndarray) -> None:
+    """The next joint frame: p_out = p + r off, r_out = r local."""
+    for a in range(3):
+        p_out[a] = p[a] + r[a, 0] * off[0] + r[a, 1] * off[1] + r[a, 2] * off[2]
+        for b in range(3):
+            r_out[a, b] = r[a, 0] * local[0, b] + r[a, 1] * local[1, b] + r[a, 2] * local[2, b]
 
 
 @njit(cache=True)
@@ -67,19 +76,23 @@ def place(rots: np.ndarray, pos: np.ndarray, sphere_frame: np.ndarray, sphere_po
     and z [N] the base pose. Writes spheres [N, S, 3] and ee [N, 3].
     """
     n_last = rots.shape[1] - 1
-    local = np.empty(3)
     for k in range(rots.shape[0]):
         c, s = np.cos(base[k, 2]), np.sin(base[k, 2])
-        for j in range(sphere_frame.shape[0] + 1):
-            f = sphere_frame[j] if j < sphere_frame.shape[0] else n_last
-            v = sphere_pos[j] if j < sphere_frame.shape[0] else ee_off
-            r = rots[k, f]
-            for a in range(3):
-                local[a] = pos[k, f, a] + r[a, 0] * v[0] + r[a, 1] * v[1] + r[a, 2] * v[2]
-            out = spheres[k, j] if j < sphere_frame.shape[0] else ee[k]
-            out[0] = base[k, 0] + c * local[0] - s * local[1]
-            out[1] = base[k, 1] + s * local[0] + c * local[1]
-            out[2] = z[k] + local[2]
+        for j in range(sphere_frame.shape[0]):
+            _to_world(rots[k, sphere_frame[j]], pos[k, sphere_frame[j]], sphere_pos[j], c, s, base[k], z[k], spheres[k, j])
+        _to_world(rots[k, n_last], pos[k, n_last], ee_off, c, s, base[k], z[k], ee[k])
+
+
+@njit(cache=True, inline="always")
+def _to_world(r: np.ndarray, p: np.ndarray, v: np.ndarray, c: float, s: float, base: np.ndarray,
+              z: float, out: np.ndarray) -> None:
+    """A point v of a frame (r, p) in the base frame, then in the world: out [3]."""
+    lx = p[0] + r[0, 0] * v[0] + r[0, 1] * v[1] + r[0, 2] * v[2]
+    ly = p[1] + r[1, 0] * v[0] + r[1, 1] * v[1] + r[1, 2] * v[2]
+    lz = p[2] + r[2, 0] * v[0] + r[2, 1] * v[1] + r[2, 2] * v[2]
+    out[0] = base[0] + c * lx - s * ly
+    out[1] = base[1] + s * lx + c * ly
+    out[2] = z + lz
 
 
 @njit(cache=True)

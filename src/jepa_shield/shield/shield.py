@@ -352,11 +352,11 @@ def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray) -> Shiel
     assert len(results) == N_CHECKS
     passed = np.stack([r.passed for r in results], axis=1)  # [K, 8]
     margin = np.stack([r.margin for r in results], axis=1)  # [K, 8]
-    pre_bad = pre_codes != ""
+    pre_bad = np.asarray(pre_codes != "", dtype=bool)
     passed[pre_bad] = False
     margin[pre_bad] = -np.inf
     applicable = np.array([r.applicable for r in results], dtype=bool)
-    failed = ~passed.all(axis=1)
+    failed = ~np.all(passed, axis=1)
     reasons = tuple(
         ((str(pre_codes[kk]),) if pre_bad[kk] else tuple(r.codes[kk] for r in results if r.codes[kk]))
         if failed[kk] else () for kk in range(passed.shape[0]))
