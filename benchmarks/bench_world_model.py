@@ -1,14 +1,20 @@
-"""World-model scoring speed: batched vs per-candidate rollout, candidates/s, FLOP/s vs peak.
+"""World-model scoring speed: batched vs per-candidate, candidates/s, FLOP/s vs peak.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_world_model.py [--preset cpu-small]
-        [--k 16] [--device cpu] [--repeats 5]
+        [--k 16] [--device cpu] [--repeats 11]
 
-Measured side by side in one process (DESIGN.md): (1) the predictor rollout of K candidates in
-ONE batched forward pass versus K sequential single-candidate rollouts from the same encoded
-context; (2) `WorldModel.score` candidates per second (encoder + rollout x MC samples + heads);
-(3) the predictor's achieved FLOP/s (FLOPs counted by torch's FlopCounterMode) as a fraction of
-a dense fp32 matrix-multiply peak measured in the same run. The last line is the batched /
-sequential speed ratio (target >= 8).
+Measured side by side in one process (DESIGN.md), batched and sequential runs alternating so
+that load drift on a shared machine hits both alike:
+(1) `WorldModel.score` of K candidates in ONE call (one batched forward pass) versus K calls of
+    `score` with one candidate each: the public scoring code on both sides (validation,
+    encoder, MC-dropout rollouts, heads), the comparison a caller without batching would make;
+(2) the predictor rollout alone: K candidates in one pass versus K single-candidate rollouts,
+    both from the same encoded context;
+(3) `score` candidates per second;
+(4) the predictor's achieved FLOP/s (FLOPs counted by torch's FlopCounterMode) as a fraction of a
+    dense fp32 matrix-multiply peak measured in the same run.
+Wall-clock medians; each ratio is the median of the paired per-repeat ratios. The last line is
+(1), the target (>= 8x).
 """
 
 from __future__ import annotations
@@ -80,30 +86,29 @@ def main() -> None:
     cand = ActionChunks(rng.uniform(-0.5, 0.5, (k, h, ACTION_DIM)) * mask, dt=cfg.dt, mask=mask)
     emb = SimpleNamespace(name="sawyer", dt=cfg.dt)
 
-    with torch.no_grad():
+    singles = [cand.select(np.array([i])) for i in range(k)]
+    with torch.inference_mode():
         frames, state, goal = model._observation_tensors(obs)
-        ctx = model.encode_context(frames, state)
+        ctx = model.encode_context(frames, state)  # [1, C, N, d]: the context of every rollout
         acts = torch.as_tensor(cand.actions, dtype=torch.float32, device=dev)
         e = torch.zeros(1, cfg.emb_dim, device=dev)
         readout = model.readout_blocks(cfg.dt)
 
         def rollout(idx: slice) -> object:
-            n = acts[idx].shape[0]
-            return model._rollout(ctx.expand(n, -1, -1, -1), state.expand(n, -1),
-                                  goal.expand(n, -1), acts[idx], e.expand(n, -1), readout)
+            a = acts[idx]
+            return model._rollout(ctx, state, goal, a, e.expand(a.shape[0], -1), readout)
 
-        # Alternate the two so that load drift on a shared machine hits both alike.
-        pairs = [
-            (
-                timed(lambda: rollout(slice(0, k)), 1, sync),
-                timed(lambda: [rollout(slice(i, i + 1)) for i in range(k)], 1, sync),
-            )
-            for _ in range(args.repeats)
-        ]
-        t_batched = statistics.median(b for b, _ in pairs)
-        t_seq = statistics.median(q for _, q in pairs)
-        ratio = statistics.median(q / b for b, q in pairs)
-        t_score = timed(lambda: model.score(obs, cand, emb), args.repeats, sync)
+        score_b, score_s = [], []
+        roll_b, roll_s = [], []
+        for _ in range(args.repeats):
+            score_b.append(timed(lambda: model.score(obs, cand, emb), 1, sync))
+            score_s.append(timed(lambda: [model.score(obs, c, emb) for c in singles], 1, sync))
+            roll_b.append(timed(lambda: rollout(slice(0, k)), 1, sync))
+            roll_s.append(timed(lambda: [rollout(slice(i, i + 1)) for i in range(k)], 1, sync))
+        med = statistics.median
+        ratio_score = med(q / b for b, q in zip(score_b, score_s, strict=True))
+        ratio_roll = med(q / b for b, q in zip(roll_b, roll_s, strict=True))
+        t_score, t_batched = med(score_b), med(roll_b)
         with FlopCounterMode(display=False) as fc:
             rollout(slice(0, k))
         flops = fc.get_total_flops()
@@ -114,14 +119,18 @@ def main() -> None:
     print(f"device {dev}, threads {torch.get_num_threads()}, preset {args.preset}, "
           f"predictor {n_params / 1e6:.2f} M params, K={k}, rollout {readout[-1]} blocks, "
           f"{model.predictor.tokens_per_block} tokens/block")
-    print(f"batched rollout (one pass, K={k}):     {t_batched * 1e3:9.2f} ms")
-    print(f"sequential rollout ({k} x K=1):         {t_seq * 1e3:9.2f} ms")
-    print(f"score(): {t_score * 1e3:.2f} ms per step = {k / t_score:.0f} candidates/s "
-          f"({mc} MC rollouts each, {k * mc / t_score:.0f} rollouts/s)")
+    print(f"score(), K={k} in one call:              {t_score * 1e3:9.2f} ms")
+    print(f"score(), {k} calls of K=1:               {med(score_s) * 1e3:9.2f} ms")
+    print(f"rollout only, K={k} in one pass:         {t_batched * 1e3:9.2f} ms")
+    print(f"rollout only, {k} passes of K=1:         {med(roll_s) * 1e3:9.2f} ms  "
+          f"(batched/sequential {ratio_roll:.1f}x)")
+    print(f"score(): {k / t_score:.0f} candidates/s ({mc} MC rollouts each, "
+          f"{k * mc / t_score:.0f} rollouts/s)")
     print(f"predictor FLOPs per batched rollout {flops / 1e9:.3f} GFLOP, achieved "
           f"{achieved / 1e9:.2f} GFLOP/s; dense {args.matmul_n}^3 fp32 matmul peak "
           f"{peak / 1e9:.2f} GFLOP/s; fraction {achieved / peak:.3f}")
-    print(f"batched vs sequential speed-up (median of {args.repeats} paired runs): {ratio:.1f}x")
+    print(f"score() batched vs {k} per-candidate calls (median of {args.repeats} paired runs): "
+          f"{ratio_score:.1f}x")
 
 
 if __name__ == "__main__":

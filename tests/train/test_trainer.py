@@ -142,3 +142,35 @@ def test_train_from_a_collected_dataset_directory(tmp_path: Path, monkeypatch: p
     assert len(sets) == 2 * len(sets.windows.episodes)
     item = sets[0]
     assert item["cand_actions"].shape == (4, 40, ACTION_DIM) and item["frames"].shape == (2, 3, 16, 16)
+
+
+def test_keep_best_saves_the_lowest_validation_epoch_and_patience_stops(tmp_path: Path) -> None:
+    """model_best.pt is the epoch with the lowest validation loss (its weights score that
+    loss again); patience stops once that many epochs bring no improvement."""
+    cfg = tiny_run(epochs=10, batch_size=16, lr=3e-2, keep_best=True, patience=2,
+                   ckpt_every=100, log_every=100)
+    tr, va = _data(cfg, 32), _data(cfg, 16, seed=1)
+    summary = train(cfg, tr, va, tmp_path, resume=False)
+    best = summary["best"]
+    vals = [float(r["loss"]) for r in csv.DictReader((tmp_path / "metrics.csv").open())
+            if r["split"] == "val"]
+    assert best["value"] == pytest.approx(min(vals)) and best["metric"] == "loss"
+    assert vals.index(min(vals)) == best["epoch"]
+    assert len(vals) - 1 - best["epoch"] <= 2  # stopped within `patience` epochs of the best
+    stopped_early = summary["step"] < summary["total"]
+    assert stopped_early == (len(vals) - 1 - best["epoch"] == 2)
+    again = evaluate(WorldModel.load(tmp_path / "model_best.pt"), va, cfg)
+    assert again["loss"] == pytest.approx(best["value"], rel=1e-5)
+
+
+def test_initial_model_is_the_model_fit_starts_from(tmp_path: Path) -> None:
+    """The step-0 evaluation of a short run scores exactly the weights training begins with."""
+    from jepa_shield.train.trainer import initial_model
+
+    cfg = tiny_run(epochs=1, batch_size=16, lr=1e-12, weight_decay=0.0, warmup_steps=1)
+    tr = _data(cfg, 16)
+    a = initial_model(cfg, tr).state_dict()
+    train(cfg, tr, None, tmp_path, resume=False)  # one step at lr 1e-12 moves nothing visible
+    b = torch.load(tmp_path / "model.pt", weights_only=False)["state"]
+    for k in b:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-9)

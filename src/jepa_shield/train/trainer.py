@@ -74,6 +74,12 @@ class TrainConfig(BaseModel):
     window: dict[str, Any] = {}  # extra WindowConfig fields for the data helper
     stop_after_steps: int | None = Field(default=None, gt=0)  # simulated interruption (tests)
     rank_sets_per_step: int = Field(default=4, gt=0)  # recorded candidate sets per step (L_rank)
+    # Model selection on the validation split (evaluated after every epoch): keep the epoch
+    # with the lowest `select_on` as model_best.pt, and stop after `patience` epochs without
+    # improvement (None: run every epoch). model.pt is always the last epoch's weights.
+    keep_best: bool = False
+    select_on: str = "loss"  # a key of `evaluate`: loss, pred, coll, ...
+    patience: int | None = Field(default=None, gt=0)
 
 
 class RunConfig(BaseModel):
@@ -294,6 +300,7 @@ def _checkpoint(
     opt: torch.optim.Optimizer,
     sched: torch.optim.lr_scheduler.LambdaLR,
     step: int,
+    best: dict[str, Any] | None = None,
 ) -> None:
     tmp = path.with_suffix(".tmp")
     torch.save(
@@ -303,6 +310,7 @@ def _checkpoint(
             "sched": sched.state_dict(),
             "step": step,
             "rng": torch.get_rng_state(),
+            "best": best or {},
         },
         tmp,
     )
@@ -327,6 +335,23 @@ def _candidate_batch(cand_ds: Dataset, step: int, cfg: TrainConfig) -> dict[str,
     return to_device(default_collate([cand_ds[int(i)] for i in idx]), cfg.device)
 
 
+def initial_model(cfg: RunConfig, train_ds: Dataset) -> WorldModel:
+    """The model `fit` starts from (seeded by train.seed), with the data's e_rob recorded.
+    `cfg` has its dimensions from the data (`infer_dims`)."""
+    tc = cfg.train
+    torch.manual_seed(tc.seed)
+    model = WorldModel(cfg.model, trained_embodiments=tc.embodiments).to(tc.device)
+    named = getattr(train_ds, "embeddings", None)  # pooled data: e_rob of every robot in it
+    if isinstance(named, dict):
+        model.trained_embeddings = {k: np.asarray(v, np.float32) for k, v in named.items()}
+    elif len(tc.embodiments) == 1:  # one robot in the data: its e_rob is the batches' "emb"
+        emb0 = train_ds[0]["emb"]
+        model.trained_embeddings = {
+            tc.embodiments[0]: emb0.detach().cpu().numpy().astype(np.float32)
+        }
+    return model
+
+
 def fit(
     cfg: RunConfig,
     train_ds: Dataset,
@@ -341,7 +366,8 @@ def fit(
     `losses.rank > 0`, L_rank is computed over those sets instead of across windows.
 
     Writes to `out_dir`: config.yaml, metrics.csv, ckpt_last.pt (resume point), model.pt
-    (final `WorldModel.save`), summary.json.
+    (final `WorldModel.save`), summary.json; with `keep_best`, model_best.pt (the epoch with
+    the lowest validation `select_on`, recorded in the summary as "best").
     """
     from rich.progress import (
         BarColumn,
@@ -361,16 +387,7 @@ def fit(
             yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
         )
 
-    torch.manual_seed(tc.seed)
-    model = WorldModel(cfg.model, trained_embodiments=tc.embodiments).to(tc.device)
-    named = getattr(train_ds, "embeddings", None)  # pooled data: e_rob of every robot in it
-    if isinstance(named, dict):
-        model.trained_embeddings = {k: np.asarray(v, np.float32) for k, v in named.items()}
-    elif len(tc.embodiments) == 1:  # one robot in the data: its e_rob is the batches' "emb"
-        emb0 = train_ds[0]["emb"]
-        model.trained_embeddings = {
-            tc.embodiments[0]: emb0.detach().cpu().numpy().astype(np.float32)
-        }
+    model = initial_model(cfg, train_ds)
     if cfg.model.encoder.cache_dir:
         model.feature_fn = FeatureCache(cfg.model.encoder.cache_dir, model.encoder)
     if tc.no_failure_data:
@@ -386,6 +403,7 @@ def fit(
         opt, lambda s: lr_factor(s, total, tc.warmup_steps, tc.min_lr_ratio)
     )
     start = 0
+    best: dict[str, Any] = {}
     ckpt = out / "ckpt_last.pt"
     if resume and ckpt.exists():
         state = torch.load(ckpt, map_location=tc.device, weights_only=False)
@@ -393,6 +411,7 @@ def fit(
         opt.load_state_dict(state["opt"])
         sched.load_state_dict(state["sched"])
         start = int(state["step"])
+        best = dict(state.get("best", {}))
         torch.set_rng_state(state["rng"])
         log.info("resumed from %s at step %d of %d", ckpt, start, total)
     if start == 0:
@@ -459,7 +478,7 @@ def fit(
                         }
                     )
                 if rank == 0 and (step % tc.ckpt_every == 0 or step == total):
-                    _checkpoint(ckpt, model, opt, sched, step)
+                    _checkpoint(ckpt, model, opt, sched, step, best)
                 interrupted = (
                     tc.stop_after_steps is not None and step - start >= tc.stop_after_steps
                 )
@@ -467,13 +486,20 @@ def fit(
                     break
             if interrupted:  # simulated interruption: leave the checkpoint, no final model
                 if rank == 0:
-                    _checkpoint(ckpt, model, opt, sched, step)
+                    _checkpoint(ckpt, model, opt, sched, step, best)
                 log.info("stopped after %d steps (stop_after_steps)", step - start)
                 return model, {"step": step, "total": total, "interrupted": True}
-            if val_ds is not None and rank == 0 and (step % spe == 0 or step == total):
-                last_val = evaluate(model, val_ds, cfg)
-                metrics.write({"step": step, "epoch": epoch, "split": "val", **last_val})
-                log.info("epoch %d val: %s", epoch, {k: round(v, 4) for k, v in last_val.items()})
+            if val_ds is not None and (step % spe == 0 or step == total):
+                if rank == 0:
+                    last_val = evaluate(model, val_ds, cfg)
+                    metrics.write({"step": step, "epoch": epoch, "split": "val", **last_val})
+                    log.info("epoch %d val: %s", epoch, {k: round(v, 4) for k, v in last_val.items()})
+                    if tc.keep_best or tc.patience is not None:
+                        best = _select(best, last_val, epoch, step, tc, model, out)
+                        _checkpoint(ckpt, model, opt, sched, step, best)
+                if tc.patience is not None and _early_stop(best, epoch, tc.patience, world):
+                    log.info("early stop after epoch %d (best epoch %d)", epoch, best["epoch"])
+                    break
     summary = {
         "step": step,
         "total": total,
@@ -483,10 +509,40 @@ def fit(
         "params_trainable": sum(p.numel() for p in params),
         "val": last_val,
     }
+    if best:
+        summary["best"] = best
     if rank == 0:
         model.save(out / "model.pt")
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return model, summary
+
+
+def _select(
+    best: dict[str, Any],
+    val: dict[str, float],
+    epoch: int,
+    step: int,
+    tc: TrainConfig,
+    model: WorldModel,
+    out: Path,
+) -> dict[str, Any]:
+    """The best epoch so far by validation `select_on`; saves model_best.pt when it improves."""
+    if tc.select_on not in val:
+        raise ConfigError(f"train.select_on={tc.select_on!r}: expected one of {sorted(val)}")
+    value = float(val[tc.select_on])
+    if best and not value < best["value"]:
+        return best
+    if tc.keep_best:
+        model.save(out / "model_best.pt")
+    return {"epoch": epoch, "step": step, "value": value, "metric": tc.select_on, "val": val}
+
+
+def _early_stop(best: dict[str, Any], epoch: int, patience: int, world: int) -> bool:
+    """`patience` epochs since the best one (decided on rank 0, broadcast to every rank)."""
+    stop = torch.tensor(int(bool(best) and epoch - int(best["epoch"]) >= patience))
+    if world > 1:
+        dist.broadcast(stop, src=0)
+    return bool(stop)
 
 
 ABLATIONS: dict[str, tuple[str, str, Any]] = {
