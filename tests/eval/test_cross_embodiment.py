@@ -120,3 +120,14 @@ def test_onboarding_level4_on_metaworld(tmp_path: Path) -> None:
     assert zero["B5"]["audit_violations"] == 0
     md = (tmp_path / "out" / "README.md").read_text()
     assert "## Level 4" in md and "B5 vs B1 success" in md
+
+
+def test_finished_runs_are_reused_and_give_the_same_rows(experiment: tuple[Path, dict], tmp_path: Path) -> None:
+    out, summary = experiment
+    cfg = CrossEmbodimentConfig(**{**summary["config"], "data": tuple(map(tuple, summary["config"]["data"])),
+                                   "runs_dir": str(out / "runs")})  # fmt: skip
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/model.pt")}
+    again = run_cross_embodiment(cfg, tmp_path / "again")
+    assert {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/model.pt")} == stamps  # not retrained
+    assert not (tmp_path / "again" / "runs").exists()
+    assert [r["auroc"] for r in again["level2"]] == [r["auroc"] for r in summary["level2"]]

@@ -62,6 +62,7 @@ class CrossEmbodimentConfig:
     h_exec: int = 2
     max_steps: int | None = None
     workers: int = 1
+    runs_dir: str | None = None  # where the model runs live (default OUT/runs); finished ones are reused
     command: str = ""  # the command line that ran this (for the report)
 
     def names(self) -> list[str]:
@@ -122,12 +123,21 @@ def train_models(cfg: CrossEmbodimentConfig, out: Path, seed: int) -> dict[str, 
     pooled_dirs = [data[n] for n in cfg.pooled()]
     jobs += [(m, MODELS[m], pooled_dirs) for m in ("pooled", "pooled-no-erob")]
     runs: dict[str, Path] = {}
+    root = Path(cfg.runs_dir) if cfg.runs_dir else out / "runs"
     for key, over, dirs in jobs:
-        run = out / "runs" / f"{key.replace(':', '-')}-seed{seed}"
+        run = root / f"{key.replace(':', '-')}-seed{seed}"
+        runs[key] = run
+        if _finished(run):  # a finished run of the same name (delete it to retrain)
+            log.info("cross-embodiment: reusing %s", run)
+            continue
         log.info("cross-embodiment: training %s on %s", key, dirs)
         train_from_dir(run_config(cfg, over, seed, dirs), dirs if len(dirs) > 1 else dirs[0], run)
-        runs[key] = run
     return runs
+
+
+def _finished(run: Path) -> bool:
+    summary = run / "summary.json"
+    return (run / "model.pt").exists() and summary.exists() and not json.loads(summary.read_text()).get("interrupted", True)
 
 
 # ----------------------------------------------------------------------------------------------
