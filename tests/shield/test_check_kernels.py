@@ -33,8 +33,7 @@ def test_self_collision_margin_is_the_exact_bound_or_below(seed: int, k: int, t:
     radii = rng.uniform(0.02, 0.2, s)
     pairs = np.array([(i, j) for i in range(s) for j in range(i + 1, s)], dtype=np.intp).reshape(-1, 2)
     allow = rng.uniform(0, 0.01, (k, t))
-    group = rng.integers(0, 3, s)  # spheres grouped into links at random
-    got = kernels.self_collision_margin(sph, radii, pairs, allow, group)
+    got = kernels.self_collision_margin(sph, radii, pairs, allow)
     want = _brute_force(sph, radii, pairs, allow)
     # Pass/fail is exact; a certified margin is never above the exact one (the broad phase may
     # certify with a smaller gap).

@@ -474,17 +474,15 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
 
     Two centres moving linearly in a step have a linearly moving difference, so the minimum
     distance over the step is exact (point-to-segment); each path may stray from its chord by
-    the curvature allowance, hence the 2x allowance. Link-level and sphere-level bounding balls
-    of the whole motion certify the pairs that stay far apart (kernels.self_collision_margin).
+    the curvature allowance, hence the 2x allowance. Bounding balls of each sphere's whole motion
+    certify the pairs that stay far apart (kernels.self_collision_margin).
     """
     if pairs.shape[0] == 0:
         return CheckResult.trivial(traj.k)
     allow = _allowance(traj, cfg) if allowance is None else allowance  # [K, T]
-    names = {name: i for i, name in enumerate(dict.fromkeys(traj.sphere_link))}
-    group = np.array([names[name] for name in traj.sphere_link], dtype=np.intp)  # [S] link index
     margin = kernels.self_collision_margin(
         np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
-        np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(allow, dtype=np.float64), group)
+        np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(allow, dtype=np.float64))
     return CheckResult.of(margin, "c7_self_collision")
 
 

@@ -23,28 +23,20 @@ def _cover_bound(c0: float, c1: float, length: float) -> float:
 
 @njit(cache=True)
 def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
-                          allow: np.ndarray, group: np.ndarray) -> np.ndarray:
+                          allow: np.ndarray) -> np.ndarray:
     """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j.
 
     sph [K, T+1, S, 3] centres, radii [S], pairs [P, 2], allow [K, T] each path's chord
-    allowance, group [S] the link (any grouping) of each sphere. Broad phases: a sphere's whole
-    motion lies within its spread of its mean, and a group's within the ball around its members'
-    balls; two balls apart by more than twice the largest allowance certify every pair inside
-    them by that gap (a lower bound). Narrow phase (the rest): the centres' difference moves
-    linearly within a step, so the minimum distance over the step is exactly a point-to-segment
-    distance, which must clear r_i + r_j plus 2x the allowance.
+    allowance. Broad phase: a sphere's whole motion lies within its spread of its mean, so two
+    such balls apart by more than twice the largest allowance certify the pair by that gap (a
+    lower bound). Narrow phase (the rest): the centres' difference moves linearly within a step,
+    so the minimum distance over the step is exactly a point-to-segment distance, which must
+    clear r_i + r_j plus 2x the allowance.
     """
     n_cand, t1, n_sph = sph.shape[0], sph.shape[1], sph.shape[2]
-    n_grp = 0
-    for s in range(n_sph):
-        n_grp = max(n_grp, group[s] + 1)
     out = np.empty(n_cand)
     centre = np.empty((n_sph, 3))
     spread = np.empty(n_sph)
-    g_centre = np.empty((n_grp, 3))
-    g_radius = np.empty(n_grp)
-    g_count = np.empty(n_grp)
-    g_gap = np.empty((n_grp, n_grp))
     rel = np.empty((2, 3))  # a step's start difference and its change
     for k in range(n_cand):
         centre[:] = 0.0
@@ -64,31 +56,9 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
         slack = 0.0
         for t in range(t1 - 1):
             slack = max(slack, 2.0 * allow[k, t])
-        g_centre[:] = 0.0
-        g_count[:] = 0.0
-        g_radius[:] = 0.0
-        for s in range(n_sph):
-            g_centre[group[s]] += centre[s]
-            g_count[group[s]] += 1.0
-        for g in range(n_grp):
-            if g_count[g] > 0:
-                g_centre[g] /= g_count[g]
-        for s in range(n_sph):
-            g = group[s]
-            d = np.sqrt((centre[s, 0] - g_centre[g, 0]) ** 2 + (centre[s, 1] - g_centre[g, 1]) ** 2
-                        + (centre[s, 2] - g_centre[g, 2]) ** 2)
-            g_radius[g] = max(g_radius[g], d + spread[s] + radii[s])
-        for g in range(n_grp):
-            for h in range(n_grp):
-                g_gap[g, h] = np.sqrt((g_centre[g, 0] - g_centre[h, 0]) ** 2 + (g_centre[g, 1] - g_centre[h, 1]) ** 2
-                                      + (g_centre[g, 2] - g_centre[h, 2]) ** 2) - g_radius[g] - g_radius[h] - slack
         margin = np.inf
         for p in range(pairs.shape[0]):
             i, j = pairs[p, 0], pairs[p, 1]
-            gap = g_gap[group[i], group[j]]
-            if gap >= 0.0:
-                margin = min(margin, gap)
-                continue
             req = radii[i] + radii[j]
             d2 = 0.0
             for a in range(3):
