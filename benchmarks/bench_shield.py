@@ -34,13 +34,13 @@ Vec = list[float]
 
 
 # ------------------------------------------------------------------------------------ problems
-def make_scene(name: str, state: RobotState) -> Scene:
+def make_scene(emb: Embodiment, state: RobotState) -> Scene:
     """A workspace with obstacles near the nominal motion (arms: a table and a block by the
     tool; bases: two boxes ahead, a gentle ramp and a site geofence)."""
-    if name == "sawyer":
+    if emb.name == "sawyer":
         return Scene.from_boxes([((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)), ((0.1, 0.72, 0.2), (0.03,) * 3)],
                                 [-1.2, -0.6, -0.2], [1.2, 1.8, 1.6], 0.0)
-    if name == "panda":
+    if emb.kind == "arm":  # the other arms: panda-like reach in front of the base
         return Scene.from_boxes([((0.6, 0.0, -0.05), (0.3, 0.5, 0.05)), ((0.45, 0.1, 0.45), (0.03,) * 3)],
                                 [-1.2, -1.2, -0.2], [1.6, 1.2, 1.6], 0.0)
     res = 0.1
@@ -390,7 +390,7 @@ def main() -> None:
     for name in builtin_names():
         emb = load_embodiment(name)
         state = forward.rest_state(emb)
-        scene = make_scene(name, state)
+        scene = make_scene(emb, state)
         actions = make_candidates(emb, np.random.default_rng(args.seed))
         cand = ActionChunks(actions, emb.dt, emb.mask)
         cfg = ShieldConfig()
