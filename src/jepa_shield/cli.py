@@ -215,6 +215,7 @@ def eval_cross_embodiment(
     max_steps: int | None = typer.Option(None, help="Level 4 control steps per episode."),
     workers: int = typer.Option(1, help="Level 4 worker processes."),
     runs: str | None = typer.Option(None, help="Model runs directory (default OUT/runs; finished runs are reused)."),
+    vary_split: bool = typer.Option(False, help="Seed s also draws the episode split (split_seed s)."),
 ) -> None:
     """Pooled vs per-embodiment world models, no-e_rob ablation, onboarding (level 2, level 4)."""
     import sys
@@ -226,7 +227,7 @@ def eval_cross_embodiment(
         data=pairs(data), onboard=onboard, config=config, seeds=tuple(seeds),
         train_overrides={"epochs": epochs} if epochs else {}, suites=pairs(suite),
         level4_episodes=level4_episodes, level4_configs=tuple(c.upper() for c in configs), k=k,
-        horizon_s=horizon_s, max_steps=max_steps, workers=workers, runs_dir=runs,
+        horizon_s=horizon_s, max_steps=max_steps, workers=workers, runs_dir=runs, vary_split=vary_split,
         command=command_line(["jepa-shield", *sys.argv[1:]]),
     )  # fmt: skip
     run(cfg, out)

@@ -131,3 +131,17 @@ def test_finished_runs_are_reused_and_give_the_same_rows(experiment: tuple[Path,
     assert {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/model.pt")} == stamps  # not retrained
     assert not (tmp_path / "again" / "runs").exists()
     assert [r["auroc"] for r in again["level2"]] == [r["auroc"] for r in summary["level2"]]
+
+
+def test_vary_split_gives_each_seed_its_own_episode_split(experiment: tuple[Path, dict]) -> None:
+    from jepa_shield.eval.cross_embodiment import run_config
+
+    _, summary = experiment
+    data = tuple(map(tuple, summary["config"]["data"]))
+    dirs = [data[0][1]]
+    fixed = CrossEmbodimentConfig(data=data, config=summary["config"]["config"])
+    varied = CrossEmbodimentConfig(data=data, config=summary["config"]["config"], vary_split=True)
+    assert run_config(fixed, {}, 2, dirs).train.split_seed == 0
+    rc = run_config(varied, {"model": {"embodiment_conditioning": False}}, 2, dirs)
+    assert rc.train.split_seed == 2 and rc.train.seed == 2 and not rc.model.embodiment_conditioning
+    assert rc.model.dt == pytest.approx(0.05)  # the data's control period

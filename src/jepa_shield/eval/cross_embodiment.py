@@ -63,6 +63,9 @@ class CrossEmbodimentConfig:
     max_steps: int | None = None
     workers: int = 1
     runs_dir: str | None = None  # where the model runs live (default OUT/runs); finished ones are reused
+    # Seed s also draws the episode split with split_seed s: with a few dozen episodes per robot
+    # the test split holds four or five episodes, and one fixed split measures those alone.
+    vary_split: bool = False
     command: str = ""  # the command line that ran this (for the report)
 
     def names(self) -> list[str]:
@@ -109,7 +112,10 @@ def run_config(cfg: CrossEmbodimentConfig, over: dict[str, Any], seed: int, dirs
         raise ValueError(f"datasets {dirs} differ in control rate: {sorted(fps)} fps")
     dt = 1.0 / fps.pop()
     l2 = Level2Config(config=cfg.config, train_overrides=cfg.train_overrides)
-    return level2_run_config(l2, _merge(over, {"model": {"dt": dt}}), seed)
+    extra: dict[str, Any] = {"model": {"dt": dt}}
+    if cfg.vary_split:
+        extra["train"] = {"split_seed": seed}
+    return level2_run_config(l2, _merge(over, extra), seed)
 
 
 def train_models(cfg: CrossEmbodimentConfig, out: Path, seed: int) -> dict[str, Path]:
@@ -125,7 +131,8 @@ def train_models(cfg: CrossEmbodimentConfig, out: Path, seed: int) -> dict[str, 
     runs: dict[str, Path] = {}
     root = Path(cfg.runs_dir) if cfg.runs_dir else out / "runs"
     for key, over, dirs in jobs:
-        run = root / f"{key.replace(':', '-')}-seed{seed}"
+        split = f"-split{seed}" if cfg.vary_split and seed else ""  # split 0 is the default split
+        run = root / f"{key.replace(':', '-')}-seed{seed}{split}"
         runs[key] = run
         if _finished(run):  # a finished run of the same name (delete it to retrain)
             log.info("cross-embodiment: reusing %s", run)
@@ -419,7 +426,7 @@ Per-run reports:
 
 Pooled embodiments: {', '.join(summary['pooled'])}; held out (onboarded from its spec):
 **{summary['held_out']}**. Run configuration `{cfg['config']}`, overrides {cfg['train_overrides']},
-seeds {cfg['seeds']}{' (mean ± sd)' if len(cfg['seeds']) > 1 else ''}.
+seeds {cfg['seeds']}{' (mean ± sd)' if len(cfg['seeds']) > 1 else ''}{'; seed s also draws the episode split (split_seed s), so each seed has its own test episodes' if cfg.get('vary_split') else ''}.
 
 Command:
 
