@@ -16,6 +16,7 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 	$(PIP) torch==2.13.0
 	$(PIP) -e '.[model,sim,edge,dev]'
 	$(PIP) --no-deps robosuite==1.5.2
+	$(VENV)/bin/jepa-shield warm-up
 	touch $@
 
 install: $(VENV)/.installed

@@ -62,6 +62,15 @@ def train(
     typer.echo(f"trained {summary['step']} steps -> {out}/model.pt; val {summary.get('val', {})}")
 
 
+@app.command("warm-up")
+def warm_up() -> None:
+    """Compile the shield's kernels now (cached for later processes), not on a robot's first step."""
+    from jepa_shield.shield.warmup import warm_up as run
+
+    seconds = run()
+    typer.echo(f"shield kernels ready: {sum(seconds.values()):.1f} s over {len(seconds)} embodiments")
+
+
 @app.command("pretrain-encoder")
 def pretrain_encoder(
     data: str = typer.Option(..., help="Collected dataset directory."),

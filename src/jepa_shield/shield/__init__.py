@@ -1,6 +1,7 @@
 """The deterministic safety shield C_emb = c1 ∧ … ∧ c8: scene, checks, certified braking.
 
-NumPy/SciPy only; no learned parameters and no torch (a test enforces it).
+NumPy/SciPy with compiled numba kernels (kernels.py); no learned parameters and no torch (a test
+enforces it).
 """
 
 from jepa_shield.shield.braking import (
