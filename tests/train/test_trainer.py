@@ -174,3 +174,13 @@ def test_initial_model_is_the_model_fit_starts_from(tmp_path: Path) -> None:
     b = torch.load(tmp_path / "model.pt", weights_only=False)["state"]
     for k in b:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-9)
+
+
+def test_select_on_risk_keeps_the_epoch_with_the_lowest_risk_losses(tmp_path: Path) -> None:
+    cfg = tiny_run(epochs=3, batch_size=16, keep_best=True, select_on="risk", log_every=100)
+    tr, va = _data(cfg, 32), _data(cfg, 16, seed=1)
+    best = train(cfg, tr, va, tmp_path, resume=False)["best"]
+    risk = [sum(float(r[h]) for h in ("coll", "stuck", "fail"))
+            for r in csv.DictReader((tmp_path / "metrics.csv").open()) if r["split"] == "val"]
+    assert len(risk) == 3 and best["epoch"] == int(np.argmin(risk))
+    assert best["value"] == pytest.approx(min(risk), rel=1e-6)

@@ -78,7 +78,7 @@ class TrainConfig(BaseModel):
     # with the lowest `select_on` as model_best.pt, and stop after `patience` epochs without
     # improvement (None: run every epoch). model.pt is always the last epoch's weights.
     keep_best: bool = False
-    select_on: str = "loss"  # a key of `evaluate`: loss, pred, coll, ...
+    select_on: str = "loss"  # a key of `evaluate` (loss, pred, coll, ...) or "risk"
     patience: int | None = Field(default=None, gt=0)
 
 
@@ -526,10 +526,16 @@ def _select(
     model: WorldModel,
     out: Path,
 ) -> dict[str, Any]:
-    """The best epoch so far by validation `select_on`; saves model_best.pt when it improves."""
-    if tc.select_on not in val:
-        raise ConfigError(f"train.select_on={tc.select_on!r}: expected one of {sorted(val)}")
-    value = float(val[tc.select_on])
+    """The best epoch so far by validation `select_on`; saves model_best.pt when it improves.
+
+    "risk" is the sum of the collision, stuck and failure losses: the heads can start to
+    overfit while L_pred, which dominates the total, still improves."""
+    if tc.select_on == "risk":
+        value = float(sum(val[h] for h in ("coll", "stuck", "fail")))
+    elif tc.select_on in val:
+        value = float(val[tc.select_on])
+    else:
+        raise ConfigError(f"train.select_on={tc.select_on!r}: expected risk or one of {sorted(val)}")
     if best and not value < best["value"]:
         return best
     if tc.keep_best:
