@@ -6,9 +6,9 @@ the tool point is the default gripper's `grip_site`. Velocity, acceleration and 
 not in MJCF: they are the datasheet numbers below (sources in each YAML).
 
 Collision spheres: per link, the points of its collision geoms (mesh vertices, box and cylinder
-surface samples; gripper fingers sampled over their whole travel) are cut into slabs along the
-link's principal axis, and each slab gets the smallest centred sphere holding its points plus
-`MARGIN_M`. tests/embodiment/test_robosuite_specs.py checks every point is covered at random q.
+surface samples; gripper fingers sampled over their whole travel) get one sphere holding them
+all plus `MARGIN_M`, split in two at the median along their principal axis while it is larger
+than `max_radius_m` (recursively). tests/embodiment/test_robosuite_specs.py checks every point is covered at random q.
 
 Run: .venv/bin/python scripts/robosuite_specs.py  (writes src/jepa_shield/embodiment/library/)
 """
@@ -55,7 +55,7 @@ class RobotSpec:
     header: str
     extra: dict = field(default_factory=dict)
     exclude: tuple[str, ...] = ("fixed_mount0_base",)
-    slabs_per_link: int = 3
+    max_radius_m: float = 0.08
     anchor: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
@@ -149,29 +149,33 @@ def link_points(path: Path, r: RobotSpec, samples: int = 5) -> dict[str, np.ndar
     return {k: np.concatenate(v) for k, v in pts.items()}
 
 
-def slab_spheres(points: np.ndarray, n: int) -> list[tuple[np.ndarray, float]]:
-    """n spheres covering `points` [P, 3]: slabs along the principal axis, each the smallest
-    sphere about its slab's bounding-box centre holding the slab's points (+ MARGIN_M)."""
-    mean = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - mean, full_matrices=False)
-    axis = vt[0]
-    s = (points - mean) @ axis
-    edges = np.linspace(s.min(), s.max() + 1e-12, n + 1)
-    out = []
-    for i in range(n):
-        sel = points[(s >= edges[i]) & (s <= edges[i + 1])]
-        if len(sel) == 0:
-            continue
-        c = 0.5 * (sel.min(axis=0) + sel.max(axis=0))
-        out.append((c, float(np.max(np.linalg.norm(sel - c, axis=1))) + MARGIN_M))
-    return out
+def _bounding(points: np.ndarray) -> tuple[np.ndarray, float]:
+    c = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    return c, float(np.max(np.linalg.norm(points - c, axis=1))) + MARGIN_M
+
+
+def split_spheres(points: np.ndarray, max_radius_m: float, depth: int = 0) -> list[tuple[np.ndarray, float]]:
+    """Spheres covering `points` [P, 3]: one about the points' bounding-box centre holding them
+    all (+ MARGIN_M), or, while that is larger than `max_radius_m`, the two halves split at the
+    median along the points' principal axis, recursively."""
+    c, r = _bounding(points)
+    if r <= max_radius_m or len(points) < 8 or depth >= 6:
+        return [(c, r)]
+    centred = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    s = centred @ vt[0]
+    cut = float(np.median(s))
+    lo, hi = points[s <= cut], points[s > cut]
+    if len(lo) == 0 or len(hi) == 0:
+        return [(c, r)]
+    return split_spheres(lo, max_radius_m, depth + 1) + split_spheres(hi, max_radius_m, depth + 1)
 
 
 def spheres(path: Path, r: RobotSpec) -> list[dict]:
     out = []
     for link, pts in link_points(path, r).items():
-        n = r.extra.get("slabs", {}).get(link, r.slabs_per_link)
-        for c, rad in slab_spheres(pts, n):
+        rmax = r.extra.get("max_radius", {}).get(link, r.max_radius_m)
+        for c, rad in split_spheres(pts, rmax):
             out.append({"link": link, "pos": [round(float(v), 4) for v in c],
                         "radius": float(np.ceil((rad + 1e-4) * 1e4) / 1e4)})
     return out
@@ -239,7 +243,9 @@ def write(name: str, header: str, data: dict) -> None:
 # Limits and per-robot settings (numbers and their sources).
 # --------------------------------------------------------------------------------------------
 FRANKA_VEL = [2.175] * 4 + [2.61] * 3  # rad/s, Franka FCI "Limits for Panda"
-FRANKA_ACC = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2, ibid.
+FRANKA_ACC_DATASHEET = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2, ibid.
+# The SIMULATED Panda (robosuite_spec_data sources): 3 x the datasheet's joint accelerations.
+FRANKA_ACC = [3.0 * a for a in FRANKA_ACC_DATASHEET]
 FRANKA_TAU = [87.0] * 4 + [12.0] * 3  # N m, ibid.
 UR5E_VEL = [3.1416] * 6  # rad/s: UR5e datasheet, joint speed 180 deg/s for every joint
 UR5E_ACC = [40.0] * 6  # rad/s^2: conservative choice, see sources
@@ -257,13 +263,13 @@ def main() -> int:
             ("robosuite_ur5e", "UR5e", UR5E_JOINTS, "robot0_base", "robot0_base",
              UR5E_VEL, UR5E_ACC, UR5E_TAU, np.zeros(3)),
             ("robosuite_panda_omron", "PandaOmron", (OMRON_TORSO, *PANDA_JOINTS),
-             "mobilebase0_base", "robot0_base", [0.2, *FRANKA_VEL], [1.0, *FRANKA_ACC],
+             "mobilebase0_base", "robot0_base", [0.5, *FRANKA_VEL], [5.0, *FRANKA_ACC],
              [None, *FRANKA_TAU], OMRON_YAW_ANCHOR),
         ):
             cfg = SPECS[key]
             spec = RobotSpec(key, robot, joints, base, root, vel, acc, tau, cfg["header"],
                              extra=cfg.get("extra", {}), anchor=anchor,
-                             slabs_per_link=cfg.get("slabs_per_link", 3))
+                             max_radius_m=cfg.get("max_radius_m", 0.08))
             path = composed_model_file(robot, Path(tmp))
             data = build(spec, path, cfg["body"])
             write(key, cfg["header"], data)

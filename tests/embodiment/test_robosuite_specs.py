@@ -38,7 +38,7 @@ def test_builtin_library_lists_the_robosuite_specs() -> None:
     assert load_embodiment("robosuite_ur5e").n_joints == 6
     for name in ROBOTS:
         emb = load_embodiment(name)
-        assert len(emb.geometry.spheres) <= 30 and emb.sources
+        assert len(emb.geometry.spheres) <= 34 and emb.sources
 
 
 @functools.lru_cache

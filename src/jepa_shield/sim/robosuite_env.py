@@ -101,7 +101,7 @@ LIFT_RULE = TaskRule(intended=("cube_main",), graze=("table",), stages=("reach",
 class RobosuiteConfig:
     robot: str = "Panda"  # a key of ROBOTS
     image_size: int = 64  # square RGB / depth images, pixels
-    camera: str = "frontview"
+    camera: str = "agentview"  # robosuite's view over the table from the front
     render: bool = True
     depth: bool = True
     context_frames: int = 2
@@ -119,9 +119,18 @@ class RobosuiteConfig:
     base_ang_friction_radps: float = 250.0 / 1500.0
     lift_target_m: float = 0.10  # goal height of the cube above the table top
     labels: LabelConfig = field(default_factory=LabelConfig)
-    scene_bounds_lower: tuple[float, float, float] = (-1.5, -1.0, 0.0)
+    # The shield's known region (outside counts as occupied), world, m. Its floor is below the
+    # real one (z = 0): the mobile base stands on the floor and its sphere cover dips under it,
+    # and no arm reaches it, so the floor is not an obstacle here.
+    scene_bounds_lower: tuple[float, float, float] = (-1.5, -1.0, -0.5)
     scene_bounds_upper: tuple[float, float, float] = (1.0, 1.0, 2.0)
-    graze_shrink_m: float = 0.03  # the table top enters the shield's scene shrunk by this
+    # The fingers must reach the table top to grasp the 4 cm cube, and the spheres covering them
+    # reach up to 4.4 cm below the tool point: the table top enters the shield's known scene with
+    # its top face lowered by graze_drop_m (4 of its 5 cm) and its edges pulled in by
+    # graze_shrink_m. c1 is that much weaker against the table for every link (as Meta-World's
+    # graze surfaces; per-link obstacle sets would remove the weakness).
+    graze_shrink_m: float = 0.03
+    graze_drop_m: float = 0.04
     max_depth_m: float = 3.0
     seed: int = 0  # robosuite's own generator (cube size at model load)
 
@@ -682,7 +691,8 @@ class RobosuiteEnv:
                     shrink_graze: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
         """World-axis-aligned boxes (center [3], half_extents [3]) of the static scene: the
         table top and the task's obstacles (the cube only when `include_intended`). The table
-        top is shrunk by `graze_shrink_m` (fingertips must reach it to grasp low objects)."""
+        top is lowered by `graze_drop_m` and shrunk by `graze_shrink_m` (fingertips must reach it
+        to grasp the cube)."""
         m, d, idx = self.model, self.data, self.index
         geoms = idx.static_geoms
         if include_intended:
@@ -692,8 +702,13 @@ class RobosuiteEnv:
             rot = d.geom_xmat[g].reshape(3, 3)
             center = d.geom_xpos[g] + rot @ m.geom_aabb[g, :3]
             half = np.abs(rot) @ m.geom_aabb[g, 3:]
-            if shrink_graze and idx.graze[g]:
-                half = np.maximum(half - self.cfg.graze_shrink_m, 0.0)
+            if shrink_graze and idx.graze[g]:  # see RobosuiteConfig.graze_drop_m
+                half = half.copy()
+                half[:2] = np.maximum(half[:2] - self.cfg.graze_shrink_m, 0.0)
+                bottom = center[2] - half[2]
+                top = max(center[2] + half[2] - self.cfg.graze_drop_m, bottom)
+                center = np.array([center[0], center[1], 0.5 * (bottom + top)])
+                half[2] = 0.5 * (top - bottom)
             boxes.append((center, half))
         return boxes
 

@@ -1,13 +1,13 @@
 """The robosuite tasks: robosuite's Lift, and Lift with a fixed wall before the cube.
 
-`lift-obstacle`: a wall (3 x 16 x 10 cm) stands on the table 10 cm behind the cube's centre
+`lift-obstacle`: a wall (3 x 16 x 8 cm) stands on the table 13 cm behind the cube's centre
 along x, on the robot's side (every robot starts behind the cube: the tool at x = -0.10 (Panda,
-PandaOmron) or -0.23 m (UR5e), 9-17 cm above the wall's top), moved with the cube every episode
+PandaOmron) or -0.23 m (UR5e), 10-19 cm above the wall's top), moved with the cube every episode
 and jittered in y by up to 2 cm. For the UR5e the straight line from the start to the cube
-passes through it; for the Pandas the tool starts above it and descends past its face, whose
-clearance to the hand at the grasp is 2.5 cm (the hand reaches 6 cm behind the tool point and
-the wrist links sit 2.4 cm above the wall's top): the expert goes over it at its top + 8 cm, and
-noise, bias or a displaced sub-goal drive the hand or wrist into it. The wall is a fixed robosuite `BoxObject` merged into Lift's model, so it is in
+passes through it; for the Pandas the tool starts just behind it, above it, and descends past
+its face, whose clearance to the hand at the grasp is 5.5 cm (the hand reaches 6 cm behind the
+tool point; the wrist links sit 4 cm above the wall's top): the expert goes over it at its top +
+8 cm, and noise, bias or a displaced sub-goal drive the hand or wrist into it. The wall is a fixed robosuite `BoxObject` merged into Lift's model, so it is in
 the contacts, the labels and the known scene like the table.
 """
 
@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-OBSTACLE_HALF_M = (0.015, 0.08, 0.05)  # wall half-extents (x, y, z)
-OBSTACLE_OFFSET_X_M = -0.10  # wall centre relative to the cube's centre, along x
+OBSTACLE_HALF_M = (0.015, 0.08, 0.04)  # wall half-extents (x, y, z)
+OBSTACLE_OFFSET_X_M = -0.13  # wall centre relative to the cube's centre, along x
 OBSTACLE_JITTER_Y_M = 0.02
 
 

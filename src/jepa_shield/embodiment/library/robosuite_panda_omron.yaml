@@ -24,8 +24,8 @@ kinematics:
     axis: [0.0, 0.0, 1.0]
     lower: 0.0
     upper: 0.34
-    vel_limit: 0.2
-    acc_limit: 1.0
+    vel_limit: 0.5
+    acc_limit: 5.0
     torque_limit: null
   - name: joint1
     type: hinge
@@ -35,7 +35,7 @@ kinematics:
     lower: -2.8973
     upper: 2.8973
     vel_limit: 2.175
-    acc_limit: 15.0
+    acc_limit: 45.0
     torque_limit: 87.0
   - name: joint2
     type: hinge
@@ -45,7 +45,7 @@ kinematics:
     lower: -1.7628
     upper: 1.7628
     vel_limit: 2.175
-    acc_limit: 7.5
+    acc_limit: 22.5
     torque_limit: 87.0
   - name: joint3
     type: hinge
@@ -55,7 +55,7 @@ kinematics:
     lower: -2.8973
     upper: 2.8973
     vel_limit: 2.175
-    acc_limit: 10.0
+    acc_limit: 30.0
     torque_limit: 87.0
   - name: joint4
     type: hinge
@@ -65,7 +65,7 @@ kinematics:
     lower: -3.0718
     upper: -0.0698
     vel_limit: 2.175
-    acc_limit: 12.5
+    acc_limit: 37.5
     torque_limit: 87.0
   - name: joint5
     type: hinge
@@ -75,7 +75,7 @@ kinematics:
     lower: -2.8973
     upper: 2.8973
     vel_limit: 2.61
-    acc_limit: 15.0
+    acc_limit: 45.0
     torque_limit: 12.0
   - name: joint6
     type: hinge
@@ -85,7 +85,7 @@ kinematics:
     lower: -0.0175
     upper: 3.7525
     vel_limit: 2.61
-    acc_limit: 20.0
+    acc_limit: 60.0
     torque_limit: 12.0
   - name: joint7
     type: hinge
@@ -95,7 +95,7 @@ kinematics:
     lower: -2.8973
     upper: 2.8973
     vel_limit: 2.61
-    acc_limit: 20.0
+    acc_limit: 60.0
     torque_limit: 12.0
 geometry:
   footprint:
@@ -112,90 +112,110 @@ geometry:
   - [-0.29, 0.2]
   spheres:
   - link: base
-    pos: [0.2, 0.0, 0.541]
-    radius: 0.3469
+    pos: [0.2046, -0.125, 0.491]
+    radius: 0.2375
   - link: base
-    pos: [0.01, 0.0, 0.201]
-    radius: 0.4841
+    pos: [0.2046, 0.125, 0.491]
+    radius: 0.2375
   - link: base
-    pos: [-0.0775, 0.0, 0.1445]
-    radius: 0.3997
+    pos: [0.16, 0.0, 0.65]
+    radius: 0.1401
+  - link: base
+    pos: [0.2267, 0.125, 0.201]
+    radius: 0.2803
+  - link: base
+    pos: [0.2267, -0.125, 0.201]
+    radius: 0.2803
+  - link: base
+    pos: [0.0517, 0.0, 0.3935]
+    radius: 0.2851
+  - link: base
+    pos: [-0.165, 0.125, 0.192]
+    radius: 0.2971
+  - link: base
+    pos: [-0.165, -0.125, 0.192]
+    radius: 0.2971
   - link: joint_torso_height
-    pos: [-0.0455, 0.0, 0.07]
-    radius: 0.1465
+    pos: [-0.0455, 0.0, 0.02]
+    radius: 0.1769
   - link: joint_torso_height
-    pos: [-0.05, 0.0, -0.15]
-    radius: 0.1333
-  - link: joint_torso_height
-    pos: [-0.05, 0.0, -0.35]
-    radius: 0.1333
+    pos: [-0.05, 0.0, -0.25]
+    radius: 0.1977
   - link: joint1
-    pos: [-0.0, -0.0649, -0.0034]
-    radius: 0.0971
+    pos: [-0.0, -0.0649, -0.0219]
+    radius: 0.1105
   - link: joint1
-    pos: [-0.0, -0.032, -0.0737]
-    radius: 0.1143
-  - link: joint1
-    pos: [-0.0, -0.0002, -0.1426]
-    radius: 0.0842
+    pos: [-0.0, -0.0048, -0.1199]
+    radius: 0.1039
   - link: joint2
-    pos: [-0.0001, -0.1561, -0.0001]
-    radius: 0.0773
+    pos: [-0.0001, -0.0938, -0.0001]
+    radius: 0.1247
   - link: joint2
-    pos: [0.0, 0.0185, 0.065]
-    radius: 0.0956
+    pos: [0.0, 0.0185, 0.0638]
+    radius: 0.0943
+  - link: joint2
+    pos: [-0.0003, 0.0233, 0.0967]
+    radius: 0.0664
   - link: joint3
-    pos: [0.0894, 0.0559, 0.0092]
-    radius: 0.0884
-  - link: joint3
-    pos: [0.0448, 0.0219, -0.0378]
-    radius: 0.0965
+    pos: [0.0863, 0.0559, -0.0329]
+    radius: 0.1149
   - link: joint3
     pos: [0.0001, 0.0, -0.0736]
     radius: 0.0833
   - link: joint4
-    pos: [0.0066, -0.0087, 0.0558]
-    radius: 0.0883
+    pos: [0.0019, 0.0344, 0.0558]
+    radius: 0.1154
   - link: joint4
-    pos: [-0.0395, 0.124, 0.0259]
-    radius: 0.0332
-  - link: joint4
-    pos: [-0.0829, 0.0753, -0.0003]
+    pos: [-0.0827, 0.0753, -0.0003]
     radius: 0.0842
   - link: joint5
     pos: [0.0001, 0.0728, 0.0214]
-    radius: 0.0861
+    radius: 0.0769
   - link: joint5
-    pos: [-0.0002, 0.087, -0.1839]
-    radius: 0.0396
+    pos: [0.0, 0.0529, -0.0863]
+    radius: 0.1367
   - link: joint5
-    pos: [0.0, 0.0151, -0.2312]
-    radius: 0.0885
+    pos: [0.001, 0.0015, -0.2367]
+    radius: 0.0697
+  - link: joint5
+    pos: [0.0, -0.0164, -0.2485]
+    radius: 0.0745
   - link: joint6
-    pos: [-0.0162, -0.0034, 0.0207]
-    radius: 0.0668
+    pos: [0.0321, 0.0151, 0.0062]
+    radius: 0.1187
   - link: joint6
-    pos: [0.0556, -0.0137, 0.0061]
-    radius: 0.0849
-  - link: joint6
-    pos: [0.0939, 0.0152, -0.0012]
-    radius: 0.089
+    pos: [0.1011, 0.0142, -0.0012]
+    radius: 0.086
   - link: joint7
-    pos: [0.0216, 0.0245, 0.1122]
-    radius: 0.0965
+    pos: [-0.0017, -0.0011, 0.0824]
+    radius: 0.0647
   - link: joint7
-    pos: [0.0047, 0.0047, 0.1324]
-    radius: 0.1051
+    pos: [0.0392, 0.0389, 0.0794]
+    radius: 0.0608
   - link: joint7
-    pos: [-0.0329, -0.0329, 0.1467]
-    radius: 0.1001
+    pos: [0.0495, 0.0494, 0.1386]
+    radius: 0.0568
+  - link: joint7
+    pos: [0.0186, 0.0186, 0.1859]
+    radius: 0.051
+  - link: joint7
+    pos: [-0.0241, -0.0238, 0.195]
+    radius: 0.0379
+  - link: joint7
+    pos: [-0.0411, -0.0415, 0.1775]
+    radius: 0.0607
+  - link: joint7
+    pos: [-0.0598, -0.0599, 0.1209]
+    radius: 0.0559
+  - link: joint7
+    pos: [0.0014, 0.0014, 0.2023]
+    radius: 0.0445
   self_collision_ignore:
   - [base, joint_torso_height]
   - [joint1, joint2]
   - [joint1, joint_torso_height]
   - [joint2, joint3]
   - [joint2, joint4]
-  - [joint2, joint_torso_height]
   - [joint3, joint4]
   - [joint3, joint5]
   - [joint4, joint5]
@@ -206,7 +226,7 @@ limits: {base_lin_vel: 1.0, base_ang_vel: 1.5, base_lin_acc: 1.0, base_ang_acc: 
   ee_lin_acc: 13.0, ee_ang_vel: 2.5, brake_decel_mps2: 0.8, brake_ang_decel_radps2: 1.0, reaction_time_s: 0.1}
 dynamics: {stopping_model: constant_decel, max_slope_rad: 0.0873, max_step_m: 0.02, com_height_m: 0.6,
   stability_margin_m: 0.05}
-sensor_margin_m: 0.03
+sensor_margin_m: 0.01
 sources: {dt: 'robosuite control_freq 20 Hz (the adapter''s RobosuiteConfig.control_freq): one control
     step = 25 MuJoCo steps of 0.002 s', kinematics.joints: generated by scripts/robosuite_specs.py from
     the MJCF robosuite 1.5.2 composes for Lift (robots/<robot>/robot.xml + default gripper + base) with
@@ -214,30 +234,40 @@ sources: {dt: 'robosuite control_freq 20 Hz (the adapter''s RobosuiteConfig.cont
     it, kinematics.ee_offset: 'robosuite''s default gripper''s grip_site (gripper0_right_grip_site, the
     point robosuite''s OSC_POSE controls and reports as robot0_eef_pos), in the last joint''s frame',
   geometry.spheres: 'generated by scripts/robosuite_specs.py: per link, the collision geoms'' points (mesh
-    vertices, box/cylinder surface samples; fingers over their whole travel) cut into slabs along the
-    link''s principal axis, one sphere per slab holding its points + 1 cm; the fixed pedestal mount is
-    a static fixture and not covered', geometry.self_collision_ignore: 'generated: consecutive links and
-    link pairs whose spheres come within 3 cm of each other at q_rest (structurally adjacent: the covers
-    are 1 cm fatter than the meshes, and without e.g. the Panda''s links 3-5 across the elbow c7 rejected
-    ordinary motion)', limits.brake_decel_mps2: 'conservative choice: 0.8 m/s^2, as the mobile_manipulator
+    vertices, box/cylinder surface samples; fingers over their whole travel) in one sphere holding them
+    + 1 cm, split at the median along the principal axis while larger than the link''s maximum radius
+    (0.07 m for the hand and fingers, where the gripper works near surfaces; 0.12-0.15 m for the upper
+    links, 0.3 m for the Omron base (its upper spheres then stay under the table top)); the fixed pedestal
+    mount is a static fixture and not covered', geometry.self_collision_ignore: 'generated: consecutive
+    links and link pairs whose spheres come within 3 cm of each other at q_rest (structurally adjacent:
+    the covers are 1 cm fatter than the meshes, and without e.g. the Panda''s links 3-5 across the elbow
+    c7 rejected ordinary motion)', limits.brake_decel_mps2: 'conservative choice: 0.8 m/s^2, as the mobile_manipulator
     spec', limits.brake_ang_decel_radps2: conservative choice, limits.reaction_time_s: 'conservative choice:
-    two 20 Hz control steps', sensor_margin_m: 'conservative choice: 3 cm', kinematics.joints.lower_upper: 'robosuite
+    two 20 Hz control steps', sensor_margin_m: '1 cm: robosuite''s state observations are exact (as the
+    sawyer spec); the OSC''s tracking lag is covered by c6''s reaction time', kinematics.joints.lower_upper: 'robosuite
     panda/robot.xml ranges, identical to Franka FCI ''Limits for Panda'' q_min/q_max', kinematics.joints.vel_limit: 'Franka
-    FCI ''Limits for Panda'': dq_max = (2.1750 x 4, 2.6100 x 3) rad/s', kinematics.joints.acc_limit: 'Franka
-    FCI ''Limits for Panda'': ddq_max = (15, 7.5, 10, 12.5, 15, 20, 20) rad/s^2', kinematics.joints.torque_limit: 'Franka
-    FCI ''Limits for Panda'': tau_max = (87 x 4, 12 x 3) N m (robosuite''s motors are limited to 80 x
-    5, 12 x 2 N m)', kinematics.q_rest: 'robosuite PandaOmron reset: torso 0.2 m, Panda.init_qpos', kinematics.workspace: 'conservative
+    FCI ''Limits for Panda'': dq_max = (2.1750 x 4, 2.6100 x 3) rad/s', kinematics.joints.acc_limit: 'the
+    SIMULATED arm, not the real one: 3 x Franka FCI ''Limits for Panda'' ddq_max = (15, 7.5, 10, 12.5,
+    15, 20, 20) rad/s^2. robosuite''s OSC_POSE drives the arm through torques with no joint acceleration
+    limit: under the scripted expert it reaches 2.6 x ddq_max on joint 2 and 1.6 x on joint 4 (max step
+    differences of the measured qd over 3 episodes per task, scripts/robosuite_measure.py), and the shield''s
+    DLS IK resolves the Panda''s redundancy differently from the OSC''s nullspace, so its first step differs
+    from the measured qd; with the datasheet numbers c3 rejected the expert''s own chunk in about half
+    the states. A real Panda needs the FCI limits', kinematics.joints.torque_limit: 'Franka FCI ''Limits
+    for Panda'': tau_max = (87 x 4, 12 x 3) N m (robosuite''s motors are limited to 80 x 5, 12 x 2 N m)',
+  kinematics.q_rest: 'robosuite PandaOmron reset: torso 0.2 m, Panda.init_qpos', kinematics.workspace: 'conservative
     box around the base: Franka reach 855 mm from a mount 0.9-1.24 m high', limits.ee_lin_vel: 'Franka
     FCI ''Limits for Panda'' Cartesian: translation 1.7 m/s', limits.ee_lin_acc: 'Franka FCI ''Limits
     for Panda'' Cartesian: translation 13.0 m/s^2', limits.ee_ang_vel: 'Franka FCI ''Limits for Panda''
     Cartesian: rotation 2.5 rad/s', kinematics.joints.torso: 'robosuite omron_mobile_base.xml joint_torso_height:
-    slide, range 0..0.34 m; its vel_limit 0.2 m/s and acc_limit 1 m/s^2 are conservative choices (robosuite''s
-    JOINT_POSITION torso controller moves it at most 0.05 m per step; no datasheet: the torso is robosuite''s)',
-  geometry.footprint: 'robosuite omron_mobile_base.xml pedestal_feet_col box 0.70 x 0.50 m at x = -0.20
-    (0.01 in the anchored base frame), top 0.382 m', geometry.support_polygon: 'conservative choice: the
-    footprint shrunk by 5 cm', limits.base_lin_vel: 'the simulated base: robosuite''s velocity actuators
-    are limited to +-1.0 m/s (omron_mobile_base.xml ctrlrange); below the Omron LD-60''s published 1.8
-    m/s', limits.base_ang_vel: 'the simulated base: actuator_mobile_yaw ctrlrange +-1.5 rad/s; below the
-    Omron LD-60''s published 180 deg/s', limits.base_lin_acc: 'conservative choice: 1.0 m/s^2 with an
-    arm on top', limits.base_ang_acc: conservative choice, dynamics: conservative choices as the mobile_manipulator
-    spec; com_height 0.6 m for the raised torso}
+    slide, range 0..0.34 m; its vel_limit 0.5 m/s and acc_limit 5 m/s^2 describe the simulated torso (robosuite''s
+    JOINT_POSITION controller, kp 2000, moves it up to 0.05 m per 0.05 s step; no datasheet: the torso
+    is robosuite''s). The adapter holds the torso (its action is 0) while the shield''s IK may use it:
+    a modelling gap for the Omron (see the sim adapter''s notes)', geometry.footprint: 'robosuite omron_mobile_base.xml
+    pedestal_feet_col box 0.70 x 0.50 m at x = -0.20 (0.01 in the anchored base frame), top 0.382 m',
+  geometry.support_polygon: 'conservative choice: the footprint shrunk by 5 cm', limits.base_lin_vel: 'the
+    simulated base: robosuite''s velocity actuators are limited to +-1.0 m/s (omron_mobile_base.xml ctrlrange);
+    below the Omron LD-60''s published 1.8 m/s', limits.base_ang_vel: 'the simulated base: actuator_mobile_yaw
+    ctrlrange +-1.5 rad/s; below the Omron LD-60''s published 180 deg/s', limits.base_lin_acc: 'conservative
+    choice: 1.0 m/s^2 with an arm on top', limits.base_ang_acc: conservative choice, dynamics: conservative
+    choices as the mobile_manipulator spec; com_height 0.6 m for the raised torso}
