@@ -40,7 +40,7 @@ def _action(v: tuple[float, float, float] = (0.0, 0.0, 0.0), grip: float = -1.0)
     return a
 
 
-@pytest.mark.parametrize("robot", ["Panda", "UR5e", "PandaOmron"])
+@pytest.mark.parametrize("robot", ["Panda", pytest.param("UR5e", marks=pytest.mark.slow), "PandaOmron"])
 def test_snapshot_restore_is_bit_identical(rs_env, robot: str) -> None:
     env = rs_env(robot)
     obs = env.observation()

@@ -32,6 +32,15 @@ perturbs it exactly as it perturbs Meta-World's experts.
 Tasks: `lift` (robosuite Lift) and `lift-obstacle` (Lift with a fixed wall between the tool's
 start and the cube, moved per episode with the cube; `sim/robosuite_tasks.py`).
 
+Rendering: RGB and depth of robosuite's `agentview` camera from a `mujoco.Renderer` the adapter
+owns (fast settings of ENVIRONMENT.md), not robosuite's camera observations. robosuite's visual
+meshes are heavy for a CPU renderer: about 12 control steps/s with 64x64 RGB + depth against
+40-100 without (2-core machine under load; scripts/robosuite_measure.py).
+
+Known gap (PandaOmron): the spec's chain includes the torso slide, which the shield's IK may use,
+while the adapter holds the torso (its action is 0): predicted torso motion is motion the arm's
+joints must make instead.
+
 Snapshots: a full copy of MuJoCo's mjData plus every scalar/array attribute of robosuite's
 controllers and grippers (OSC goal, gripper's current action, base goal velocity, torso goal),
 the env's timers and this adapter's counters; restore is bit-identical (tested).

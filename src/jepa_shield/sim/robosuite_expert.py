@@ -48,7 +48,7 @@ class LiftExpert:
     still_opening: float = 0.004  # fingers at rest: opening change per control step
     obstacle_top_m: float | None = None  # world z of the wall's top
     dt: float = 0.05  # control period, s
-    accel_mps2: float = 2.0  # the expert's tool acceleration bound
+    accel_mps2: float = 4.0  # the expert's tool acceleration bound
     kp: float = 10.0  # 1/s, position gain
     kr: float = 2.0  # 1/s, orientation gain
     max_ang_radps: float = 0.6  # turning from rest within one step stays under the wrist's limits
