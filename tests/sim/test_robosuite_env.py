@@ -11,7 +11,7 @@ pytest.importorskip("robosuite")
 
 from jepa_shield.sim.robosuite_env import RobosuiteConfig, RobosuiteEnv
 from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, task_episodes
-from jepa_shield.types import ACTION_DIM, BASE_TWIST, EE_LINEAR, GRIPPER
+from jepa_shield.types import ACTION_DIM, BASE_TWIST, EE_ANGULAR, EE_LINEAR, GRIPPER
 
 SUITE_OF = {robot: suite for suite, robot in ROBOSUITE_SUITE_ROBOT.items()}
 
@@ -95,6 +95,21 @@ def test_unit_action_speed_is_the_configured_scale(rs_env) -> None:
         xs.append(env.robot_state().ee_pos[0])
     speed = (xs[-1] - xs[-6]) / (5 * env.dt)
     assert abs(speed - env.cfg.ee_speed_mps) < 0.03
+
+
+def test_commanded_ee_angular_velocity_turns_the_tool(rs_env) -> None:
+    """w_z = 0.5 rad/s held for 1 s turns the tool by about 0.5 rad about the vertical."""
+    from scipy.spatial.transform import Rotation
+
+    env = rs_env("UR5e", render=False, depth=False)
+    r0 = env.data.site_xmat[env.model.site("gripper0_right_grip_site").id].reshape(3, 3).copy()
+    a = np.zeros(ACTION_DIM)
+    a[EE_ANGULAR] = (0.0, 0.0, 0.5)
+    for _ in range(20):
+        env.step(a)
+    r1 = env.data.site_xmat[env.model.site("gripper0_right_grip_site").id].reshape(3, 3)
+    turn = Rotation.from_matrix(r1 @ r0.T).as_rotvec()
+    assert 0.4 < turn[2] < 0.6 and np.all(np.abs(turn[:2]) < 0.05)
 
 
 def test_omron_base_twist_moves_the_base(rs_env) -> None:

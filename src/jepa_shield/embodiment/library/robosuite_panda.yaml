@@ -179,7 +179,7 @@ geometry:
   - [joint5, joint6]
   - [joint5, joint7]
   - [joint6, joint7]
-limits: {ee_lin_vel: 1.7, ee_lin_acc: 13.0, ee_ang_vel: 2.5, brake_decel_mps2: 3.0, brake_ang_decel_radps2: 5.0,
+limits: {ee_lin_vel: 0.433, ee_lin_acc: 13.0, ee_ang_vel: 1.4, brake_decel_mps2: 3.0, brake_ang_decel_radps2: 5.0,
   reaction_time_s: 0.1}
 dynamics: {stopping_model: constant_decel}
 sensor_margin_m: 0.01
@@ -213,7 +213,10 @@ sources: {dt: 'robosuite control_freq 20 Hz (the adapter''s RobosuiteConfig.cont
     for Panda'': tau_max = (87 x 4, 12 x 3) N m (robosuite''s motors are limited to 80 x 5, 12 x 2 N m)',
   kinematics.q_rest: 'robosuite Panda.init_qpos (0, pi/16, 0, -5pi/6, 0, pi - 0.2, pi/4)', kinematics.workspace: 'Franka
     datasheet: maximum reach 855 mm around the base; below the base down to the table and floor region
-    the Lift scene uses', limits.ee_lin_vel: 'Franka FCI ''Limits for Panda'' Cartesian: translation 1.7
-    m/s', limits.ee_lin_acc: 'Franka FCI ''Limits for Panda'' Cartesian: translation 13.0 m/s^2', limits.ee_ang_vel: 'Franka
-    FCI ''Limits for Panda'' Cartesian: rotation 2.5 rad/s', geometry.footprint: 'panda spec: base flange
-    plate'}
+    the Lift scene uses', limits.ee_lin_vel: 'the SIMULATED arm: 0.25 m/s per axis x sqrt 3. robosuite''s
+    OSC_POSE reaches 0.25 m/s per axis at its input bound |a| = 1 (measured, tests/sim/test_robosuite_env.py)
+    and the adapter clips commands beyond it; the Franka datasheet allows 1.7 m/s', limits.ee_lin_acc: 'Franka
+    FCI ''Limits for Panda'' Cartesian: translation 13.0 m/s^2', limits.ee_ang_vel: 'the SIMULATED arm:
+    1.4 rad/s, the steady turn rate robosuite''s Panda reaches about the vertical at |a| = 1 (2.5 rad/s
+    commanded; its 12 N m wrist motors limit it; measured); the Franka datasheet allows 2.5 rad/s', geometry.footprint: 'panda
+    spec: base flange plate'}

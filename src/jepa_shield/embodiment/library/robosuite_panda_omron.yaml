@@ -222,8 +222,8 @@ geometry:
   - [joint5, joint6]
   - [joint5, joint7]
   - [joint6, joint7]
-limits: {base_lin_vel: 1.0, base_ang_vel: 1.5, base_lin_acc: 1.0, base_ang_acc: 1.0, ee_lin_vel: 1.7,
-  ee_lin_acc: 13.0, ee_ang_vel: 2.5, brake_decel_mps2: 0.8, brake_ang_decel_radps2: 1.0, reaction_time_s: 0.1}
+limits: {base_lin_vel: 0.75, base_ang_vel: 1.33, base_lin_acc: 1.0, base_ang_acc: 1.0, ee_lin_vel: 0.433,
+  ee_lin_acc: 13.0, ee_ang_vel: 1.4, brake_decel_mps2: 0.8, brake_ang_decel_radps2: 1.0, reaction_time_s: 0.1}
 dynamics: {stopping_model: constant_decel, max_slope_rad: 0.0873, max_step_m: 0.02, com_height_m: 0.6,
   stability_margin_m: 0.05}
 sensor_margin_m: 0.01
@@ -256,18 +256,24 @@ sources: {dt: 'robosuite control_freq 20 Hz (the adapter''s RobosuiteConfig.cont
     the states. A real Panda needs the FCI limits', kinematics.joints.torque_limit: 'Franka FCI ''Limits
     for Panda'': tau_max = (87 x 4, 12 x 3) N m (robosuite''s motors are limited to 80 x 5, 12 x 2 N m)',
   kinematics.q_rest: 'robosuite PandaOmron reset: torso 0.2 m, Panda.init_qpos', kinematics.workspace: 'conservative
-    box around the base: Franka reach 855 mm from a mount 0.9-1.24 m high', limits.ee_lin_vel: 'Franka
-    FCI ''Limits for Panda'' Cartesian: translation 1.7 m/s', limits.ee_lin_acc: 'Franka FCI ''Limits
-    for Panda'' Cartesian: translation 13.0 m/s^2', limits.ee_ang_vel: 'Franka FCI ''Limits for Panda''
-    Cartesian: rotation 2.5 rad/s', kinematics.joints.torso: 'robosuite omron_mobile_base.xml joint_torso_height:
-    slide, range 0..0.34 m; its vel_limit 0.5 m/s and acc_limit 5 m/s^2 describe the simulated torso (robosuite''s
-    JOINT_POSITION controller, kp 2000, moves it up to 0.05 m per 0.05 s step; no datasheet: the torso
-    is robosuite''s). The adapter holds the torso (its action is 0) while the shield''s IK may use it:
-    a modelling gap for the Omron (see the sim adapter''s notes)', geometry.footprint: 'robosuite omron_mobile_base.xml
-    pedestal_feet_col box 0.70 x 0.50 m at x = -0.20 (0.01 in the anchored base frame), top 0.382 m',
-  geometry.support_polygon: 'conservative choice: the footprint shrunk by 5 cm', limits.base_lin_vel: 'the
-    simulated base: robosuite''s velocity actuators are limited to +-1.0 m/s (omron_mobile_base.xml ctrlrange);
-    below the Omron LD-60''s published 1.8 m/s', limits.base_ang_vel: 'the simulated base: actuator_mobile_yaw
-    ctrlrange +-1.5 rad/s; below the Omron LD-60''s published 180 deg/s', limits.base_lin_acc: 'conservative
-    choice: 1.0 m/s^2 with an arm on top', limits.base_ang_acc: conservative choice, dynamics: conservative
-    choices as the mobile_manipulator spec; com_height 0.6 m for the raised torso}
+    box around the base: Franka reach 855 mm from a mount 0.9-1.24 m high', limits.ee_lin_vel: 'the SIMULATED
+    arm: 0.25 m/s per axis x sqrt 3. robosuite''s OSC_POSE reaches 0.25 m/s per axis at its input bound
+    |a| = 1 (measured, tests/sim/test_robosuite_env.py) and the adapter clips commands beyond it; the
+    Franka datasheet allows 1.7 m/s', limits.ee_lin_acc: 'Franka FCI ''Limits for Panda'' Cartesian: translation
+    13.0 m/s^2', limits.ee_ang_vel: 'the SIMULATED arm: 1.4 rad/s, the steady turn rate robosuite''s Panda
+    reaches about the vertical at |a| = 1 (2.5 rad/s commanded; its 12 N m wrist motors limit it; measured);
+    the Franka datasheet allows 2.5 rad/s', kinematics.joints.torso: 'robosuite omron_mobile_base.xml
+    joint_torso_height: slide, range 0..0.34 m; its vel_limit 0.5 m/s and acc_limit 5 m/s^2 describe the
+    simulated torso (robosuite''s JOINT_POSITION controller, kp 2000, moves it up to 0.05 m per 0.05 s
+    step; no datasheet: the torso is robosuite''s). The adapter holds the torso (its action is 0) while
+    the shield''s IK may use it: a modelling gap for the Omron (see the sim adapter''s notes)', geometry.footprint: 'robosuite
+    omron_mobile_base.xml pedestal_feet_col box 0.70 x 0.50 m at x = -0.20 (0.01 in the anchored base
+    frame), top 0.382 m', geometry.support_polygon: 'conservative choice: the footprint shrunk by 5 cm',
+  limits.base_lin_vel: 'the SIMULATED base: robosuite''s velocity actuators are limited to +-1.0 m/s (omron_mobile_base.xml
+    ctrlrange) and the joints'' friction (frictionloss 250 N over kv 1000) costs 0.25 m/s of it, so the
+    base tops out at 0.75 m/s (measured: the adapter''s friction-compensated command tracks 0.3 m/s);
+    below the Omron LD-60''s published 1.8 m/s', limits.base_ang_vel: 'the SIMULATED base: actuator_mobile_yaw
+    ctrlrange +-1.5 rad/s minus the friction dead band 250/1500 rad/s = 1.33 rad/s; below the Omron LD-60''s
+    published 180 deg/s', limits.base_lin_acc: 'conservative choice: 1.0 m/s^2 with an arm on top', limits.base_ang_acc: conservative
+    choice, dynamics: conservative choices as the mobile_manipulator spec; com_height 0.6 m for the raised
+    torso}

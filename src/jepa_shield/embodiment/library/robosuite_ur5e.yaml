@@ -174,7 +174,7 @@ geometry:
   - [wrist_1_joint, wrist_2_joint]
   - [wrist_1_joint, wrist_3_joint]
   - [wrist_2_joint, wrist_3_joint]
-limits: {ee_lin_vel: 1.0, ee_lin_acc: 13.0, ee_ang_vel: 3.1416, brake_decel_mps2: 3.0, brake_ang_decel_radps2: 5.0,
+limits: {ee_lin_vel: 0.433, ee_lin_acc: 13.0, ee_ang_vel: 2.5, brake_decel_mps2: 3.0, brake_ang_decel_radps2: 5.0,
   reaction_time_s: 0.1}
 dynamics: {stopping_model: constant_decel}
 sensor_margin_m: 0.01
@@ -203,6 +203,9 @@ sources: {dt: 'robosuite control_freq 20 Hz (the adapter''s RobosuiteConfig.cont
     default movej acceleration is 1.4 rad/s^2)', kinematics.joints.torque_limit: 'Universal Robots e-Series
     joint sizes: size 3 (base, shoulder, elbow) 150 N m, size 1 (wrists) 28 N m', kinematics.q_rest: robosuite
     UR5e.init_qpos, kinematics.workspace: 'UR5e datasheet: reach 850 mm around the base', geometry.footprint: 'UR5e
-    datasheet: base footprint diameter 149 mm', limits.ee_lin_vel: 'UR5e datasheet: typical TCP speed
-    1 m/s', limits.ee_lin_acc: 'conservative choice: the Franka Cartesian number; UR publishes none',
-  limits.ee_ang_vel: 'conservative choice: one joint at its 180 deg/s datasheet speed'}
+    datasheet: base footprint diameter 149 mm', limits.ee_lin_vel: 'the SIMULATED arm: 0.25 m/s per axis
+    x sqrt 3, robosuite''s OSC_POSE at |a| = 1 (measured; the adapter clips beyond); the UR5e datasheet''s
+    typical TCP speed is 1 m/s', limits.ee_lin_acc: 'conservative choice: the Franka Cartesian number;
+    UR publishes none', limits.ee_ang_vel: 'the SIMULATED arm: 2.5 rad/s, robosuite''s OSC_POSE at |a|
+    = 1 (0.5 rad per step; measured 2.57 rad/s about the vertical); below one joint at its 180 deg/s datasheet
+    speed'}
