@@ -232,10 +232,18 @@ def rest_overlaps(data: dict) -> list[list[str]]:
     return [list(p) for p in sorted(pairs)]
 
 
+class _Dumper(yaml.SafeDumper):
+    """Block mappings and lists of mappings, flow vectors (as the hand-written specs)."""
+
+
+_Dumper.add_representer(list, lambda d, v: d.represent_sequence(
+    "tag:yaml.org,2002:seq", v, flow_style=all(not isinstance(x, dict | list) for x in v)))
+
+
 def write(name: str, header: str, data: dict) -> None:
     data["geometry"]["self_collision_ignore"] = rest_overlaps(data)
     parse_embodiment(data, origin=name)  # validate before writing
-    text = header.rstrip() + "\n" + yaml.safe_dump(data, sort_keys=False, width=100, default_flow_style=None)
+    text = header.rstrip() + "\n" + yaml.dump(data, Dumper=_Dumper, sort_keys=False, width=100)
     (LIBRARY / f"{name}.yaml").write_text(text)
 
 
