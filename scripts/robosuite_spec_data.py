@@ -125,7 +125,7 @@ SPECS: dict[str, dict] = {
             "sensor_margin_m": 0.01,
             "sources": {
                 **_COMMON_SOURCES, **_FRANKA_SOURCES,
-                "kinematics.joints.torso": "robosuite omron_mobile_base.xml joint_torso_height: slide, range 0..0.34 m; its vel_limit 0.5 m/s and acc_limit 5 m/s^2 describe the simulated torso (robosuite's JOINT_POSITION controller, kp 2000, moves it up to 0.05 m per 0.05 s step; no datasheet: the torso is robosuite's). The adapter holds the torso (its action is 0) while the shield's IK may use it: a modelling gap for the Omron (see the sim adapter's notes)",
+                "kinematics.joints.torso": "robosuite omron_mobile_base.xml joint_torso_height: slide, range 0..0.34 m; its vel_limit 0.5 m/s and acc_limit 5 m/s^2 describe the simulated torso (robosuite's JOINT_POSITION controller, kp 2000, moves it up to 0.05 m per 0.05 s step; no datasheet: the torso is robosuite's). The adapter holds the torso (its action is 0) and so does the forward model's IK (ik_weight 0)",
                 "kinematics.q_rest": "robosuite PandaOmron reset: torso 0.2 m, Panda.init_qpos",
                 "kinematics.workspace": "conservative box around the base: Franka reach 855 mm from a mount 0.9-1.24 m high",
                 "geometry.footprint": "robosuite omron_mobile_base.xml pedestal_feet_col box 0.70 x 0.50 m at x = -0.20 (0.01 in the anchored base frame), top 0.382 m",

@@ -184,7 +184,7 @@ def spheres(path: Path, r: RobotSpec) -> list[dict]:
 def chain(path: Path, r: RobotSpec) -> tuple[list[dict], list[float]]:
     joints = mjcf.joints_from_mjcf(path, r.joints, vel_limits=r.vel, acc_limits=r.acc,
                                    torque_limits=r.torque, base_body=r.base_body)
-    out = [j.model_dump() for j in joints]
+    out = [j.model_dump(exclude={"ik_weight"}) for j in joints]  # set in build() where not 1
     out[0]["parent_pos"] = list(np.asarray(out[0]["parent_pos"]) - r.anchor)
     for j, n in zip(out, r.joints, strict=True):
         j["name"] = n.removeprefix("robot0_").removeprefix("mobilebase0_")
@@ -195,8 +195,14 @@ def chain(path: Path, r: RobotSpec) -> tuple[list[dict], list[float]]:
     return out, [round(float(v), 6) for v in ee]
 
 
+HELD_JOINTS = {"joint_torso_height"}  # the adapter holds them and robosuite's arm controller does not drive them
+
+
 def build(r: RobotSpec, path: Path, body: dict) -> dict:
     joints, ee = chain(path, r)
+    for j in joints:
+        if j["name"] in HELD_JOINTS:
+            j["ik_weight"] = 0.0
     sph = spheres(path, r)
     rename = {n: j["name"] for n, j in zip(r.joints, joints, strict=True)}
     for s in sph:

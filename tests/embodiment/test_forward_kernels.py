@@ -7,7 +7,7 @@ import pytest
 
 from jepa_shield.embodiment import forward, kernels
 from jepa_shield.embodiment.forward import _quat_to_rot
-from jepa_shield.embodiment.spec import load_embodiment
+from jepa_shield.embodiment.spec import load_embodiment, parse_embodiment
 
 ARMS = ["panda", "sawyer", "mobile_manipulator"]
 
@@ -79,8 +79,8 @@ def test_arm_ik_iterations_are_dls_steps(name: str) -> None:
                                                    for t in range(h)] for _ in range(k)]), r_tool)
     q = np.empty((k, h + 1, emb.n_joints))
     all_r, all_p = np.empty((k, h + 1, chain.n + 1, 3, 3)), np.empty((k, h + 1, chain.n + 1, 3))
-    kernels.arm_ik(chain.fk, chain.ee_offset, q0, goal_p, np.ascontiguousarray(goal_r), damping, iters,
-                   q, all_r, all_p)
+    kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, q0, goal_p, np.ascontiguousarray(goal_r),
+                   damping, iters, q, all_r, all_p)
     for kk in range(k):
         want = q0[kk]
         for t in range(h):
@@ -110,3 +110,19 @@ def test_goals_integrate_the_twist_without_clamp() -> None:
             w = twist[kk, t, 3:] * dt
             r = _axis_rotation(w, np.linalg.norm(w)) @ r
             np.testing.assert_allclose(goal_r[kk, t], r, atol=1e-12)
+
+
+def test_a_joint_of_ik_weight_zero_is_held() -> None:
+    """The weighted DLS step leaves a held joint where it is and still tracks with the others."""
+    emb = load_embodiment("panda")
+    data = emb.model_dump()
+    data["kinematics"]["joints"][0]["ik_weight"] = 0.0
+    held = parse_embodiment(data)
+    state = forward.rest_state(held)
+    a = np.zeros((1, 10, 10))
+    a[..., 3] = 0.05  # ee_vx: 5 cm/s forwards
+    free, fixed = forward.rollout(emb, state, a, emb.dt), forward.rollout(held, state, a, emb.dt)
+    assert np.ptp(free.q[0, :, 0]) > 1e-6 or np.ptp(free.q[0, :, 1]) > 1e-6
+    np.testing.assert_array_equal(fixed.q[0, :, 0], state.q[0])
+    assert fixed.tracked[0]
+    np.testing.assert_allclose(fixed.ee_pos[0, -1] - fixed.ee_pos[0, 0], [0.05 * 10 * emb.dt, 0, 0], atol=2e-3)

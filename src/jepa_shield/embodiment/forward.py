@@ -151,6 +151,7 @@ class Chain:
     offset_pos: np.ndarray  # [n, 3] joint i origin in joint i-1's (re-oriented) frame
     offset_rot: np.ndarray  # [n, 3, 3]
     hinge: np.ndarray  # [n] bool (False: slide along z)
+    ik_weight: np.ndarray  # [n] each joint's weight in the DLS IK (0: held)
     mount_pos: np.ndarray  # [3]
     mount_rot: np.ndarray  # [3, 3]
     ee_offset: np.ndarray  # [3] tool point in the last joint's frame (base frame if n = 0)
@@ -192,6 +193,7 @@ class Chain:
             offset_pos=off,
             offset_rot=rot,
             hinge=hinge,
+            ik_weight=np.array([j.ik_weight for j in joints], dtype=np.float64),
             mount_pos=mount_pos,
             mount_rot=mount_rot,
             ee_offset=p[-1].T @ np.asarray(kin.ee_offset, dtype=np.float64),
@@ -336,7 +338,7 @@ def _arm_ik(
     kernels.arm_goals(tool, tool_rot, np.ascontiguousarray(base_traj), np.ascontiguousarray(z_traj),
                       np.ascontiguousarray(ee_twist), float(dt), clip,
                       _NO_CLIP if lo is None else lo, _NO_CLIP if hi is None else hi, goal_p, goal_r)
-    kernels.arm_ik(chain.fk, chain.ee_offset, np.ascontiguousarray(q0), goal_p, goal_r,
+    kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, np.ascontiguousarray(q0), goal_p, goal_r,
                    float(cfg.ik_damping), int(cfg.ik_iters), q, all_r, all_p)
 
     # Residual of every step against its goal, in one batched test.

@@ -200,16 +200,16 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
 
 
 @njit(cache=True)
-def arm_ik(fk: FK, ee_off: np.ndarray, q0: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray,
-           damping: float, iters: int, q_out: np.ndarray, rots_out: np.ndarray,
+def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_p: np.ndarray,
+           goal_r: np.ndarray, damping: float, iters: int, q_out: np.ndarray, rots_out: np.ndarray,
            pos_out: np.ndarray) -> None:
     """Closed-loop DLS IK towards per-step tool goals (base frame), `iters` steps per control step.
 
     q0 [K, n]; goal_p [K, H, 3]; goal_r [K, H, 3, 3]. Writes q_out [K, H+1, n] and the chain
-    frames rots_out [K, H+1, n+1, 3, 3], pos_out [K, H+1, n+1, 3]. Each iteration:
-    dq = J^T (J J^T + damping^2 I)^-1 e, with e the tool's position error and its first-order
-    rotation error vee(G R^T); J the geometric Jacobian (hinge: [z x (p_tool - p_j); z],
-    slide: [z; 0]).
+    frames rots_out [K, H+1, n+1, 3, 3], pos_out [K, H+1, n+1, 3]. Each iteration, weighted DLS:
+    dq = W J^T (J W J^T + damping^2 I)^-1 e, W = diag(weight) [n], with e the tool's position
+    error and its first-order rotation error vee(G R^T); J the geometric Jacobian (hinge:
+    [z x (p_tool - p_j); z], slide: [z; 0]). A joint of weight 0 never moves.
     """
     hinge = fk[4]
     n = q0.shape[1]
@@ -251,7 +251,7 @@ def arm_ik(fk: FK, ee_off: np.ndarray, q0: np.ndarray, goal_p: np.ndarray, goal_
                     for b in range(a + 1):
                         acc = damping * damping if a == b else 0.0
                         for j in range(n):
-                            acc += jac[a, j] * jac[b, j]
+                            acc += weight[j] * jac[a, j] * jac[b, j]
                         gram[a, b] = acc
                         gram[b, a] = acc
                 _solve_spd(gram, err, sol)
@@ -259,7 +259,7 @@ def arm_ik(fk: FK, ee_off: np.ndarray, q0: np.ndarray, goal_p: np.ndarray, goal_
                     acc = 0.0
                     for a in range(6):
                         acc += jac[a, j] * sol[a]
-                    q[j] += acc
+                    q[j] += weight[j] * acc
                 chain_frames(fk, q, rots, pos)
 
 

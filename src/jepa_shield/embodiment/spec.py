@@ -46,6 +46,10 @@ class Joint(_Strict):
     vel_limit: float = Field(gt=0)  # rad/s or m/s
     acc_limit: float = Field(gt=0)  # rad/s^2 or m/s^2
     torque_limit: float | None = Field(default=None, gt=0)  # N m
+    # Weight of this joint in the arm controller's IK, as the forward model reproduces it
+    # (weighted DLS); 0: the controller holds the joint (e.g. a torso the arm's controller
+    # does not drive).
+    ik_weight: float = Field(default=1.0, ge=0)
 
     @model_validator(mode="after")
     def _range(self) -> Joint:

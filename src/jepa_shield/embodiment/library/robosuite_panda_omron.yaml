@@ -27,6 +27,7 @@ kinematics:
     vel_limit: 0.5
     acc_limit: 5.0
     torque_limit: null
+    ik_weight: 0.0
   - name: joint1
     type: hinge
     parent_pos: [0.0, 0.0, 0.333]
@@ -289,8 +290,7 @@ sources:
   kinematics.joints.torso: 'robosuite omron_mobile_base.xml joint_torso_height: slide, range 0..0.34 m;
     its vel_limit 0.5 m/s and acc_limit 5 m/s^2 describe the simulated torso (robosuite''s JOINT_POSITION
     controller, kp 2000, moves it up to 0.05 m per 0.05 s step; no datasheet: the torso is robosuite''s).
-    The adapter holds the torso (its action is 0) while the shield''s IK may use it: a modelling gap for
-    the Omron (see the sim adapter''s notes)'
+    The adapter holds the torso (its action is 0) and so does the forward model''s IK (ik_weight 0)'
   geometry.footprint: robosuite omron_mobile_base.xml pedestal_feet_col box 0.70 x 0.50 m at x = -0.20
     (0.01 in the anchored base frame), top 0.382 m
   geometry.support_polygon: 'conservative choice: the footprint shrunk by 5 cm'
