@@ -403,7 +403,8 @@ def write_report(summary: dict[str, Any], out: Path) -> None:
     if summary["level4"]:
         h4, t4 = level4_table(summary["level4"])
         ht, tt = level4_tests_table(summary["level4"])
-        reports = "\n".join(f"- {r['embodiment']} ({r['model']} model, suite `{r['suite']}`): `{r['report']}/README.md`"
+        reports = "\n".join(f"- {r['embodiment']} ({r['model']} model, suite `{r['suite']}`): "
+                            f"[{_rel(r['report'], out)}/README.md]({_rel(r['report'], out)}/README.md)"
                             for r in summary["level4"])  # fmt: skip
         l4 = f"""
 ## Level 4: closed loop, paired episodes
@@ -449,6 +450,12 @@ brackets the copy baseline that predicts no change).
 {markdown_table(h2, t2)}
 {'' if fig is None else chr(10) + '![collision AUROC](level2_auroc.png)' + chr(10)}{l4}"""
     (out / "README.md").write_text(md)
+
+
+def _rel(path: str, out: Path) -> str:
+    """`path` relative to the report directory where it lies inside it (links that survive a move)."""
+    p, o = Path(path).resolve(), out.resolve()
+    return str(p.relative_to(o)) if p.is_relative_to(o) else str(path)
 
 
 def command_line(argv: list[str]) -> str:
