@@ -1,7 +1,7 @@
 """A short world-model training run on a small collected dataset, every loss before and after.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/train_short.py \
-        [--data data/local/train-short-mw10-clutter] [--suite mw10-clutter] [--episodes 140] \
+        [--data data/local/train-short-mw10-clutter] [--suite mw10-clutter] [--episodes 240] \
         [--config configs/cpu-small.yaml] [--encoder ENC.pt] [--out runs/train-short] \
         [--epochs 8] [--patience 3] [--select-on loss] [--set train.lr=3e-4 ...]
 
@@ -96,7 +96,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/local/train-short-mw10-clutter")
     ap.add_argument("--suite", default="mw10-clutter")
-    ap.add_argument("--episodes", type=int, default=140)
+    ap.add_argument("--episodes", type=int, default=240)
     ap.add_argument("--config", default="configs/cpu-small.yaml")
     ap.add_argument("--encoder", default=None, help="jepa-vit checkpoint (default: pretrain one)")
     ap.add_argument("--out", default="runs/train-short")
