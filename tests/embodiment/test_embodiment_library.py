@@ -17,7 +17,8 @@ from jepa_shield.embodiment.spec import (
     parse_embodiment,
 )
 
-BUILTINS = ["diffdrive", "go2", "mobile_manipulator", "panda", "sawyer"]
+BUILTINS = ["diffdrive", "go2", "mobile_manipulator", "panda", "robosuite_panda", "robosuite_panda_omron",
+            "robosuite_ur5e", "sawyer"]
 
 
 def _raw(name: str) -> dict:
@@ -41,7 +42,7 @@ def test_builtin_loads_and_is_consistent(name: str) -> None:
         assert emb.geometry.support_polygon and emb.limits.base_lin_vel > 0
         assert emb.dynamics.max_slope_rad > 0 and emb.dynamics.max_step_m > 0
     if emb.kind in ("arm", "mobile_manipulator"):
-        assert emb.n_joints == 7 and emb.limits.ee_lin_vel > 0
+        assert emb.n_joints >= 6 and emb.limits.ee_lin_vel > 0  # 6-DoF UR5e .. 7-DoF plus a torso
         assert emb.kinematics.q_rest
     live = set(emb.live_channels)
     assert ("base_vy" in live) == (emb.base_motion == "holonomic")
