@@ -416,7 +416,8 @@ class _EnvCache:
         env = self.envs.get(spec.task)
         if env is None:
             env = self.envs[spec.task] = self.sim.make_env(spec.task, self.cfg.sim)
-        camera = str(self.cfg.sim.get("camera", "corner"))
+        # The image key is the camera the env renders (its own default when the settings name none).
+        camera = str(getattr(getattr(env, "cfg", None), "camera", self.cfg.sim.get("camera", "corner")))
         return collect_episode(env, spec, index, self.cfg, self.sim, camera)
 
 
