@@ -333,7 +333,10 @@ def level2_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]
         rs = [r for r in rows if (r["embodiment"], r["model"]) == (emb, model)]
         cols = [_fmt([r[m] for r in rs]) for m in (*COLL_METRICS, "auroc_stuck", "auroc_fail")]
         lat = f"{_fmt([r['latent_err'] for r in rs])} ({_fmt([r['copy_err'] for r in rs])})"
-        n = f"{int(rs[0]['n_test'])} ({100 * rs[0]['pos_rate_coll']:.1f})"
+        # per seed where the seeds' test splits differ (--vary-split)
+        ns = list(dict.fromkeys(f"{int(r['n_test'])}" for r in rs))
+        pos = list(dict.fromkeys(f"{100 * r['pos_rate_coll']:.1f}" for r in rs))
+        n = f"{'/'.join(ns)} ({'/'.join(pos)})"
         table.append([emb + (" (held out)" if rs[0]["held_out"] else ""), model, *cols, lat, n])
     return header, table
 
