@@ -190,3 +190,26 @@ def test_zmp_kernel_matches_the_cart_table_formula(seed, t) -> None:
                     / np.hypot(*(b - a)), axis=1) for a, b in zip(poly, np.roll(poly, -1, 0), strict=True)]
     want = np.min(np.stack(edges), axis=0)
     np.testing.assert_allclose(kernels.zmp_margin(twist, init, dt, h, yaw, grad, poly), want, atol=1e-12)
+
+
+def test_kernels_fail_closed_on_non_finite_input() -> None:
+    """NaN or inf centres or allowances fail the candidate (and only it) in every kernel."""
+    rng = np.random.default_rng(7)
+    centres, req, allow = _tracks(rng, 3, 4, 2)
+    scene = Scene.from_boxes([], [-5.0] * 3, [5.0] * 3, 0.0)
+    prim = checks.scene_primitive_field(scene)
+    pairs = np.array([[0, 1]], dtype=np.intp)
+    for poison in (np.nan, np.inf):
+        c, a = centres.copy(), allow.copy()
+        c[0, 2, 1, 0] = poison
+        a[1, 3] = poison
+        swept = kernels.swept_margin(c, req, a, prim, 10, 20_000)
+        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, a)
+        for m in (swept, self_col):
+            assert m[0] == -np.inf and m[1] == -np.inf and m[2] >= 0
+
+    twist = rng.normal(0, 0.1, (2, 3, 3))
+    twist[0, 1, 0] = np.nan
+    poly = np.array([[-0.3, -0.2], [0.3, -0.2], [0.3, 0.2], [-0.3, 0.2]])
+    zmp = kernels.zmp_margin(twist, np.zeros((2, 3)), 0.05, 0.4, np.zeros((2, 3)), np.zeros((2, 3, 2)), poly)
+    assert zmp[0] == -np.inf and np.isfinite(zmp[1])

@@ -53,6 +53,9 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
                     d2 += (sph[k, t, s, a] - centre[s, a]) ** 2
                 spread[s] = max(spread[s], d2)
         spread[:] = np.sqrt(spread)
+        if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(allow[k])) and np.all(np.isfinite(radii))):
+            out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
+            continue
         slack = 0.0
         for t in range(t1 - 1):
             slack = max(slack, 2.0 * allow[k, t])
@@ -101,7 +104,7 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
 # ------------------------------------------------------------------------------------------------
 # Swept clearance (c1, c8) against a field made of primitives
 # ------------------------------------------------------------------------------------------------
-# A primitive field (see `checks.primitive_field`): (inner_lo [3], inner_hi [3], box_lo [B, 3],
+# A primitive field (checks.scene_primitive_field, checks.FenceRegion): (inner_lo [3], inner_hi [3], box_lo [B, 3],
 # box_hi [B, 3], poly [F, E, 2], poly_n [F]). Its value at x is the min of: the distance to the
 # faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed),
 # the signed distance to each box (negative inside), and each convex CCW polygon's edge-line
@@ -110,6 +113,8 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
 
 @njit(cache=True)
 def field_value(x: float, y: float, z: float, field: tuple) -> float:
+    if x != x or y != y or z != z:  # NaN: never certified (min() would drop a NaN operand)
+        return -np.inf
     inner_lo, inner_hi, box_lo, box_hi, poly, poly_n = field
     c = min(x - inner_lo[0], inner_hi[0] - x, y - inner_lo[1], inner_hi[1] - y,
             z - inner_lo[2], inner_hi[2] - z)
@@ -128,15 +133,6 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
             ex, ey = poly[f, (i + 1) % n, 0] - ax, poly[f, (i + 1) % n, 1] - ay
             c = min(c, ((x - ax) * -ey + (y - ay) * ex) / np.hypot(ex, ey))
     return -np.inf if c != c else c  # NaN: not certified
-
-
-@njit(cache=True)
-def field_values(x: np.ndarray, field: tuple) -> np.ndarray:
-    """`field_value` at points x [N, 3] -> [N]."""
-    out = np.empty(x.shape[0])
-    for i in range(x.shape[0]):
-        out[i] = field_value(x[i, 0], x[i, 1], x[i, 2], field)
-    return out
 
 
 @njit(cache=True)
@@ -165,6 +161,9 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
         allow_max = 0.0
         for t in range(t1 - 1):
             allow_max = max(allow_max, allowance[k, t])
+        if not (np.all(np.isfinite(allowance[k])) and np.all(np.isfinite(req))):
+            out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
+            continue
         for s in range(n_sph):
             mx, my, mz = 0.0, 0.0, 0.0
             for t in range(t1):
@@ -172,6 +171,9 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                 my += centres[k, t, s, 1]
                 mz += centres[k, t, s, 2]
             mx, my, mz = mx / t1, my / t1, mz / t1
+            if not (np.isfinite(mx) and np.isfinite(my) and np.isfinite(mz)):  # NaN/inf: fail
+                margin = -np.inf
+                break
             spread2 = 0.0
             for t in range(t1):
                 spread2 = max(spread2, (centres[k, t, s, 0] - mx) ** 2 + (centres[k, t, s, 1] - my) ** 2
@@ -319,6 +321,9 @@ def zmp_margin(twist: np.ndarray, init_twist: np.ndarray, dt: float, com_height:
             gx, gy = c * grad[k, t, 0] + s * grad[k, t, 1], -s * grad[k, t, 0] + c * grad[k, t, 1]
             zx = -(com_height / g) * ax - com_height * gx
             zy = -(com_height / g) * ay - com_height * gy
+            if not (np.isfinite(zx) and np.isfinite(zy)):  # fail closed: min() drops NaN
+                worst = -np.inf
+                break
             for i in range(n_edge):
                 x0, y0 = poly[i, 0], poly[i, 1]
                 ex, ey = poly[(i + 1) % n_edge, 0] - x0, poly[(i + 1) % n_edge, 1] - y0
