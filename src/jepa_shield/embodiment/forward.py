@@ -10,7 +10,8 @@ Models and what they assume
 ---------------------------
 Arm (`kind: arm`, `control: ee_twist`): the commanded end-effector twist (world frame) is integrated
 into a target tool pose, and damped least-squares differential IK on the serial chain
-(`Kinematics.joints`) moves the joints towards it, one DLS step per control step with the
+(`Kinematics.joints`, each weighted by its `ik_weight`: 0 for a joint the arm's controller holds)
+moves the joints towards it, `ForwardConfig.ik_iters` DLS steps per control step with the
 remaining error fed back (closed-loop IK, so errors do not accumulate). Joint velocities are the
 ones the IK needs, *not clipped*: c3 sees exactly what the command demands. Where the tool pose
 misses the target by more than `ForwardConfig.track_tol_m` / `track_tol_rad` (singularity, reach
