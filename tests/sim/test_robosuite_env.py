@@ -125,6 +125,27 @@ def test_omron_base_twist_moves_the_base(rs_env) -> None:
     assert abs(s1.base_twist[1] - 0.2) < 0.02
 
 
+def test_certified_stop_holds_the_omron_base(rs_env) -> None:
+    """F1 from a moving base, then F1 again from every state: the base stops and stays (the
+    friction compensation must not turn a stop's small residual commands into kicks)."""
+    from jepa_shield.shield import certified_stop
+
+    env = rs_env("PandaOmron", render=False, depth=False)
+    a = np.zeros(ACTION_DIM)
+    a[BASE_TWIST] = (0.2, 0.0, 0.0)
+    for _ in range(10):
+        env.step(a)
+    moving = env.robot_state()
+    for cmd in certified_stop(env.embodiment, moving, env.dt):
+        env.step(cmd)
+    stopped = env.robot_state()
+    for _ in range(20):
+        env.step(certified_stop(env.embodiment, env.robot_state(), env.dt)[0])
+    held = env.robot_state()
+    assert np.abs(held.base_twist).max() < 0.01
+    assert np.abs(held.base_pose - stopped.base_pose).max() < 0.01  # m and rad
+
+
 def test_gripper_driven_into_table_or_wall_is_a_collision(rs_env) -> None:
     env = rs_env("Panda", render=False, depth=False)
     # Beside the cube, straight down: the fingers press into the table top.

@@ -126,6 +126,10 @@ class RobosuiteConfig:
     # steady-state shortfall of a velocity command (measured: 0.3 m/s -> 0.05 m/s uncompensated).
     base_friction_mps: float = 0.25
     base_ang_friction_radps: float = 250.0 / 1500.0
+    # Below these speeds the dead band is added in proportion (full above): a stop's small
+    # residual commands must not become +-0.25 m/s kicks, which made F1 stops drift and spin.
+    base_friction_ramp_mps: float = 0.05
+    base_ang_friction_ramp_radps: float = 0.05
     lift_target_m: float = 0.10  # goal height of the cube above the table top
     labels: LabelConfig = field(default_factory=LabelConfig)
     # The shield's known region (outside counts as occupied), world, m. Its floor is below the
@@ -317,10 +321,11 @@ class RobosuiteEnv:
         if self._base_slice is not None:
             tw = a[BASE_TWIST]
             # Velocity actuators against joint friction: the joint settles frictionloss / kv
-            # below its command, so the command adds that dead band back.
+            # below its command, so the command adds that dead band back (ramped in near zero).
             band = np.array([c.base_friction_mps, c.base_friction_mps, c.base_ang_friction_radps])
+            ramp = np.array([c.base_friction_ramp_mps, c.base_friction_ramp_mps, c.base_ang_friction_ramp_radps])
             scale = np.array([c.base_speed_mps, c.base_speed_mps, c.base_ang_speed_radps])
-            cmd = np.where(np.abs(tw) > 1e-9, tw + np.sign(tw) * band, 0.0)
+            cmd = tw + band * np.clip(tw / ramp, -1.0, 1.0)
             out[self._base_slice] = np.clip(cmd / scale, -1.0, 1.0)
             # The arm rides on the base: command the ee velocity relative to it.
             v_base = rot_t.T @ np.array([tw[0], tw[1], 0.0])
