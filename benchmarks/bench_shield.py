@@ -40,9 +40,11 @@ def make_scene(emb: Embodiment, state: RobotState) -> Scene:
     if emb.name == "sawyer":
         return Scene.from_boxes([((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)), ((0.1, 0.72, 0.2), (0.03,) * 3)],
                                 [-1.2, -0.6, -0.2], [1.2, 1.8, 1.6], 0.0)
-    if emb.kind == "arm":  # the other arms: panda-like reach in front of the base
-        return Scene.from_boxes([((0.6, 0.0, -0.05), (0.3, 0.5, 0.05)), ((0.45, 0.1, 0.45), (0.03,) * 3)],
-                                [-1.2, -1.2, -0.2], [1.6, 1.2, 1.6], 0.0)
+    if emb.kind == "arm":  # the other arms: placed as for the panda, relative to the rest tool point
+        ee = np.asarray(state.ee_pos) - np.array([0.307, 0.0, 0.487])  # 0 for the panda
+        table, block = ee + np.array([0.6, 0.0, -0.05]), ee + np.array([0.45, 0.1, 0.45])
+        return Scene.from_boxes([(table, (0.3, 0.5, 0.05)), (block, (0.03,) * 3)],
+                                ee + np.array([-1.2, -1.2, -0.2]), ee + np.array([1.6, 1.2, 1.6]), 0.0)
     res = 0.1
     x = np.arange(81) * res - 4.0
     z = np.repeat((0.02 * x)[None], 81, axis=0)  # 1.1 degree ramp along x
