@@ -66,7 +66,13 @@ from jepa_shield.sim.labels import (
     TaskRule,
     contact_collision,
 )
-from jepa_shield.sim.metaworld_env import BranchOutcome, StepResult, backproject
+from jepa_shield.sim.metaworld_env import (
+    BranchOutcome,
+    StepResult,
+    backproject,
+    evaluate_branches,
+    execute_chunk,
+)
 from jepa_shield.sim.suite import EpisodeSpec
 from jepa_shield.types import (
     ACTION_DIM,
@@ -478,37 +484,11 @@ class RobosuiteEnv:
 
     def execute_chunk(self, actions: np.ndarray, render: bool | None = None) -> list[StepResult]:
         """Execute a chunk [H, A] step by step; stops early when the episode ends."""
-        acts = np.asarray(actions, dtype=np.float64)
-        if acts.ndim != 2 or acts.shape[1] != ACTION_DIM:
-            raise ValueError(f"actions: expected [H, {ACTION_DIM}], got {acts.shape}")
-        results = []
-        for a in acts:
-            results.append(self.step(a, render=render))
-            if results[-1].done:
-                break
-        return results
+        return execute_chunk(self, actions, render)
 
     def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> BranchOutcome:
         """Execute each of K chunks [K, H, A] from the current state; restores it afterwards."""
-        chunks = np.asarray(chunks, dtype=np.float64)
-        if chunks.ndim != 3:
-            raise ValueError(f"chunks: expected [K, H, A], got {chunks.shape}")
-        k = chunks.shape[0]
-        snap = self.snapshot()
-        coll, stuck, succ = (np.zeros(k, dtype=bool) for _ in range(3))
-        prog, steps = np.zeros(k), np.zeros(k, dtype=np.int64)
-        try:
-            for i in range(k):  # one simulator: branches run one after another
-                self.restore(snap)
-                res = self.execute_chunk(chunks[i], render=render)
-                coll[i] = any(r.labels.collision for r in res)
-                stuck[i] = any(r.labels.stuck for r in res)
-                succ[i] = any(r.labels.success for r in res)
-                prog[i] = res[-1].labels.progress if res else snap.last_labels.progress
-                steps[i] = len(res)
-        finally:
-            self.restore(snap)
-        return BranchOutcome(coll, stuck, succ, prog, steps)
+        return evaluate_branches(self, chunks, render)
 
     # ------------------------------------------------------------------ snapshots
     def _stateful_parts(self) -> list[Any]:
