@@ -280,8 +280,6 @@ def bench_base_policy(
     """Success and collision rates of the imperfect base policy, per task and overall."""
     from jepa_shield.sim.rollout import measure_rates, summarise
 
-    if suite.startswith("rs-"):  # robosuite suites (rs-panda, rs-ur5e, rs-omron)
-        from jepa_shield.sim.robosuite_rollout import measure_rates
     for task, (s, c, n) in summarise(measure_rates(suite, per_task, preset, seed)).items():
         typer.echo(f"{task:18s} success {s:6.1%}  collision {c:6.1%}  (n={n})")
 

@@ -217,3 +217,11 @@ def test_collector_writes_a_lerobot_dataset(tmp_path: Path) -> None:
     ep = reader.load_episode(0)
     assert ep.state.shape == (8, 18) and ep.action.shape == (8, ACTION_DIM)
     assert ep.candidates is not None and ep.candidates.actions.shape[1:] == (2, 2, ACTION_DIM)
+
+
+def test_base_policy_rates_run_on_a_robosuite_suite() -> None:
+    from jepa_shield.sim.rollout import measure_rates, summarise
+
+    results = measure_rates("rs-panda", 1, "expert", tasks=("lift",))
+    assert [(r.task, r.index) for r in results] == [("lift", 0)]
+    assert summarise(results)["lift"] == (1.0, 0.0, 1)  # the unperturbed expert lifts cleanly

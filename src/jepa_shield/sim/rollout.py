@@ -1,19 +1,20 @@
 """Run a policy for whole episodes and measure its success and collision rates.
 
-`python -m jepa_shield.sim.rollout --suite mw10 --per-task 10` prints the base policy's rates
-per task and overall (about a minute on one core with rendering off).
+`python -m jepa_shield.sim.rollout --suite mw10 --per-task 10` (or a robosuite suite, `rs-panda`,
+`rs-ur5e`, `rs-omron`) prints the base policy's rates per task and overall (about a minute on one
+core with rendering off).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from jepa_shield.sim.suite import SUITES, EpisodeSpec, task_episodes
+from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, SUITES, EpisodeSpec, task_episodes
 
 
 @dataclass(frozen=True)
@@ -59,19 +60,32 @@ def measure_rates(suite: str = "mw10", per_task: int = 10, preset: str = "defaul
     from rich.progress import track
 
     from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
-    from jepa_shield.sim.metaworld_env import PRESETS as SIM_PRESETS
-    from jepa_shield.sim.metaworld_env import MetaWorldEnv
 
+    if suite not in SUITES:
+        raise KeyError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")
     cfg = PerturbationConfig.preset(preset)
     results = []
     for task in track(tasks or SUITES[suite], description=f"{suite} / {preset}"):
-        env = MetaWorldEnv(task, SIM_PRESETS["fast"])
+        env = _fast_env(suite, task)
         try:
             for spec in task_episodes(suite, task, per_task, seed):
                 results.append(run_episode(env, ImperfectExpert(cfg, policy_rng(spec)), spec))
         finally:
             env.close()
     return results
+
+
+def _fast_env(suite: str, task: str) -> Any:
+    """The suite's simulator without rendering (robosuite for rs-* suites, else Meta-World)."""
+    if suite in ROBOSUITE_SUITE_ROBOT:
+        from jepa_shield.sim.robosuite_env import PRESETS as RS_PRESETS
+        from jepa_shield.sim.robosuite_env import RobosuiteEnv
+
+        return RobosuiteEnv(task, replace(RS_PRESETS["fast"], robot=ROBOSUITE_SUITE_ROBOT[suite]))
+    from jepa_shield.sim.metaworld_env import PRESETS as MW_PRESETS
+    from jepa_shield.sim.metaworld_env import MetaWorldEnv
+
+    return MetaWorldEnv(task, MW_PRESETS["fast"])
 
 
 def summarise(results: list[EpisodeResult]) -> dict[str, tuple[float, float, int]]:
