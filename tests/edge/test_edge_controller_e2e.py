@@ -83,7 +83,8 @@ def test_controller_over_the_edge_link_executes_only_admitted_actions() -> None:
         time.sleep(0.01)
 
     try:
-        for _ in range(100):  # connect and warm up
+        deadline = time.monotonic() + 60.0  # a link-down tick is quick: wait on time, not ticks,
+        while time.monotonic() < deadline:  # while the server process is still importing
             tick("warm")
             if statuses[-3:] == ["warm:ok"] * 3:
                 break
@@ -97,7 +98,8 @@ def test_controller_over_the_edge_link_executes_only_admitted_actions() -> None:
         for _ in range(10):
             tick("killed")
         srv.start()
-        for _ in range(200):
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
             tick("restarted")
             if statuses[-3:] == ["restarted:ok"] * 3:
                 break
