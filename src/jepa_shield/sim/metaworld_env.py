@@ -34,6 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from jepa_shield.sim.camera import fast_renderer, pinhole_camera, render_camera
 from jepa_shield.sim.clutter import ClutterConfig, Obstacle, cluttered_model_file, sample_clutter
 from jepa_shield.sim.labels import (
     CollisionIndex,
@@ -530,43 +531,13 @@ class MetaWorldEnv:
     # ------------------------------------------------------------------ rendering
     def _ensure_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            m = self.model
-            # Fast offscreen settings (ENVIRONMENT.md): 10-20x the default frame rate.
-            m.vis.quality.shadowsize = 1024
-            m.vis.quality.offsamples = 0
-            s = self.cfg.image_size
-            self._renderer = mujoco.Renderer(m, s, s)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderer = fast_renderer(self.model, self.cfg.image_size)
         return self._renderer
-
-    def _orient(self, img: np.ndarray) -> np.ndarray:
-        # A 180-degree roll (rows and columns), not a row flip alone: that would mirror the
-        # scene and no pinhole camera could have produced it.
-        return np.ascontiguousarray(img[::-1, ::-1]) if self._flip else img
 
     def render(self, kind: str = "rgb") -> np.ndarray:
         """Render the configured camera now: "rgb" [S, S, 3] uint8, "depth" [S, S] float32 (m),
         or "segmentation" [S, S] int32 geom ids (-1 where no geom)."""
-        r = self._ensure_renderer()
-        r.update_scene(self.data, camera=self._cam_id)
-        if kind == "rgb":
-            return self._orient(r.render())
-        if kind == "depth":
-            r.enable_depth_rendering()
-            try:
-                return self._orient(r.render().astype(np.float32))
-            finally:
-                r.disable_depth_rendering()
-        if kind == "segmentation":
-            r.enable_segmentation_rendering()
-            try:
-                seg = r.render()
-            finally:
-                r.disable_segmentation_rendering()
-            ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
-            return self._orient(ids.astype(np.int32))
-        raise ValueError(f"render kind must be rgb, depth or segmentation, got {kind!r}")
+        return render_camera(self._ensure_renderer(), self.data, self._cam_id, kind, self._flip)
 
     def _render_frames(self, render: bool | None = None) -> None:
         on = self.cfg.render if render is None else render
@@ -584,19 +555,7 @@ class MetaWorldEnv:
 
     def camera_model(self) -> CameraModel:
         """Intrinsics and extrinsics of the configured camera, OpenCV convention, as rendered."""
-        m, d, s = self.model, self.data, self.cfg.image_size
-        fovy = np.deg2rad(m.cam_fovy[self._cam_id])
-        f = 0.5 * s / np.tan(0.5 * fovy)
-        c = 0.5 * (s - 1)  # pixel centres at integer coordinates
-        k = np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
-        # MuJoCo cameras look down -z with y up; OpenCV looks down +z with y down.
-        r_world_cam = d.cam_xmat[self._cam_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
-        if self._flip:
-            r_world_cam = r_world_cam @ np.diag([-1.0, -1.0, 1.0])
-        pose = np.eye(4)
-        pose[:3, :3] = r_world_cam
-        pose[:3, 3] = d.cam_xpos[self._cam_id]
-        return CameraModel(intrinsics=k, world_from_camera=pose, width=s, height=s)
+        return pinhole_camera(self.model, self.data, self._cam_id, self.cfg.image_size, self._flip)
 
     # ------------------------------------------------------------------ occupancy
     def known_boxes(

@@ -58,6 +58,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from jepa_shield.sim.camera import fast_renderer, pinhole_camera, render_camera
 from jepa_shield.sim.labels import (
     CollisionIndex,
     LabelConfig,
@@ -622,37 +623,13 @@ class RobosuiteEnv:
     # ------------------------------------------------------------------ rendering
     def _ensure_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            m = self.model
-            m.vis.quality.shadowsize = 1024  # fast offscreen settings (ENVIRONMENT.md)
-            m.vis.quality.offsamples = 0
-            s = self.cfg.image_size
-            self._renderer = mujoco.Renderer(m, s, s)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderer = fast_renderer(self.model, self.cfg.image_size)
         return self._renderer
 
     def render(self, kind: str = "rgb") -> np.ndarray:
-        """The configured camera now: "rgb" [S, S, 3] uint8, "depth" [S, S] float32 (m) or
-        "segmentation" [S, S] int32 geom ids (-1 where none)."""
-        r = self._ensure_renderer()
-        r.update_scene(self.data, camera=self._cam_id)
-        if kind == "rgb":
-            return r.render()
-        if kind == "depth":
-            r.enable_depth_rendering()
-            try:
-                return r.render().astype(np.float32)
-            finally:
-                r.disable_depth_rendering()
-        if kind == "segmentation":
-            r.enable_segmentation_rendering()
-            try:
-                seg = r.render()
-            finally:
-                r.disable_segmentation_rendering()
-            ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
-            return ids.astype(np.int32)
-        raise ValueError(f"render kind must be rgb, depth or segmentation, got {kind!r}")
+        """Render the configured camera now: "rgb" [S, S, 3] uint8, "depth" [S, S] float32 (m),
+        or "segmentation" [S, S] int32 geom ids (-1 where no geom)."""
+        return render_camera(self._ensure_renderer(), self.data, self._cam_id, kind, False)
 
     def _render_frames(self, render: bool | None = None) -> None:
         on = self.cfg.render if render is None else render
@@ -669,16 +646,8 @@ class RobosuiteEnv:
                 self._depth.append(depth)
 
     def camera_model(self) -> CameraModel:
-        """Intrinsics and extrinsics of the configured camera, OpenCV convention."""
-        m, d, s = self.model, self.data, self.cfg.image_size
-        fovy = np.deg2rad(m.cam_fovy[self._cam_id])
-        f = 0.5 * s / np.tan(0.5 * fovy)
-        c = 0.5 * (s - 1)
-        k = np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
-        pose = np.eye(4)
-        pose[:3, :3] = d.cam_xmat[self._cam_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
-        pose[:3, 3] = d.cam_xpos[self._cam_id]
-        return CameraModel(intrinsics=k, world_from_camera=pose, width=s, height=s)
+        """Intrinsics and extrinsics of the configured camera, OpenCV convention, as rendered."""
+        return pinhole_camera(self.model, self.data, self._cam_id, self.cfg.image_size, False)
 
     # ------------------------------------------------------------------ occupancy
     def known_boxes(self, include_intended: bool = False,
