@@ -126,3 +126,53 @@ def test_a_joint_of_ik_weight_zero_is_held() -> None:
     np.testing.assert_array_equal(fixed.q[0, :, 0], state.q[0])
     assert fixed.tracked[0]
     np.testing.assert_allclose(fixed.ee_pos[0, -1] - fixed.ee_pos[0, 0], [0.05 * 10 * emb.dt, 0, 0], atol=2e-3)
+
+
+def test_se2_integration_is_the_constant_twist_arc() -> None:
+    """Constant body twist (vx, vy, w) from pose0: the closed-form arc, for turns from zero
+    through tiny (the 1 - cos cancellation) to fast."""
+    dt, h = 0.05, 12
+    t = np.arange(h + 1) * dt
+    for w in (0.0, 1e-9, 1e-4, 0.7, -2.5):
+        pose0 = np.array([[0.3, -1.2, 0.4]])
+        vx, vy = 0.8, -0.3
+        got = kernels.integrate_se2(pose0, np.tile([vx, vy, w], (1, h, 1)), dt)[0]
+        s = t if w == 0.0 else np.sin(w * t) / w
+        c = np.zeros_like(t) if w == 0.0 else 2 * np.sin(w * t / 2) ** 2 / w  # (1 - cos(w t)) / w
+        dx, dy = s * vx - c * vy, c * vx + s * vy
+        cy, sy = np.cos(pose0[0, 2]), np.sin(pose0[0, 2])
+        want = np.stack([pose0[0, 0] + cy * dx - sy * dy, pose0[0, 1] + sy * dx + cy * dy, pose0[0, 2] + w * t], -1)
+        np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_arm_track_is_goals_then_ik_then_the_tracking_test(name: str) -> None:
+    emb = load_embodiment(name)
+    chain, cfg = emb.forward_chain, forward.DEFAULT_CONFIG
+    rng = np.random.default_rng(3)
+    k, h = 6, 5
+    q0 = np.asarray(forward.rest_state(emb).q)[None] + rng.normal(0, 0.05, (k, emb.n_joints))
+    base = np.zeros((k, h + 1, 3))
+    z = np.zeros((k, h + 1))
+    twist = rng.normal(0, 0.2, (k, h, 6))
+    twist[0] *= 40  # far too fast to track
+    q, all_r, all_p = np.empty((k, h + 1, chain.n)), np.empty((k, h + 1, chain.n + 1, 3, 3)), np.empty((k, h + 1, chain.n + 1, 3))
+    lo = chain.clip_lower if chain.clip_lower is not None else np.zeros(3)
+    hi = chain.clip_upper if chain.clip_upper is not None else np.zeros(3)
+    clip = chain.clip_lower is not None
+    ok = kernels.arm_track(chain.fk, chain.ee_offset, chain.ik_weight, q0, base, z, twist, emb.dt, clip, lo, hi,
+                           cfg.ik_damping, cfg.ik_iters, cfg.track_tol_m, cfg.track_tol_rad, q, all_r, all_p)
+    rots, pos = forward._chain_frames(chain, q0)
+    tool, tool_rot = forward._tool(chain, rots, pos)
+    goal_p, goal_r = np.empty((k, h, 3)), np.empty((k, h, 3, 3))
+    kernels.arm_goals(tool, np.ascontiguousarray(tool_rot), base, z, twist, emb.dt, clip, lo, hi, goal_p, goal_r)
+    want_q = np.empty_like(q)
+    kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, q0, goal_p, goal_r, cfg.ik_damping, cfg.ik_iters,
+                   want_q, np.empty_like(all_r), np.empty_like(all_p))
+    np.testing.assert_array_equal(q, want_q)
+    reached, r_tool = forward._tool(chain, all_r[:, 1:].reshape(-1, chain.n + 1, 3, 3), all_p[:, 1:].reshape(-1, chain.n + 1, 3))
+    res_p = np.linalg.norm(goal_p - reached.reshape(k, h, 3), axis=-1)
+    cos_r = (np.einsum("khij,khij->kh", goal_r, r_tool.reshape(k, h, 3, 3)) - 1) / 2
+    want_ok = np.all((res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad)), axis=1)
+    np.testing.assert_array_equal(ok, want_ok)
+    assert not ok[0] and ok[1:].any()

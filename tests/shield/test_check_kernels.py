@@ -24,16 +24,23 @@ def _brute_force(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, allow: n
     return out
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.integers(0, 6), st.integers(2, 7))
-def test_self_collision_margin_is_the_exact_bound_or_below(seed: int, k: int, t: int, s: int) -> None:
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.integers(0, 10), st.integers(2, 9), st.integers(1, 4),
+       st.booleans())
+def test_self_collision_margin_is_the_exact_bound_or_below(seed: int, k: int, t: int, s: int, n_groups: int,
+                                                           shuffled: bool) -> None:
+    """Any grouping of the spheres and any order of the pairs: the verdict of brute force."""
     rng = np.random.default_rng(seed)
     start = rng.uniform(-0.5, 0.5, (k, 1, s, 3))
     sph = start + np.cumsum(rng.normal(0, 0.05, (k, t + 1, s, 3)), axis=1)
     radii = rng.uniform(0.02, 0.2, s)
+    group = rng.integers(0, n_groups, s).astype(np.intp)
     pairs = np.array([(i, j) for i in range(s) for j in range(i + 1, s)], dtype=np.intp).reshape(-1, 2)
+    order = rng.permutation(len(pairs)) if shuffled else np.lexsort((pairs[:, 1], pairs[:, 0], group[pairs[:, 1]],
+                                                                      group[pairs[:, 0]]))
+    pairs = np.ascontiguousarray(pairs[order])
     allow = rng.uniform(0, 0.01, (k, t))
-    got = kernels.self_collision_margin(sph, radii, pairs, allow)
+    got = kernels.self_collision_margin(sph, radii, pairs, group, allow)
     want = _brute_force(sph, radii, pairs, allow)
     # Pass/fail is exact; a certified margin is never above the exact one (the broad phase may
     # certify with a smaller gap).
@@ -204,7 +211,7 @@ def test_kernels_fail_closed_on_non_finite_input() -> None:
         c[0, 2, 1, 0] = poison
         a[1, 3] = poison
         swept = kernels.swept_margin(c, req, a, prim, 10, 20_000)
-        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, a)
+        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, np.zeros(2, dtype=np.intp), a)
         for m in (swept, self_col):
             assert m[0] == -np.inf and m[1] == -np.inf and m[2] >= 0
 
@@ -213,3 +220,36 @@ def test_kernels_fail_closed_on_non_finite_input() -> None:
     poly = np.array([[-0.3, -0.2], [0.3, -0.2], [0.3, 0.2], [-0.3, 0.2]])
     zmp = kernels.zmp_margin(twist, np.zeros((2, 3)), 0.05, 0.4, np.zeros((2, 3)), np.zeros((2, 3, 2)), poly)
     assert zmp[0] == -np.inf and np.isfinite(zmp[1])
+
+
+# ------------------------------------------------------------ midpoint deviation, base frame
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 3), st.integers(1, 5), st.integers(0, 4))
+def test_midpoint_deviation_is_the_largest_distance_to_the_chord_midpoint(seed, k, t, s) -> None:
+    rng = np.random.default_rng(seed)
+    sph, mid = rng.normal(size=(k, t + 1, s, 3)), rng.normal(size=(k, t, s, 3))
+    want = np.linalg.norm(mid - 0.5 * (sph[:, :-1] + sph[:, 1:]), axis=-1).max(axis=-1) if s else np.zeros((k, t))
+    np.testing.assert_allclose(kernels.midpoint_deviation(sph, mid), want, atol=1e-12)
+    if s:  # a NaN anywhere in a step makes its deviation infinite (compiled max would drop it)
+        mid[0, 0, -1, 1] = np.nan
+        assert kernels.midpoint_deviation(sph, mid)[0, 0] == np.inf
+
+
+def test_base_frame_keeps_every_distance_and_is_the_fk_at_the_origin() -> None:
+    from jepa_shield.embodiment import forward, load_embodiment
+
+    emb = load_embodiment("mobile_manipulator")
+    state = forward.rest_state(emb)
+    rng = np.random.default_rng(4)
+    a = rng.normal(0, 0.3, (3, 6, 10)) * emb.mask
+    traj = forward.rollout(emb, state, a, emb.dt)
+    assert np.ptp(traj.base_pose[..., 2]) > 0.01  # the base turns
+    local = checks.base_frame(traj)
+    def dists(x: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(x[:, :, :, None] - x[:, :, None], axis=-1)
+
+    np.testing.assert_allclose(dists(local.spheres), dists(traj.spheres), atol=1e-12)
+    k, t1 = traj.q.shape[:2]
+    at_origin = forward.link_spheres(emb, traj.q.reshape(k * t1, -1), np.zeros((k * t1, 3)), np.zeros(k * t1))
+    np.testing.assert_allclose(local.spheres, at_origin.reshape(local.spheres.shape), atol=1e-12)
+    assert not local.base_pose.any() and not local.base_twist.any()

@@ -163,7 +163,7 @@ def test_forward_model_failures_and_internal_errors_fail_closed(monkeypatch):
         m.setattr(forward, "continue_rollout", boom)
         _assert_rejected(sh.check(*args), 3, "forward_model_error")
     with monkeypatch.context() as m:
-        m.setattr(checks, "c7_self_collision", boom)
+        m.setattr(checks, "c1_collision", boom)
         _assert_rejected(sh.check(*args), 3, "shield_internal_error")
     real = forward.rollout
 
@@ -389,3 +389,34 @@ def test_two_tier_allowance_gives_exactly_the_tight_allowance_verdict(seed):
               checks.c8_geofence(traj, emb, table, allowance=tight)]
     for col, r in zip((0, 6, 7), direct, strict=True):
         assert v.passed[:, col].tolist() == r.passed.tolist()
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_c7_in_the_base_frame_never_certifies_a_pair_that_touches_along_the_true_motion(seed):
+    """The Shield checks c7 in the base frame. Sample the true motion of a turning mobile
+    manipulator densely (joints linear in q within a step; the base frame removes the base's
+    arc) and compare: a pass needs every pair clear at every sample, and a margin never exceeds
+    the sampled one."""
+    emb = load_embodiment("mobile_manipulator")
+    state = forward.rest_state(emb)
+    rng = np.random.default_rng(seed)
+    a = np.zeros((6, 6, ACTION_DIM))
+    a[..., :3] = rng.uniform(-1, 1, (6, 1, 3)) * [0.5, 0.3, 1.0]
+    a[..., 3:9] = rng.uniform(-1, 1, (6, 1, 6)) * 0.6
+    a *= emb.mask
+    sh = Shield(emb)
+    v = sh.check(state, ActionChunks(a, emb.dt, emb.mask), _open(), 2)
+    traj = forward.rollout(emb, state, a, emb.dt)
+    n_sub = 24
+    s = (np.arange(n_sub * traj.horizon + 1) / n_sub)  # [N] in steps
+    t0 = np.minimum(np.floor(s).astype(int), traj.horizon - 1)
+    f = (s - t0)[None, :, None]
+    q = traj.q[:, t0] + f * (traj.q[:, t0 + 1] - traj.q[:, t0])  # [K, N, n]
+    k, n = q.shape[:2]
+    sph = forward.link_spheres(emb, q.reshape(k * n, -1), np.zeros((k * n, 3)), np.zeros(k * n)).reshape(k, n, -1, 3)
+    i, j = sh._pairs.T
+    sampled = (np.linalg.norm(sph[:, :, i] - sph[:, :, j], axis=-1) - traj.radii[i] - traj.radii[j]).min(axis=(1, 2))
+    c7 = v.passed[:, 6]
+    assert np.all(~c7 | (sampled >= 0))
+    assert np.all(v.margin[:, 6] <= sampled + 1e-9)

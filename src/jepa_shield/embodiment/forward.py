@@ -135,11 +135,6 @@ def _z_to(axis: np.ndarray) -> np.ndarray:
     return _exp_so3(v / np.linalg.norm(v) * np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-# Rz(q) = E0 + cos(q) Ec + sin(q) Es
-_E0, _EC = np.diag([0.0, 0.0, 1.0]), np.diag([1.0, 1.0, 0.0])
-_ES = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-
-
 @dataclass(frozen=True)
 class Chain:
     """The spec's serial chain as arrays (n joints, S spheres), all in the robot base frame.
@@ -161,8 +156,7 @@ class Chain:
     radii: np.ndarray  # [S]
     sphere_link: tuple[str, ...]
     mask: np.ndarray  # [A] bool live channels
-    rz_basis: tuple[np.ndarray, np.ndarray, np.ndarray]  # offset_rot @ (E0, Ec, Es), [n, 3, 3] each
-    fk: kernels.FK  # (offset_pos, *rz_basis, hinge, mount_pos, mount_rot): the kernels' view
+    fk: kernels.FK  # (offset_pos, offset_rot, hinge, mount_pos, mount_rot): the kernels' view
     clip_lower: np.ndarray | None  # [3] tool-target clamp box (base frame), if the spec asks
     clip_upper: np.ndarray | None
 
@@ -189,7 +183,6 @@ class Chain:
         off = np.array(off_pos, dtype=np.float64).reshape(-1, 3)
         hinge = np.array([j.type == "hinge" for j in joints], dtype=bool)
         mount_pos, mount_rot = np.asarray(kin.mount_pos, dtype=np.float64), _quat_to_rot(kin.mount_quat)
-        basis = (rot @ _E0, rot @ _EC, rot @ _ES)
         chain = Chain(
             offset_pos=off,
             offset_rot=rot,
@@ -203,8 +196,7 @@ class Chain:
             radii=np.array([s.radius for s in geo.spheres], dtype=np.float64),
             sphere_link=tuple(s.link for s in geo.spheres),
             mask=emb.mask,
-            rz_basis=basis,
-            fk=(off, *basis, hinge, mount_pos, mount_rot),
+            fk=(off, rot, hinge, mount_pos, mount_rot),
             clip_lower=np.asarray(kin.workspace_lower, dtype=np.float64) if kin.clip_to_workspace else None,
             clip_upper=np.asarray(kin.workspace_upper, dtype=np.float64) if kin.clip_to_workspace else None,
         )
@@ -284,16 +276,8 @@ def ee_position(
 # ------------------------------------------------------------------------------------------------
 def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
     """Exact integration of body twists held constant per step: [K, 3], [K, H, 3] -> [K, H+1, 3]."""
-    vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
-    yaw = pose0[:, 2:3] + np.concatenate([np.zeros_like(wz[:, :1]), np.cumsum(wz * dt, axis=1)], 1)
-    turn = wz * dt
-    a = dt * np.sinc(turn / np.pi)  # sin(w dt) / w
-    b = dt * (turn / 2) * np.sinc(turn / (2 * np.pi)) ** 2  # (1 - cos(w dt)) / w
-    fwd, side = a * vx - b * vy, b * vx + a * vy  # displacement in the step's start frame
-    c, s = np.cos(yaw[:, :-1]), np.sin(yaw[:, :-1])
-    step = np.stack([c * fwd - s * side, s * fwd + c * side], axis=-1)  # [K, H, 2]
-    xy = pose0[:, None, :2] + np.concatenate([np.zeros_like(step[:, :1]), np.cumsum(step, 1)], 1)
-    return np.concatenate([xy, yaw[..., None]], axis=-1)
+    f64 = np.float64
+    return kernels.integrate_se2(np.ascontiguousarray(pose0, f64), np.ascontiguousarray(twist, f64), float(dt))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -325,28 +309,16 @@ def _arm_ik(
     frame) and tracked [K].
     """
     k_batch, horizon = ee_twist.shape[:2]
-    rots, pos = _chain_frames(chain, q0)
-    all_r = np.empty((k_batch, horizon + 1, *rots.shape[1:]))
-    all_p = np.empty((k_batch, horizon + 1, *pos.shape[1:]))
+    all_r = np.empty((k_batch, horizon + 1, chain.n + 1, 3, 3))
+    all_p = np.empty((k_batch, horizon + 1, chain.n + 1, 3))
     q = np.empty((k_batch, horizon + 1, chain.n))
-    tool, tool_rot = _tool(chain, rots, pos)
-
-    # World tool targets for every step, re-expressed in the (moving) base frame.
-    goal_p = np.empty((k_batch, horizon, 3))
-    goal_r = np.empty((k_batch, horizon, 3, 3))
     lo, hi = chain.clip_lower, chain.clip_upper
     clip = lo is not None and hi is not None
-    kernels.arm_goals(tool, tool_rot, np.ascontiguousarray(base_traj), np.ascontiguousarray(z_traj),
-                      np.ascontiguousarray(ee_twist), float(dt), clip,
-                      _NO_CLIP if lo is None else lo, _NO_CLIP if hi is None else hi, goal_p, goal_r)
-    kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, np.ascontiguousarray(q0), goal_p, goal_r,
-                   float(cfg.ik_damping), int(cfg.ik_iters), q, all_r, all_p)
-
-    # Residual of every step against its goal, in one batched test.
-    reached_p = all_p[:, 1:, -1] + all_r[:, 1:, -1] @ chain.ee_offset  # [K, H, 3]
-    res_p = np.linalg.norm(goal_p - reached_p, axis=-1)
-    cos_r = (np.einsum("khij,khij->kh", goal_r, all_r[:, 1:, -1]) - 1) / 2  # trace(G R^T)
-    ok = np.all((res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad)), axis=1)
+    ok = kernels.arm_track(chain.fk, chain.ee_offset, chain.ik_weight, np.ascontiguousarray(q0),
+                           np.ascontiguousarray(base_traj), np.ascontiguousarray(z_traj),
+                           np.ascontiguousarray(ee_twist), float(dt), clip, _NO_CLIP if lo is None else lo,
+                           _NO_CLIP if hi is None else hi, float(cfg.ik_damping), int(cfg.ik_iters),
+                           float(cfg.track_tol_m), float(cfg.track_tol_rad), q, all_r, all_p)
     return q, all_r, all_p, ok
 
 

@@ -6,8 +6,8 @@ These kernels run one candidate at a time in compiled code. They are determinist
 no threads), so a candidate's trajectory depends on its own inputs only, never on the batch or
 the machine's thread count. Forward kinematics is checked against MuJoCo in the tests.
 
-`fk` is the chain as a tuple (Chain.fk): offset_pos [n, 3], the Rz basis m0, mc, ms [n, 3, 3]
-(joint i rotates by m0 + cos(q) mc + sin(q) ms), hinge [n] (False: slide along z), mount_pos
+`fk` is the chain as a tuple (Chain.fk): offset_pos [n, 3], offset_rot [n, 3, 3] (joint i's
+frame is offset_rot[i] Rz(q_i) in its parent's), hinge [n] (False: slide along z), mount_pos
 [3], mount_rot [3, 3].
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-FK = tuple[Any, ...]  # (offset_pos, m0, mc, ms, hinge, mount_pos, mount_rot)
+FK = tuple[Any, ...]  # (offset_pos, offset_rot, hinge, mount_pos, mount_rot)
 
 
 @njit(cache=True)
@@ -27,35 +27,34 @@ def chain_frames(fk: FK, q: np.ndarray, rots: np.ndarray, pos: np.ndarray) -> No
 
     Frame 0 is the robot base; frame i + 1 is joint i after its motion (base frame).
     """
-    off_pos, m0, mc, ms, hinge, mount_pos, mount_rot = fk
+    off_pos, off_rot, hinge, mount_pos, mount_rot = fk
     rots[0] = 0.0
     pos[0] = 0.0
     for a in range(3):
         rots[0, a, a] = 1.0
-    local = np.empty((3, 3))
     for i in range(q.shape[0]):
-        qi = q[i] if hinge[i] else 0.0
-        c, s = np.cos(qi), np.sin(qi)
-        for m in range(3):
-            for b in range(3):
-                local[m, b] = m0[i, m, b] + c * mc[i, m, b] + s * ms[i, m, b]
         if i == 0:
-            _advance(mount_rot, mount_pos, off_pos[i], local, rots[1], pos[1])
+            _advance(mount_rot, mount_pos, off_pos[0], off_rot[0], q[0], hinge[0], rots[1], pos[1])
         else:
-            _advance(rots[i], pos[i], off_pos[i], local, rots[i + 1], pos[i + 1])
-        if not hinge[i]:
-            for a in range(3):
-                pos[i + 1, a] += rots[i + 1, a, 2] * q[i]
+            _advance(rots[i], pos[i], off_pos[i], off_rot[i], q[i], hinge[i], rots[i + 1], pos[i + 1])
 
 
 @njit(cache=True, inline="always")
-def _advance(r: np.ndarray, p: np.ndarray, off: np.ndarray, local: np.ndarray, r_out: np.ndarray,
-             p_out: np.ndarray) -> None:
-    """The next joint frame: p_out = p + r off, r_out = r local."""
+def _advance(r: np.ndarray, p: np.ndarray, off: np.ndarray, rot: np.ndarray, qi: float, hinge: bool,
+             r_out: np.ndarray, p_out: np.ndarray) -> None:
+    """The next joint frame: p_out = p + r off, r_out = (r rot) Rz(qi) for a hinge; a slide
+    keeps r rot and moves along its z by qi."""
+    c, s = (np.cos(qi), np.sin(qi)) if hinge else (1.0, 0.0)
     for a in range(3):
         p_out[a] = p[a] + r[a, 0] * off[0] + r[a, 1] * off[1] + r[a, 2] * off[2]
-        for b in range(3):
-            r_out[a, b] = r[a, 0] * local[0, b] + r[a, 1] * local[1, b] + r[a, 2] * local[2, b]
+        w0 = r[a, 0] * rot[0, 0] + r[a, 1] * rot[1, 0] + r[a, 2] * rot[2, 0]
+        w1 = r[a, 0] * rot[0, 1] + r[a, 1] * rot[1, 1] + r[a, 2] * rot[2, 1]
+        w2 = r[a, 0] * rot[0, 2] + r[a, 1] * rot[1, 2] + r[a, 2] * rot[2, 2]
+        r_out[a, 0] = c * w0 + s * w1
+        r_out[a, 1] = c * w1 - s * w0
+        r_out[a, 2] = w2
+        if not hinge:
+            p_out[a] += w2 * qi
 
 
 @njit(cache=True)
@@ -93,6 +92,32 @@ def _to_world(r: np.ndarray, p: np.ndarray, v: np.ndarray, c: float, s: float, b
     out[0] = base[0] + c * lx - s * ly
     out[1] = base[1] + s * lx + c * ly
     out[2] = z + lz
+
+
+@njit(cache=True)
+def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+    """Exact integration of body twists held constant per step: pose0 [K, 3], twist [K, H, 3]
+    -> poses [K, H+1, 3]. A step turning by w dt moves the base by (sin(w dt), 1 - cos(w dt)) / w
+    along (vx, vy) rotated into the step's start frame; 1 - cos is written 2 sin^2(w dt / 2) so
+    that small turns keep their precision."""
+    n_cand, horizon = twist.shape[0], twist.shape[1]
+    out = np.empty((n_cand, horizon + 1, 3))
+    for k in range(n_cand):
+        x, y, yaw = pose0[k, 0], pose0[k, 1], pose0[k, 2]
+        out[k, 0, 0], out[k, 0, 1], out[k, 0, 2] = x, y, yaw
+        for t in range(horizon):
+            vx, vy, wz = twist[k, t, 0], twist[k, t, 1], twist[k, t, 2]
+            turn = wz * dt
+            if turn == 0.0:
+                a, b = dt, 0.0
+            else:
+                sh = np.sin(0.5 * turn)
+                a, b = dt * np.sin(turn) / turn, dt * 2.0 * sh * sh / turn
+            fwd, side = a * vx - b * vy, b * vx + a * vy
+            c, s = np.cos(yaw), np.sin(yaw)
+            x, y, yaw = x + c * fwd - s * side, y + s * fwd + c * side, yaw + turn
+            out[k, t + 1, 0], out[k, t + 1, 1], out[k, t + 1, 2] = x, y, yaw
+    return out
 
 
 @njit(cache=True)
@@ -211,7 +236,7 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
     error and its first-order rotation error vee(G R^T); J the geometric Jacobian (hinge:
     [z x (p_tool - p_j); z], slide: [z; 0]). A joint of weight 0 never moves.
     """
-    hinge = fk[4]
+    hinge = fk[2]
     n = q0.shape[1]
     jac = np.empty((6, n))
     gram = np.empty((6, 6))
@@ -266,3 +291,38 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
 @njit(cache=True, inline="always")
 def _gr(g: np.ndarray, r: np.ndarray, i: int, j: int) -> float:
     return g[i, 0] * r[j, 0] + g[i, 1] * r[j, 1] + g[i, 2] * r[j, 2]
+
+
+@njit(cache=True)
+def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, base: np.ndarray,
+              z: np.ndarray, ee_twist: np.ndarray, dt: float, clip: bool, clip_lo: np.ndarray,
+              clip_hi: np.ndarray, damping: float, iters: int, tol_m: float, tol_rad: float,
+              q_out: np.ndarray, rots_out: np.ndarray, pos_out: np.ndarray) -> np.ndarray:
+    """`arm_goals` then `arm_ik` from q0 [K, n], and whether every step reached its goal within
+    tol_m and tol_rad -> tracked [K]. Shapes as in those two; writes q_out, rots_out, pos_out."""
+    n_cand, horizon, n = ee_twist.shape[0], ee_twist.shape[1], q0.shape[1]
+    tool0, rot0 = np.empty((n_cand, 3)), np.empty((n_cand, 3, 3))
+    for k in range(n_cand):
+        chain_frames(fk, q0[k], rots_out[k, 0], pos_out[k, 0])
+        r = rots_out[k, 0, n]
+        for a in range(3):
+            tool0[k, a] = pos_out[k, 0, n, a] + r[a, 0] * ee_off[0] + r[a, 1] * ee_off[1] + r[a, 2] * ee_off[2]
+        rot0[k] = r
+    goal_p, goal_r = np.empty((n_cand, horizon, 3)), np.empty((n_cand, horizon, 3, 3))
+    arm_goals(tool0, rot0, base, z, ee_twist, dt, clip, clip_lo, clip_hi, goal_p, goal_r)
+    arm_ik(fk, ee_off, weight, q0, goal_p, goal_r, damping, iters, q_out, rots_out, pos_out)
+    cos_tol = np.cos(tol_rad)
+    tracked = np.ones(n_cand, dtype=np.bool_)
+    for k in range(n_cand):
+        for t in range(horizon):
+            r, p = rots_out[k, t + 1, n], pos_out[k, t + 1, n]
+            e2, trace = 0.0, 0.0
+            for a in range(3):
+                reached = p[a] + r[a, 0] * ee_off[0] + r[a, 1] * ee_off[1] + r[a, 2] * ee_off[2]
+                e2 += (goal_p[k, t, a] - reached) ** 2
+                for b in range(3):
+                    trace += goal_r[k, t, a, b] * r[a, b]
+            if not (np.sqrt(e2) <= tol_m and (trace - 1.0) / 2.0 >= cos_tol):  # NaN: not tracked
+                tracked[k] = False
+                break
+    return tracked

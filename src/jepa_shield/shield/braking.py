@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from jepa_shield.embodiment.spec import Embodiment
-from jepa_shield.types import ACTION_DIM, BASE_TWIST, EE_LINEAR, GRIPPER, RobotState
+from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, RobotState
 
 
 def stopping_distance(v: np.ndarray | float, decel: float, t_react: float) -> np.ndarray:
@@ -29,11 +29,6 @@ def stopping_time(v: np.ndarray | float, decel: float, t_react: float) -> np.nda
     return t_react + np.abs(np.asarray(v, dtype=np.float64)) / decel
 
 
-def _speed_profile(v0: np.ndarray, decel: float, t_react: float, t: np.ndarray) -> np.ndarray:
-    """Speed at times t [Hb] for initial speeds v0 [K] -> [K, Hb]."""
-    return np.maximum(v0[:, None] - decel * np.maximum(t[None, :] - t_react, 0.0), 0.0)
-
-
 def _norm(vec: np.ndarray) -> np.ndarray:
     """Euclidean norm over the last axis without underflow for tiny speeds (hypot)."""
     out = np.abs(vec[..., 0])
@@ -42,23 +37,26 @@ def _norm(vec: np.ndarray) -> np.ndarray:
     return out
 
 
-def _scaled(vec: np.ndarray, decel: float, t_react: float, t: np.ndarray) -> np.ndarray:
-    """Scale vectors vec [K, D] along their own direction by the braking profile -> [K, Hb, D]."""
-    speed = _norm(vec)  # [K]
-    prof = _speed_profile(speed, decel, t_react, t)  # [K, Hb]
+def _scaled(vec: np.ndarray, speed: np.ndarray, decel: float, t_react: float, t: np.ndarray) -> np.ndarray:
+    """Scale vectors vec [K, D] of norm speed [K] along their own direction by the braking
+    profile v(t) = max(speed - decel max(t - t_react, 0), 0) -> [K, Hb, D]."""
+    prof = np.maximum(speed[:, None] - decel * np.maximum(t[None, :] - t_react, 0.0), 0.0)  # [K, Hb]
     ratio = np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
     return vec[:, None, :] * ratio[..., None]
 
 
+def _horizon(emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float) -> int:
+    """`braking_horizon` from the speeds [K]."""
+    lim = emb.limits
+    t_stop = max(float(np.max(stopping_time(np.maximum(lin, ee), lim.brake_decel_mps2, lim.reaction_time_s),
+                              initial=0.0)),
+                 float(np.max(stopping_time(yaw, lim.brake_ang_decel_radps2, lim.reaction_time_s), initial=0.0)))
+    return math.floor(t_stop / dt) + 2  # the last step starts strictly after t_stop
+
+
 def braking_horizon(emb: Embodiment, base_twist: np.ndarray, ee_vel: np.ndarray, dt: float) -> int:
     """Steps Hb such that the last command (at (Hb - 1) dt > t_stop) is zero for every candidate."""
-    lim = emb.limits
-    t_stop = max(
-        float(np.max(stopping_time(_norm(base_twist[:, :2]), lim.brake_decel_mps2, lim.reaction_time_s), initial=0.0)),
-        float(np.max(stopping_time(base_twist[:, 2], lim.brake_ang_decel_radps2, lim.reaction_time_s), initial=0.0)),
-        float(np.max(stopping_time(_norm(ee_vel), lim.brake_decel_mps2, lim.reaction_time_s), initial=0.0)),
-    )
-    return math.floor(t_stop / dt) + 2  # the last step starts strictly after t_stop
+    return _horizon(emb, _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel), dt)
 
 
 def braking_actions(
@@ -81,17 +79,17 @@ def braking_actions(
     ee_vel = np.asarray(ee_vel, dtype=np.float64).reshape(-1, 3)
     k = base_twist.shape[0]
     lim = emb.limits
-    hb = horizon if horizon is not None else braking_horizon(emb, base_twist, ee_vel, dt)
+    lin, yaw, ee = _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel)  # [K] speeds
+    hb = horizon if horizon is not None else _horizon(emb, lin, yaw, ee, dt)
     t = np.arange(hb) * dt  # [Hb] start of each step
     out = np.zeros((k, hb, ACTION_DIM))
-    out[..., 0:2] = _scaled(base_twist[:, :2], lim.brake_decel_mps2, lim.reaction_time_s, t)
-    out[..., 2:3] = _scaled(base_twist[:, 2:3], lim.brake_ang_decel_radps2, lim.reaction_time_s, t)
-    out[..., EE_LINEAR] = _scaled(ee_vel, lim.brake_decel_mps2, lim.reaction_time_s, t)
+    if emb.moves_base:
+        out[..., 0:2] = _scaled(base_twist[:, :2], lin, lim.brake_decel_mps2, lim.reaction_time_s, t)
+        out[..., 2:3] = _scaled(base_twist[:, 2:3], yaw, lim.brake_ang_decel_radps2, lim.reaction_time_s, t)
+    out[..., EE_LINEAR] = _scaled(ee_vel, ee, lim.brake_decel_mps2, lim.reaction_time_s, t)
     if gripper is not None:
         out[..., GRIPPER] = np.asarray(gripper, dtype=np.float64).reshape(k)[:, None]
     out[..., ~emb.mask] = 0.0
-    if not emb.moves_base:
-        out[..., BASE_TWIST] = 0.0
     return out
 
 

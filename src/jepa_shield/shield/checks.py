@@ -139,8 +139,8 @@ def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray) -> np.ndarray:
     the chord, e(0) = e(1) = 0 and |e''| <= M, the path is within |e(1/2)| of the two half-chords'
     polyline and within M/32 of that: |e| <= |e(1/2)| + M/32 (vs M/8 without the midpoint).
     """
-    chord_mid = 0.5 * (traj.spheres[:, :-1] + traj.spheres[:, 1:])  # [K, T, S, 3]
-    e_mid = np.max(_norm(mid_spheres - chord_mid), axis=-1) if mid_spheres.shape[2] else 0.0
+    e_mid = kernels.midpoint_deviation(np.ascontiguousarray(traj.spheres, dtype=np.float64),
+                                       np.ascontiguousarray(mid_spheres, dtype=np.float64))  # [K, T]
     return e_mid + _curvature(traj) / 32.0
 
 
@@ -446,43 +446,69 @@ def c5_terrain(traj: Trajectory, emb: Embodiment, scene: Scene) -> CheckResult:
 # ------------------------------------------------------------------------------------------------
 # c7: self-collision
 # ------------------------------------------------------------------------------------------------
+def sphere_groups(emb: Embodiment, sphere_link: tuple[str, ...]) -> np.ndarray:
+    """[S] each sphere's link as its place in the chain: base 0, joint i i + 1; a link not in the
+    chain counts as the tool, after the last joint."""
+    chain = ["base"] + [j.name for j in emb.kinematics.joints]
+    order = {name: i for i, name in enumerate(chain)}
+    return np.array([order.get(link, len(chain)) for link in sphere_link], dtype=np.intp)
+
+
 def self_collision_pairs(emb: Embodiment, sphere_link: tuple[str, ...]) -> np.ndarray:
     """Sphere index pairs [P, 2] on non-adjacent links, minus `self_collision_ignore`.
 
-    Links are ordered base, joint 1, ..., joint n (each joint names the link it moves); links
-    one apart in that chain are adjacent; a link not in the chain counts as the tool, after the
-    last joint.
-    """
-    chain = ["base"] + [j.name for j in emb.kinematics.joints]
-    order = {name: i for i, name in enumerate(chain)}
+    Links one apart in the chain (`sphere_groups`) are adjacent. Each pair lists the sphere
+    nearer the base first, and pairs are sorted by link pair, then sphere: the runs c7's kernel
+    certifies link against link."""
+    group = sphere_groups(emb, sphere_link)
     ignore = {frozenset(p) for p in emb.geometry.self_collision_ignore}
     pairs = []
     for i, li in enumerate(sphere_link):
         for j in range(i + 1, len(sphere_link)):
             lj = sphere_link[j]
-            if li == lj or frozenset((li, lj)) in ignore:
+            if li == lj or frozenset((li, lj)) in ignore or abs(group[i] - group[j]) <= 1:
                 continue
-            if abs(order.get(li, len(chain)) - order.get(lj, len(chain))) <= 1:
-                continue
-            pairs.append((i, j))
+            pairs.append((i, j) if group[i] <= group[j] else (j, i))
+    pairs.sort(key=lambda p: (group[p[0]], group[p[1]], p[0], p[1]))
     return np.array(pairs, dtype=np.intp).reshape(-1, 2)
 
 
+def base_frame(traj: Trajectory) -> Trajectory:
+    """The same motion seen from the robot's base: sphere centres in the base frame, the base
+    fixed at the origin (q, tracking and velocities unchanged).
+
+    Every sphere is placed through the base pose (x, y, yaw, z), so distances between spheres,
+    and hence c7, do not depend on it; in the base frame the motion has no yaw arc, so its
+    curvature allowance is the joints' alone, far smaller for a turning mobile base.
+    """
+    f64 = np.float64
+    pose, z = traj.base_pose, traj.base_z  # [K, T+1, 3], [K, T+1]
+    local = kernels.to_base_frame(np.ascontiguousarray(traj.spheres, f64), np.ascontiguousarray(pose, f64),
+                                  np.ascontiguousarray(z, f64))  # [K, T+1, S, 3]
+    return Trajectory(traj.dt, np.zeros_like(pose), np.zeros_like(traj.base_twist), np.zeros_like(z), traj.q,
+                      traj.qd, traj.ee_pos, traj.ee_vel, local, traj.radii, traj.sphere_link, traj.tracked)
+
+
 def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = SweepConfig(),
-                      allowance: np.ndarray | None = None) -> CheckResult:
+                      allowance: np.ndarray | None = None, groups: np.ndarray | None = None) -> CheckResult:
     """c7: non-adjacent link spheres never overlap, along the whole motion.
+
+    Valid for any frame the spheres move rigidly with; the Shield passes `base_frame(traj)`.
 
     Two centres moving linearly in a step have a linearly moving difference, so the minimum
     distance over the step is exact (point-to-segment); each path may stray from its chord by
-    the curvature allowance, hence the 2x allowance. Bounding balls of each sphere's whole motion
-    certify the pairs that stay far apart (kernels.self_collision_margin).
+    the curvature allowance, hence the 2x allowance. Bounding balls of each link's and each
+    sphere's motion certify the pairs that stay far apart (kernels.self_collision_margin).
+    `groups` [S]: `sphere_groups` (default: every sphere its own group; same verdict, slower).
     """
     if pairs.shape[0] == 0:
         return CheckResult.trivial(traj.k)
     allow = _allowance(traj, cfg) if allowance is None else allowance  # [K, T]
+    group = np.arange(traj.spheres.shape[2]) if groups is None else groups
     margin = kernels.self_collision_margin(
         np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
-        np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(allow, dtype=np.float64))
+        np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(group, dtype=np.intp),
+        np.ascontiguousarray(allow, dtype=np.float64))
     return CheckResult.of(margin, "c7_self_collision")
 
 

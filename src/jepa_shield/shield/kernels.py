@@ -8,7 +8,7 @@ candidate's result depends on its own trajectory only.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import literal_unroll, njit
 
 GRAVITY_MPS2 = 9.81
 
@@ -21,84 +21,168 @@ def _cover_bound(c0: float, c1: float, length: float) -> float:
     return max(c0, c1) - length
 
 
+C7_WINDOW = 4  # steps per window of c7's second broad phase
+
+
+@njit(cache=True, inline="always")
+def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.ndarray) -> float:
+    """The ball around the bounding box of sphere s's centres at states t0..t1 of candidate k:
+    writes its centre [3], returns its radius (the box's half-diagonal). A NaN centre makes
+    both NaN (min() and max() alone would drop it)."""
+    r2 = 0.0
+    for a in range(3):
+        lo = hi = total = sph[k, t0, s, a]
+        for t in range(t0 + 1, t1 + 1):
+            v = sph[k, t, s, a]
+            lo, hi, total = min(lo, v), max(hi, v), total + v
+        centre[a] = 0.5 * (lo + hi) + 0.0 * total  # 0 * total: NaN or inf if any centre is
+        r2 += (0.5 * (hi - lo)) ** 2
+    return np.sqrt(r2)
+
+
 @njit(cache=True)
-def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
+def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
                           allow: np.ndarray) -> np.ndarray:
     """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j.
 
-    sph [K, T+1, S, 3] centres, radii [S], pairs [P, 2], allow [K, T] each path's chord
-    allowance. Broad phase: a sphere's whole motion lies within its spread of its mean, so two
-    such balls apart by more than twice the largest allowance certify the pair by that gap (a
-    lower bound). Narrow phase (the rest): the centres' difference moves linearly within a step,
-    so the minimum distance over the step is exactly a point-to-segment distance, which must
-    clear r_i + r_j plus 2x the allowance.
+    sph [K, T+1, S, 3] centres, radii [S], pairs [P, 2], group [S] any grouping of the spheres
+    (checks.sphere_groups: their links), allow [K, T] each path's chord allowance. Broad phase:
+    a sphere's centre stays in the ball around the bounding box of its states (and, with the
+    chord allowance, so does its path), a group's in the ball that holds its members' balls; two such balls apart by more than twice the largest allowance
+    certify every pair between them by that gap (a lower bound). Tested in turn: group vs
+    group over a run of pairs with the same two groups, sphere vs group over a run with the same
+    first sphere, sphere vs sphere over the whole horizon and then over windows of `C7_WINDOW`
+    steps. Narrow phase (the rest): the centres' difference moves linearly within a step, so
+    the minimum distance over the step is exactly a point-to-segment distance, which must clear
+    r_i + r_j plus 2x the allowance. Runs follow the order of `pairs`: sorted by group
+    (checks.self_collision_pairs) they are long; any order gives the same verdict.
     """
     n_cand, t1, n_sph = sph.shape[0], sph.shape[1], sph.shape[2]
+    n_win = (t1 - 2) // C7_WINDOW + 1 if t1 > 1 else 0
+    n_grp = 0
+    for s in range(n_sph):
+        n_grp = max(n_grp, group[s] + 1)
+    n_pairs = pairs.shape[0]
     out = np.empty(n_cand)
-    centre = np.empty((n_sph, 3))
-    spread = np.empty(n_sph)
-    rel = np.empty((2, 3))  # a step's start difference and its change
+    centre, spread = np.empty((n_sph, 3)), np.empty(n_sph)
+    g_centre, g_reach, g_count = np.empty((n_grp, 3)), np.empty(n_grp), np.empty(n_grp)
+    w_centre, w_spread = np.empty((max(n_win, 1), n_sph, 3)), np.empty((max(n_win, 1), n_sph))
+    w_slack = np.zeros(max(n_win, 1))
     for k in range(n_cand):
-        centre[:] = 0.0
-        spread[:] = 0.0
-        for t in range(t1):  # memory order: states, then spheres
-            for s in range(n_sph):
-                for a in range(3):
-                    centre[s, a] += sph[k, t, s, a]
-        centre /= t1
-        for t in range(t1):
-            for s in range(n_sph):
-                d2 = 0.0
-                for a in range(3):
-                    d2 += (sph[k, t, s, a] - centre[s, a]) ** 2
-                spread[s] = max(spread[s], d2)
-        spread[:] = np.sqrt(spread)
+        for s in range(n_sph):
+            spread[s] = _motion_ball(sph, k, 0, t1 - 1, s, centre[s])
+        w_spread[:] = -1.0  # window balls: computed when a pair first needs them
         if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(allow[k])) and np.all(np.isfinite(radii))):
             out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
             continue
+        # Group balls: the members' mean, reaching every member's motion ball (radius included).
+        g_centre[:] = 0.0
+        g_reach[:] = 0.0
+        g_count[:] = 0.0
+        for s in range(n_sph):
+            g_count[group[s]] += 1.0
+            for a in range(3):
+                g_centre[group[s], a] += centre[s, a]
+        for g in range(n_grp):
+            if g_count[g] > 0:
+                g_centre[g] /= g_count[g]
+        for s in range(n_sph):
+            d2 = 0.0
+            for a in range(3):
+                d2 += (centre[s, a] - g_centre[group[s], a]) ** 2
+            g_reach[group[s]] = max(g_reach[group[s]], np.sqrt(d2) + spread[s] + radii[s])
         slack = 0.0
         for t in range(t1 - 1):
             slack = max(slack, 2.0 * allow[k, t])
+        for w in range(n_win):
+            w_slack[w] = 0.0
+            for t in range(w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)):
+                w_slack[w] = max(w_slack[w], 2.0 * allow[k, t])
         margin = np.inf
-        for p in range(pairs.shape[0]):
-            i, j = pairs[p, 0], pairs[p, 1]
-            req = radii[i] + radii[j]
-            d2 = 0.0
-            for a in range(3):
-                d2 += (centre[i, a] - centre[j, a]) ** 2
-            need = spread[i] + spread[j] + req + slack
-            if d2 >= (need + max(margin, 0.0)) ** 2:  # certified, and not below the margin so far
-                continue
-            gap = np.sqrt(d2) - need
+        p = 0
+        while p < n_pairs:  # a run of pairs between the same two groups
+            ga, gb = group[pairs[p, 0]], group[pairs[p, 1]]
+            end = p
+            while end < n_pairs and group[pairs[end, 0]] == ga and group[pairs[end, 1]] == gb:
+                end += 1
+            gap = _ball_gap(g_centre[ga], g_reach[ga], g_centre[gb], g_reach[gb], slack, margin)
             if gap >= 0.0:
                 margin = min(margin, gap)
+                p = end
                 continue
-            # Narrow phase: the exact minimum distance over each step; a sqrt only where it
-            # can lower the margin found so far.
-            if t1 == 1:
-                d2 = 0.0
-                for a in range(3):
-                    d2 += (sph[k, 0, i, a] - sph[k, 0, j, a]) ** 2
-                margin = min(margin, np.sqrt(d2) - req)
-            for t in range(t1 - 1):
-                need = req + 2.0 * allow[k, t]
-                dot, du2 = 0.0, 0.0
-                for a in range(3):
-                    r0 = sph[k, t, i, a] - sph[k, t, j, a]
-                    du = sph[k, t + 1, i, a] - sph[k, t + 1, j, a] - r0
-                    rel[0, a], rel[1, a] = r0, du
-                    dot += r0 * du
-                    du2 += du * du
-                u = min(max(-dot / max(du2, 1e-300), 0.0), 1.0)
-                d2 = 0.0
-                for a in range(3):
-                    d2 += (rel[0, a] + u * rel[1, a]) ** 2
-                bound = need + margin
-                if bound <= 0.0 or d2 >= bound * bound:
-                    continue
-                margin = np.sqrt(d2) - need
+            while p < end:  # a run with the same first sphere
+                i = pairs[p, 0]
+                stop = p
+                while stop < end and pairs[stop, 0] == i:
+                    stop += 1
+                gap = _ball_gap(centre[i], spread[i] + radii[i], g_centre[gb], g_reach[gb], slack, margin)
+                if gap >= 0.0:
+                    margin = min(margin, gap)
+                else:
+                    for m in range(p, stop):
+                        margin = _pair_margin(sph, k, i, pairs[m, 1], radii, allow, centre, spread, slack,
+                                              w_centre, w_spread, w_slack, margin)
+                p = stop
         out[k] = margin
     return out
+
+
+@njit(cache=True, inline="always")
+def _ball_gap(ca: np.ndarray, ra: float, cb: np.ndarray, rb: float, need: float, margin: float) -> float:
+    """Lower bound on the clearance - need of anything within ra of ca and rb of cb; +inf when
+    that bound cannot lower `margin` (no sqrt needed)."""
+    d2 = 0.0
+    for a in range(3):
+        d2 += (ca[a] - cb[a]) ** 2
+    clear = ra + rb + need
+    if d2 >= (clear + max(margin, 0.0)) ** 2:
+        return np.inf
+    return np.sqrt(d2) - clear
+
+
+@njit(cache=True)
+def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, allow: np.ndarray,
+                 centre: np.ndarray, spread: np.ndarray, slack: float, w_centre: np.ndarray,
+                 w_spread: np.ndarray, w_slack: np.ndarray, margin: float) -> float:
+    """`margin` lowered by the pair (i, j) of candidate k: whole-horizon balls, window balls,
+    then the exact minimum distance over each step (a sqrt only where it can lower the margin)."""
+    t1 = sph.shape[1]
+    req = radii[i] + radii[j]
+    gap = _ball_gap(centre[i], spread[i], centre[j], spread[j], req + slack, margin)
+    if gap >= 0.0:
+        return min(margin, gap)
+    if t1 == 1:
+        d2 = 0.0
+        for a in range(3):
+            d2 += (sph[k, 0, i, a] - sph[k, 0, j, a]) ** 2
+        return min(margin, np.sqrt(d2) - req)
+    for w in range(w_slack.shape[0] if t1 > 1 else 0):
+        lo, hi = w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)  # steps lo..hi-1, states lo..hi
+        if lo >= hi:
+            break
+        for s in (i, j):
+            if w_spread[w, s] < 0.0:
+                w_spread[w, s] = _motion_ball(sph, k, lo, hi, s, w_centre[w, s])
+        gap = _ball_gap(w_centre[w, i], w_spread[w, i], w_centre[w, j], w_spread[w, j], req + w_slack[w], margin)
+        if gap >= 0.0:
+            margin = min(margin, gap)
+            continue
+        for t in range(lo, hi):
+            need = req + 2.0 * allow[k, t]
+            dot, du2 = 0.0, 0.0
+            r0x, r0y, r0z = sph[k, t, i, 0] - sph[k, t, j, 0], sph[k, t, i, 1] - sph[k, t, j, 1], sph[k, t, i, 2] - sph[k, t, j, 2]
+            dux = sph[k, t + 1, i, 0] - sph[k, t + 1, j, 0] - r0x
+            duy = sph[k, t + 1, i, 1] - sph[k, t + 1, j, 1] - r0y
+            duz = sph[k, t + 1, i, 2] - sph[k, t + 1, j, 2] - r0z
+            dot = r0x * dux + r0y * duy + r0z * duz
+            du2 = dux * dux + duy * duy + duz * duz
+            u = min(max(-dot / max(du2, 1e-300), 0.0), 1.0)
+            d2 = (r0x + u * dux) ** 2 + (r0y + u * duy) ** 2 + (r0z + u * duz) ** 2
+            bound = need + margin
+            if bound <= 0.0 or d2 >= bound * bound:
+                continue
+            margin = np.sqrt(d2) - need
+    return margin
 
 
 # ------------------------------------------------------------------------------------------------
@@ -271,6 +355,58 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
                 sh = np.sin(half)
                 arc = chord * half / sh if sh > 0.0 else np.inf
             out[k, t] = rho * (dq + dyaw) ** 2 + arc * dyaw
+    return out
+
+
+@njit(cache=True)
+def finite_rows(k: int, arrays: tuple) -> np.ndarray:
+    """[K] whether candidate k's rows of every array (each C-contiguous, K leading) are finite."""
+    ok = np.ones(k, dtype=np.bool_)
+    for a in literal_unroll(arrays):
+        flat = a.reshape(k, -1)
+        for kk in range(k):
+            if ok[kk]:
+                for v in flat[kk]:
+                    if not np.isfinite(v):
+                        ok[kk] = False
+                        break
+    return ok
+
+
+@njit(cache=True)
+def to_base_frame(spheres: np.ndarray, pose: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Sphere centres [K, T+1, S, 3] (world) in the base frame of each state: Rz(-yaw) (p - o),
+    o = (x, y, z) from pose [K, T+1, 3] and z [K, T+1]."""
+    out = np.empty_like(spheres)
+    for k in range(spheres.shape[0]):
+        for t in range(spheres.shape[1]):
+            c, s = np.cos(pose[k, t, 2]), np.sin(pose[k, t, 2])
+            for j in range(spheres.shape[2]):
+                dx, dy = spheres[k, t, j, 0] - pose[k, t, 0], spheres[k, t, j, 1] - pose[k, t, 1]
+                out[k, t, j, 0] = c * dx + s * dy
+                out[k, t, j, 1] = c * dy - s * dx
+                out[k, t, j, 2] = spheres[k, t, j, 2] - z[k, t]
+    return out
+
+
+@njit(cache=True)
+def midpoint_deviation(spheres: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """max over spheres of |mid - chord midpoint| per step -> [K, T]; +inf where not finite.
+
+    spheres [K, T+1, S, 3] the states' centres, mid [K, T, S, 3] the centres half-way through
+    each step (checks.midpoint_allowance)."""
+    n_cand, n_t, n_sph = mid.shape[0], mid.shape[1], mid.shape[2]
+    out = np.zeros((n_cand, n_t))
+    for k in range(n_cand):
+        for t in range(n_t):
+            e2 = 0.0
+            for s in range(n_sph):
+                d2 = 0.0
+                for a in range(3):
+                    d2 += (mid[k, t, s, a] - 0.5 * (spheres[k, t, s, a] + spheres[k, t + 1, s, a])) ** 2
+                if not d2 <= e2:  # larger, or NaN: NaN never compares <=
+                    e2 = d2 if d2 == d2 else np.inf
+            out[k, t] = np.sqrt(e2)
     return out
 
 

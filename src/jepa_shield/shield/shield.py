@@ -25,7 +25,7 @@ import numpy as np
 from jepa_shield.embodiment import forward
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
-from jepa_shield.shield import checks
+from jepa_shield.shield import checks, kernels
 from jepa_shield.shield.braking import braking_actions
 from jepa_shield.shield.scene import Scene
 from jepa_shield.types import GRIPPER, N_CHECKS, ActionChunks, InputError, RobotState, ShieldVerdict
@@ -72,6 +72,7 @@ class Shield:
         self.config = config or ShieldConfig()
         self._links = tuple(s.link for s in emb.geometry.spheres)
         self._pairs = checks.self_collision_pairs(emb, self._links)
+        self._groups = checks.sphere_groups(emb, self._links)
         self._support = checks.support_polygon(emb)  # None: c4 fails closed where it applies
 
     # ------------------------------------------------------------------------------------ api
@@ -143,7 +144,7 @@ class Shield:
         live = np.asarray(cand.mask) & emb.mask  # [A]
         pre_codes = np.full(k, "", dtype=object)
         nonfinite = ~np.all(np.isfinite(actions), axis=(1, 2))
-        dead = np.any(np.where(live, 0.0, np.nan_to_num(actions, nan=1.0)) != 0.0, axis=(1, 2))
+        dead = np.any((actions != 0.0) & ~live, axis=(1, 2))  # NaN != 0: a NaN there counts too
         pre_codes[dead] = "dead_channel_nonzero"
         pre_codes[nonfinite] = "nonfinite_actions"
         clean = np.where(live & ~(nonfinite | dead)[:, None, None], actions, 0.0)
@@ -163,15 +164,24 @@ class Shield:
         init_twist = np.repeat(np.asarray(state.base_twist, dtype=np.float64)[None], k, 0)
         init_qd = np.repeat(np.asarray(state.qd, dtype=np.float64)[None], k, 0)
         init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
-        pairs = self._pairs if traj.sphere_link == self._links else checks.self_collision_pairs(
-            emb, traj.sphere_link)
+        if traj.sphere_link == self._links:
+            pairs, groups = self._pairs, self._groups
+        else:
+            pairs, groups = (checks.self_collision_pairs(emb, traj.sphere_link),
+                             checks.sphere_groups(emb, traj.sphere_link))
         region = checks.FenceRegion.of(emb, scene)
 
-        c1, c7, c8 = self._two_tier(traj, [
+        swept = [
             lambda t, allow: checks.c1_collision(t, scene, emb, sweep, allow),
-            lambda t, allow: checks.c7_self_collision(t, pairs, sweep, allow),
             lambda t, allow: checks.c8_geofence(t, emb, scene, sweep, allow, region),
-        ])
+        ]
+        c7_run = lambda t, allow: checks.c7_self_collision(t, pairs, sweep, allow, groups)  # noqa: E731
+        if emb.moves_base and pairs.shape[0]:
+            # In the base frame the base's arc drops out of c7's allowance (checks.base_frame).
+            c1, c8 = self._two_tier(traj, swept)
+            (c7,) = self._two_tier(checks.base_frame(traj), [c7_run])
+        else:  # a fixed base: the world frame is the base frame, so share one tight allowance
+            c1, c8, c7 = self._two_tier(traj, [*swept, c7_run])
         results = [
             c1,
             checks.c2_joint_limits(traj, emb),
@@ -201,7 +211,7 @@ class Shield:
             return first
         idx = np.nonzero(failed.any(axis=0))[0]
         sub = _select(traj, idx)
-        tight = self._tight_allowance(sub)
+        tight = self._tight_allowance(sub, cheap[idx])
         out = []
         for run, res, fail in zip(runs, first, failed, strict=True):
             pick = np.nonzero(fail[idx])[0]  # positions within idx
@@ -211,19 +221,22 @@ class Shield:
                 out.append(_merge(res, run(_select(sub, pick), tight[pick]), idx[pick]))
         return out
 
-    def _tight_allowance(self, traj: Trajectory) -> np.ndarray:
+    def _tight_allowance(self, traj: Trajectory, cheap: np.ndarray | None = None) -> np.ndarray:
         """Chord-to-path allowance [K, T] tightened by forward kinematics at every step's
-        midpoint (joints at their mean, base half-way along its constant-twist arc)."""
+        midpoint (joints at their mean, base half-way along its constant-twist arc).
+
+        `cheap`: the trajectory's `path_allowance` if already computed."""
         k, t = traj.k, traj.horizon
         q_mid = 0.5 * (traj.q[:, :-1] + traj.q[:, 1:])  # [K, T, n]
-        pose_mid = checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)  # [K, T, 3]
+        pose_mid = (checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)
+                    if traj.base_twist.any() else traj.base_pose[:, :-1])  # [K, T, 3]
         z_mid = 0.5 * (traj.base_z[:, :-1] + traj.base_z[:, 1:])  # [K, T]
         mid = forward.link_spheres(self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3),
                                    z_mid.reshape(-1)).reshape(k, t, -1, 3)
         if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
             raise _Reject("forward_model_error")
         # Never looser than the plain bound (both are valid; take the smaller).
-        return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj))
+        return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj) if cheap is None else cheap)
 
     def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int,
             region: checks.FenceRegion) -> checks.CheckResult:
@@ -249,11 +262,12 @@ class Shield:
         if not cfg.curvature_allowance:
             result = stop(every, brake, np.zeros((brake.k, brake.horizon)))
         else:  # two tiers, as in `_two_tier`
-            result = stop(every, brake, checks.path_allowance(brake))
+            cheap = checks.path_allowance(brake)
+            result = stop(every, brake, cheap)
             if cfg.midpoint_fk and brake.horizon and brake.spheres.shape[2] and not result.passed.all():
                 idx = np.nonzero(~result.passed)[0]
                 sub = _select(brake, idx)
-                result = _merge(result, stop(idx, sub, self._tight_allowance(sub)), idx)
+                result = _merge(result, stop(idx, sub, self._tight_allowance(sub, cheap[idx])), idx)
         if np.any(bad):
             codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
             result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
@@ -303,15 +317,12 @@ def _trajectory_faults(traj: Trajectory, k: int, horizon: int) -> np.ndarray:
         raise _Reject("forward_model_error")
     if np.shape(traj.q)[:2] != (k, horizon + 1) or np.shape(traj.qd)[:2] != (k, horizon):
         raise _Reject("forward_model_error")
-    if not np.all(np.isfinite(traj.radii)) or np.any(np.asarray(traj.radii) < 0):
+    radii = np.asarray(traj.radii)
+    if not np.all((radii >= 0) & (radii < np.inf)):  # NaN compares False
         raise _Reject("forward_model_error")
-    # A sum is finite iff every term is (NaN and inf propagate); an overflow to inf would only
-    # reject a candidate, which is the safe side.
-    total = np.zeros(k)
-    for a in (traj.base_pose, traj.base_twist, traj.base_z, traj.q, traj.qd, traj.ee_pos,
-              traj.ee_vel, traj.spheres):
-        total += np.reshape(a, (k, -1)).sum(axis=1)
-    return ~np.isfinite(total)
+    arrays = (traj.base_pose, traj.base_twist, traj.base_z, traj.q, traj.qd, traj.ee_pos, traj.ee_vel,
+              traj.spheres)
+    return ~kernels.finite_rows(k, tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays))
 
 
 def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
