@@ -10,8 +10,10 @@ from shieldkit import arm_emb
 from jepa_shield.shield import Heightmap, Scene, checks, kernels
 
 
-def _brute_force(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, allow: np.ndarray) -> np.ndarray:
-    """Every pair, every step: exact point-to-segment distance of the centres' difference."""
+def _brute_force(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, bends: np.ndarray,
+                 allow: np.ndarray) -> np.ndarray:
+    """Every pair, every step: exact point-to-segment distance of the centres' difference, less
+    the allowance of each of the two paths that can bend."""
     out = np.full(sph.shape[0], np.inf)
     for k in range(sph.shape[0]):
         for i, j in pairs:
@@ -20,7 +22,7 @@ def _brute_force(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, allow: n
             for t in range(rel.shape[0] - 1):
                 d = rel[t + 1] - rel[t]
                 u = np.clip(-rel[t] @ d / max(d @ d, 1e-300), 0.0, 1.0)
-                out[k] = min(out[k], np.linalg.norm(rel[t] + u * d) - req - 2 * allow[k, t])
+                out[k] = min(out[k], np.linalg.norm(rel[t] + u * d) - req - (bends[i] + bends[j]) * allow[k, t])
     return out
 
 
@@ -40,14 +42,13 @@ def test_self_collision_margin_is_the_exact_bound_or_below(seed: int, k: int, t:
                                                                       group[pairs[:, 0]]))
     pairs = np.ascontiguousarray(pairs[order])
     allow = rng.uniform(0, 0.01, (k, t))
-    got = kernels.self_collision_margin(sph, radii, pairs, group, allow)
-    want = _brute_force(sph, radii, pairs, allow)
-    # Pass/fail is exact; a certified margin is never above the exact one (the broad phase may
-    # certify with a smaller gap).
+    bends = rng.integers(0, 2, s).astype(np.float64)
+    got = kernels.self_collision_margin(sph, radii, pairs, group, bends, allow)
+    want = _brute_force(sph, radii, pairs, bends, allow)
+    # Pass/fail is exact; a margin is never above the exact one (the broad phase may certify
+    # with a smaller gap; a failing candidate is settled at its first negative margin).
     np.testing.assert_array_equal(got >= 0, want >= 0)
-    assert np.all(got <= want + 1e-12)
-    failing = want < 0
-    np.testing.assert_allclose(got[failing], want[failing], atol=1e-12)
+    assert np.all(got[want >= 0] <= want[want >= 0] + 1e-12)
 
 
 # ------------------------------------------------------------------ swept clearance (c1, c8)
@@ -211,7 +212,7 @@ def test_kernels_fail_closed_on_non_finite_input() -> None:
         c[0, 2, 1, 0] = poison
         a[1, 3] = poison
         swept = kernels.swept_margin(c, req, a, prim, 10, 20_000)
-        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, np.zeros(2, dtype=np.intp), a)
+        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, np.zeros(2, dtype=np.intp), np.ones(2), a)
         for m in (swept, self_col):
             assert m[0] == -np.inf and m[1] == -np.inf and m[2] >= 0
 

@@ -396,8 +396,8 @@ def test_two_tier_allowance_gives_exactly_the_tight_allowance_verdict(seed):
 def test_c7_in_the_base_frame_never_certifies_a_pair_that_touches_along_the_true_motion(seed):
     """The Shield checks c7 in the base frame. Sample the true motion of a turning mobile
     manipulator densely (joints linear in q within a step; the base frame removes the base's
-    arc) and compare: a pass needs every pair clear at every sample, and a margin never exceeds
-    the sampled one."""
+    arc) and compare: a pass needs every pair clear at every sample, and a passing margin never
+    exceeds the sampled one."""
     emb = load_embodiment("mobile_manipulator")
     state = forward.rest_state(emb)
     rng = np.random.default_rng(seed)
@@ -419,4 +419,4 @@ def test_c7_in_the_base_frame_never_certifies_a_pair_that_touches_along_the_true
     sampled = (np.linalg.norm(sph[:, :, i] - sph[:, :, j], axis=-1) - traj.radii[i] - traj.radii[j]).min(axis=(1, 2))
     c7 = v.passed[:, 6]
     assert np.all(~c7 | (sampled >= 0))
-    assert np.all(v.margin[:, 6] <= sampled + 1e-9)
+    assert np.all(v.margin[c7, 6] <= sampled[c7] + 1e-9)

@@ -489,6 +489,15 @@ def base_frame(traj: Trajectory) -> Trajectory:
                       traj.qd, traj.ee_pos, traj.ee_vel, local, traj.radii, traj.sphere_link, traj.tracked)
 
 
+def _bends(traj: Trajectory) -> np.ndarray:
+    """[S] 0.0 for spheres that are fixed in the trajectory's frame (on the base link, with a
+    base that does not move in it: a fixed arm, or `base_frame`), else 1.0: only moving spheres'
+    paths can stray from their chords."""
+    pose, z = traj.base_pose, traj.base_z
+    still = bool(np.all(pose == pose[:, :1]) and np.all(z == z[:, :1]))
+    return np.array([0.0 if still and link == "base" else 1.0 for link in traj.sphere_link])
+
+
 def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = SweepConfig(),
                       allowance: np.ndarray | None = None, groups: np.ndarray | None = None) -> CheckResult:
     """c7: non-adjacent link spheres never overlap, along the whole motion.
@@ -496,8 +505,9 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     Valid for any frame the spheres move rigidly with; the Shield passes `base_frame(traj)`.
 
     Two centres moving linearly in a step have a linearly moving difference, so the minimum
-    distance over the step is exact (point-to-segment); each path may stray from its chord by
-    the curvature allowance, hence the 2x allowance. Bounding balls of each link's and each
+    distance over the step is exact (point-to-segment); each moving sphere's path may stray
+    from its chord by the curvature allowance (`_bends`), so each pair must clear by up to twice
+    the allowance more. Bounding balls of each link's and each
     sphere's motion certify the pairs that stay far apart (kernels.self_collision_margin).
     `groups` [S]: `sphere_groups` (default: every sphere its own group; same verdict, slower).
     """
@@ -508,7 +518,7 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     margin = kernels.self_collision_margin(
         np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
         np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(group, dtype=np.intp),
-        np.ascontiguousarray(allow, dtype=np.float64))
+        _bends(traj), np.ascontiguousarray(allow, dtype=np.float64))
     return CheckResult.of(margin, "c7_self_collision")
 
 

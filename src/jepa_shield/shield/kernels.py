@@ -42,20 +42,24 @@ def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.n
 
 @njit(cache=True)
 def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
-                          allow: np.ndarray) -> np.ndarray:
+                          bends: np.ndarray, allow: np.ndarray) -> np.ndarray:
     """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j.
 
     sph [K, T+1, S, 3] centres, radii [S], pairs [P, 2], group [S] any grouping of the spheres
-    (checks.sphere_groups: their links), allow [K, T] each path's chord allowance. Broad phase:
-    a sphere's centre stays in the ball around the bounding box of its states (and, with the
-    chord allowance, so does its path), a group's in the ball that holds its members' balls; two such balls apart by more than twice the largest allowance
-    certify every pair between them by that gap (a lower bound). Tested in turn: group vs
-    group over a run of pairs with the same two groups, sphere vs group over a run with the same
-    first sphere, sphere vs sphere over the whole horizon and then over windows of `C7_WINDOW`
-    steps. Narrow phase (the rest): the centres' difference moves linearly within a step, so
-    the minimum distance over the step is exactly a point-to-segment distance, which must clear
-    r_i + r_j plus 2x the allowance. Runs follow the order of `pairs`: sorted by group
-    (checks.self_collision_pairs) they are long; any order gives the same verdict.
+    (checks.sphere_groups: their links), bends [S] 1.0 where a sphere's path may stray from its
+    chord by the allowance, 0.0 where the sphere is fixed in this frame, allow [K, T] the chord
+    allowance. A pair's paths may then approach each other by (b_i + b_j) allowance more than
+    their chords do. Broad phase: a sphere's centre stays in the ball around the bounding box of
+    its states (so do its chords), a group's in the ball that holds its members' balls; two such
+    balls apart by more than that extra approach certify every pair between them by their gap (a
+    lower bound). Tested in turn: group vs group over a run of pairs with the same two groups,
+    sphere vs group over a run with the same first sphere, sphere vs sphere over the whole
+    horizon and then over windows of `C7_WINDOW` steps. Narrow phase (the rest): the centres'
+    difference moves linearly along the chords, so the minimum distance over a step is exactly a
+    point-to-segment distance, which must clear r_i + r_j plus the extra approach. Runs follow
+    the order of `pairs`: sorted by group (checks.self_collision_pairs) they are long; any order
+    gives the same verdict. A candidate is settled at its first negative margin (as in
+    `swept_margin`, a failing margin is some negative number, not the minimum).
     """
     n_cand, t1, n_sph = sph.shape[0], sph.shape[1], sph.shape[2]
     n_win = (t1 - 2) // C7_WINDOW + 1 if t1 > 1 else 0
@@ -65,14 +69,25 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
     n_pairs = pairs.shape[0]
     out = np.empty(n_cand)
     centre, spread = np.empty((n_sph, 3)), np.empty(n_sph)
-    g_centre, g_reach, g_count = np.empty((n_grp, 3)), np.empty(n_grp), np.empty(n_grp)
+    g_centre, g_reach, g_count, g_bends = np.empty((n_grp, 3)), np.empty(n_grp), np.empty(n_grp), np.zeros(n_grp)
+    for s in range(n_sph):
+        g_bends[group[s]] = max(g_bends[group[s]], bends[s])
     w_centre, w_spread = np.empty((max(n_win, 1), n_sph, 3)), np.empty((max(n_win, 1), n_sph))
-    w_slack = np.zeros(max(n_win, 1))
+    w_allow = np.zeros(max(n_win, 1))
+    # Where each run ends: pairs p..block_end[p]-1 join the same two groups, p..run_end[p]-1
+    # also share their first sphere (found once, used by every candidate).
+    block_end, run_end = np.empty(n_pairs, dtype=np.intp), np.empty(n_pairs, dtype=np.intp)
+    for p in range(n_pairs - 1, -1, -1):
+        same_block = p + 1 < n_pairs and group[pairs[p + 1, 0]] == group[pairs[p, 0]] \
+            and group[pairs[p + 1, 1]] == group[pairs[p, 1]]
+        block_end[p] = block_end[p + 1] if same_block else p + 1
+        run_end[p] = run_end[p + 1] if same_block and pairs[p + 1, 0] == pairs[p, 0] else p + 1
     for k in range(n_cand):
         for s in range(n_sph):
             spread[s] = _motion_ball(sph, k, 0, t1 - 1, s, centre[s])
         w_spread[:] = -1.0  # window balls: computed when a pair first needs them
-        if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(allow[k])) and np.all(np.isfinite(radii))):
+        if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(allow[k])) and np.all(np.isfinite(radii))
+                and np.all(np.isfinite(bends))):
             out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
             continue
         # Group balls: the members' mean, reaching every member's motion ball (radius included).
@@ -91,38 +106,39 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
             for a in range(3):
                 d2 += (centre[s, a] - g_centre[group[s], a]) ** 2
             g_reach[group[s]] = max(g_reach[group[s]], np.sqrt(d2) + spread[s] + radii[s])
-        slack = 0.0
+        a_max = 0.0
         for t in range(t1 - 1):
-            slack = max(slack, 2.0 * allow[k, t])
+            a_max = max(a_max, allow[k, t])
         for w in range(n_win):
-            w_slack[w] = 0.0
+            w_allow[w] = 0.0
             for t in range(w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)):
-                w_slack[w] = max(w_slack[w], 2.0 * allow[k, t])
+                w_allow[w] = max(w_allow[w], allow[k, t])
         margin = np.inf
         p = 0
-        while p < n_pairs:  # a run of pairs between the same two groups
+        while p < n_pairs and margin >= 0.0:  # a run of pairs between the same two groups
             ga, gb = group[pairs[p, 0]], group[pairs[p, 1]]
-            end = p
-            while end < n_pairs and group[pairs[end, 0]] == ga and group[pairs[end, 1]] == gb:
-                end += 1
-            gap = _ball_gap(g_centre[ga], g_reach[ga], g_centre[gb], g_reach[gb], slack, margin)
+            end = block_end[p]
+            gap = _ball_gap(g_centre[ga], g_reach[ga], g_centre[gb], g_reach[gb],
+                            (g_bends[ga] + g_bends[gb]) * a_max, margin)
             if gap >= 0.0:
                 margin = min(margin, gap)
                 p = end
                 continue
-            while p < end:  # a run with the same first sphere
+            while p < end and margin >= 0.0:  # a run with the same first sphere
                 i = pairs[p, 0]
-                stop = p
-                while stop < end and pairs[stop, 0] == i:
-                    stop += 1
-                gap = _ball_gap(centre[i], spread[i] + radii[i], g_centre[gb], g_reach[gb], slack, margin)
+                stop = run_end[p]
+                gap = _ball_gap(centre[i], spread[i] + radii[i], g_centre[gb], g_reach[gb],
+                                (bends[i] + g_bends[gb]) * a_max, margin)
                 if gap >= 0.0:
                     margin = min(margin, gap)
                 else:
                     for m in range(p, stop):
-                        margin = _pair_margin(sph, k, i, pairs[m, 1], radii, allow, centre, spread, slack,
-                                              w_centre, w_spread, w_slack, margin)
+                        if margin < 0.0:
+                            break
+                        margin = _pair_margin(sph, k, i, pairs[m, 1], radii, bends[i] + bends[pairs[m, 1]], allow,
+                                              centre, spread, a_max, w_centre, w_spread, w_allow, margin)
                 p = stop
+            p = end
         out[k] = margin
     return out
 
@@ -141,14 +157,15 @@ def _ball_gap(ca: np.ndarray, ra: float, cb: np.ndarray, rb: float, need: float,
 
 
 @njit(cache=True)
-def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, allow: np.ndarray,
-                 centre: np.ndarray, spread: np.ndarray, slack: float, w_centre: np.ndarray,
-                 w_spread: np.ndarray, w_slack: np.ndarray, margin: float) -> float:
-    """`margin` lowered by the pair (i, j) of candidate k: whole-horizon balls, window balls,
-    then the exact minimum distance over each step (a sqrt only where it can lower the margin)."""
+def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, bend: float, allow: np.ndarray,
+                 centre: np.ndarray, spread: np.ndarray, a_max: float, w_centre: np.ndarray,
+                 w_spread: np.ndarray, w_allow: np.ndarray, margin: float) -> float:
+    """`margin` lowered by the pair (i, j) of candidate k, whose paths may approach by bend x
+    the allowance more than their chords: whole-horizon balls, window balls, then the exact
+    minimum distance along each step's chords (a sqrt only where it can lower the margin)."""
     t1 = sph.shape[1]
     req = radii[i] + radii[j]
-    gap = _ball_gap(centre[i], spread[i], centre[j], spread[j], req + slack, margin)
+    gap = _ball_gap(centre[i], spread[i], centre[j], spread[j], req + bend * a_max, margin)
     if gap >= 0.0:
         return min(margin, gap)
     if t1 == 1:
@@ -156,20 +173,20 @@ def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, all
         for a in range(3):
             d2 += (sph[k, 0, i, a] - sph[k, 0, j, a]) ** 2
         return min(margin, np.sqrt(d2) - req)
-    for w in range(w_slack.shape[0] if t1 > 1 else 0):
+    for w in range(w_allow.shape[0]):
         lo, hi = w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)  # steps lo..hi-1, states lo..hi
-        if lo >= hi:
+        if lo >= hi or margin < 0.0:
             break
         for s in (i, j):
             if w_spread[w, s] < 0.0:
                 w_spread[w, s] = _motion_ball(sph, k, lo, hi, s, w_centre[w, s])
-        gap = _ball_gap(w_centre[w, i], w_spread[w, i], w_centre[w, j], w_spread[w, j], req + w_slack[w], margin)
+        gap = _ball_gap(w_centre[w, i], w_spread[w, i], w_centre[w, j], w_spread[w, j], req + bend * w_allow[w],
+                        margin)
         if gap >= 0.0:
             margin = min(margin, gap)
             continue
         for t in range(lo, hi):
-            need = req + 2.0 * allow[k, t]
-            dot, du2 = 0.0, 0.0
+            need = req + bend * allow[k, t]
             r0x, r0y, r0z = sph[k, t, i, 0] - sph[k, t, j, 0], sph[k, t, i, 1] - sph[k, t, j, 1], sph[k, t, i, 2] - sph[k, t, j, 2]
             dux = sph[k, t + 1, i, 0] - sph[k, t + 1, j, 0] - r0x
             duy = sph[k, t + 1, i, 1] - sph[k, t + 1, j, 1] - r0y
