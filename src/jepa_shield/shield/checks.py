@@ -38,6 +38,7 @@ from jepa_shield.shield.geometry import (
     box_signed_distance,
     convex_ccw,
     convex_polygon_clearance,
+    edge_half_planes,
     polygon_signed_distance,
     rot2,
     segment_cover_bound,
@@ -236,7 +237,7 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         np.minimum.at(margin, kk, sb)  # not certified at the finest level: fail
 
 
-PrimitiveField = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+PrimitiveField = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
@@ -245,7 +246,7 @@ def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
     if scene._points is not None or scene.grid is not None or scene.unknown is not None:
         return None
     return (np.array(scene.bounds_lower), np.array(scene.bounds_upper), np.array(scene.boxes_lower),
-            np.array(scene.boxes_upper), np.zeros((0, 3, 2)), np.zeros(0, dtype=np.int64))
+            np.array(scene.boxes_upper), np.zeros((0, 3)))
 
 
 def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
@@ -576,13 +577,9 @@ def _fence_primitive(convex: tuple[np.ndarray | None, ...], lower: np.ndarray, u
     """A fence region as a primitive field (kernels.py); None if a fence is not convex."""
     if any(c is None for c in convex):
         return None
-    polys_ccw = [c for c in convex if c is not None]
-    polys = np.zeros((len(polys_ccw), max((c.shape[0] for c in polys_ccw), default=3), 2))
-    for i, c in enumerate(polys_ccw):
-        polys[i, : c.shape[0]] = c
-    counts = np.array([c.shape[0] for c in polys_ccw], dtype=np.int64)
+    planes = [edge_half_planes(c) for c in convex if c is not None]
     return (np.array([-np.inf, -np.inf, z_band[0]]), np.array([np.inf, np.inf, z_band[1]]),
-            np.array(lower), np.array(upper), polys, counts)
+            np.array(lower), np.array(upper), np.concatenate(planes) if planes else np.zeros((0, 3)))
 
 
 def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,

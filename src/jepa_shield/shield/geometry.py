@@ -84,6 +84,15 @@ def convex_ccw(poly: np.ndarray) -> np.ndarray | None:
     return None
 
 
+def edge_half_planes(poly_ccw: np.ndarray) -> np.ndarray:
+    """The edge lines of a convex CCW polygon [E, 2] as (nx, ny, offset) [E, 3], (nx, ny) the unit
+    inward normal: nx x + ny y + offset is the signed distance to the line, > 0 inside."""
+    a = np.asarray(poly_ccw, dtype=np.float64)
+    e = np.roll(a, -1, axis=0) - a  # [E, 2]
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    return np.concatenate([n, -np.sum(n * a, axis=1, keepdims=True)], axis=1)
+
+
 def convex_polygon_clearance(xy: np.ndarray, poly_ccw: np.ndarray) -> np.ndarray:
     """Min signed distance to the edge lines of a convex CCW polygon: > 0 inside.
 

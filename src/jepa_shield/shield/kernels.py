@@ -206,17 +206,18 @@ def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, ben
 # Swept clearance (c1, c8) against a field made of primitives
 # ------------------------------------------------------------------------------------------------
 # A primitive field (checks.scene_primitive_field, checks.FenceRegion): (inner_lo [3], inner_hi [3], box_lo [B, 3],
-# box_hi [B, 3], poly [F, E, 2], poly_n [F]). Its value at x is the min of: the distance to the
-# faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed),
-# the signed distance to each box (negative inside), and each convex CCW polygon's edge-line
-# clearance in xy (poly_n[f] vertices of row f). Each term is 1-Lipschitz, hence so is the min.
+# box_hi [B, 3], planes [E, 3]). Its value at x is the min of: the distance to the faces of the
+# box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed), the signed
+# distance to each box (negative inside), and the signed distance nx x + ny y + offset to each
+# edge line of the convex fences (geometry.edge_half_planes). Each term is 1-Lipschitz, hence
+# so is the min.
 
 
 @njit(cache=True)
 def field_value(x: float, y: float, z: float, field: tuple) -> float:
     if x != x or y != y or z != z:  # NaN: never certified (min() would drop a NaN operand)
         return -np.inf
-    inner_lo, inner_hi, box_lo, box_hi, poly, poly_n = field
+    inner_lo, inner_hi, box_lo, box_hi, planes = field
     c = min(x - inner_lo[0], inner_hi[0] - x, y - inner_lo[1], inner_hi[1] - y,
             z - inner_lo[2], inner_hi[2] - z)
     p = (x, y, z)
@@ -227,12 +228,8 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
             out2 += max(q, 0.0) ** 2
             inside = max(inside, q)
         c = min(c, np.sqrt(out2) + min(inside, 0.0))
-    for f in range(poly.shape[0]):
-        n = poly_n[f]
-        for i in range(n):
-            ax, ay = poly[f, i, 0], poly[f, i, 1]
-            ex, ey = poly[f, (i + 1) % n, 0] - ax, poly[f, (i + 1) % n, 1] - ay
-            c = min(c, ((x - ax) * -ey + (y - ay) * ex) / np.hypot(ex, ey))
+    for e in range(planes.shape[0]):
+        c = min(c, planes[e, 0] * x + planes[e, 1] * y + planes[e, 2])
     return -np.inf if c != c else c  # NaN: not certified
 
 
