@@ -238,7 +238,7 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
     """
     hinge = fk[2]
     n = q0.shape[1]
-    jac = np.empty((6, n))
+    jac, wjac = np.empty((6, n)), np.empty((6, n))  # J and J W
     gram = np.empty((6, 6))
     err = np.empty(6)
     sol = np.empty(6)
@@ -248,13 +248,13 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
         q[:] = q0[k]
         chain_frames(fk, q, rots_out[k, 0], pos_out[k, 0])
         for t in range(goal_p.shape[1]):
-            q_next, rots, pos = q_out[k, t + 1], rots_out[k, t + 1], pos_out[k, t + 1]
-            q_next[:] = q
-            rots[:] = rots_out[k, t]
-            pos[:] = pos_out[k, t]
-            q = q_next
+            q_out[k, t + 1] = q
+            q = q_out[k, t + 1]
             g_p, g_r = goal_p[k, t], goal_r[k, t]
-            for _ in range(iters):
+            for it in range(iters):
+                # The first iteration starts from the previous step's frames, each later one
+                # from the frames its predecessor wrote.
+                rots, pos = (rots_out[k, t], pos_out[k, t]) if it == 0 else (rots_out[k, t + 1], pos_out[k, t + 1])
                 r_tool = rots[n]
                 for a in range(3):
                     tool[a] = pos[n, a] + r_tool[a, 0] * ee_off[0] + r_tool[a, 1] * ee_off[1] + r_tool[a, 2] * ee_off[2]
@@ -272,20 +272,25 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
                     else:
                         jac[0, j], jac[1, j], jac[2, j] = zx, zy, zz
                         jac[3, j], jac[4, j], jac[5, j] = 0.0, 0.0, 0.0
+                    for a in range(6):
+                        wjac[a, j] = weight[j] * jac[a, j]
                 for a in range(6):
                     for b in range(a + 1):
                         acc = damping * damping if a == b else 0.0
                         for j in range(n):
-                            acc += weight[j] * jac[a, j] * jac[b, j]
+                            acc += wjac[a, j] * jac[b, j]
                         gram[a, b] = acc
                         gram[b, a] = acc
                 _solve_spd(gram, err, sol)
                 for j in range(n):
                     acc = 0.0
                     for a in range(6):
-                        acc += jac[a, j] * sol[a]
-                    q[j] += weight[j] * acc
-                chain_frames(fk, q, rots, pos)
+                        acc += wjac[a, j] * sol[a]
+                    q[j] += acc
+                chain_frames(fk, q, rots_out[k, t + 1], pos_out[k, t + 1])
+            if iters == 0:
+                rots_out[k, t + 1] = rots_out[k, t]
+                pos_out[k, t + 1] = pos_out[k, t]
 
 
 @njit(cache=True, inline="always")

@@ -426,7 +426,7 @@ def c5_terrain(traj: Trajectory, emb: Embodiment, scene: Scene) -> CheckResult:
         if scene.flat_ground_z is None:
             return CheckResult.of(np.full(traj.k, -np.inf), "c5_terrain_unknown")
         return CheckResult.of(np.full(traj.k, min(dyn.max_slope_rad, dyn.max_step_m)), "c5_terrain")
-    worst_slope, worst_step = float(np.max(hm.slope_rad)), float(np.max(hm.step_m))
+    worst_slope, worst_step = hm.worst_slope_rad, hm.worst_step_m
     if worst_slope <= dyn.max_slope_rad and worst_step <= dyn.max_step_m:
         # The whole map is traversable: only "stays on the map" remains. Every footprint sample
         # lies within the footprint radius of a base position on a chord between two states.
@@ -490,13 +490,13 @@ def base_frame(traj: Trajectory) -> Trajectory:
                       traj.qd, traj.ee_pos, traj.ee_vel, local, traj.radii, traj.sphere_link, traj.tracked)
 
 
-def _bends(traj: Trajectory) -> np.ndarray:
-    """[S] 0.0 for spheres that are fixed in the trajectory's frame (on the base link, with a
-    base that does not move in it: a fixed arm, or `base_frame`), else 1.0: only moving spheres'
+def _bends(traj: Trajectory, on_base: np.ndarray) -> np.ndarray:
+    """[S] 0.0 for spheres that are fixed in the trajectory's frame (on_base [S], with a base
+    that does not move in it: a fixed arm, or `base_frame`), else 1.0: only moving spheres'
     paths can stray from their chords."""
     pose, z = traj.base_pose, traj.base_z
     still = bool(np.all(pose == pose[:, :1]) and np.all(z == z[:, :1]))
-    return np.array([0.0 if still and link == "base" else 1.0 for link in traj.sphere_link])
+    return np.where(on_base & still, 0.0, 1.0)
 
 
 def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = SweepConfig(),
@@ -515,11 +515,14 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     if pairs.shape[0] == 0:
         return CheckResult.trivial(traj.k)
     allow = _allowance(traj, cfg) if allowance is None else allowance  # [K, T]
-    group = np.arange(traj.spheres.shape[2]) if groups is None else groups
+    if groups is None:
+        group, on_base = np.arange(traj.spheres.shape[2]), np.array([link == "base" for link in traj.sphere_link])
+    else:
+        group, on_base = groups, groups == 0  # sphere_groups: the base is group 0
     margin = kernels.self_collision_margin(
         np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
         np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(group, dtype=np.intp),
-        _bends(traj), np.ascontiguousarray(allow, dtype=np.float64))
+        _bends(traj, on_base.astype(bool)), np.ascontiguousarray(allow, dtype=np.float64))
     return CheckResult.of(margin, "c7_self_collision")
 
 

@@ -113,6 +113,8 @@ class Heightmap:
     slope_rad: np.ndarray  # [Ny, Nx]
     step_m: np.ndarray  # [Ny, Nx] height range over the 3x3 neighbourhood
     grad: np.ndarray  # [Ny, Nx, 2] (dz/dx, dz/dy) at the nodes (central differences)
+    worst_slope_rad: float  # max of slope_rad
+    worst_step_m: float  # max of step_m
 
     @staticmethod
     def create(z: np.ndarray, origin_xy: Sequence[float], resolution_m: float) -> Heightmap:
@@ -129,7 +131,8 @@ class Heightmap:
         grad = np.stack([gx, gy], axis=-1)
         for a in (zz, slope, step, grad):
             a.setflags(write=False)
-        return Heightmap(zz, _frozen("heightmap.origin_xy", origin_xy, (2,), 1), res, slope, step, grad)
+        return Heightmap(zz, _frozen("heightmap.origin_xy", origin_xy, (2,), 1), res, slope, step, grad,
+                         float(slope.max()), float(step.max()))
 
     def _nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ny, nx = self.z.shape
