@@ -366,11 +366,13 @@ def _as_lists(traj: Trajectory) -> dict:
 
 
 # ----------------------------------------------------------------------------------- timing
-def _median_ms(fn: Callable[[], object], reps: int) -> tuple[float, float]:
-    """(median wall-clock ms, median CPU ms of this process) over `reps` calls after a warm-up.
+def _median_ms(fn: Callable[[], object], reps: int) -> tuple[float, float, float]:
+    """(median wall-clock ms, median CPU ms of this process, fastest CPU ms) over `reps` calls
+    after a warm-up.
 
     On a shared, loaded machine the CPU time is what one dedicated core would take; both are
-    printed so the reader can see the contention.
+    printed so the reader can see the contention, and the fastest call shows how far the
+    median sits above an undisturbed one.
     """
     fn()
     wall, cpu = [], []
@@ -379,7 +381,7 @@ def _median_ms(fn: Callable[[], object], reps: int) -> tuple[float, float]:
         fn()
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu), 1e3 * min(cpu)
 
 
 def main() -> None:
@@ -418,12 +420,13 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"Shield.check, K={K}, H={H}, h_exec={H_EXEC}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
           f"{os.cpu_count()} cores, load average {load:.1f}; times: median CPU ms (median wall ms)")
-    print(f"{'embodiment':20s} {'adm':>5s} {'rollout':>15s} {'brake rollout':>15s} {'Shield.check':>15s} "
-          f"{'checks':>7s} {'reference':>17s} {'speedup':>8s}  rejections per check c1..c8")
+    print(f"{'embodiment':21s} {'adm':>5s} {'rollout':>15s} {'brake rollout':>15s} {'Shield.check':>15s} "
+          f"{'fastest':>7s} {'checks':>7s} {'reference':>17s} {'speedup':>8s}  rejections per check c1..c8")
     for name, adm, tf, ts, tr, sp, fails, tb, tc in rows:
-        print(f"{name:20s} {adm:2d}/{K} {tf[1]:6.2f} ({tf[0]:6.2f}) {tb[1]:6.2f} ({tb[0]:6.2f}) "
-              f"{ts[1]:6.2f} ({ts[0]:6.2f}) {tc:7.2f} {tr[1]:7.1f} ({tr[0]:7.1f}) {sp:7.1f}x  {fails}")
-    print("checks = Shield.check CPU minus both rollouts (derived); speedup = reference / Shield.check, CPU")
+        print(f"{name:21s} {adm:2d}/{K} {tf[1]:6.2f} ({tf[0]:6.2f}) {tb[1]:6.2f} ({tb[0]:6.2f}) "
+              f"{ts[1]:6.2f} ({ts[0]:6.2f}) {ts[2]:7.2f} {tc:7.2f} {tr[1]:7.1f} ({tr[0]:7.1f}) {sp:7.1f}x  {fails}")
+    print("fastest = the fastest Shield.check call, CPU; checks = Shield.check CPU minus both rollouts (derived); "
+          "speedup = reference / Shield.check, CPU")
     assert N_CHECKS == 8
     worst_cpu = max(r[3][1] for r in rows)
     worst_wall = max(r[3][0] for r in rows)
