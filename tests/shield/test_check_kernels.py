@@ -43,12 +43,15 @@ def test_self_collision_margin_is_the_exact_bound_or_below(seed: int, k: int, t:
     pairs = np.ascontiguousarray(pairs[order])
     allow = rng.uniform(0, 0.01, (k, t))
     bends = rng.integers(0, 2, s).astype(np.float64)
-    got = kernels.self_collision_margin(sph, radii, pairs, group, bends, allow)
+    got, settled = kernels.self_collision_margin(sph, radii, pairs, group, bends, allow)
     want = _brute_force(sph, radii, pairs, bends, allow)
     # Pass/fail is exact; a margin is never above the exact one (the broad phase may certify
     # with a smaller gap; a failing candidate is settled at its first negative margin).
     np.testing.assert_array_equal(got >= 0, want >= 0)
     assert np.all(got[want >= 0] <= want[want >= 0] + 1e-12)
+    # A settled failure fails whatever the allowance, zero included.
+    assert np.all(got[settled] < 0)
+    assert np.all(_brute_force(sph, radii, pairs, bends, np.zeros_like(allow))[settled] < 0)
 
 
 # ------------------------------------------------------------------ swept clearance (c1, c8)
@@ -79,8 +82,10 @@ def test_compiled_sweep_equals_numpy_sweep_on_box_scenes(seed, k, t, s, n_boxes,
     want = checks.swept_margin(centres, req, allow, scene.clearance, cfg)
     prim = checks.scene_primitive_field(scene)
     assert prim is not None
-    got = kernels.swept_margin(centres, req, allow, prim, depth, 50)
+    got, settled = kernels.swept_margin(centres, req, allow, prim, depth, 50)
     _assert_same_verdict(got, want)
+    zero = checks.swept_margin(centres, req, np.zeros_like(allow), scene.clearance, cfg)
+    assert np.all(got[settled] < 0) and np.all(zero[settled] < 0)  # fails whatever the allowance
 
 
 def _convex_polygon(rng: np.random.Generator) -> np.ndarray:
@@ -107,8 +112,10 @@ def test_compiled_sweep_equals_numpy_sweep_on_fences(seed, k, t, s) -> None:
     assert region.applies and prim is not None
     cfg = checks.SweepConfig()
     want = checks.swept_margin(centres, req, allow, region.field, cfg)
-    got = kernels.swept_margin(centres, req, allow, prim, cfg.max_depth, cfg.max_refine)
+    got, settled = kernels.swept_margin(centres, req, allow, prim, cfg.max_depth, cfg.max_refine)
     _assert_same_verdict(got, want)
+    zero = checks.swept_margin(centres, req, np.zeros_like(allow), region.field, cfg)
+    assert np.all(got[settled] < 0) and np.all(zero[settled] < 0)  # fails whatever the allowance
 
 
 def test_non_convex_fence_takes_the_general_path() -> None:
@@ -130,7 +137,7 @@ def test_work_bound_fails_the_candidate_in_both_forms() -> None:
     for budget, passes in ((3, False), (20_000, True)):
         cfg = checks.SweepConfig(max_refine=budget)
         want = checks.swept_margin(centres, req, allow, scene.clearance, cfg)
-        got = kernels.swept_margin(centres, req, allow, prim, cfg.max_depth, budget)
+        got, _ = kernels.swept_margin(centres, req, allow, prim, cfg.max_depth, budget)
         assert bool(want[0] >= 0) == bool(got[0] >= 0) == passes
 
 
@@ -211,8 +218,8 @@ def test_kernels_fail_closed_on_non_finite_input() -> None:
         c, a = centres.copy(), allow.copy()
         c[0, 2, 1, 0] = poison
         a[1, 3] = poison
-        swept = kernels.swept_margin(c, req, a, prim, 10, 20_000)
-        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, np.zeros(2, dtype=np.intp), np.ones(2), a)
+        swept = kernels.swept_margin(c, req, a, prim, 10, 20_000)[0]
+        self_col = kernels.self_collision_margin(c, np.full(2, 0.01), pairs, np.zeros(2, dtype=np.intp), np.ones(2), a)[0]
         for m in (swept, self_col):
             assert m[0] == -np.inf and m[1] == -np.inf and m[2] >= 0
 
@@ -254,3 +261,25 @@ def test_base_frame_keeps_every_distance_and_is_the_fk_at_the_origin() -> None:
     at_origin = forward.link_spheres(emb, traj.q.reshape(k * t1, -1), np.zeros((k * t1, 3)), np.zeros(k * t1))
     np.testing.assert_allclose(local.spheres, at_origin.reshape(local.spheres.shape), atol=1e-12)
     assert not local.base_pose.any() and not local.base_twist.any()
+
+
+def test_settled_means_a_failure_no_allowance_can_lift() -> None:
+    """c1: a state inside a box is settled; a chord that only fails because of its allowance is
+    not. c7: chords closer than the radii are settled; clearance eaten by the allowance is not."""
+    scene = Scene.from_boxes([((0.0, 0.0, 0.0), (0.1, 0.1, 0.1))], [-1.0] * 3, [1.0] * 3, 0.0)
+    prim = checks.scene_primitive_field(scene)
+    through = np.array([[-0.5, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])[None, :, None]  # [1, 3, 1, 3]
+    past = np.array([[-0.5, 0.2, 0.0], [0.0, 0.2, 0.0], [0.5, 0.2, 0.0]])[None, :, None]  # 0.1 from the box
+    req = np.array([0.05])
+    margin, settled = kernels.swept_margin(np.concatenate([through, past]), req, np.array([[0.0, 0.0], [0.08, 0.08]]),
+                                           prim, 10, 20_000)
+    assert margin[0] < 0 and settled[0]
+    assert margin[1] < 0 and not settled[1]  # 0.1 >= 0.05 at the states; 0.05 + 0.08 > 0.1 on the chords
+    pairs, group, bends = np.array([[0, 1]], dtype=np.intp), np.array([0, 1], dtype=np.intp), np.ones(2)
+    a = np.stack([np.linspace(-0.2, 0.2, 3), np.zeros(3), np.zeros(3)], -1)  # [3, 3]
+    crossing = np.stack([a, a[::-1]], axis=1)[None]  # [1, 3, 2, 3]: the two centres swap places
+    apart = np.stack([a, a + np.array([0.0, 0.11, 0.0])], axis=1)[None]  # 0.11 apart, radii 0.05 each
+    margin, settled = kernels.self_collision_margin(np.concatenate([crossing, apart]), np.full(2, 0.05), pairs,
+                                                    group, bends, np.full((2, 2), 0.01))
+    assert margin[0] < 0 and settled[0]
+    assert margin[1] < 0 and not settled[1]  # 0.11 - 0.1 clears the radii, not 2 x 0.01 more

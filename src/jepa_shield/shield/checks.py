@@ -26,6 +26,7 @@ c7 and the curvature bound always run compiled. Tests hold each kernel to its Nu
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -76,6 +77,9 @@ class CheckResult:
     margin: np.ndarray  # [K] float, >= 0 iff passed
     codes: tuple[str, ...]  # [K] reason code of a failed candidate, "" where it passed
     applicable: bool
+    # [K] failures that no chord allowance >= 0 could turn into passes (a sampled state is in
+    # collision, ...): the Shield's tight-allowance re-check skips them. None: not known.
+    settled: np.ndarray | None = None
 
     @staticmethod
     def of(margin: np.ndarray, code: str, applicable: bool = True,
@@ -250,7 +254,7 @@ def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
 
 
 def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
-                    field: PrimitiveField, cfg: SweepConfig) -> np.ndarray:
+                    field: PrimitiveField, cfg: SweepConfig) -> tuple[np.ndarray, np.ndarray]:
     return kernels.swept_margin(np.ascontiguousarray(centres, dtype=np.float64),
                                 np.ascontiguousarray(req, dtype=np.float64),
                                 np.ascontiguousarray(allowance, dtype=np.float64), field,
@@ -274,10 +278,9 @@ def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
     allow = _allowance(traj, cfg) if allowance is None else allowance
     prim = scene_primitive_field(scene) if cfg.compiled else None
     if prim is None:
-        margin = swept_margin(traj.spheres, req, allow, scene.clearance, cfg)
-    else:
-        margin = _swept_compiled(traj.spheres, req, allow, prim, cfg)
-    return CheckResult.of(margin, "c1_collision")
+        return CheckResult.of(swept_margin(traj.spheres, req, allow, scene.clearance, cfg), "c1_collision")
+    margin, settled = _swept_compiled(traj.spheres, req, allow, prim, cfg)
+    return dataclasses.replace(CheckResult.of(margin, "c1_collision"), settled=settled)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -519,11 +522,11 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
         group, on_base = np.arange(traj.spheres.shape[2]), np.array([link == "base" for link in traj.sphere_link])
     else:
         group, on_base = groups, groups == 0  # sphere_groups: the base is group 0
-    margin = kernels.self_collision_margin(
+    margin, settled = kernels.self_collision_margin(
         np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
         np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(group, dtype=np.intp),
         _bends(traj, on_base.astype(bool)), np.ascontiguousarray(allow, dtype=np.float64))
-    return CheckResult.of(margin, "c7_self_collision")
+    return dataclasses.replace(CheckResult.of(margin, "c7_self_collision"), settled=settled)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -600,10 +603,9 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
     req = np.asarray(traj.radii, dtype=np.float64)
     prim = region.primitive if cfg.compiled else None
     if prim is None:
-        margin = swept_margin(traj.spheres, req, allow, region.field, cfg)
-    else:
-        margin = _swept_compiled(traj.spheres, req, allow, prim, cfg)
-    return CheckResult.of(margin, "c8_geofence")
+        return CheckResult.of(swept_margin(traj.spheres, req, allow, region.field, cfg), "c8_geofence")
+    margin, settled = _swept_compiled(traj.spheres, req, allow, prim, cfg)
+    return dataclasses.replace(CheckResult.of(margin, "c8_geofence"), settled=settled)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -634,4 +636,11 @@ def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np
         codes = tuple("c6_stop_untracked" if untracked[kk] else
                       next((code for r, code in subs if not r.passed[kk]), "") for kk in range(brake.k))
     margin = np.where(~ok & (margin >= 0), -np.inf, margin)
-    return CheckResult(ok, margin, codes, True)
+    # Settled where a failure does not depend on the allowance: c4, c5, tracking, or a settled
+    # failure of c1 or c8.
+    c1, c4, c5, c8 = (r for r, _ in subs)
+    settled = untracked | ~c4.passed | ~c5.passed
+    for r in (c1, c8):
+        if r.settled is not None:
+            settled = settled | (r.settled & ~r.passed)
+    return CheckResult(ok, margin, codes, True, settled & ~ok)

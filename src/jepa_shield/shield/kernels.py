@@ -42,8 +42,10 @@ def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.n
 
 @njit(cache=True)
 def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
-                          bends: np.ndarray, allow: np.ndarray) -> np.ndarray:
-    """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j.
+                          bends: np.ndarray, allow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j, and
+    settled [K]: the candidate fails whatever the allowance (it fails with none at all, or a
+    centre is not finite).
 
     sph [K, T+1, S, 3] centres, radii [S], pairs [P, 2], group [S] any grouping of the spheres
     (checks.sphere_groups: their links), bends [S] 1.0 where a sphere's path may stray from its
@@ -58,7 +60,7 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
     difference moves linearly along the chords, so the minimum distance over a step is exactly a
     point-to-segment distance, which must clear r_i + r_j plus the extra approach. Runs follow
     the order of `pairs`: sorted by group (checks.self_collision_pairs) they are long; any order
-    gives the same verdict. A candidate is settled at its first negative margin (as in
+    gives the same verdict. A candidate's search stops at its first negative margin (as in
     `swept_margin`, a failing margin is some negative number, not the minimum).
     """
     n_cand, t1, n_sph = sph.shape[0], sph.shape[1], sph.shape[2]
@@ -68,10 +70,12 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
         n_grp = max(n_grp, group[s] + 1)
     n_pairs = pairs.shape[0]
     out = np.empty(n_cand)
+    settled = np.zeros(n_cand, dtype=np.bool_)
     centre, spread = np.empty((n_sph, 3)), np.empty(n_sph)
     g_centre, g_reach, g_count, g_bends = np.empty((n_grp, 3)), np.empty(n_grp), np.empty(n_grp), np.zeros(n_grp)
     for s in range(n_sph):
         g_bends[group[s]] = max(g_bends[group[s]], bends[s])
+    no_bends = np.zeros(max(n_sph, n_grp))
     w_centre, w_spread = np.empty((max(n_win, 1), n_sph, 3)), np.empty((max(n_win, 1), n_sph))
     w_allow = np.zeros(max(n_win, 1))
     # Where each run ends: pairs p..block_end[p]-1 join the same two groups, p..run_end[p]-1
@@ -89,6 +93,7 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
         if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(allow[k])) and np.all(np.isfinite(radii))
                 and np.all(np.isfinite(bends))):
             out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
+            settled[k] = not np.all(np.isfinite(centre))
             continue
         # Group balls: the members' mean, reaching every member's motion ball (radius included).
         g_centre[:] = 0.0
@@ -113,34 +118,49 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
             w_allow[w] = 0.0
             for t in range(w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)):
                 w_allow[w] = max(w_allow[w], allow[k, t])
-        margin = np.inf
-        p = 0
-        while p < n_pairs and margin >= 0.0:  # a run of pairs between the same two groups
-            ga, gb = group[pairs[p, 0]], group[pairs[p, 1]]
-            end = block_end[p]
-            gap = _ball_gap(g_centre[ga], g_reach[ga], g_centre[gb], g_reach[gb],
-                            (g_bends[ga] + g_bends[gb]) * a_max, margin)
+        args = (sph, k, radii, pairs, group, allow, a_max, w_allow, centre, spread, g_centre, g_reach, w_centre,
+                w_spread, block_end, run_end)
+        margin = _scan_pairs(*args, bends, g_bends)
+        if margin < 0.0:  # do the chords themselves fail (no allowance at all)? Then none can help.
+            settled[k] = _scan_pairs(*args, no_bends, no_bends) < 0.0
+        out[k] = margin
+    return out, settled
+
+
+@njit(cache=True)
+def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
+                allow: np.ndarray, a_max: float, w_allow: np.ndarray, centre: np.ndarray, spread: np.ndarray,
+                g_centre: np.ndarray, g_reach: np.ndarray, w_centre: np.ndarray, w_spread: np.ndarray,
+                block_end: np.ndarray, run_end: np.ndarray, bends: np.ndarray, g_bends: np.ndarray) -> float:
+    """Candidate k's margin over every pair (self_collision_margin), stopping at the first
+    negative one: group runs, then sphere runs, then single pairs."""
+    margin = np.inf
+    p, n_pairs = 0, pairs.shape[0]
+    while p < n_pairs and margin >= 0.0:  # a run of pairs between the same two groups
+        ga, gb = group[pairs[p, 0]], group[pairs[p, 1]]
+        end = block_end[p]
+        gap = _ball_gap(g_centre[ga], g_reach[ga], g_centre[gb], g_reach[gb], (g_bends[ga] + g_bends[gb]) * a_max,
+                        margin)
+        if gap >= 0.0:
+            margin = min(margin, gap)
+            p = end
+            continue
+        while p < end and margin >= 0.0:  # a run with the same first sphere
+            i = pairs[p, 0]
+            stop = run_end[p]
+            gap = _ball_gap(centre[i], spread[i] + radii[i], g_centre[gb], g_reach[gb], (bends[i] + g_bends[gb]) * a_max,
+                            margin)
             if gap >= 0.0:
                 margin = min(margin, gap)
-                p = end
-                continue
-            while p < end and margin >= 0.0:  # a run with the same first sphere
-                i = pairs[p, 0]
-                stop = run_end[p]
-                gap = _ball_gap(centre[i], spread[i] + radii[i], g_centre[gb], g_reach[gb],
-                                (bends[i] + g_bends[gb]) * a_max, margin)
-                if gap >= 0.0:
-                    margin = min(margin, gap)
-                else:
-                    for m in range(p, stop):
-                        if margin < 0.0:
-                            break
-                        margin = _pair_margin(sph, k, i, pairs[m, 1], radii, bends[i] + bends[pairs[m, 1]], allow,
-                                              centre, spread, a_max, w_centre, w_spread, w_allow, margin)
-                p = stop
-            p = end
-        out[k] = margin
-    return out
+            else:
+                for m in range(p, stop):
+                    if margin < 0.0:
+                        break
+                    j = pairs[m, 1]
+                    margin = _pair_margin(sph, k, i, j, radii, bends[i] + bends[j], allow, centre, spread, a_max,
+                                          w_centre, w_spread, w_allow, margin)
+            p = stop
+    return margin
 
 
 @njit(cache=True, inline="always")
@@ -235,16 +255,19 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
 
 @njit(cache=True)
 def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
-                 field: tuple, max_depth: int, max_refine: int) -> np.ndarray:
-    """checks.swept_margin for a primitive field, one candidate at a time -> [K].
+                 field: tuple, max_depth: int, max_refine: int) -> tuple[np.ndarray, np.ndarray]:
+    """checks.swept_margin for a primitive field, one candidate at a time -> margin [K], settled [K].
 
     centres [K, T+1, S, 3]; req [S]; allowance [K, T]. The same bound and the same refinement
     rule (bisect a chord whose endpoint bound falls short, up to max_depth levels; more than
     max_refine bisections fail the candidate), depth first instead of level by level: a
-    candidate's pass/fail and, when it passes, its margin are identical.
+    candidate's pass/fail and, when it passes, its margin are identical. settled: the candidate
+    fails whatever the allowance, because a sampled state (where no allowance applies) is short
+    of its clearance, or a centre is not finite.
     """
     n_cand, t1, n_sph = centres.shape[0], centres.shape[1], centres.shape[2]
     out = np.empty(n_cand)
+    settled = np.zeros(n_cand, dtype=np.bool_)
     c = np.empty(t1)
     depth_max = max_depth + 1
     st_a = np.empty((depth_max + 1, 3))
@@ -271,6 +294,7 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
             mx, my, mz = mx / t1, my / t1, mz / t1
             if not (np.isfinite(mx) and np.isfinite(my) and np.isfinite(mz)):  # NaN/inf: fail
                 margin = -np.inf
+                settled[k] = True
                 break
             spread2 = 0.0
             for t in range(t1):
@@ -282,6 +306,7 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                 continue
             for t in range(t1):
                 c[t] = field_value(centres[k, t, s, 0], centres[k, t, s, 1], centres[k, t, s, 2], field)
+                settled[k] |= c[t] < req[s]
                 margin = min(margin, c[t] - req[s])
             for t in range(t1 - 1):
                 need = req[s] + allowance[k, t]
@@ -325,7 +350,7 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                     st_d[top] = st_d[top + 1] = d + 1
                     top += 1
         out[k] = margin
-    return out
+    return out, settled
 
 
 @njit(cache=True)

@@ -199,16 +199,17 @@ class Shield:
                   ) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
         candidates it failed with the tighter midpoint-FK allowance. The tight bound is never
-        larger, so a pass under the cheap one is a pass under the tight one: pass/fail is exactly
-        the tight-allowance verdict, paying for forward kinematics only where it can matter."""
+        larger, so a pass under the cheap one is a pass under the tight one, and a settled
+        failure (`CheckResult.settled`) fails under any allowance: pass/fail is exactly the
+        tight-allowance verdict, paying for forward kinematics only where it can matter."""
         sweep = self.config.sweep
         if not sweep.curvature_allowance:
             return [run(traj, np.zeros((traj.k, traj.horizon))) for run in runs]
         cheap = checks.path_allowance(traj)
         first = [run(traj, cheap) for run in runs]
-        failed = np.stack([~r.passed for r in first])  # [checks, K]
+        failed = np.stack([_unsettled_failures(r) for r in first])  # [checks, K]
         if not (sweep.midpoint_fk and failed.any() and traj.horizon and traj.spheres.shape[2]):
-            return first
+            return first  # (settled failures fail under any allowance: nothing to re-check)
         idx = np.nonzero(failed.any(axis=0))[0]
         sub = _select(traj, idx)
         tight = self._tight_allowance(sub, cheap[idx])
@@ -264,8 +265,9 @@ class Shield:
         else:  # two tiers, as in `_two_tier`
             cheap = checks.path_allowance(brake)
             result = stop(every, brake, cheap)
-            if cfg.midpoint_fk and brake.horizon and brake.spheres.shape[2] and not result.passed.all():
-                idx = np.nonzero(~result.passed)[0]
+            redo = _unsettled_failures(result)
+            if cfg.midpoint_fk and brake.horizon and brake.spheres.shape[2] and redo.any():
+                idx = np.nonzero(redo)[0]
                 sub = _select(brake, idx)
                 result = _merge(result, stop(idx, sub, self._tight_allowance(sub, cheap[idx])), idx)
         if np.any(bad):
@@ -347,6 +349,11 @@ def _select(traj: Trajectory, idx: np.ndarray) -> Trajectory:
         traj.qd[idx], traj.ee_pos[idx], traj.ee_vel[idx], traj.spheres[idx], traj.radii,
         traj.sphere_link, np.asarray(traj.tracked)[idx],
     )  # fmt: skip
+
+
+def _unsettled_failures(r: checks.CheckResult) -> np.ndarray:
+    """[K] failures a tighter allowance might turn into passes (the re-check's candidates)."""
+    return ~r.passed if r.settled is None else ~r.passed & ~r.settled
 
 
 def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) -> checks.CheckResult:

@@ -20,7 +20,7 @@ from jepa_shield.types import ActionChunks
 
 def warm_up_scene() -> Scene:
     """Boxes, a heightmap and a convex geofence: every compiled path of c1..c8. One box
-    encloses every robot's base origin, so c1 fails and the tight-allowance path runs too."""
+    encloses every robot's base origin, so c1 fails."""
     x = np.linspace(-4.0, 4.0, 9)
     heights = Heightmap.create(np.zeros((9, 9)) + 0.01 * x[None], (-4.0, -4.0), 1.0)
     fence = np.array([[-3.5, -3.5], [3.5, -3.5], [3.5, 3.5], [-3.5, 3.5]])
@@ -38,6 +38,10 @@ def warm_up() -> dict[str, float]:
         emb = load_embodiment(name)
         actions = 0.05 * rng.standard_normal((2, 4, emb.mask.shape[0])) * emb.mask
         t0 = time.perf_counter()
-        Shield(emb).check(forward.rest_state(emb), ActionChunks(actions, emb.dt, emb.mask), scene, 2)
+        shield, state = Shield(emb), forward.rest_state(emb)
+        shield.check(state, ActionChunks(actions, emb.dt, emb.mask), scene, 2)
+        # The tight allowance runs only for failures it might lift, which a given scene may
+        # not produce: compile it directly.
+        shield._tight_allowance(shield.trajectory(state, actions, scene))
         seconds[name] = time.perf_counter() - t0
     return seconds
