@@ -125,6 +125,22 @@ def test_omron_base_twist_moves_the_base(rs_env) -> None:
     assert abs(s1.base_twist[1] - 0.2) < 0.02
 
 
+@pytest.mark.parametrize(("channel", "twist"), [(0, -0.03), (1, 0.03), (2, 0.02), (2, -0.1), (0, -0.3)])
+def test_omron_base_tracks_small_twists(rs_env, channel: int, twist: float) -> None:
+    """The shield's base model integrates the commanded twist: the simulated base must settle at
+    it, also below the joints' friction dead band (a dead-band-only compensation drove the yaw
+    at 2.1 x small commands and the linear joints at 0.12 x)."""
+    env = rs_env("PandaOmron", render=False, depth=False)
+    a = np.zeros(ACTION_DIM)
+    a[channel] = twist
+    achieved = []
+    for _ in range(8):
+        env.step(a)
+        achieved.append(env.robot_state().base_twist[channel])
+    ratio = float(np.mean(achieved[3:])) / twist
+    assert 0.85 < ratio < 1.1
+
+
 def test_certified_stop_holds_the_omron_base(rs_env) -> None:
     """F1 from a moving base, then F1 again from every state: the base stops and stays (the
     friction compensation must not turn a stop's small residual commands into kicks)."""

@@ -15,7 +15,8 @@ is `RobosuiteConfig.ee_speed_mps`; the angular scale `ee_ang_speed_radps` is set
 a[0:3] = R_base^T v_ee / ee_speed_mps, a[3:6] = R_base^T w_ee / ee_ang_speed_radps (clipped to
 [-1, 1]), gripper = gripper. PandaOmron (HYBRID_MOBILE_BASE) adds the torso (held: 0), the
 base's normalised joint velocities (base_vx, base_vy in m/s over `base_speed_mps`, base_wz over
-`base_ang_speed_radps`, robosuite's actuator ranges, plus the joints' friction dead band, so the
+`base_ang_speed_radps`, robosuite's actuator ranges; each through the inverse of the simulated
+joint's measured command -> twist map (`base_command`: friction creep and dead band), so the
 simulated base tops out at 0.75 m/s and 1.33 rad/s) and the mode flag (-1: arm goals from the
 achieved pose). With the base moving, the arm is commanded the ee velocity relative to the base.
 
@@ -129,14 +130,24 @@ class RobosuiteConfig:
     ee_ang_speed_radps: float = 2.5
     base_speed_mps: float = 1.0  # omron actuator_mobile_forward/side ctrlrange
     base_ang_speed_radps: float = 1.5  # omron actuator_mobile_yaw ctrlrange
-    # The planar joints' frictionloss (250 N, 250 N m) over the actuators' kv (1000, 1500): the
-    # steady-state shortfall of a velocity command (measured: 0.3 m/s -> 0.05 m/s uncompensated).
-    base_friction_mps: float = 0.25
-    base_ang_friction_radps: float = 250.0 / 1500.0
-    # Below these speeds the dead band is added in proportion (full above): a stop's small
-    # residual commands must not become +-0.25 m/s kicks, which made F1 stops drift and spin.
-    base_friction_ramp_mps: float = 0.05
-    base_ang_friction_ramp_radps: float = 0.05
+    # The planar joints' frictionloss (250 N, 250 N m) against the velocity actuators (kv 1000,
+    # 1500): the simulated base's steady twist is not its command. Measured steady-state maps
+    # (held command, 8 steps, arm at reset; checked by test_omron_base_tracks_small_twists):
+    # (achieved twist grid, actuator command grid), SI, per channel (vx, vy, wz); the adapter
+    # commands the interpolated inverse, so the base moves at the twist the shield predicted.
+    # The linear joints creep at ~2-4% of a command below their 0.25 m/s dead band and follow
+    # it minus 0.25 m/s above; the yaw joint creeps at 48% below ~0.3 rad/s and follows it minus
+    # 0.17 rad/s above (a dead band of 250 / 1500 rad/s alone turned small yaw commands into
+    # twice the predicted turn).
+    base_vx_map: tuple[tuple[float, ...], tuple[float, ...]] = (
+        (0.0, 0.0051, 0.0315, 0.0512, 0.1006, 0.150, 0.75),
+        (0.0, 0.25, 0.28, 0.30, 0.35, 0.40, 1.0))
+    base_vy_map: tuple[tuple[float, ...], tuple[float, ...]] = (
+        (0.0, 0.0093, 0.0304, 0.0502, 0.0996, 0.149, 0.75),
+        (0.0, 0.25, 0.28, 0.30, 0.35, 0.40, 1.0))
+    base_wz_map: tuple[tuple[float, ...], tuple[float, ...]] = (
+        (0.0, 0.0048, 0.048, 0.0959, 0.1439, 0.1612, 0.181, 0.2307, 0.4296, 0.8271, 1.33),
+        (0.0, 0.01, 0.10, 0.20, 0.30, 0.33, 0.35, 0.40, 0.60, 1.0, 1.5))
     lift_target_m: float = 0.10  # goal height of the cube above the table top
     labels: LabelConfig = field(default_factory=LabelConfig)
     # The shield's known region (outside counts as occupied), world, m. Its floor is below the
@@ -160,6 +171,14 @@ PRESETS: dict[str, RobosuiteConfig] = {
     "fast": RobosuiteConfig(render=False, depth=False),
     "collect": RobosuiteConfig(context_frames=1),
 }
+
+
+def base_command(twist: np.ndarray, cfg: RobosuiteConfig) -> np.ndarray:
+    """The Omron's actuator command [3] (SI) under which the simulated base settles at `twist`
+    [3] (vx, vy m/s, wz rad/s; base frame): the measured steady-state maps inverted."""
+    tw = np.asarray(twist, dtype=np.float64)
+    maps = (cfg.base_vx_map, cfg.base_vy_map, cfg.base_wz_map)
+    return np.array([np.sign(v) * np.interp(abs(v), ach, cmd) for v, (ach, cmd) in zip(tw, maps, strict=True)])
 
 
 @dataclass(frozen=True)
@@ -327,13 +346,8 @@ class RobosuiteEnv:
         out = np.zeros(self._action_dim)
         if self._base_slice is not None:
             tw = a[BASE_TWIST]
-            # Velocity actuators against joint friction: the joint settles frictionloss / kv
-            # below its command, so the command adds that dead band back (ramped in near zero).
-            band = np.array([c.base_friction_mps, c.base_friction_mps, c.base_ang_friction_radps])
-            ramp = np.array([c.base_friction_ramp_mps, c.base_friction_ramp_mps, c.base_ang_friction_ramp_radps])
             scale = np.array([c.base_speed_mps, c.base_speed_mps, c.base_ang_speed_radps])
-            cmd = tw + band * np.clip(tw / ramp, -1.0, 1.0)
-            out[self._base_slice] = np.clip(cmd / scale, -1.0, 1.0)
+            out[self._base_slice] = np.clip(base_command(tw, c) / scale, -1.0, 1.0)
             # The arm rides on the base: command the ee velocity relative to it.
             v_base = rot_t.T @ np.array([tw[0], tw[1], 0.0])
             r = self.data.site_xpos[self._site] - self._base_origin()
