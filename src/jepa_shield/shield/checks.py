@@ -305,9 +305,13 @@ def _rel(limit: float, value: np.ndarray) -> np.ndarray:
     return (limit - value) / limit if limit > 0 else -value
 
 
-def _with_initial(initial: np.ndarray, seq: np.ndarray) -> np.ndarray:
-    """Prepend the initial velocity [K, D] to a velocity sequence [K, T, D] -> [K, T+1, D]."""
-    return np.concatenate([initial[:, None], seq], axis=1)
+def _rates(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.ndarray, v_lim: list[float],
+           a_lim: list[float], dt: float) -> np.ndarray:
+    """kernels.rate_margin: velocity and acceleration limits of a group of channels -> [K]."""
+    f64 = np.float64
+    return kernels.rate_margin(np.ascontiguousarray(vel, f64), np.ascontiguousarray(cmd, f64),
+                               np.ascontiguousarray(init, f64), group, np.array(v_lim, f64), np.array(a_lim, f64),
+                               float(dt))
 
 
 def c3_vel_acc(traj: Trajectory, emb: Embodiment, actions: np.ndarray, live: np.ndarray,
@@ -321,31 +325,20 @@ def c3_vel_acc(traj: Trajectory, emb: Embodiment, actions: np.ndarray, live: np.
     lim, dt = emb.limits, traj.dt
     parts: list[np.ndarray] = []  # each [K]
     joints = emb.kinematics.joints
-    if joints:
-        vmax = np.array([j.vel_limit for j in joints])
-        amax = np.array([j.acc_limit for j in joints])
-        acc = np.abs(np.diff(_with_initial(init_qd, traj.qd), axis=1)) / dt  # [K, T, n]
-        parts.append(np.min((vmax - np.abs(traj.qd)) / vmax, axis=(1, 2)))
-        parts.append(np.min((amax - acc) / amax, axis=(1, 2)))
+    if joints:  # each joint its own group; no commanded joint speeds (the executed ones twice)
+        qd = np.ascontiguousarray(traj.qd, dtype=np.float64)
+        parts.append(_rates(qd, qd, init_qd, np.arange(len(joints)), [j.vel_limit for j in joints],
+                            [j.acc_limit for j in joints], dt))
     if np.any(live[EE_LINEAR]):
-        speed = np.maximum(_norm(traj.ee_vel),
-                           _norm(actions[..., EE_LINEAR]))  # [K, T]
-        acc = _norm(np.diff(_with_initial(init_ee_vel, traj.ee_vel), axis=1)) / dt
-        parts.append(np.min(_rel(lim.ee_lin_vel, speed), axis=1))
-        parts.append(np.min(_rel(lim.ee_lin_acc, acc), axis=1))
+        parts.append(_rates(traj.ee_vel, actions[..., EE_LINEAR], init_ee_vel, np.zeros(3, dtype=np.intp),
+                            [lim.ee_lin_vel], [lim.ee_lin_acc], dt))
     if np.any(live[EE_ANGULAR]):
         parts.append(np.min(_rel(lim.ee_ang_vel, _norm(actions[..., EE_ANGULAR])), axis=1))
     if live[GRIPPER]:
         parts.append(np.min(1.0 - np.abs(actions[..., GRIPPER]), axis=1))
-    if emb.moves_base:
-        tw = traj.base_twist  # [K, T, 3]
-        lin = np.maximum(_norm(tw[..., :2]), _norm(actions[..., 0:2]))
-        ang = np.maximum(np.abs(tw[..., 2]), np.abs(actions[..., 2]))
-        dtw = np.diff(_with_initial(init_twist, tw), axis=1) / dt  # [K, T, 3]
-        parts.append(np.min(_rel(lim.base_lin_vel, lin), axis=1))
-        parts.append(np.min(_rel(lim.base_ang_vel, ang), axis=1))
-        parts.append(np.min(_rel(lim.base_lin_acc, _norm(dtw[..., :2])), axis=1))
-        parts.append(np.min(_rel(lim.base_ang_acc, np.abs(dtw[..., 2])), axis=1))
+    if emb.moves_base:  # planar speed (vx, vy) and yaw rate
+        parts.append(_rates(traj.base_twist, actions[..., 0:3], init_twist, np.array([0, 0, 1], dtype=np.intp),
+                            [lim.base_lin_vel, lim.base_ang_vel], [lim.base_lin_acc, lim.base_ang_acc], dt))
     if not parts:
         return CheckResult.trivial(traj.k)
     return CheckResult.of(np.min(np.stack(parts), axis=0), "c3_vel_acc")

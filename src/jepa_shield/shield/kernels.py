@@ -398,6 +398,52 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
 
 
 @njit(cache=True)
+def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.ndarray, v_lim: np.ndarray,
+                a_lim: np.ndarray, dt: float) -> np.ndarray:
+    """c3's relative margin [K] for a set of channels: min over steps and channel groups of
+    (limit - value) / limit (-value for a zero limit).
+
+    vel [K, T, D] executed and cmd [K, T, D] commanded velocities, init [K, D] the velocity
+    before step 0, group [D] each channel's group (0..G-1): a group's speed is the norm of its
+    channels (one channel: its magnitude). Checked: the larger of the executed and commanded
+    speeds against v_lim [G], and |change of the executed velocity| / dt against a_lim [G].
+    NaN anywhere gives -inf (min() would drop it).
+    """
+    n_cand, horizon, n_ch = vel.shape
+    n_grp = v_lim.shape[0]
+    single = np.full(n_grp, -1)  # the channel of a one-channel group, else -1
+    count = np.zeros(n_grp, dtype=np.int64)
+    for d in range(n_ch):
+        count[group[d]] += 1
+        single[group[d]] = d
+    out = np.empty(n_cand)
+    v2, c2, a2 = np.empty(n_grp), np.empty(n_grp), np.empty(n_grp)
+    for k in range(n_cand):
+        m = np.inf
+        for t in range(horizon):
+            v2[:] = 0.0
+            c2[:] = 0.0
+            a2[:] = 0.0
+            for d in range(n_ch):
+                dv = vel[k, t, d] - (init[k, d] if t == 0 else vel[k, t - 1, d])
+                v2[group[d]] += vel[k, t, d] ** 2
+                c2[group[d]] += cmd[k, t, d] ** 2
+                a2[group[d]] += dv * dv
+            for g in range(n_grp):
+                if count[g] == 1:  # |x| itself rather than sqrt(x^2)
+                    d = single[g]
+                    dv = vel[k, t, d] - (init[k, d] if t == 0 else vel[k, t - 1, d])
+                    speed, accel = max(abs(vel[k, t, d]), abs(cmd[k, t, d])), abs(dv) / dt
+                else:
+                    speed, accel = np.sqrt(max(v2[g], c2[g])), np.sqrt(a2[g]) / dt
+                for lim, value in ((v_lim[g], speed), (a_lim[g], accel)):
+                    r = (lim - value) / lim if lim > 0.0 else -value
+                    m = -np.inf if r != r else min(m, r)
+        out[k] = m
+    return out
+
+
+@njit(cache=True)
 def finite_rows(k: int, arrays: tuple) -> np.ndarray:
     """[K] whether candidate k's rows of every array (each C-contiguous, K leading) are finite."""
     ok = np.ones(k, dtype=np.bool_)
