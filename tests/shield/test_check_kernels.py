@@ -283,3 +283,25 @@ def test_settled_means_a_failure_no_allowance_can_lift() -> None:
                                                     group, bends, np.full((2, 2), 0.01))
     assert margin[0] < 0 and settled[0]
     assert margin[1] < 0 and not settled[1]  # 0.11 - 0.1 clears the radii, not 2 x 0.01 more
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 3), st.integers(1, 6), st.booleans())
+def test_rate_margin_is_the_velocity_and_acceleration_rule(seed: int, k: int, t: int, zero_limit: bool) -> None:
+    """Against the rule written in NumPy: a 2-channel norm group and a single channel."""
+    rng = np.random.default_rng(seed)
+    vel, cmd, init = rng.normal(0, 0.5, (k, t, 3)), rng.normal(0, 0.5, (k, t, 3)), rng.normal(0, 0.5, (k, 3))
+    v_lim, a_lim, dt = np.array([0.0 if zero_limit else 0.8, 0.6]), np.array([2.0, 3.0]), 0.05
+    got = kernels.rate_margin(vel, cmd, init, np.array([0, 0, 1], dtype=np.intp), v_lim, a_lim, dt)
+
+    def rel(lim: float, value: np.ndarray) -> np.ndarray:
+        return (lim - value) / lim if lim > 0 else -value
+
+    dv = np.diff(np.concatenate([init[:, None], vel], axis=1), axis=1)  # [K, T, 3]
+    planar = np.maximum(np.linalg.norm(vel[..., :2], axis=-1), np.linalg.norm(cmd[..., :2], axis=-1))
+    yaw = np.maximum(np.abs(vel[..., 2]), np.abs(cmd[..., 2]))
+    want = np.min(np.stack([rel(v_lim[0], planar), rel(a_lim[0], np.linalg.norm(dv[..., :2], axis=-1) / dt),
+                            rel(v_lim[1], yaw), rel(a_lim[1], np.abs(dv[..., 2]) / dt)]), axis=(0, 2))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    vel[0, 0, 1] = np.nan
+    assert kernels.rate_margin(vel, cmd, init, np.array([0, 0, 1], dtype=np.intp), v_lim, a_lim, dt)[0] == -np.inf

@@ -25,7 +25,7 @@ def test_warm_up_compiles_every_kernel_the_shield_calls() -> None:
         "from jepa_shield.embodiment import kernels as e\n"
         "warmup.warm_up()\n"
         "names = ['s.' + n for n in ('bilinear', 'curvature', 'finite_rows', 'midpoint_deviation', 'self_collision_margin',"
-        " 'swept_margin', 'to_base_frame', 'zmp_margin')]\n"
+        " 'rate_margin', 'swept_margin', 'to_base_frame', 'zmp_margin')]\n"
         "names += ['e.' + n for n in ('arm_track', 'frames_batch', 'integrate_se2', 'place')]\n"
         "print(' '.join(n for n in names if not eval(n).signatures))\n"
     )
