@@ -499,14 +499,15 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
                       allowance: np.ndarray | None = None, groups: np.ndarray | None = None) -> CheckResult:
     """c7: non-adjacent link spheres never overlap, along the whole motion.
 
-    Valid for any frame the spheres move rigidly with; the Shield passes `base_frame(traj)`.
+    Distances between spheres do not depend on the frame, so any frame the robot moves
+    rigidly in will do; for a moving base the Shield passes `base_frame(traj)`.
 
     Two centres moving linearly in a step have a linearly moving difference, so the minimum
     distance over the step is exact (point-to-segment); each moving sphere's path may stray
     from its chord by the curvature allowance (`_bends`), so each pair must clear by up to twice
-    the allowance more. Bounding balls of each link's and each
-    sphere's motion certify the pairs that stay far apart (kernels.self_collision_margin).
-    `groups` [S]: `sphere_groups` (default: every sphere its own group; same verdict, slower).
+    the allowance more. Bounding balls of each link's and each sphere's motion certify the pairs
+    that stay far apart (kernels.self_collision_margin). `groups` [S]: `sphere_groups`
+    (default: every sphere its own group; the same verdict, slower).
     """
     if pairs.shape[0] == 0:
         return CheckResult.trivial(traj.k)
