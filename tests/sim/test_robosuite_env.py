@@ -241,3 +241,32 @@ def test_base_policy_rates_run_on_a_robosuite_suite() -> None:
     results = measure_rates("rs-panda", 1, "expert", tasks=("lift",))
     assert [(r.task, r.index) for r in results] == [("lift", 0)]
     assert summarise(results)["lift"] == (1.0, 0.0, 1)  # the unperturbed expert lifts cleanly
+
+
+@pytest.mark.xfail(strict=True, reason="fallback.FallbackLadder.stop re-plans F1 from the measured velocity at every "
+                   "decision and executes only its first h_exec steps: with h_exec x dt <= reaction_time_s that is the "
+                   "reaction-time hold, so repeated F1 never brakes (the closed-loop collisions on rs-omron / rs-panda)")
+@pytest.mark.parametrize("robot", ["Panda", "PandaOmron"])
+def test_repeated_certified_stops_bring_the_tool_to_rest(rs_env, robot: str) -> None:
+    """F1 decisions in a row, as the controller issues them (h_exec = 2): the tool must come to
+    rest within the certified stopping distance d(v) = v t_react + v^2 / (2 a), plus the OSC's
+    measured tracking overshoot (< 2.1 cm at 0.25 m/s)."""
+    from jepa_shield.fallback import FallbackLadder
+    from jepa_shield.shield.braking import stopping_distance
+
+    env = rs_env(robot, render=False, depth=False)
+    emb = env.embodiment
+    for i in range(10):  # up, away from the table, to 0.2 m/s
+        env.step(_action((0.0, 0.0, 0.2 * min(1.0, (i + 1) / 5))))
+    state = env.robot_state()
+    lim = emb.limits
+    certified = float(stopping_distance(np.linalg.norm(state.ee_vel), lim.brake_decel_mps2, lim.reaction_time_s))
+    ladder = FallbackLadder(emb)
+    z0 = state.ee_pos[2]
+    for _ in range(10):  # 1 s of F1 decisions
+        stop = ladder.stop(env.robot_state(), 2)
+        ladder.record(stop, from_candidate=False)
+        env.execute_chunk(stop)
+    end = env.robot_state()
+    assert end.ee_pos[2] - z0 < certified + 0.021
+    assert np.linalg.norm(end.ee_vel) < 0.02
