@@ -42,6 +42,13 @@ Known gap (PandaOmron): the spec's chain includes the torso slide, which the shi
 while the adapter holds the torso (its action is 0): predicted torso motion is motion the arm's
 joints must make instead.
 
+Known gap (every robot): robosuite's OSC tracks a velocity command with a lag, so when the command
+brakes, the tool runs past the commanded path: measured 0.5 / 1.5 / 1.7-2.0 cm at 0.1 / 0.2 /
+0.25 m/s (certified braking profile or an abrupt zero, Panda and PandaOmron). The forward models
+assume exact tracking and the specs' 1 cm sensor margin does not cover it; with the table's graze
+allowance (`graze_drop_m`) the fingertips keep 3.4 mm to the real table top at the lowest tool
+height c1 admits, so a fast stop near the table can press the fingers into it.
+
 Snapshots: a full copy of MuJoCo's mjData plus every scalar/array attribute of robosuite's
 controllers and grippers (OSC goal, gripper's current action, base goal velocity, torso goal),
 the env's timers and this adapter's counters; restore is bit-identical (tested).
