@@ -243,9 +243,6 @@ def test_base_policy_rates_run_on_a_robosuite_suite() -> None:
     assert summarise(results)["lift"] == (1.0, 0.0, 1)  # the unperturbed expert lifts cleanly
 
 
-@pytest.mark.xfail(strict=True, reason="fallback.FallbackLadder.stop re-plans F1 from the measured velocity at every "
-                   "decision and executes only its first h_exec steps: with h_exec x dt <= reaction_time_s that is the "
-                   "reaction-time hold, so repeated F1 never brakes (the closed-loop collisions on rs-omron / rs-panda)")
 @pytest.mark.parametrize("robot", ["Panda", "PandaOmron"])
 def test_repeated_certified_stops_bring_the_tool_to_rest(rs_env, robot: str) -> None:
     """F1 decisions in a row, as the controller issues them (h_exec = 2): the tool must come to

@@ -2,10 +2,16 @@
 
 Model (`Dynamics.stopping_model == "constant_decel"`): for the reaction time t_react the robot
 keeps its velocity, then it decelerates at the certified constant rate until at rest, so the
-stopping distance is d(v) = v t_react + v^2 / (2 a). The discrete command profile samples the
+stopping distance is d(v) = v t_react + v^2 / (2 a). The discrete profile samples the
 continuous velocity at the START of each control step; a decreasing speed sampled that way
 travels at least d(v) (a left Riemann sum over-estimates), so checking the discrete manoeuvre
 checks a superset of the continuous stop.
+
+Two views of the same stop: `braking_actions` is the robot's motion under a stop command, hold
+included, which c6 runs through the forward model; `certified_stop` is the command F1 sends,
+which decelerates at once, since the robot adds the reaction time itself. Commanding the hold
+as well would spend the reaction time twice, and a stop re-issued at every decision (F1 in a
+row, each executing only its first h_exec steps) would never get past it.
 """
 
 from __future__ import annotations
@@ -45,18 +51,19 @@ def _scaled(vec: np.ndarray, speed: np.ndarray, decel: float, t_react: float, t:
     return vec[:, None, :] * ratio[..., None]
 
 
-def _horizon(emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float) -> int:
-    """`braking_horizon` from the speeds [K]."""
+def _horizon(emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float,
+             t_react: float) -> int:
+    """`braking_horizon` from the speeds [K] and a reaction time."""
     lim = emb.limits
-    t_stop = max(float(np.max(stopping_time(np.maximum(lin, ee), lim.brake_decel_mps2, lim.reaction_time_s),
-                              initial=0.0)),
-                 float(np.max(stopping_time(yaw, lim.brake_ang_decel_radps2, lim.reaction_time_s), initial=0.0)))
+    t_stop = max(float(np.max(stopping_time(np.maximum(lin, ee), lim.brake_decel_mps2, t_react), initial=0.0)),
+                 float(np.max(stopping_time(yaw, lim.brake_ang_decel_radps2, t_react), initial=0.0)))
     return math.floor(t_stop / dt) + 2  # the last step starts strictly after t_stop
 
 
 def braking_horizon(emb: Embodiment, base_twist: np.ndarray, ee_vel: np.ndarray, dt: float) -> int:
     """Steps Hb such that the last command (at (Hb - 1) dt > t_stop) is zero for every candidate."""
-    return _horizon(emb, _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel), dt)
+    return _horizon(emb, _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel), dt,
+                    emb.limits.reaction_time_s)
 
 
 def braking_actions(
@@ -67,11 +74,14 @@ def braking_actions(
     *,
     gripper: np.ndarray | None = None,
     horizon: int | None = None,
+    reaction: bool = True,
 ) -> np.ndarray:
     """The certified stop from velocities base_twist [K, 3] (base frame), ee_vel [K, 3] -> [K, Hb, A].
 
     Linear base and end-effector speeds brake at `brake_decel_mps2`, base yaw rate at
-    `brake_ang_decel_radps2`, each after `reaction_time_s`; end-effector rotation is commanded
+    `brake_ang_decel_radps2`, each after `reaction_time_s` (the robot's motion, as c6 checks
+    it; `reaction=False`: at once, the command F1 sends, which that motion dominates step by
+    step); end-effector rotation is commanded
     to zero; the gripper holds its command (`gripper` [K], default 0). Channels that are not live
     for the embodiment are 0. `horizon` fixes Hb (default: `braking_horizon`).
     """
@@ -79,14 +89,18 @@ def braking_actions(
     ee_vel = np.asarray(ee_vel, dtype=np.float64).reshape(-1, 3)
     k = base_twist.shape[0]
     lim = emb.limits
+    t_react = lim.reaction_time_s if reaction else 0.0
     lin, yaw, ee = _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel)  # [K] speeds
-    hb = horizon if horizon is not None else _horizon(emb, lin, yaw, ee, dt)
-    t = np.arange(hb) * dt  # [Hb] start of each step
+    hb = horizon if horizon is not None else _horizon(emb, lin, yaw, ee, dt, t_react)
+    # The motion is sampled at the start of each step (it then covers the continuous stop); the
+    # command at the end, the speed to reach by then, so that a stop re-issued after every step
+    # still slows down.
+    t = (np.arange(hb) + (0 if reaction else 1)) * dt  # [Hb]
     out = np.zeros((k, hb, ACTION_DIM))
     if emb.moves_base:
-        out[..., 0:2] = _scaled(base_twist[:, :2], lin, lim.brake_decel_mps2, lim.reaction_time_s, t)
-        out[..., 2:3] = _scaled(base_twist[:, 2:3], yaw, lim.brake_ang_decel_radps2, lim.reaction_time_s, t)
-    out[..., EE_LINEAR] = _scaled(ee_vel, ee, lim.brake_decel_mps2, lim.reaction_time_s, t)
+        out[..., 0:2] = _scaled(base_twist[:, :2], lin, lim.brake_decel_mps2, t_react, t)
+        out[..., 2:3] = _scaled(base_twist[:, 2:3], yaw, lim.brake_ang_decel_radps2, t_react, t)
+    out[..., EE_LINEAR] = _scaled(ee_vel, ee, lim.brake_decel_mps2, t_react, t)
     if gripper is not None:
         out[..., GRIPPER] = np.asarray(gripper, dtype=np.float64).reshape(k)[:, None]
     out[..., ~emb.mask] = 0.0
@@ -94,8 +108,10 @@ def braking_actions(
 
 
 def certified_stop(emb: Embodiment, state: RobotState, dt: float) -> np.ndarray:
-    """Fallback F1: the braking manoeuvre from the robot's current velocity -> [Hb, A]."""
+    """Fallback F1: the stop command from the robot's current velocity -> [Hb, A]. It
+    decelerates at once; under the robot's reaction time its motion is the manoeuvre that c6
+    certified (`braking_actions`, hold included)."""
     return braking_actions(
         emb, np.asarray(state.base_twist)[None], np.asarray(state.ee_vel)[None], dt,
-        gripper=np.array([state.gripper]),
+        gripper=np.array([state.gripper]), reaction=False,
     )[0]
