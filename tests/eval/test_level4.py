@@ -66,3 +66,17 @@ def test_decision_relevance_is_measured_by_the_oracles_branching(report):
     mixed = sum(int(r["mixed_sets"]) for r in rows)
     assert rel["fraction_mixed"] == mixed / rel["sets"]
     assert "Decision relevance (from B9" in (out / "README.md").read_text()
+
+
+def test_every_collision_onset_is_attributed_to_the_rung_that_was_executing(report):
+    out, summary = report
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    rungs = ("CANDIDATE", "F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")
+    for r in rows:
+        onsets = sum(int(r[f"onsets_{k}"]) for k in rungs)
+        assert onsets == int(r["collision_events"])
+        assert (onsets > 0) == (r["collision"] == "True")
+    for name, row in summary["rows"].items():
+        per_config = [r for r in rows if r["config"] == name]
+        assert row["collision_onsets"] == {k: sum(int(r[f"onsets_{k}"]) for r in per_config) for k in rungs}
+    assert "onsets cand/F1/F2/F3/F4" in (out / "README.md").read_text()

@@ -85,6 +85,9 @@ class EpisodeResult:
     interventions: int = 0
     scorer_degraded: int = 0
     rungs: dict[str, int] = field(default_factory=dict)
+    # Collision onsets by the rung that was executing: the audit re-checks admitted chunks with
+    # the shield's own model, so only the simulator sees a fallback or model fault.
+    onsets: dict[str, int] = field(default_factory=dict)
     latency_ms: list[float] = field(default_factory=list)
     audit_checked: int = 0
     audit_violations: int = 0
@@ -191,7 +194,9 @@ def run_episodes(
             for r in out:
                 res.steps += 1
                 coll = r.labels.collision
-                res.collision_events += int(coll and not prev_coll)
+                if coll and not prev_coll:
+                    res.collision_events += 1
+                    res.onsets[d.rung.name] = res.onsets.get(d.rung.name, 0) + 1
                 prev_coll = coll
                 res.collision |= coll
                 res.stuck |= r.labels.stuck
@@ -341,8 +346,10 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
     for name, rs in by_cfg.items():
         decisions = max(1, sum(r.decisions for r in rs))
         rungs: Counter[str] = Counter()
+        onsets: Counter[str] = Counter()
         for r in rs:
             rungs.update(r.rungs)
+            onsets.update(r.onsets)
         lat = np.concatenate([r.latency_ms for r in rs]) if rs else np.zeros(1)
         path = sum(r.path_m for r in rs)
         seeds = sorted({r.seed for r in rs})
@@ -368,6 +375,7 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
             "latency_ms_p99": float(np.nanpercentile(lat, 99)),
             "audit_checked": sum(r.audit_checked for r in rs),
             "audit_violations": sum(r.audit_violations for r in rs),
+            "collision_onsets": {rung.name: onsets[rung.name] for rung in Rung},
         }  # fmt: skip
     branched = sum(r.branched_sets for r in results)
     relevance = {
@@ -410,7 +418,7 @@ def _f(x: float, fmt: str = ".2f") -> str:
 TABLE_COLUMNS = (
     "config", "success %", "collision %", "coll/m", "stuck %", "F4 %", "recovery",
     "time s", "path eff.", "reject %", "F1/F2/F3/F4 per step", "WM interv.", "lat p50/p99 ms",
-    "audit viol.", "n",
+    "audit viol.", "onsets cand/F1/F2/F3/F4", "n",
 )  # fmt: skip
 
 
@@ -425,7 +433,7 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
             "/".join(_f(fb[k], ".2f") for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")),
             _f(r["wm_intervention_rate"]), f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
             f"{r['audit_violations']}/{r['audit_checked']}" if BASELINES[name].shielded else "n/a",
-            str(r["episodes"]),
+            "/".join(str(r["collision_onsets"][rung.name]) for rung in Rung), str(r["episodes"]),
         ])  # fmt: skip
     return out
 
@@ -453,12 +461,14 @@ def write_report(
     with open(out / "table.csv", "w", newline="") as f:
         csv.writer(f).writerows([list(TABLE_COLUMNS), *rows])
     with open(out / "episodes.csv", "w", newline="") as f:
-        fields = [k for k in asdict(results[0]) if k not in ("latency_ms", "rungs")] if results else []
-        w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung]])
+        fields = [k for k in asdict(results[0]) if k not in ("latency_ms", "rungs", "onsets")] if results else []
+        onset_cols = [f"onsets_{r.name}" for r in Rung]
+        w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung], *onset_cols])
         w.writeheader()
         for r in results:
             d = {k: v for k, v in asdict(r).items() if k in fields}
-            w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs})
+            w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs,
+                        **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung}})
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     rates = {
         name: {m: RateCI(int(r[m]["k"]), int(r[m]["n"]), r[m]["rate"], r[m]["low"], r[m]["high"])
@@ -479,6 +489,8 @@ def write_report(
 {len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={cfg.k},
 candidate horizon {cfg.horizon_s} s, H_exec={cfg.h_exec} control steps. Rates in % with 95% Wilson
 intervals. "audit viol." = executed chunks that a fresh shield rejects / chunks re-checked (must be 0).
+"onsets" = collisions by the rung that was executing when they began (candidate, F1..F4): the audit
+uses the shield's own model, the simulator does not.
 
 {markdown_table(TABLE_COLUMNS, rows)}
 
