@@ -81,9 +81,9 @@ def braking_actions(
     Linear base and end-effector speeds brake at `brake_decel_mps2`, base yaw rate at
     `brake_ang_decel_radps2`, each after `reaction_time_s` (the robot's motion, as c6 checks
     it; `reaction=False`: at once, the command F1 sends, which that motion dominates step by
-    step); end-effector rotation is commanded
-    to zero; the gripper holds its command (`gripper` [K], default 0). Channels that are not live
-    for the embodiment are 0. `horizon` fixes Hb (default: `braking_horizon`).
+    step); end-effector rotation is commanded to zero; the gripper holds its command (`gripper`
+    [K], default 0). Channels that are not live for the embodiment are 0. `horizon` fixes Hb
+    (default: `braking_horizon`).
     """
     base_twist = np.asarray(base_twist, dtype=np.float64).reshape(-1, 3)
     ee_vel = np.asarray(ee_vel, dtype=np.float64).reshape(-1, 3)

@@ -26,7 +26,6 @@ c7 and the curvature bound always run compiled. Tests hold each kernel to its Nu
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -83,8 +82,10 @@ class CheckResult:
 
     @staticmethod
     def of(margin: np.ndarray, code: str, applicable: bool = True,
-           override: np.ndarray | None = None, override_code: str = "") -> CheckResult:
-        """passed = margin >= 0 (the boundary rule); `override` [K] forces failures."""
+           override: np.ndarray | None = None, override_code: str = "",
+           settled: np.ndarray | None = None) -> CheckResult:
+        """passed = margin >= 0 (the boundary rule); `override` [K] forces failures; `settled`
+        as in the class."""
         m = np.asarray(margin, dtype=np.float64)
         passed = m >= 0  # NaN compares False: fails
         if override is not None:
@@ -95,7 +96,7 @@ class CheckResult:
                           for i, p in enumerate(passed.tolist()))
         if override is not None:
             passed = passed & ~override
-        return CheckResult(passed, m, codes, applicable)
+        return CheckResult(passed, m, codes, applicable, settled)
 
     @staticmethod
     def trivial(k: int) -> CheckResult:
@@ -280,7 +281,7 @@ def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
     if prim is None:
         return CheckResult.of(swept_margin(traj.spheres, req, allow, scene.clearance, cfg), "c1_collision")
     margin, settled = _swept_compiled(traj.spheres, req, allow, prim, cfg)
-    return dataclasses.replace(CheckResult.of(margin, "c1_collision"), settled=settled)
+    return CheckResult.of(margin, "c1_collision", settled=settled)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -520,7 +521,7 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
         np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
         np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(group, dtype=np.intp),
         _bends(traj, on_base.astype(bool)), np.ascontiguousarray(allow, dtype=np.float64))
-    return dataclasses.replace(CheckResult.of(margin, "c7_self_collision"), settled=settled)
+    return CheckResult.of(margin, "c7_self_collision", settled=settled)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -599,7 +600,7 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
     if prim is None:
         return CheckResult.of(swept_margin(traj.spheres, req, allow, region.field, cfg), "c8_geofence")
     margin, settled = _swept_compiled(traj.spheres, req, allow, prim, cfg)
-    return dataclasses.replace(CheckResult.of(margin, "c8_geofence"), settled=settled)
+    return CheckResult.of(margin, "c8_geofence", settled=settled)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -411,13 +411,12 @@ def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.nd
     """
     n_cand, horizon, n_ch = vel.shape
     n_grp = v_lim.shape[0]
-    single = np.full(n_grp, -1)  # the channel of a one-channel group, else -1
     count = np.zeros(n_grp, dtype=np.int64)
     for d in range(n_ch):
         count[group[d]] += 1
-        single[group[d]] = d
     out = np.empty(n_cand)
-    v2, c2, a2 = np.empty(n_grp), np.empty(n_grp), np.empty(n_grp)
+    v2, c2, a2 = np.empty(n_grp), np.empty(n_grp), np.empty(n_grp)  # squared norms per group
+    v1, a1 = np.empty(n_grp), np.empty(n_grp)  # |x| of a one-channel group's speed and change
     for k in range(n_cand):
         m = np.inf
         for t in range(horizon):
@@ -425,15 +424,15 @@ def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.nd
             c2[:] = 0.0
             a2[:] = 0.0
             for d in range(n_ch):
+                g = group[d]
                 dv = vel[k, t, d] - (init[k, d] if t == 0 else vel[k, t - 1, d])
-                v2[group[d]] += vel[k, t, d] ** 2
-                c2[group[d]] += cmd[k, t, d] ** 2
-                a2[group[d]] += dv * dv
+                v2[g] += vel[k, t, d] ** 2
+                c2[g] += cmd[k, t, d] ** 2
+                a2[g] += dv * dv
+                v1[g], a1[g] = max(abs(vel[k, t, d]), abs(cmd[k, t, d])), abs(dv)
             for g in range(n_grp):
                 if count[g] == 1:  # |x| itself rather than sqrt(x^2)
-                    d = single[g]
-                    dv = vel[k, t, d] - (init[k, d] if t == 0 else vel[k, t - 1, d])
-                    speed, accel = max(abs(vel[k, t, d]), abs(cmd[k, t, d])), abs(dv) / dt
+                    speed, accel = v1[g], a1[g] / dt
                 else:
                     speed, accel = np.sqrt(max(v2[g], c2[g])), np.sqrt(a2[g]) / dt
                 for lim, value in ((v_lim[g], speed), (a_lim[g], accel)):

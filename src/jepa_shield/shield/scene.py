@@ -17,6 +17,7 @@ a verdict can never be computed against a scene that changed (or turned NaN) aft
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -113,8 +114,14 @@ class Heightmap:
     slope_rad: np.ndarray  # [Ny, Nx]
     step_m: np.ndarray  # [Ny, Nx] height range over the 3x3 neighbourhood
     grad: np.ndarray  # [Ny, Nx, 2] (dz/dx, dz/dy) at the nodes (central differences)
-    worst_slope_rad: float  # max of slope_rad
-    worst_step_m: float  # max of step_m
+
+    @functools.cached_property
+    def worst_slope_rad(self) -> float:
+        return float(self.slope_rad.max())
+
+    @functools.cached_property
+    def worst_step_m(self) -> float:
+        return float(self.step_m.max())
 
     @staticmethod
     def create(z: np.ndarray, origin_xy: Sequence[float], resolution_m: float) -> Heightmap:
@@ -131,8 +138,7 @@ class Heightmap:
         grad = np.stack([gx, gy], axis=-1)
         for a in (zz, slope, step, grad):
             a.setflags(write=False)
-        return Heightmap(zz, _frozen("heightmap.origin_xy", origin_xy, (2,), 1), res, slope, step, grad,
-                         float(slope.max()), float(step.max()))
+        return Heightmap(zz, _frozen("heightmap.origin_xy", origin_xy, (2,), 1), res, slope, step, grad)
 
     def _nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ny, nx = self.z.shape

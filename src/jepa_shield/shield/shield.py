@@ -56,6 +56,9 @@ class ShieldConfig:
         return presets[name]
 
 
+SweptRun = Callable[[Trajectory, np.ndarray, np.ndarray], checks.CheckResult]  # (traj, allowance, indices)
+
+
 class _Reject(Exception):
     """Internal: the whole candidate set is inadmissible for one reason."""
 
@@ -171,42 +174,47 @@ class Shield:
                              checks.sphere_groups(emb, traj.sphere_link))
         region = checks.FenceRegion.of(emb, scene)
 
-        swept = [
-            lambda t, allow: checks.c1_collision(t, scene, emb, sweep, allow),
-            lambda t, allow: checks.c8_geofence(t, emb, scene, sweep, allow, region),
-        ]
-        c7_run = lambda t, allow: checks.c7_self_collision(t, pairs, sweep, allow, groups)  # noqa: E731
+        def c1(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
+            return checks.c1_collision(t, scene, emb, sweep, allow)
+
+        def c8(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
+            return checks.c8_geofence(t, emb, scene, sweep, allow, region)
+
+        def c7(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
+            return checks.c7_self_collision(t, pairs, sweep, allow, groups)
+
         if emb.moves_base and pairs.shape[0]:
             # In the base frame the base's arc drops out of c7's allowance (checks.base_frame).
-            c1, c8 = self._two_tier(traj, swept)
-            (c7,) = self._two_tier(checks.base_frame(traj), [c7_run])
+            r1, r8 = self._two_tier(traj, [c1, c8])
+            (r7,) = self._two_tier(checks.base_frame(traj), [c7])
         else:  # a fixed base: the world frame is the base frame, so share one tight allowance
-            c1, c8, c7 = self._two_tier(traj, [*swept, c7_run])
+            r1, r8, r7 = self._two_tier(traj, [c1, c8, c7])
         results = [
-            c1,
+            r1,
             checks.c2_joint_limits(traj, emb),
             checks.c3_vel_acc(traj, emb, clean, live, init_qd, init_twist, init_ee),
             checks.c4_stability(traj, emb, init_twist, scene, self._support),
             checks.c5_terrain(traj, emb, scene),
             self._c6(traj, clean, scene, h_exec, region),
-            c7,
-            c8,
+            r7,
+            r8,
         ]
         return _assemble(results, pre_codes)
 
-    def _two_tier(self, traj: Trajectory,
-                  runs: list[Callable[[Trajectory, np.ndarray], checks.CheckResult]]
-                  ) -> list[checks.CheckResult]:
+    def _two_tier(self, traj: Trajectory, runs: list[SweptRun]) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
         candidates it failed with the tighter midpoint-FK allowance. The tight bound is never
         larger, so a pass under the cheap one is a pass under the tight one, and a settled
         failure (`CheckResult.settled`) fails under any allowance: pass/fail is exactly the
-        tight-allowance verdict, paying for forward kinematics only where it can matter."""
+        tight-allowance verdict, paying for forward kinematics only where it can matter.
+
+        Each run gets a trajectory, its allowance [M, T] and the candidates' indices [M]."""
         sweep = self.config.sweep
+        every = np.arange(traj.k)
         if not sweep.curvature_allowance:
-            return [run(traj, np.zeros((traj.k, traj.horizon))) for run in runs]
+            return [run(traj, np.zeros((traj.k, traj.horizon)), every) for run in runs]
         cheap = checks.path_allowance(traj)
-        first = [run(traj, cheap) for run in runs]
+        first = [run(traj, cheap, every) for run in runs]
         failed = np.stack([_unsettled_failures(r) for r in first])  # [checks, K]
         if not (sweep.midpoint_fk and failed.any() and traj.horizon and traj.spheres.shape[2]):
             return first  # (settled failures fail under any allowance: nothing to re-check)
@@ -219,7 +227,7 @@ class Shield:
             if pick.size == 0:
                 out.append(res)
             else:
-                out.append(_merge(res, run(_select(sub, pick), tight[pick]), idx[pick]))
+                out.append(_merge(res, run(_select(sub, pick), tight[pick], idx[pick]), idx[pick]))
         return out
 
     def _tight_allowance(self, traj: Trajectory, cheap: np.ndarray | None = None) -> np.ndarray:
@@ -256,20 +264,10 @@ class Shield:
             brake = _sanitised(brake, bad)
         cfg = self.config.sweep
 
-        def stop(idx: np.ndarray, t: Trajectory, allow: np.ndarray) -> checks.CheckResult:
+        def stop(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
             return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow, region)
 
-        every = np.arange(brake.k)
-        if not cfg.curvature_allowance:
-            result = stop(every, brake, np.zeros((brake.k, brake.horizon)))
-        else:  # two tiers, as in `_two_tier`
-            cheap = checks.path_allowance(brake)
-            result = stop(every, brake, cheap)
-            redo = _unsettled_failures(result)
-            if cfg.midpoint_fk and brake.horizon and brake.spheres.shape[2] and redo.any():
-                idx = np.nonzero(redo)[0]
-                sub = _select(brake, idx)
-                result = _merge(result, stop(idx, sub, self._tight_allowance(sub, cheap[idx])), idx)
+        (result,) = self._two_tier(brake, [stop])
         if np.any(bad):
             codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
             result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
