@@ -52,15 +52,17 @@ def test_shapes(embs, name: str) -> None:
 
 @pytest.mark.parametrize("name", BUILTINS)
 def test_vectorised_equals_per_candidate_loop(embs, name: str) -> None:
+    """Bit for bit: the IK runs its candidates as SIMD lanes (11 = a full 8-wide vector plus a
+    remainder), and a candidate's trajectory must not depend on its batch."""
     emb = embs[name]
     state = forward.rest_state(emb)
-    a = _random_actions(emb, 6, 8, 0.3, seed=3)
+    a = _random_actions(emb, 11, 8, 0.3, seed=3)
     batched = _fields(forward.rollout(emb, state, a, DT))
     for k in range(a.shape[0]):
         single = _fields(forward.rollout(emb, state, a[k : k + 1], DT))
         for key, v in single.items():
             if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == 1 and key != "radii":
-                np.testing.assert_allclose(batched[key][k], v[0], atol=1e-10, err_msg=key)
+                np.testing.assert_array_equal(batched[key][k], v[0], err_msg=key)
 
 
 @pytest.mark.parametrize("name", BUILTINS)

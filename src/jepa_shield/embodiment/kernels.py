@@ -2,9 +2,10 @@
 
 Closed-loop DLS IK is sequential over horizon steps and iterations, and tiny per candidate (a
 6 x n Jacobian): batched NumPy spends its time there in per-call overhead, not in arithmetic.
-These kernels run one candidate at a time in compiled code. They are deterministic (no fastmath,
-no threads), so a candidate's trajectory depends on its own inputs only, never on the batch or
-the machine's thread count. Forward kinematics is checked against MuJoCo in the tests.
+These kernels run in compiled code, one candidate at a time, or (the IK) all candidates in lock
+step as SIMD lanes. They are deterministic (no fastmath, no threads), so a candidate's trajectory
+depends on its own inputs only, never on the batch or the machine's thread count. Forward
+kinematics is checked against MuJoCo in the tests.
 
 `fk` is the chain as a tuple (Chain.fk): offset_pos [n, 3], offset_rot [n, 3, 3] (joint i's
 frame is offset_rot[i] Rz(q_i) in its parent's), hinge [n] (False: slide along z), mount_pos
@@ -121,33 +122,6 @@ def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray
 
 
 @njit(cache=True)
-def _solve_spd(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
-    """x = a^-1 b for a symmetric positive definite [m, m] (Cholesky; a is overwritten)."""
-    m = a.shape[0]
-    for j in range(m):
-        d = a[j, j]
-        for k in range(j):
-            d -= a[j, k] * a[j, k]
-        d = np.sqrt(d) if d > 0.0 else np.nan  # not SPD: NaN, which marks the candidate untracked
-        a[j, j] = d
-        for i in range(j + 1, m):
-            v = a[i, j]
-            for k in range(j):
-                v -= a[i, k] * a[j, k]
-            a[i, j] = v / d
-    for i in range(m):  # L y = b
-        v = b[i]
-        for k in range(i):
-            v -= a[i, k] * x[k]
-        x[i] = v / a[i, i]
-    for i in range(m - 1, -1, -1):  # L^T x = y
-        v = x[i]
-        for k in range(i + 1, m):
-            v -= a[k, i] * x[k]
-        x[i] = v / a[i, i]
-
-
-@njit(cache=True)
 def _rz(yaw: float, out: np.ndarray) -> None:
     c, s = np.cos(yaw), np.sin(yaw)
     out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
@@ -224,6 +198,141 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
                     goal_r[k, t, a, b] = r_wb[0, a] * r_t[0, b] + r_wb[1, a] * r_t[1, b] + r_wb[2, a] * r_t[2, b]
 
 
+# The IK runs all K candidates in lock step with the candidate index innermost ([..., K] arrays):
+# each equation then becomes a loop over K that the compiler turns into SIMD instructions, so
+# the long dependency chains of one candidate's solve (square roots, divisions) overlap with
+# the other candidates'. Every lane does the scalar operations in the scalar order (no fastmath,
+# no FMA contraction), so a candidate's result is bit-identical alone or in any batch.
+@njit(cache=True, inline="always")
+def _advance_lanes(r: np.ndarray, p: np.ndarray, off: np.ndarray, rot: np.ndarray, qi: np.ndarray, hinge: bool,
+                   c: np.ndarray, s: np.ndarray, r_out: np.ndarray, p_out: np.ndarray) -> None:
+    """`_advance` for K configurations: r [3, 3, K], p [3, K], qi [K] -> r_out, p_out."""
+    nk = qi.shape[0]
+    if hinge:
+        for kk in range(nk):
+            c[kk], s[kk] = np.cos(qi[kk]), np.sin(qi[kk])
+    else:
+        c[:], s[:] = 1.0, 0.0
+    for a in range(3):
+        for kk in range(nk):
+            p_out[a, kk] = p[a, kk] + r[a, 0, kk] * off[0] + r[a, 1, kk] * off[1] + r[a, 2, kk] * off[2]
+            w0 = r[a, 0, kk] * rot[0, 0] + r[a, 1, kk] * rot[1, 0] + r[a, 2, kk] * rot[2, 0]
+            w1 = r[a, 0, kk] * rot[0, 1] + r[a, 1, kk] * rot[1, 1] + r[a, 2, kk] * rot[2, 1]
+            w2 = r[a, 0, kk] * rot[0, 2] + r[a, 1, kk] * rot[1, 2] + r[a, 2, kk] * rot[2, 2]
+            r_out[a, 0, kk] = c[kk] * w0 + s[kk] * w1
+            r_out[a, 1, kk] = c[kk] * w1 - s[kk] * w0
+            r_out[a, 2, kk] = w2
+            if not hinge:
+                p_out[a, kk] += w2 * qi[kk]
+
+
+@njit(cache=True)
+def _frames_lanes(fk: FK, q: np.ndarray, mount_r: np.ndarray, mount_p: np.ndarray, c: np.ndarray, s: np.ndarray,
+                  rots: np.ndarray, pos: np.ndarray) -> None:
+    """`chain_frames` for K configurations q [n, K] into rots [n+1, 3, 3, K], pos [n+1, 3, K];
+    mount_r [3, 3, K], mount_p [3, K] the mount repeated per lane; c, s [K] scratch."""
+    off_pos, off_rot, hinge = fk[0], fk[1], fk[2]
+    rots[0], pos[0] = 0.0, 0.0
+    for a in range(3):
+        rots[0, a, a] = 1.0
+    for i in range(q.shape[0]):
+        r, p = (mount_r, mount_p) if i == 0 else (rots[i], pos[i])
+        _advance_lanes(r, p, off_pos[i], off_rot[i], q[i], hinge[i], c, s, rots[i + 1], pos[i + 1])
+
+
+@njit(cache=True)
+def _solve_spd_lanes(a: np.ndarray, b: np.ndarray, x: np.ndarray, v: np.ndarray) -> None:
+    """x = a^-1 b for K symmetric positive definite systems (Cholesky): a [m, m, K] (overwritten),
+    b [m, K] -> x [m, K]; v [K] scratch. Explicit loops over K throughout: NumPy expressions on
+    slices would allocate."""
+    m, nk = a.shape[0], a.shape[2]
+    for j in range(m):
+        for kk in range(nk):
+            v[kk] = a[j, j, kk]
+        for k in range(j):
+            for kk in range(nk):
+                v[kk] -= a[j, k, kk] * a[j, k, kk]
+        for kk in range(nk):  # not SPD: NaN, which marks the candidate untracked
+            a[j, j, kk] = np.sqrt(v[kk]) if v[kk] > 0.0 else np.nan
+        for i in range(j + 1, m):
+            for kk in range(nk):
+                v[kk] = a[i, j, kk]
+            for k in range(j):
+                for kk in range(nk):
+                    v[kk] -= a[i, k, kk] * a[j, k, kk]
+            for kk in range(nk):
+                a[i, j, kk] = v[kk] / a[j, j, kk]
+    for i in range(m):  # L y = b
+        for kk in range(nk):
+            v[kk] = b[i, kk]
+        for k in range(i):
+            for kk in range(nk):
+                v[kk] -= a[i, k, kk] * x[k, kk]
+        for kk in range(nk):
+            x[i, kk] = v[kk] / a[i, i, kk]
+    for i in range(m - 1, -1, -1):  # L^T x = y
+        for kk in range(nk):
+            v[kk] = x[i, kk]
+        for k in range(i + 1, m):
+            for kk in range(nk):
+                v[kk] -= a[k, i, kk] * x[k, kk]
+        for kk in range(nk):
+            x[i, kk] = v[kk] / a[i, i, kk]
+
+
+@njit(cache=True)
+def _dls_step(hinge: np.ndarray, ee_off: np.ndarray, weight: np.ndarray, damping: float, g_p: np.ndarray,
+              g_r: np.ndarray, rots: np.ndarray, pos: np.ndarray, q: np.ndarray, jac: np.ndarray,
+              wjac: np.ndarray, gram: np.ndarray, err: np.ndarray, sol: np.ndarray, tool: np.ndarray,
+              v: np.ndarray) -> None:
+    """One weighted DLS iteration of K candidates in place on q [n, K], from their frames
+    rots [n+1, 3, 3, K], pos [n+1, 3, K] towards goals g_p [3, K], g_r [3, 3, K] (see arm_ik).
+    Scratch: jac, wjac [6, n, K], gram [6, 6, K], err, sol [6, K], tool [3, K], v [K]."""
+    n, nk = q.shape
+    r = rots[n]  # the tool's orientation [3, 3, K]
+    for a in range(3):
+        for kk in range(nk):
+            tool[a, kk] = pos[n, a, kk] + r[a, 0, kk] * ee_off[0] + r[a, 1, kk] * ee_off[1] + r[a, 2, kk] * ee_off[2]
+            err[a, kk] = g_p[a, kk] - tool[a, kk]
+    # vee(G R^T), with (G R^T)[i, j] = sum_m G[i, m] R[j, m]
+    for a, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
+        for kk in range(nk):
+            err[3 + a, kk] = 0.5 * ((g_r[i, 0, kk] * r[j, 0, kk] + g_r[i, 1, kk] * r[j, 1, kk] + g_r[i, 2, kk] * r[j, 2, kk])
+                                    - (g_r[j, 0, kk] * r[i, 0, kk] + g_r[j, 1, kk] * r[i, 1, kk] + g_r[j, 2, kk] * r[i, 2, kk]))
+    for j in range(n):  # J [6, n]: hinge [z x (p_tool - p_j); z], slide [z; 0]
+        z, o = rots[j + 1], pos[j + 1]
+        for kk in range(nk):
+            zx, zy, zz = z[0, 2, kk], z[1, 2, kk], z[2, 2, kk]
+            if hinge[j]:
+                dx, dy, dz = tool[0, kk] - o[0, kk], tool[1, kk] - o[1, kk], tool[2, kk] - o[2, kk]
+                jac[0, j, kk], jac[1, j, kk], jac[2, j, kk] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+                jac[3, j, kk], jac[4, j, kk], jac[5, j, kk] = zx, zy, zz
+            else:
+                jac[0, j, kk], jac[1, j, kk], jac[2, j, kk] = zx, zy, zz
+                jac[3, j, kk], jac[4, j, kk], jac[5, j, kk] = 0.0, 0.0, 0.0
+        for a in range(6):
+            for kk in range(nk):
+                wjac[a, j, kk] = weight[j] * jac[a, j, kk]
+    for a in range(6):  # J W J^T + damping^2 I
+        for b in range(a + 1):
+            for kk in range(nk):
+                v[kk] = damping * damping if a == b else 0.0
+            for j in range(n):
+                for kk in range(nk):
+                    v[kk] += wjac[a, j, kk] * jac[b, j, kk]
+            for kk in range(nk):
+                gram[a, b, kk] = gram[b, a, kk] = v[kk]
+    _solve_spd_lanes(gram, err, sol, v)
+    for j in range(n):  # dq = W J^T sol
+        for kk in range(nk):
+            v[kk] = 0.0
+        for a in range(6):
+            for kk in range(nk):
+                v[kk] += wjac[a, j, kk] * sol[a, kk]
+        for kk in range(nk):
+            q[j, kk] += v[kk]
+
+
 @njit(cache=True)
 def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_p: np.ndarray,
            goal_r: np.ndarray, damping: float, iters: int, q_out: np.ndarray, rots_out: np.ndarray,
@@ -234,68 +343,42 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
     frames rots_out [K, H+1, n+1, 3, 3], pos_out [K, H+1, n+1, 3]. Each iteration, weighted DLS:
     dq = W J^T (J W J^T + damping^2 I)^-1 e, W = diag(weight) [n], with e the tool's position
     error and its first-order rotation error vee(G R^T); J the geometric Jacobian (hinge:
-    [z x (p_tool - p_j); z], slide: [z; 0]). A joint of weight 0 never moves.
+    [z x (p_tool - p_j); z], slide: [z; 0]). A joint of weight 0 never moves. Each iteration
+    starts from the frames the previous one ended with.
     """
-    hinge = fk[2]
-    n = q0.shape[1]
-    jac, wjac = np.empty((6, n)), np.empty((6, n))  # J and J W
-    gram = np.empty((6, 6))
-    err = np.empty(6)
-    sol = np.empty(6)
-    tool = np.empty(3)
-    for k in range(q0.shape[0]):
-        q = q_out[k, 0]
-        q[:] = q0[k]
-        chain_frames(fk, q, rots_out[k, 0], pos_out[k, 0])
-        for t in range(goal_p.shape[1]):
-            q_out[k, t + 1] = q
-            q = q_out[k, t + 1]
-            g_p, g_r = goal_p[k, t], goal_r[k, t]
-            for it in range(iters):
-                # The first iteration starts from the previous step's frames, each later one
-                # from the frames its predecessor wrote.
-                rots, pos = (rots_out[k, t], pos_out[k, t]) if it == 0 else (rots_out[k, t + 1], pos_out[k, t + 1])
-                r_tool = rots[n]
-                for a in range(3):
-                    tool[a] = pos[n, a] + r_tool[a, 0] * ee_off[0] + r_tool[a, 1] * ee_off[1] + r_tool[a, 2] * ee_off[2]
-                    err[a] = g_p[a] - tool[a]
-                # vee(G R^T), with (G R^T)[i, j] = sum_m G[i, m] R[j, m]
-                err[3] = 0.5 * (_gr(g_r, r_tool, 2, 1) - _gr(g_r, r_tool, 1, 2))
-                err[4] = 0.5 * (_gr(g_r, r_tool, 0, 2) - _gr(g_r, r_tool, 2, 0))
-                err[5] = 0.5 * (_gr(g_r, r_tool, 1, 0) - _gr(g_r, r_tool, 0, 1))
-                for j in range(n):
-                    zx, zy, zz = rots[j + 1, 0, 2], rots[j + 1, 1, 2], rots[j + 1, 2, 2]
-                    if hinge[j]:
-                        dx, dy, dz = tool[0] - pos[j + 1, 0], tool[1] - pos[j + 1, 1], tool[2] - pos[j + 1, 2]
-                        jac[0, j], jac[1, j], jac[2, j] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
-                        jac[3, j], jac[4, j], jac[5, j] = zx, zy, zz
-                    else:
-                        jac[0, j], jac[1, j], jac[2, j] = zx, zy, zz
-                        jac[3, j], jac[4, j], jac[5, j] = 0.0, 0.0, 0.0
-                    for a in range(6):
-                        wjac[a, j] = weight[j] * jac[a, j]
-                for a in range(6):
-                    for b in range(a + 1):
-                        acc = damping * damping if a == b else 0.0
-                        for j in range(n):
-                            acc += wjac[a, j] * jac[b, j]
-                        gram[a, b] = acc
-                        gram[b, a] = acc
-                _solve_spd(gram, err, sol)
-                for j in range(n):
-                    acc = 0.0
-                    for a in range(6):
-                        acc += wjac[a, j] * sol[a]
-                    q[j] += acc
-                chain_frames(fk, q, rots_out[k, t + 1], pos_out[k, t + 1])
-            if iters == 0:
-                rots_out[k, t + 1] = rots_out[k, t]
-                pos_out[k, t + 1] = pos_out[k, t]
+    hinge, mount_pos, mount_rot = fk[2], fk[3], fk[4]
+    nk, n = q0.shape
+    q = np.ascontiguousarray(q0.T)  # [n, K]
+    rots, pos = np.empty((n + 1, 3, 3, nk)), np.empty((n + 1, 3, nk))
+    mount_r, mount_p = np.empty((3, 3, nk)), np.empty((3, nk))
+    for a in range(3):
+        mount_p[a] = mount_pos[a]
+        for b in range(3):
+            mount_r[a, b] = mount_rot[a, b]
+    jac, wjac, gram = np.empty((6, n, nk)), np.empty((6, n, nk)), np.empty((6, 6, nk))
+    err, sol, tool = np.empty((6, nk)), np.empty((6, nk)), np.empty((3, nk))
+    c, s, v = np.empty(nk), np.empty(nk), np.empty(nk)
+    g_p, g_r = np.empty((3, nk)), np.empty((3, 3, nk))
+    _frames_lanes(fk, q, mount_r, mount_p, c, s, rots, pos)
+    _store_lanes(q, rots, pos, 0, q_out, rots_out, pos_out)
+    for t in range(goal_p.shape[1]):
+        g_p[:] = goal_p[:, t].T
+        for a in range(3):
+            g_r[a] = goal_r[:, t, a].T
+        for _ in range(iters):
+            _dls_step(hinge, ee_off, weight, damping, g_p, g_r, rots, pos, q, jac, wjac, gram, err, sol, tool, v)
+            _frames_lanes(fk, q, mount_r, mount_p, c, s, rots, pos)
+        _store_lanes(q, rots, pos, t + 1, q_out, rots_out, pos_out)
 
 
-@njit(cache=True, inline="always")
-def _gr(g: np.ndarray, r: np.ndarray, i: int, j: int) -> float:
-    return g[i, 0] * r[j, 0] + g[i, 1] * r[j, 1] + g[i, 2] * r[j, 2]
+@njit(cache=True)
+def _store_lanes(q: np.ndarray, rots: np.ndarray, pos: np.ndarray, t: int, q_out: np.ndarray,
+                 rots_out: np.ndarray, pos_out: np.ndarray) -> None:
+    """Lane arrays q [n, K], rots [n+1, 3, 3, K], pos [n+1, 3, K] into step t of the outputs."""
+    for kk in range(q.shape[1]):
+        q_out[kk, t] = q[:, kk]
+        rots_out[kk, t] = rots[..., kk]
+        pos_out[kk, t] = pos[..., kk]
 
 
 @njit(cache=True)
