@@ -176,7 +176,7 @@ def _ball_gap(ca: np.ndarray, ra: float, cb: np.ndarray, rb: float, need: float,
     return np.sqrt(d2) - clear
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, bend: float, allow: np.ndarray,
                  centre: np.ndarray, spread: np.ndarray, a_max: float, w_centre: np.ndarray,
                  w_spread: np.ndarray, w_allow: np.ndarray, margin: float) -> float:
@@ -233,7 +233,7 @@ def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, ben
 # so is the min.
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def field_value(x: float, y: float, z: float, field: tuple) -> float:
     if x != x or y != y or z != z:  # NaN: never certified (min() would drop a NaN operand)
         return -np.inf
