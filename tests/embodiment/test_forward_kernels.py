@@ -176,3 +176,29 @@ def test_arm_track_is_goals_then_ik_then_the_tracking_test(name: str) -> None:
     want_ok = np.all((res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad)), axis=1)
     np.testing.assert_array_equal(ok, want_ok)
     assert not ok[0] and ok[1:].any()
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_place_flags_configurations_that_are_not_finite(bad: float) -> None:
+    """The rollout marks candidates untracked from this flag: a NaN or inf in a configuration's
+    frames or in its base pose must clear it, and only its own."""
+    emb = load_embodiment("mobile_manipulator")
+    chain = emb.forward_chain
+    q = np.asarray(forward.rest_state(emb).q)[None].repeat(4, 0)
+    rots, pos = forward._chain_frames(chain, q)
+    pos[1, -1, 2] = bad  # the last frame carries spheres and the tool
+    base, z = np.array([[0.0, 0.0, 0.3], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]), np.zeros(4)
+    z[2] = bad  # the base height moves every sphere
+    base[3, 2] = bad  # and so does its yaw
+    spheres, ee, finite = forward._place(chain, rots, pos, base, z)
+    assert finite.tolist() == [True, False, False, False]
+    assert np.all(np.isfinite(spheres[0])) and np.all(np.isfinite(ee[0]))
+
+
+def test_place_flags_an_overflowing_configuration() -> None:
+    """Finite but huge: the flag's sum overflows, which marks the configuration (fail closed)."""
+    emb = load_embodiment("mobile_manipulator")
+    chain = emb.forward_chain
+    rots, pos = forward._chain_frames(chain, np.asarray(forward.rest_state(emb).q)[None])
+    _, _, finite = forward._place(chain, rots, pos, np.array([[1e308, 0.0, 0.0]]), np.zeros(1))
+    assert not finite[0]

@@ -225,13 +225,14 @@ def _tool(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, 
 
 
 def _place(chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray,
-           base_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World sphere centres [N, S, 3] and tool points [N, 3] of N configurations' frames."""
+           base_z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World sphere centres [N, S, 3], tool points [N, 3] of N configurations' frames, and
+    whether both are finite [N]."""
     n_batch = rots.shape[0]
     spheres, ee = np.empty((n_batch, chain.radii.shape[0], 3)), np.empty((n_batch, 3))
-    kernels.place(rots, pos, chain.sphere_frame, chain.sphere_pos, chain.ee_offset,
-                  np.ascontiguousarray(base_pose), np.ascontiguousarray(base_z), spheres, ee)
-    return spheres, ee
+    finite = kernels.place(rots, pos, chain.sphere_frame, chain.sphere_pos, chain.ee_offset,
+                           np.ascontiguousarray(base_pose), np.ascontiguousarray(base_z), spheres, ee)
+    return spheres, ee, finite
 
 
 def _check_batch(emb: Embodiment, q: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray) -> None:
@@ -364,11 +365,11 @@ def _rollout_from(
     else:
         q, ok = np.zeros((k_batch, horizon + 1, 0)), np.ones(k_batch, dtype=bool)
         rots, pos = _chain_frames(chain, np.zeros((k_batch * (horizon + 1), 0)))
-    spheres, ee = _place(chain, rots, pos, base.reshape(-1, 3), z.reshape(-1))
+    spheres, ee, placed = _place(chain, rots, pos, base.reshape(-1, 3), z.reshape(-1))
     spheres = spheres.reshape(k_batch, horizon + 1, -1, 3)
     ee = ee.reshape(k_batch, horizon + 1, 3)
-    finite = np.isfinite(spheres).all(axis=(1, 2, 3)) & np.isfinite(q).all(axis=(1, 2))
-    finite &= np.isfinite(ee).all(axis=(1, 2)) & np.isfinite(z).all(axis=1)
+    finite = placed.reshape(k_batch, horizon + 1).all(axis=1) & np.isfinite(q).all(axis=(1, 2))
+    finite &= np.isfinite(z).all(axis=1)
     return Trajectory(
         dt=dt,
         base_pose=base,

@@ -68,19 +68,26 @@ def frames_batch(fk: FK, q: np.ndarray, rots: np.ndarray, pos: np.ndarray) -> No
 @njit(cache=True)
 def place(rots: np.ndarray, pos: np.ndarray, sphere_frame: np.ndarray, sphere_pos: np.ndarray,
           ee_off: np.ndarray, base: np.ndarray, z: np.ndarray, spheres: np.ndarray,
-          ee: np.ndarray) -> None:
-    """World sphere centres and tool point of N configurations.
+          ee: np.ndarray) -> np.ndarray:
+    """World sphere centres and tool point of N configurations, and whether they are finite.
 
     rots [N, n+1, 3, 3], pos [N, n+1, 3] (base frame); sphere_frame [S] (0 = base, i + 1 = joint
     i), sphere_pos [S, 3] in that frame; ee_off [3] in the last frame; base [N, 3] (x, y, yaw)
-    and z [N] the base pose. Writes spheres [N, S, 3] and ee [N, 3].
+    and z [N] the base pose. Writes spheres [N, S, 3] and ee [N, 3]; returns finite [N]: False
+    where a centre or the tool point is NaN or inf (or so large that their sum overflows).
     """
     n_last = rots.shape[1] - 1
+    finite = np.empty(rots.shape[0], dtype=np.bool_)
     for k in range(rots.shape[0]):
         c, s = np.cos(base[k, 2]), np.sin(base[k, 2])
+        total = 0.0
         for j in range(sphere_frame.shape[0]):
             _to_world(rots[k, sphere_frame[j]], pos[k, sphere_frame[j]], sphere_pos[j], c, s, base[k], z[k], spheres[k, j])
+            total += spheres[k, j, 0] + spheres[k, j, 1] + spheres[k, j, 2]
         _to_world(rots[k, n_last], pos[k, n_last], ee_off, c, s, base[k], z[k], ee[k])
+        total += ee[k, 0] + ee[k, 1] + ee[k, 2]
+        finite[k] = np.isfinite(0.0 * total)  # 0 * (a sum with a NaN or an inf in it) is NaN
+    return finite
 
 
 @njit(cache=True, inline="always")
