@@ -43,12 +43,12 @@ def _norm(vec: np.ndarray) -> np.ndarray:
     return out
 
 
-def _scaled(vec: np.ndarray, speed: np.ndarray, decel: float, t_react: float, t: np.ndarray) -> np.ndarray:
-    """Scale vectors vec [K, D] of norm speed [K] along their own direction by the braking
-    profile v(t) = max(speed - decel max(t - t_react, 0), 0) -> [K, Hb, D]."""
-    prof = np.maximum(speed[:, None] - decel * np.maximum(t[None, :] - t_react, 0.0), 0.0)  # [K, Hb]
-    ratio = np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
-    return vec[:, None, :] * ratio[..., None]
+def _profile(speed: np.ndarray, decel: np.ndarray, t_react: float, t: np.ndarray) -> np.ndarray:
+    """The braking profile as a fraction of each speed: v(t) / v with v(t) = max(v - decel
+    max(t - t_react, 0), 0), for speeds [K, G] braking at decel [G] -> [K, Hb, G] (0 where v = 0)."""
+    slow = decel * np.maximum(t - t_react, 0.0)[:, None]  # [Hb, G]
+    prof = np.maximum(speed[:, None] - slow, 0.0)  # [K, Hb, G]
+    return np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
 
 
 def _horizon(emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float,
@@ -96,11 +96,13 @@ def braking_actions(
     # command at the end, the speed to reach by then, so that a stop re-issued after every step
     # still slows down.
     t = (np.arange(hb) + (0 if reaction else 1)) * dt  # [Hb]
+    decel = np.array([lim.brake_decel_mps2, lim.brake_ang_decel_radps2, lim.brake_decel_mps2])
+    ratio = _profile(np.stack([lin, yaw, ee], axis=1), decel, t_react, t)  # [K, Hb, 3]: base xy, yaw, tool
     out = np.zeros((k, hb, ACTION_DIM))
-    if emb.moves_base:
-        out[..., 0:2] = _scaled(base_twist[:, :2], lin, lim.brake_decel_mps2, t_react, t)
-        out[..., 2:3] = _scaled(base_twist[:, 2:3], yaw, lim.brake_ang_decel_radps2, t_react, t)
-    out[..., EE_LINEAR] = _scaled(ee_vel, ee, lim.brake_decel_mps2, t_react, t)
+    if emb.moves_base:  # each velocity scaled along its own direction
+        out[..., 0:2] = base_twist[:, None, :2] * ratio[..., 0:1]
+        out[..., 2] = base_twist[:, None, 2] * ratio[..., 1]
+    out[..., EE_LINEAR] = ee_vel[:, None, :] * ratio[..., 2:3]
     if gripper is not None:
         out[..., GRIPPER] = np.asarray(gripper, dtype=np.float64).reshape(k)[:, None]
     out[..., ~emb.mask] = 0.0

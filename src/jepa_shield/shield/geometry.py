@@ -70,12 +70,17 @@ def polygon_signed_distance(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.where(inside, dist, -dist)
 
 
+def _next(a: np.ndarray) -> np.ndarray:
+    """Each row's cyclic successor: np.roll(a, -1, axis=0), without its per-call overhead."""
+    return np.concatenate([a[1:], a[:1]])
+
+
 def convex_ccw(poly: np.ndarray) -> np.ndarray | None:
     """The polygon in counter-clockwise order if it is convex with >= 3 vertices, else None."""
     if poly.ndim != 2 or poly.shape[0] < 3 or poly.shape[1] != 2 or not np.all(np.isfinite(poly)):
         return None
-    d1 = np.roll(poly, -1, axis=0) - poly
-    d2 = np.roll(d1, -1, axis=0)
+    d1 = _next(poly) - poly
+    d2 = _next(d1)
     cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
     if np.all(cross > 0):
         return poly
@@ -88,9 +93,10 @@ def edge_half_planes(poly_ccw: np.ndarray) -> np.ndarray:
     """The edge lines of a convex CCW polygon [E, 2] as (nx, ny, offset) [E, 3], (nx, ny) the unit
     inward normal: nx x + ny y + offset is the signed distance to the line, > 0 inside."""
     a = np.asarray(poly_ccw, dtype=np.float64)
-    e = np.roll(a, -1, axis=0) - a  # [E, 2]
-    n = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
-    return np.concatenate([n, -np.sum(n * a, axis=1, keepdims=True)], axis=1)
+    e = _next(a) - a  # [E, 2]
+    length = np.hypot(e[:, 0], e[:, 1])
+    nx, ny = -e[:, 1] / length, e[:, 0] / length
+    return np.stack([nx, ny, -(nx * a[:, 0] + ny * a[:, 1])], axis=1)
 
 
 def convex_polygon_clearance(xy: np.ndarray, poly_ccw: np.ndarray) -> np.ndarray:
