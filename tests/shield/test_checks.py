@@ -408,3 +408,33 @@ def test_midpoint_allowance_bounds_a_turning_base(vx, vy, wz):
     deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
     assert deviation <= checks.path_allowance(traj)[0, 0] + 1e-12
     assert deviation <= checks.midpoint_allowance(traj, mid[None])[0, 0] + 1e-12
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1.0, 1.0), st.floats(-2.0, 2.0), st.floats(-3.0, 3.0))
+def test_se2_midpoint_is_half_a_step_on_the_arc(v, wz, yaw0):
+    """Known answer: from (1, 2, yaw0) at forward speed v and yaw rate wz, half a step of dt
+    lands at radius v / wz on the circle: (sin(wz h), 1 - cos(wz h)) v / wz in the start frame."""
+    dt, h = 0.1, 0.05
+    pose0 = np.array([[[1.0, 2.0, yaw0]]])
+    got = checks.se2_midpoint(pose0, np.array([[[v, 0.0, wz]]]), dt)[0, 0]
+    if abs(wz) < 1e-12:
+        fwd, side = v * h, 0.0
+    else:
+        fwd, side = v * np.sin(wz * h) / wz, v * (1.0 - np.cos(wz * h)) / wz
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    np.testing.assert_allclose(got, [1.0 + c * fwd - s * side, 2.0 + s * fwd + c * side, yaw0 + wz * h], atol=1e-12)
+
+
+def test_midpoint_allowance_from_a_given_chord_allowance_is_exact():
+    """The Shield passes the chord allowance it already has (M/8); M/32 is then its quarter,
+    bit for bit."""
+    from jepa_shield.embodiment import forward
+
+    emb = load_embodiment("mobile_manipulator")
+    rng = np.random.default_rng(4)
+    a = rng.uniform(-0.2, 0.2, (5, 6, 10)) * emb.mask
+    traj = forward.rollout(emb, forward.rest_state(emb), a, emb.dt)
+    mid = traj.spheres[:, 1:] + rng.normal(0, 1e-3, traj.spheres[:, 1:].shape)
+    np.testing.assert_array_equal(checks.midpoint_allowance(traj, mid, checks.path_allowance(traj)),
+                                  checks.midpoint_allowance(traj, mid))

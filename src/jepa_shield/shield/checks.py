@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jepa_shield.embodiment import forward
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
 from jepa_shield.shield import kernels
@@ -137,30 +138,27 @@ def _curvature(traj: Trajectory) -> np.ndarray:
                              np.ascontiguousarray(traj.q, f64))
 
 
-def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray) -> np.ndarray:
+def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray, chord: np.ndarray | None = None) -> np.ndarray:
     """A tighter `path_allowance` from the sphere centres at each step's true midpoint -> [K, T].
 
     mid_spheres [K, T, S, 3]: centres at the configuration half-way through each step (joints
     at their mean, the base half-way along its constant-twist arc). With e(s) the deviation from
     the chord, e(0) = e(1) = 0 and |e''| <= M, the path is within |e(1/2)| of the two half-chords'
     polyline and within M/32 of that: |e| <= |e(1/2)| + M/32 (vs M/8 without the midpoint).
+    `chord`: the trajectory's `path_allowance` (M/8) if already computed.
     """
     e_mid = kernels.midpoint_deviation(np.ascontiguousarray(traj.spheres, dtype=np.float64),
                                        np.ascontiguousarray(mid_spheres, dtype=np.float64))  # [K, T]
-    return e_mid + _curvature(traj) / 32.0
+    quarter_chord = (_curvature(traj) / 8.0 if chord is None else chord) / 4.0  # M/32, exactly
+    return e_mid + quarter_chord
 
 
 def se2_midpoint(pose: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
-    """Pose after half a step of constant body twist (exact SE(2)): [K, T, 3], [K, T, 3] -> [K, T, 3]."""
-    h = 0.5 * dt
-    vx, vy, wz = twist[..., 0], twist[..., 1], twist[..., 2]
-    turn = wz * h
-    a = h * np.sinc(turn / np.pi)  # sin(w h) / w
-    b = h * (turn / 2) * np.sinc(turn / (2 * np.pi)) ** 2  # (1 - cos(w h)) / w
-    fwd, side = a * vx - b * vy, b * vx + a * vy
-    c, s_ = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    return np.stack([pose[..., 0] + c * fwd - s_ * side, pose[..., 1] + s_ * fwd + c * side,
-                     pose[..., 2] + turn], axis=-1)
+    """Pose after half a step of constant body twist (exact SE(2), the forward model's own
+    integration): [K, T, 3], [K, T, 3] -> [K, T, 3]."""
+    k, t = pose.shape[:2]
+    half = forward.integrate_se2(pose.reshape(k * t, 3), twist.reshape(k * t, 1, 3), 0.5 * dt)  # [K T, 2, 3]
+    return half[:, 1].reshape(k, t, 3)
 
 
 def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field,

@@ -245,7 +245,8 @@ class Shield:
         if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
             raise _Reject("forward_model_error")
         # Never looser than the plain bound (both are valid; take the smaller).
-        return np.minimum(checks.midpoint_allowance(traj, mid), checks.path_allowance(traj) if cheap is None else cheap)
+        cheap = checks.path_allowance(traj) if cheap is None else cheap
+        return np.minimum(checks.midpoint_allowance(traj, mid, cheap), cheap)
 
     def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int,
             region: checks.FenceRegion) -> checks.CheckResult:
