@@ -53,7 +53,7 @@ def test_chain_frames_match_the_spec(name: str) -> None:
 
 def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray,
                     damping: float) -> np.ndarray:
-    """One DLS iteration for one configuration, written with NumPy linear algebra."""
+    """One weighted DLS iteration for one configuration, written with NumPy linear algebra."""
     rots, pos = forward._chain_frames(chain, q[None])
     tool, r_tool = forward._tool(chain, rots, pos)
     m = goal_r @ r_tool[0].T
@@ -62,10 +62,11 @@ def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray
     jv = np.where(chain.hinge[:, None], np.cross(z, tool[0] - pos[0, 1:]), z)
     jw = np.where(chain.hinge[:, None], z, 0.0)
     jac = np.concatenate([jv, jw], axis=1).T  # [6, n]
-    return q + jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), err)
+    w = np.diag(chain.ik_weight)  # joints of weight 0 are held
+    return q + w @ jac.T @ np.linalg.solve(jac @ w @ jac.T + damping**2 * np.eye(6), err)
 
 
-@pytest.mark.parametrize("name", ARMS)
+@pytest.mark.parametrize("name", [*ARMS, "robosuite_panda_omron"])  # the Omron's torso is a slide joint
 def test_arm_ik_iterations_are_dls_steps(name: str) -> None:
     emb = load_embodiment(name)
     chain = emb.forward_chain
