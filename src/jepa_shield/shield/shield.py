@@ -226,6 +226,8 @@ class Shield:
             pick = np.nonzero(fail[idx])[0]  # positions within idx
             if pick.size == 0:
                 out.append(res)
+            elif pick.size == idx.size:  # this check failed every re-checked candidate
+                out.append(_merge(res, run(sub, tight, idx), idx))
             else:
                 out.append(_merge(res, run(_select(sub, pick), tight[pick], idx[pick]), idx[pick]))
         return out
