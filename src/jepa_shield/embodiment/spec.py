@@ -180,10 +180,13 @@ class Embodiment(_Strict):
     def n_joints(self) -> int:
         return len(self.kinematics.joints)
 
-    @property
+    @cached_property
     def mask(self) -> np.ndarray:
-        """[A] bool live-channel mask in the shared layout."""
-        return np.array([c in self.live_channels for c in CHANNELS], dtype=bool)
+        """[A] bool live-channel mask in the shared layout; built once and read-only, since every
+        candidate set and check of this spec shares it."""
+        mask = np.array([c in self.live_channels for c in CHANNELS], dtype=bool)
+        mask.setflags(write=False)
+        return mask
 
     @cached_property
     def forward_chain(self) -> Chain:
