@@ -18,6 +18,12 @@ def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
 
 
+def _tool(chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tool point [N, 3] and (internal) orientation [N, 3, 3] in the base frame from chain frames."""
+    r_last = rots[:, -1]
+    return pos[:, -1] + r_last @ chain.ee_offset, r_last
+
+
 def _spec_fk(emb, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tool point and joint origins from the spec's own joint list, homogeneous transforms one
     joint at a time (no re-oriented frames, no kernels)."""
@@ -44,7 +50,7 @@ def test_chain_frames_match_the_spec(name: str) -> None:
     hi = np.array([j.upper for j in emb.kinematics.joints])
     q = rng.uniform(lo, hi, size=(20, emb.n_joints))
     rots, pos = forward._chain_frames(chain, q)
-    tool, _ = forward._tool(chain, rots, pos)
+    tool, _ = _tool(chain, rots, pos)
     for k in range(q.shape[0]):
         want_tool, want_origins = _spec_fk(emb, q[k])
         np.testing.assert_allclose(tool[k], want_tool, atol=1e-12)
@@ -55,7 +61,7 @@ def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray
                     damping: float) -> np.ndarray:
     """One weighted DLS iteration for one configuration, written with NumPy linear algebra."""
     rots, pos = forward._chain_frames(chain, q[None])
-    tool, r_tool = forward._tool(chain, rots, pos)
+    tool, r_tool = _tool(chain, rots, pos)
     m = goal_r @ r_tool[0].T
     err = np.concatenate([goal_p - tool[0], 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])])
     z = rots[0, 1:, :, 2]  # [n, 3]
@@ -74,7 +80,7 @@ def test_arm_ik_iterations_are_dls_steps(name: str) -> None:
     k, h, iters, damping = 4, 3, 2, 0.01
     q0 = np.asarray(forward.rest_state(emb).q)[None] + rng.normal(0, 0.1, (k, emb.n_joints))
     rots, pos = forward._chain_frames(chain, q0)
-    tool, r_tool = forward._tool(chain, rots, pos)
+    tool, r_tool = _tool(chain, rots, pos)
     goal_p = tool[:, None] + np.cumsum(rng.normal(0, 0.01, (k, h, 3)), axis=1)
     goal_r = np.einsum("khij,kjl->khil", np.stack([[_axis_rotation(rng.normal(size=3), 0.02 * (t + 1))
                                                    for t in range(h)] for _ in range(k)]), r_tool)
@@ -164,14 +170,14 @@ def test_arm_track_is_goals_then_ik_then_the_tracking_test(name: str) -> None:
     ok = kernels.arm_track(chain.fk, chain.ee_offset, chain.ik_weight, q0, base, z, twist, emb.dt, clip, lo, hi,
                            cfg.ik_damping, cfg.ik_iters, cfg.track_tol_m, cfg.track_tol_rad, q, all_r, all_p)
     rots, pos = forward._chain_frames(chain, q0)
-    tool, tool_rot = forward._tool(chain, rots, pos)
+    tool, tool_rot = _tool(chain, rots, pos)
     goal_p, goal_r = np.empty((k, h, 3)), np.empty((k, h, 3, 3))
     kernels.arm_goals(tool, np.ascontiguousarray(tool_rot), base, z, twist, emb.dt, clip, lo, hi, goal_p, goal_r)
     want_q = np.empty_like(q)
     kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, q0, goal_p, goal_r, cfg.ik_damping, cfg.ik_iters,
                    want_q, np.empty_like(all_r), np.empty_like(all_p))
     np.testing.assert_array_equal(q, want_q)
-    reached, r_tool = forward._tool(chain, all_r[:, 1:].reshape(-1, chain.n + 1, 3, 3), all_p[:, 1:].reshape(-1, chain.n + 1, 3))
+    reached, r_tool = _tool(chain, all_r[:, 1:].reshape(-1, chain.n + 1, 3, 3), all_p[:, 1:].reshape(-1, chain.n + 1, 3))
     res_p = np.linalg.norm(goal_p - reached.reshape(k, h, 3), axis=-1)
     cos_r = (np.einsum("khij,khij->kh", goal_r, r_tool.reshape(k, h, 3, 3)) - 1) / 2
     want_ok = np.all((res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad)), axis=1)

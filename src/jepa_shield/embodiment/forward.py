@@ -218,12 +218,6 @@ def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rots, pos
 
 
-def _tool(chain: Chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tool point [N, 3] and (internal) orientation [N, 3, 3] in the base frame."""
-    r_last = rots[:, -1]
-    return pos[:, -1] + r_last @ chain.ee_offset, r_last
-
-
 def _place(chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray,
            base_z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World sphere centres [N, S, 3], tool points [N, 3] of N configurations' frames, and

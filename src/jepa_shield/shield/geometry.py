@@ -6,8 +6,6 @@ so that a check built from them can only err on the side of rejecting.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -103,17 +101,14 @@ def convex_polygon_clearance(xy: np.ndarray, poly_ccw: np.ndarray) -> np.ndarray
     """Min signed distance to the edge lines of a convex CCW polygon: > 0 inside.
 
     Inside a convex polygon this is exactly the distance to the boundary; outside it is negative
-    (and 1-Lipschitz everywhere), so "clearance >= m" is exact for every m >= 0.
+    (and 1-Lipschitz everywhere), so "clearance >= m" is exact for every m >= 0. The same edge
+    lines as the compiled field's (`edge_half_planes`).
     xy [..., 2]; poly_ccw [E, 2] -> [...]
     """
     x, y = xy[..., 0], xy[..., 1]
     out = np.full(x.shape, np.inf)
-    n = poly_ccw.shape[0]
-    for i in range(n):
-        ax, ay = float(poly_ccw[i, 0]), float(poly_ccw[i, 1])
-        ex, ey = float(poly_ccw[(i + 1) % n, 0]) - ax, float(poly_ccw[(i + 1) % n, 1]) - ay
-        norm = math.hypot(ex, ey)
-        out = np.minimum(out, ((x - ax) * -ey + (y - ay) * ex) / norm)
+    for nx, ny, offset in edge_half_planes(poly_ccw):
+        out = np.minimum(out, nx * x + ny * y + offset)
     return out
 
 

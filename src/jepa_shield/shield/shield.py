@@ -226,8 +226,6 @@ class Shield:
             pick = np.nonzero(fail[idx])[0]  # positions within idx
             if pick.size == 0:
                 out.append(res)
-            elif pick.size == idx.size:  # this check failed every re-checked candidate
-                out.append(_merge(res, run(sub, tight, idx), idx))
             else:
                 out.append(_merge(res, run(_select(sub, pick), tight[pick], idx[pick]), idx[pick]))
         return out
@@ -344,7 +342,10 @@ def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
 
 
 def _select(traj: Trajectory, idx: np.ndarray) -> Trajectory:
-    """The candidates idx [M] of a trajectory."""
+    """The candidates idx [M] of a trajectory; the trajectory itself when idx is all of them in
+    order (the checks never write to a trajectory's arrays, so sharing them is safe)."""
+    if idx.shape[0] == traj.k and np.array_equal(idx, np.arange(traj.k)):
+        return traj
     return Trajectory(
         traj.dt, traj.base_pose[idx], traj.base_twist[idx], traj.base_z[idx], traj.q[idx],
         traj.qd[idx], traj.ee_pos[idx], traj.ee_vel[idx], traj.spheres[idx], traj.radii,
