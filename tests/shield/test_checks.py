@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from shieldkit import DT, arm_emb, base_emb, legged_emb, line_spheres, make_traj
 
@@ -389,6 +389,7 @@ def test_curvature_allowance_bounds_the_true_arc_of_every_sphere(seed, dq_max, d
 
 @settings(max_examples=30, deadline=None)
 @given(st.floats(-1.0, 1.0), st.floats(-0.5, 0.5), st.floats(-2.0, 2.0))
+@example(1.0, 0.0, 2.2250738585e-313)  # a subnormal turn: sin(x) / x loses its precision
 def test_midpoint_allowance_bounds_a_turning_base(vx, vy, wz):
     """A holonomic base on its exact constant-twist arc, spheres offset from the origin."""
     from jepa_shield.embodiment import forward

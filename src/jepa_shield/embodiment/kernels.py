@@ -106,8 +106,9 @@ def _to_world(r: np.ndarray, p: np.ndarray, v: np.ndarray, c: float, s: float, b
 def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
     """Exact integration of body twists held constant per step: pose0 [K, 3], twist [K, H, 3]
     -> poses [K, H+1, 3]. A step turning by w dt moves the base by (sin(w dt), 1 - cos(w dt)) / w
-    along (vx, vy) rotated into the step's start frame; 1 - cos is written 2 sin^2(w dt / 2) so
-    that small turns keep their precision."""
+    along (vx, vy) rotated into the step's start frame. Turns below 1e-3 rad use the Taylor
+    series of sin(x) / x and (1 - cos x) / x (exact to double precision there): the quotients
+    lose their precision for tiny turns, and all of it for subnormal ones."""
     n_cand, horizon = twist.shape[0], twist.shape[1]
     out = np.empty((n_cand, horizon + 1, 3))
     for k in range(n_cand):
@@ -116,8 +117,10 @@ def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray
         for t in range(horizon):
             vx, vy, wz = twist[k, t, 0], twist[k, t, 1], twist[k, t, 2]
             turn = wz * dt
-            if turn == 0.0:
-                a, b = dt, 0.0
+            if abs(turn) < 1e-3:
+                t2 = turn * turn
+                a = dt * (1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0)))
+                b = dt * turn * 0.5 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0)))
             else:
                 sh = np.sin(0.5 * turn)
                 a, b = dt * np.sin(turn) / turn, dt * 2.0 * sh * sh / turn
