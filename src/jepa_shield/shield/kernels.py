@@ -25,19 +25,45 @@ C7_WINDOW = 4  # steps per window of c7's second broad phase
 
 
 @njit(cache=True, inline="always")
-def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.ndarray) -> float:
+def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.ndarray, row: int) -> float:
     """The ball around the bounding box of sphere s's centres at states t0..t1 of candidate k:
-    writes its centre [3], returns its radius (the box's half-diagonal). A NaN centre makes
-    both NaN (min() and max() alone would drop it)."""
+    writes its centre to centre[row], returns its radius (the box's half-diagonal). A NaN centre
+    makes both NaN (min() and max() alone would drop it)."""
     r2 = 0.0
     for a in range(3):
         lo = hi = total = sph[k, t0, s, a]
         for t in range(t0 + 1, t1 + 1):
             v = sph[k, t, s, a]
             lo, hi, total = min(lo, v), max(hi, v), total + v
-        centre[a] = 0.5 * (lo + hi) + 0.0 * total  # 0 * total: NaN or inf if any centre is
+        centre[row, a] = 0.5 * (lo + hi) + 0.0 * total  # 0 * total: NaN or inf if any centre is
         r2 += (0.5 * (hi - lo)) ** 2
     return np.sqrt(r2)
+
+
+@njit(cache=True, inline="always")
+def _horizon_balls(sph: np.ndarray, k: int, lo: np.ndarray, hi: np.ndarray, total: np.ndarray,
+                   centre: np.ndarray, spread: np.ndarray) -> None:
+    """`_motion_ball` over all states for every sphere at once: centre [S, 3], spread [S]; lo, hi,
+    total [S * 3] scratch. The states' loop runs outside and the inner loop over (sphere, axis)
+    is contiguous and branch-free, so it vectorises. The same numbers for finite centres (min and
+    max are exact); a NaN or inf centre makes total, and hence the ball's centre, NaN."""
+    t1, n_sph = sph.shape[1], sph.shape[2]
+    flat = sph[k].reshape(t1, n_sph * 3)
+    for j in range(n_sph * 3):
+        lo[j] = hi[j] = total[j] = flat[0, j]
+    for t in range(1, t1):
+        for j in range(n_sph * 3):
+            v = flat[t, j]
+            lo[j] = v if v < lo[j] else lo[j]
+            hi[j] = v if v > hi[j] else hi[j]
+            total[j] += v
+    for s in range(n_sph):
+        r2 = 0.0
+        for a in range(3):
+            j = 3 * s + a
+            centre[s, a] = 0.5 * (lo[j] + hi[j]) + 0.0 * total[j]
+            r2 += (0.5 * (hi[j] - lo[j])) ** 2
+        spread[s] = np.sqrt(r2)
 
 
 @njit(cache=True)
@@ -62,6 +88,9 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
     the order of `pairs`: sorted by group (checks.self_collision_pairs) they are long; any order
     gives the same verdict. A candidate's search stops at its first negative margin (as in
     `swept_margin`, a failing margin is some negative number, not the minimum).
+
+    The loops index arrays element by element and never take a view (a view costs a reference
+    count update, several times the work of a ball test).
     """
     n_cand, t1, n_sph = sph.shape[0], sph.shape[1], sph.shape[2]
     n_win = (t1 - 2) // C7_WINDOW + 1 if t1 > 1 else 0
@@ -72,11 +101,15 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
     out = np.empty(n_cand)
     settled = np.zeros(n_cand, dtype=np.bool_)
     centre, spread = np.empty((n_sph, 3)), np.empty(n_sph)
+    lo, hi, total = np.empty(n_sph * 3), np.empty(n_sph * 3), np.empty(n_sph * 3)
     g_centre, g_reach, g_count, g_bends = np.empty((n_grp, 3)), np.empty(n_grp), np.empty(n_grp), np.zeros(n_grp)
+    static_ok = True  # radii and bends: the same for every candidate
     for s in range(n_sph):
         g_bends[group[s]] = max(g_bends[group[s]], bends[s])
+        static_ok = static_ok and np.isfinite(radii[s]) and np.isfinite(bends[s])
     no_bends = np.zeros(max(n_sph, n_grp))
-    w_centre, w_spread = np.empty((max(n_win, 1), n_sph, 3)), np.empty((max(n_win, 1), n_sph))
+    # Window balls, row w * S + s: computed when a pair first needs them.
+    w_centre, w_spread = np.empty((max(n_win, 1) * n_sph, 3)), np.empty(max(n_win, 1) * n_sph)
     w_allow = np.zeros(max(n_win, 1))
     # Where each run ends: pairs p..block_end[p]-1 join the same two groups, p..run_end[p]-1
     # also share their first sphere (found once, used by every candidate).
@@ -87,13 +120,17 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
         block_end[p] = block_end[p + 1] if same_block else p + 1
         run_end[p] = run_end[p + 1] if same_block and pairs[p + 1, 0] == pairs[p, 0] else p + 1
     for k in range(n_cand):
+        _horizon_balls(sph, k, lo, hi, total, centre, spread)
+        w_spread[:] = -1.0
+        centre_ok, allow_ok = True, True
         for s in range(n_sph):
-            spread[s] = _motion_ball(sph, k, 0, t1 - 1, s, centre[s])
-        w_spread[:] = -1.0  # window balls: computed when a pair first needs them
-        if not (np.all(np.isfinite(centre)) and np.all(np.isfinite(allow[k])) and np.all(np.isfinite(radii))
-                and np.all(np.isfinite(bends))):
+            centre_ok = centre_ok and np.isfinite(centre[s, 0]) and np.isfinite(centre[s, 1]) \
+                and np.isfinite(centre[s, 2])
+        for t in range(t1 - 1):
+            allow_ok = allow_ok and np.isfinite(allow[k, t])
+        if not (centre_ok and allow_ok and static_ok):
             out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
-            settled[k] = not np.all(np.isfinite(centre))
+            settled[k] = not centre_ok
             continue
         # Group balls: the members' mean, reaching every member's motion ball (radius included).
         g_centre[:] = 0.0
@@ -105,7 +142,8 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
                 g_centre[group[s], a] += centre[s, a]
         for g in range(n_grp):
             if g_count[g] > 0:
-                g_centre[g] /= g_count[g]
+                for a in range(3):
+                    g_centre[g, a] /= g_count[g]
         for s in range(n_sph):
             d2 = 0.0
             for a in range(3):
@@ -133,13 +171,17 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
                 g_centre: np.ndarray, g_reach: np.ndarray, w_centre: np.ndarray, w_spread: np.ndarray,
                 block_end: np.ndarray, run_end: np.ndarray, bends: np.ndarray, g_bends: np.ndarray) -> float:
     """Candidate k's margin over every pair (self_collision_margin), stopping at the first
-    negative one: group runs, then sphere runs, then single pairs."""
+    negative one: group runs, then sphere runs, then single pairs (whole-horizon balls, window
+    balls, then the exact minimum distance along each step's chords, a sqrt only where it can
+    lower the margin). One function with no calls in its loops: numba updates the reference
+    count of every array a call takes, which would cost more than the tests themselves."""
+    t1, n_sph = sph.shape[1], sph.shape[2]
     margin = np.inf
     p, n_pairs = 0, pairs.shape[0]
     while p < n_pairs and margin >= 0.0:  # a run of pairs between the same two groups
         ga, gb = group[pairs[p, 0]], group[pairs[p, 1]]
         end = block_end[p]
-        gap = _ball_gap(g_centre[ga], g_reach[ga], g_centre[gb], g_reach[gb], (g_bends[ga] + g_bends[gb]) * a_max,
+        gap = _ball_gap(g_centre, ga, g_reach[ga], g_centre, gb, g_reach[gb], (g_bends[ga] + g_bends[gb]) * a_max,
                         margin)
         if gap >= 0.0:
             margin = min(margin, gap)
@@ -148,78 +190,71 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
         while p < end and margin >= 0.0:  # a run with the same first sphere
             i = pairs[p, 0]
             stop = run_end[p]
-            gap = _ball_gap(centre[i], spread[i] + radii[i], g_centre[gb], g_reach[gb], (bends[i] + g_bends[gb]) * a_max,
-                            margin)
+            gap = _ball_gap(centre, i, spread[i] + radii[i], g_centre, gb, g_reach[gb],
+                            (bends[i] + g_bends[gb]) * a_max, margin)
             if gap >= 0.0:
                 margin = min(margin, gap)
-            else:
-                for m in range(p, stop):
-                    if margin < 0.0:
+                p = stop
+                continue
+            for m in range(p, stop):  # single pairs: paths may approach by `bend` allowances more
+                if margin < 0.0:
+                    break
+                j = pairs[m, 1]
+                bend, req = bends[i] + bends[j], radii[i] + radii[j]
+                gap = _ball_gap(centre, i, spread[i], centre, j, spread[j], req + bend * a_max, margin)
+                if gap >= 0.0:
+                    margin = min(margin, gap)
+                    continue
+                if t1 == 1:
+                    d2 = 0.0
+                    for a in range(3):
+                        d2 += (sph[k, 0, i, a] - sph[k, 0, j, a]) ** 2
+                    margin = min(margin, np.sqrt(d2) - req)
+                    continue
+                for w in range(w_allow.shape[0]):
+                    lo, hi = w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)  # steps lo..hi-1, states lo..hi
+                    if lo >= hi or margin < 0.0:
                         break
-                    j = pairs[m, 1]
-                    margin = _pair_margin(sph, k, i, j, radii, bends[i] + bends[j], allow, centre, spread, a_max,
-                                          w_centre, w_spread, w_allow, margin)
+                    wi, wj = w * n_sph + i, w * n_sph + j
+                    if w_spread[wi] < 0.0:
+                        w_spread[wi] = _motion_ball(sph, k, lo, hi, i, w_centre, wi)
+                    if w_spread[wj] < 0.0:
+                        w_spread[wj] = _motion_ball(sph, k, lo, hi, j, w_centre, wj)
+                    gap = _ball_gap(w_centre, wi, w_spread[wi], w_centre, wj, w_spread[wj], req + bend * w_allow[w],
+                                    margin)
+                    if gap >= 0.0:
+                        margin = min(margin, gap)
+                        continue
+                    for t in range(lo, hi):
+                        need = req + bend * allow[k, t]
+                        r0x = sph[k, t, i, 0] - sph[k, t, j, 0]
+                        r0y = sph[k, t, i, 1] - sph[k, t, j, 1]
+                        r0z = sph[k, t, i, 2] - sph[k, t, j, 2]
+                        dux = sph[k, t + 1, i, 0] - sph[k, t + 1, j, 0] - r0x
+                        duy = sph[k, t + 1, i, 1] - sph[k, t + 1, j, 1] - r0y
+                        duz = sph[k, t + 1, i, 2] - sph[k, t + 1, j, 2] - r0z
+                        dot = r0x * dux + r0y * duy + r0z * duz
+                        du2 = dux * dux + duy * duy + duz * duz
+                        u = min(max(-dot / max(du2, 1e-300), 0.0), 1.0)
+                        d2 = (r0x + u * dux) ** 2 + (r0y + u * duy) ** 2 + (r0z + u * duz) ** 2
+                        bound = need + margin
+                        if bound <= 0.0 or d2 >= bound * bound:
+                            continue
+                        margin = np.sqrt(d2) - need
             p = stop
     return margin
 
 
 @njit(cache=True, inline="always")
-def _ball_gap(ca: np.ndarray, ra: float, cb: np.ndarray, rb: float, need: float, margin: float) -> float:
-    """Lower bound on the clearance - need of anything within ra of ca and rb of cb; +inf when
-    that bound cannot lower `margin` (no sqrt needed)."""
-    d2 = 0.0
-    for a in range(3):
-        d2 += (ca[a] - cb[a]) ** 2
+def _ball_gap(ca: np.ndarray, ia: int, ra: float, cb: np.ndarray, ib: int, rb: float, need: float,
+              margin: float) -> float:
+    """Lower bound on the clearance - need of anything within ra of ca[ia] and rb of cb[ib]
+    (ball centres [N, 3]); +inf when that bound cannot lower `margin` (no sqrt needed)."""
+    d2 = (ca[ia, 0] - cb[ib, 0]) ** 2 + (ca[ia, 1] - cb[ib, 1]) ** 2 + (ca[ia, 2] - cb[ib, 2]) ** 2
     clear = ra + rb + need
     if d2 >= (clear + max(margin, 0.0)) ** 2:
         return np.inf
     return np.sqrt(d2) - clear
-
-
-@njit(cache=True, inline="always")
-def _pair_margin(sph: np.ndarray, k: int, i: int, j: int, radii: np.ndarray, bend: float, allow: np.ndarray,
-                 centre: np.ndarray, spread: np.ndarray, a_max: float, w_centre: np.ndarray,
-                 w_spread: np.ndarray, w_allow: np.ndarray, margin: float) -> float:
-    """`margin` lowered by the pair (i, j) of candidate k, whose paths may approach by bend x
-    the allowance more than their chords: whole-horizon balls, window balls, then the exact
-    minimum distance along each step's chords (a sqrt only where it can lower the margin)."""
-    t1 = sph.shape[1]
-    req = radii[i] + radii[j]
-    gap = _ball_gap(centre[i], spread[i], centre[j], spread[j], req + bend * a_max, margin)
-    if gap >= 0.0:
-        return min(margin, gap)
-    if t1 == 1:
-        d2 = 0.0
-        for a in range(3):
-            d2 += (sph[k, 0, i, a] - sph[k, 0, j, a]) ** 2
-        return min(margin, np.sqrt(d2) - req)
-    for w in range(w_allow.shape[0]):
-        lo, hi = w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)  # steps lo..hi-1, states lo..hi
-        if lo >= hi or margin < 0.0:
-            break
-        for s in (i, j):
-            if w_spread[w, s] < 0.0:
-                w_spread[w, s] = _motion_ball(sph, k, lo, hi, s, w_centre[w, s])
-        gap = _ball_gap(w_centre[w, i], w_spread[w, i], w_centre[w, j], w_spread[w, j], req + bend * w_allow[w],
-                        margin)
-        if gap >= 0.0:
-            margin = min(margin, gap)
-            continue
-        for t in range(lo, hi):
-            need = req + bend * allow[k, t]
-            r0x, r0y, r0z = sph[k, t, i, 0] - sph[k, t, j, 0], sph[k, t, i, 1] - sph[k, t, j, 1], sph[k, t, i, 2] - sph[k, t, j, 2]
-            dux = sph[k, t + 1, i, 0] - sph[k, t + 1, j, 0] - r0x
-            duy = sph[k, t + 1, i, 1] - sph[k, t + 1, j, 1] - r0y
-            duz = sph[k, t + 1, i, 2] - sph[k, t + 1, j, 2] - r0z
-            dot = r0x * dux + r0y * duy + r0z * duz
-            du2 = dux * dux + duy * duy + duz * duz
-            u = min(max(-dot / max(du2, 1e-300), 0.0), 1.0)
-            d2 = (r0x + u * dux) ** 2 + (r0y + u * duy) ** 2 + (r0z + u * duz) ** 2
-            bound = need + margin
-            if bound <= 0.0 or d2 >= bound * bound:
-                continue
-            margin = np.sqrt(d2) - need
-    return margin
 
 
 # ------------------------------------------------------------------------------------------------
