@@ -212,42 +212,44 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
 # each equation then becomes a loop over K that the compiler turns into SIMD instructions, so
 # the long dependency chains of one candidate's solve (square roots, divisions) overlap with
 # the other candidates'. Every lane does the scalar operations in the scalar order (no fastmath,
-# no FMA contraction), so a candidate's result is bit-identical alone or in any batch.
-@njit(cache=True, inline="always")
-def _advance_lanes(r: np.ndarray, p: np.ndarray, off: np.ndarray, rot: np.ndarray, qi: np.ndarray, hinge: bool,
-                   c: np.ndarray, s: np.ndarray, r_out: np.ndarray, p_out: np.ndarray) -> None:
-    """`_advance` for K configurations: r [3, 3, K], p [3, K], qi [K] -> r_out, p_out."""
-    nk = qi.shape[0]
-    if hinge:
-        for kk in range(nk):
-            c[kk], s[kk] = np.cos(qi[kk]), np.sin(qi[kk])
-    else:
-        c[:], s[:] = 1.0, 0.0
-    for a in range(3):
-        for kk in range(nk):
-            p_out[a, kk] = p[a, kk] + r[a, 0, kk] * off[0] + r[a, 1, kk] * off[1] + r[a, 2, kk] * off[2]
-            w0 = r[a, 0, kk] * rot[0, 0] + r[a, 1, kk] * rot[1, 0] + r[a, 2, kk] * rot[2, 0]
-            w1 = r[a, 0, kk] * rot[0, 1] + r[a, 1, kk] * rot[1, 1] + r[a, 2, kk] * rot[2, 1]
-            w2 = r[a, 0, kk] * rot[0, 2] + r[a, 1, kk] * rot[1, 2] + r[a, 2, kk] * rot[2, 2]
-            r_out[a, 0, kk] = c[kk] * w0 + s[kk] * w1
-            r_out[a, 1, kk] = c[kk] * w1 - s[kk] * w0
-            r_out[a, 2, kk] = w2
-            if not hinge:
-                p_out[a, kk] += w2 * qi[kk]
-
-
+# no FMA contraction), so a candidate's result is bit-identical alone or in any batch. The lane
+# loops index their arrays in place and take no views: numba updates the reference count of
+# every view (an atomic add and subtract), which costs more than the arithmetic of a lane.
 @njit(cache=True)
 def _frames_lanes(fk: FK, q: np.ndarray, mount_r: np.ndarray, mount_p: np.ndarray, c: np.ndarray, s: np.ndarray,
                   rots: np.ndarray, pos: np.ndarray) -> None:
     """`chain_frames` for K configurations q [n, K] into rots [n+1, 3, 3, K], pos [n+1, 3, K];
     mount_r [3, 3, K], mount_p [3, K] the mount repeated per lane; c, s [K] scratch."""
     off_pos, off_rot, hinge = fk[0], fk[1], fk[2]
-    rots[0], pos[0] = 0.0, 0.0
+    nk = q.shape[1]
     for a in range(3):
-        rots[0, a, a] = 1.0
-    for i in range(q.shape[0]):
-        r, p = (mount_r, mount_p) if i == 0 else (rots[i], pos[i])
-        _advance_lanes(r, p, off_pos[i], off_rot[i], q[i], hinge[i], c, s, rots[i + 1], pos[i + 1])
+        for b in range(3):
+            for kk in range(nk):
+                rots[0, a, b, kk] = 1.0 if a == b else 0.0
+        for kk in range(nk):
+            pos[0, a, kk] = 0.0
+    for i in range(q.shape[0]):  # `_advance` per lane; the parent of joint 0 is the mount
+        if hinge[i]:
+            for kk in range(nk):
+                c[kk], s[kk] = np.cos(q[i, kk]), np.sin(q[i, kk])
+        else:
+            for kk in range(nk):
+                c[kk], s[kk] = 1.0, 0.0
+        for a in range(3):
+            for kk in range(nk):
+                if i == 0:
+                    r0, r1, r2, p = mount_r[a, 0, kk], mount_r[a, 1, kk], mount_r[a, 2, kk], mount_p[a, kk]
+                else:
+                    r0, r1, r2, p = rots[i, a, 0, kk], rots[i, a, 1, kk], rots[i, a, 2, kk], pos[i, a, kk]
+                pos[i + 1, a, kk] = p + r0 * off_pos[i, 0] + r1 * off_pos[i, 1] + r2 * off_pos[i, 2]
+                w0 = r0 * off_rot[i, 0, 0] + r1 * off_rot[i, 1, 0] + r2 * off_rot[i, 2, 0]
+                w1 = r0 * off_rot[i, 0, 1] + r1 * off_rot[i, 1, 1] + r2 * off_rot[i, 2, 1]
+                w2 = r0 * off_rot[i, 0, 2] + r1 * off_rot[i, 1, 2] + r2 * off_rot[i, 2, 2]
+                rots[i + 1, a, 0, kk] = c[kk] * w0 + s[kk] * w1
+                rots[i + 1, a, 1, kk] = c[kk] * w1 - s[kk] * w0
+                rots[i + 1, a, 2, kk] = w2
+                if not hinge[i]:
+                    pos[i + 1, a, kk] += w2 * q[i, kk]
 
 
 @njit(cache=True)
@@ -299,22 +301,23 @@ def _dls_step(hinge: np.ndarray, ee_off: np.ndarray, weight: np.ndarray, damping
     rots [n+1, 3, 3, K], pos [n+1, 3, K] towards goals g_p [3, K], g_r [3, 3, K] (see arm_ik).
     Scratch: jac, wjac [6, n, K], gram [6, 6, K], err, sol [6, K], tool [3, K], v [K]."""
     n, nk = q.shape
-    r = rots[n]  # the tool's orientation [3, 3, K]
-    for a in range(3):
+    for a in range(3):  # the tool point; frame n is the tool's orientation
         for kk in range(nk):
-            tool[a, kk] = pos[n, a, kk] + r[a, 0, kk] * ee_off[0] + r[a, 1, kk] * ee_off[1] + r[a, 2, kk] * ee_off[2]
+            tool[a, kk] = (pos[n, a, kk] + rots[n, a, 0, kk] * ee_off[0] + rots[n, a, 1, kk] * ee_off[1]
+                           + rots[n, a, 2, kk] * ee_off[2])
             err[a, kk] = g_p[a, kk] - tool[a, kk]
     # vee(G R^T), with (G R^T)[i, j] = sum_m G[i, m] R[j, m]
     for a, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
         for kk in range(nk):
-            err[3 + a, kk] = 0.5 * ((g_r[i, 0, kk] * r[j, 0, kk] + g_r[i, 1, kk] * r[j, 1, kk] + g_r[i, 2, kk] * r[j, 2, kk])
-                                    - (g_r[j, 0, kk] * r[i, 0, kk] + g_r[j, 1, kk] * r[i, 1, kk] + g_r[j, 2, kk] * r[i, 2, kk]))
-    for j in range(n):  # J [6, n]: hinge [z x (p_tool - p_j); z], slide [z; 0]
-        z, o = rots[j + 1], pos[j + 1]
+            err[3 + a, kk] = 0.5 * ((g_r[i, 0, kk] * rots[n, j, 0, kk] + g_r[i, 1, kk] * rots[n, j, 1, kk]
+                                     + g_r[i, 2, kk] * rots[n, j, 2, kk])
+                                    - (g_r[j, 0, kk] * rots[n, i, 0, kk] + g_r[j, 1, kk] * rots[n, i, 1, kk]
+                                       + g_r[j, 2, kk] * rots[n, i, 2, kk]))
+    for j in range(n):  # J [6, n]: hinge [z x (p_tool - p_j); z], slide [z; 0] (z, p_j of frame j + 1)
         for kk in range(nk):
-            zx, zy, zz = z[0, 2, kk], z[1, 2, kk], z[2, 2, kk]
+            zx, zy, zz = rots[j + 1, 0, 2, kk], rots[j + 1, 1, 2, kk], rots[j + 1, 2, 2, kk]
             if hinge[j]:
-                dx, dy, dz = tool[0, kk] - o[0, kk], tool[1, kk] - o[1, kk], tool[2, kk] - o[2, kk]
+                dx, dy, dz = tool[0, kk] - pos[j + 1, 0, kk], tool[1, kk] - pos[j + 1, 1, kk], tool[2, kk] - pos[j + 1, 2, kk]
                 jac[0, j, kk], jac[1, j, kk], jac[2, j, kk] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
                 jac[3, j, kk], jac[4, j, kk], jac[5, j, kk] = zx, zy, zz
             else:
@@ -372,9 +375,11 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
     _frames_lanes(fk, q, mount_r, mount_p, c, s, rots, pos)
     _store_lanes(q, rots, pos, 0, q_out, rots_out, pos_out)
     for t in range(goal_p.shape[1]):
-        g_p[:] = goal_p[:, t].T
-        for a in range(3):
-            g_r[a] = goal_r[:, t, a].T
+        for kk in range(nk):
+            for a in range(3):
+                g_p[a, kk] = goal_p[kk, t, a]
+                for b in range(3):
+                    g_r[a, b, kk] = goal_r[kk, t, a, b]
         for _ in range(iters):
             _dls_step(hinge, ee_off, weight, damping, g_p, g_r, rots, pos, q, jac, wjac, gram, err, sol, tool, v)
             _frames_lanes(fk, q, mount_r, mount_p, c, s, rots, pos)
@@ -385,10 +390,15 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
 def _store_lanes(q: np.ndarray, rots: np.ndarray, pos: np.ndarray, t: int, q_out: np.ndarray,
                  rots_out: np.ndarray, pos_out: np.ndarray) -> None:
     """Lane arrays q [n, K], rots [n+1, 3, 3, K], pos [n+1, 3, K] into step t of the outputs."""
+    n1 = rots.shape[0]
     for kk in range(q.shape[1]):
-        q_out[kk, t] = q[:, kk]
-        rots_out[kk, t] = rots[..., kk]
-        pos_out[kk, t] = pos[..., kk]
+        for i in range(q.shape[0]):
+            q_out[kk, t, i] = q[i, kk]
+        for f in range(n1):
+            for a in range(3):
+                pos_out[kk, t, f, a] = pos[f, a, kk]
+                for b in range(3):
+                    rots_out[kk, t, f, a, b] = rots[f, a, b, kk]
 
 
 @njit(cache=True)
@@ -413,13 +423,13 @@ def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, ba
     tracked = np.ones(n_cand, dtype=np.bool_)
     for k in range(n_cand):
         for t in range(horizon):
-            r, p = rots_out[k, t + 1, n], pos_out[k, t + 1, n]
             e2, trace = 0.0, 0.0
             for a in range(3):
-                reached = p[a] + r[a, 0] * ee_off[0] + r[a, 1] * ee_off[1] + r[a, 2] * ee_off[2]
+                reached = (pos_out[k, t + 1, n, a] + rots_out[k, t + 1, n, a, 0] * ee_off[0]
+                           + rots_out[k, t + 1, n, a, 1] * ee_off[1] + rots_out[k, t + 1, n, a, 2] * ee_off[2])
                 e2 += (goal_p[k, t, a] - reached) ** 2
                 for b in range(3):
-                    trace += goal_r[k, t, a, b] * r[a, b]
+                    trace += goal_r[k, t, a, b] * rots_out[k, t + 1, n, a, b]
             if not (np.sqrt(e2) <= tol_m and (trace - 1.0) / 2.0 >= cos_tol):  # NaN: not tracked
                 tracked[k] = False
                 break
