@@ -479,16 +479,17 @@ def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.nd
 
 @njit(cache=True)
 def finite_rows(k: int, arrays: tuple) -> np.ndarray:
-    """[K] whether candidate k's rows of every array (each C-contiguous, K leading) are finite."""
+    """[K] whether candidate k's rows of every array (each C-contiguous, K leading) are finite.
+    x - x is 0 for a finite x and NaN otherwise; the row's flag is one branch-free reduction
+    (vectorised, unlike a loop that stops at the first bad value)."""
     ok = np.ones(k, dtype=np.bool_)
     for a in literal_unroll(arrays):
         flat = a.reshape(k, -1)
         for kk in range(k):
-            if ok[kk]:
-                for v in flat[kk]:
-                    if not np.isfinite(v):
-                        ok[kk] = False
-                        break
+            bad = False
+            for j in range(flat.shape[1]):
+                bad |= flat[kk, j] - flat[kk, j] != 0.0  # NaN != 0
+            ok[kk] = ok[kk] and not bad
     return ok
 
 
