@@ -124,18 +124,21 @@ class RobotState:
     gripper: float = 0.0
 
     def validate(self, n_joints: int) -> None:
-        for name, arr, n in (
+        fields = (
             ("state.q", self.q, n_joints),
             ("state.qd", self.qd, n_joints),
             ("state.base_pose", self.base_pose, 3),
             ("state.base_twist", self.base_twist, 3),
             ("state.ee_pos", self.ee_pos, 3),
             ("state.ee_vel", self.ee_vel, 3),
-        ):
-            a = np.asarray(arr)
-            if a.shape != (n,):
-                raise InputError(f"{name}: expected shape ({n},), got {a.shape}")
-            _finite(name, a.astype(np.float64))
+        )
+        for name, arr, n in fields:
+            if np.shape(arr) != (n,):
+                raise InputError(f"{name}: expected shape ({n},), got {np.shape(arr)}")
+        values = [np.asarray(arr).astype(np.float64, copy=False) for _, arr, _ in fields]
+        if not np.all(np.isfinite(np.concatenate(values))):  # one test; then find the field
+            for (name, _, _), v in zip(fields, values, strict=True):
+                _finite(name, v)
         if not np.isfinite(self.stamp) or not np.isfinite(self.base_z):
             raise InputError("state.stamp/base_z: not finite")
 

@@ -292,7 +292,7 @@ def test_rate_margin_is_the_velocity_and_acceleration_rule(seed: int, k: int, t:
     rng = np.random.default_rng(seed)
     vel, cmd, init = rng.normal(0, 0.5, (k, t, 3)), rng.normal(0, 0.5, (k, t, 3)), rng.normal(0, 0.5, (k, 3))
     v_lim, a_lim, dt = np.array([0.0 if zero_limit else 0.8, 0.6]), np.array([2.0, 3.0]), 0.05
-    got = kernels.rate_margin(vel, cmd, init, np.array([0, 0, 1], dtype=np.intp), v_lim, a_lim, dt)
+    got = kernels.rate_margin(vel, cmd, init, np.array([0, 0, 1], dtype=np.intp), v_lim, a_lim, np.ones(2, bool), dt)
 
     def rel(lim: float, value: np.ndarray) -> np.ndarray:
         return (lim - value) / lim if lim > 0 else -value
@@ -304,4 +304,13 @@ def test_rate_margin_is_the_velocity_and_acceleration_rule(seed: int, k: int, t:
                             rel(v_lim[1], yaw), rel(a_lim[1], np.abs(dv[..., 2]) / dt)]), axis=(0, 2))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     vel[0, 0, 1] = np.nan
-    assert kernels.rate_margin(vel, cmd, init, np.array([0, 0, 1], dtype=np.intp), v_lim, a_lim, dt)[0] == -np.inf
+    assert kernels.rate_margin(vel, cmd, init, np.array([0, 0, 1], dtype=np.intp), v_lim, a_lim, np.ones(2, bool),
+                              dt)[0] == -np.inf
+
+
+def test_rate_margin_skips_the_acceleration_of_a_commanded_only_group() -> None:
+    """has_acc False: only the speed counts, however abrupt the change (tool rate, gripper)."""
+    vel = np.array([[[0.0], [0.5]]])  # [1, 2, 1]: a jump of 0.5 in one step of 0.05 s
+    args = (vel, vel, np.zeros((1, 1)), np.zeros(1, dtype=np.intp), np.array([1.0]), np.array([1.0]))
+    assert kernels.rate_margin(*args, np.array([True]), 0.05)[0] == (1.0 - 10.0) / 1.0  # 10 m/s^2 > 1
+    assert kernels.rate_margin(*args, np.array([False]), 0.05)[0] == 0.5  # (1 - 0.5) / 1

@@ -299,48 +299,57 @@ def c2_joint_limits(traj: Trajectory, emb: Embodiment) -> CheckResult:
     return CheckResult.of(margin, "c2_joint_limit", True, untracked, "c2_untracked")
 
 
-def _rel(limit: float, value: np.ndarray) -> np.ndarray:
-    """Relative margin (limit - value) / limit; a zero limit allows no motion: -value."""
-    return (limit - value) / limit if limit > 0 else -value
-
-
-def _rates(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.ndarray, v_lim: list[float],
-           a_lim: list[float], dt: float) -> np.ndarray:
-    """kernels.rate_margin: velocity and acceleration limits of a group of channels -> [K]."""
-    f64 = np.float64
-    return kernels.rate_margin(np.ascontiguousarray(vel, f64), np.ascontiguousarray(cmd, f64),
-                               np.ascontiguousarray(init, f64), group, np.array(v_lim, f64), np.array(a_lim, f64),
-                               float(dt))
-
-
 def c3_vel_acc(traj: Trajectory, emb: Embodiment, actions: np.ndarray, live: np.ndarray,
                init_qd: np.ndarray, init_twist: np.ndarray, init_ee_vel: np.ndarray) -> CheckResult:
     """c3: joint, end-effector and base velocity and acceleration limits.
 
     Velocities are checked both as commanded (actions [K, T, A], live channels `live` [A]) and
     as executed by the forward model; accelerations are finite differences of the executed
-    velocities, starting from the initial state's velocities (init_* [K, D]).
+    velocities, starting from the initial state's velocities (init_* [K, D]). The tool's angular
+    rate and the gripper are commanded only (no executed counterpart, no acceleration limit).
+    Every group of channels goes through one pass of kernels.rate_margin.
     """
-    lim, dt = emb.limits, traj.dt
-    parts: list[np.ndarray] = []  # each [K]
+    lim, k = emb.limits, traj.k
+    vel: list[np.ndarray] = []  # channel blocks [K, T, d]
+    cmd: list[np.ndarray] = []  # [K, T, d]
+    init: list[np.ndarray] = []  # [K, d]
+    group: list[int] = []  # per channel
+    v_lim: list[float] = []  # per group
+    a_lim: list[float] = []
+    has_acc: list[bool] = []
+
+    def add(v: np.ndarray, c: np.ndarray, v0: np.ndarray, groups: list[int], vl: list[float], al: list[float],
+            acc: bool) -> None:
+        vel.append(v)
+        cmd.append(c)
+        init.append(v0)
+        group.extend(len(v_lim) + g for g in groups)
+        v_lim.extend(vl)
+        a_lim.extend(al)
+        has_acc.extend([acc] * len(vl))
+
     joints = emb.kinematics.joints
     if joints:  # each joint its own group; no commanded joint speeds (the executed ones twice)
-        qd = np.ascontiguousarray(traj.qd, dtype=np.float64)
-        parts.append(_rates(qd, qd, init_qd, np.arange(len(joints)), [j.vel_limit for j in joints],
-                            [j.acc_limit for j in joints], dt))
+        add(traj.qd, traj.qd, init_qd, list(range(len(joints))), [j.vel_limit for j in joints],
+            [j.acc_limit for j in joints], True)
     if np.any(live[EE_LINEAR]):
-        parts.append(_rates(traj.ee_vel, actions[..., EE_LINEAR], init_ee_vel, np.zeros(3, dtype=np.intp),
-                            [lim.ee_lin_vel], [lim.ee_lin_acc], dt))
+        add(traj.ee_vel, actions[..., EE_LINEAR], init_ee_vel, [0, 0, 0], [lim.ee_lin_vel], [lim.ee_lin_acc], True)
     if np.any(live[EE_ANGULAR]):
-        parts.append(np.min(_rel(lim.ee_ang_vel, _norm(actions[..., EE_ANGULAR])), axis=1))
-    if live[GRIPPER]:
-        parts.append(np.min(1.0 - np.abs(actions[..., GRIPPER]), axis=1))
+        ang = actions[..., EE_ANGULAR]
+        add(ang, ang, np.zeros((k, 3)), [0, 0, 0], [lim.ee_ang_vel], [0.0], False)
+    if live[GRIPPER]:  # |command| <= 1
+        grip = actions[..., GRIPPER:GRIPPER + 1]
+        add(grip, grip, np.zeros((k, 1)), [0], [1.0], [0.0], False)
     if emb.moves_base:  # planar speed (vx, vy) and yaw rate
-        parts.append(_rates(traj.base_twist, actions[..., 0:3], init_twist, np.array([0, 0, 1], dtype=np.intp),
-                            [lim.base_lin_vel, lim.base_ang_vel], [lim.base_lin_acc, lim.base_ang_acc], dt))
-    if not parts:
-        return CheckResult.trivial(traj.k)
-    return CheckResult.of(np.min(np.stack(parts), axis=0), "c3_vel_acc")
+        add(traj.base_twist, actions[..., 0:3], init_twist, [0, 0, 1], [lim.base_lin_vel, lim.base_ang_vel],
+            [lim.base_lin_acc, lim.base_ang_acc], True)
+    if not vel:
+        return CheckResult.trivial(k)
+    f64 = np.float64
+    margin = kernels.rate_margin(np.concatenate(vel, axis=2, dtype=f64), np.concatenate(cmd, axis=2, dtype=f64),
+                                 np.concatenate(init, axis=1, dtype=f64), np.array(group, dtype=np.intp),
+                                 np.array(v_lim, f64), np.array(a_lim, f64), np.array(has_acc), float(traj.dt))
+    return CheckResult.of(margin, "c3_vel_acc")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -434,15 +434,16 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
 
 @njit(cache=True)
 def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.ndarray, v_lim: np.ndarray,
-                a_lim: np.ndarray, dt: float) -> np.ndarray:
+                a_lim: np.ndarray, has_acc: np.ndarray, dt: float) -> np.ndarray:
     """c3's relative margin [K] for a set of channels: min over steps and channel groups of
     (limit - value) / limit (-value for a zero limit).
 
     vel [K, T, D] executed and cmd [K, T, D] commanded velocities, init [K, D] the velocity
     before step 0, group [D] each channel's group (0..G-1): a group's speed is the norm of its
     channels (one channel: its magnitude). Checked: the larger of the executed and commanded
-    speeds against v_lim [G], and |change of the executed velocity| / dt against a_lim [G].
-    NaN anywhere gives -inf (min() would drop it).
+    speeds against v_lim [G], and |change of the executed velocity| / dt against a_lim [G] where
+    has_acc [G] (False: a commanded-only group, such as the tool's angular rate, whose "executed"
+    velocity is the command). NaN anywhere gives -inf (min() would drop it).
     """
     n_cand, horizon, n_ch = vel.shape
     n_grp = v_lim.shape[0]
@@ -470,9 +471,10 @@ def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.nd
                     speed, accel = v1[g], a1[g] / dt
                 else:
                     speed, accel = np.sqrt(max(v2[g], c2[g])), np.sqrt(a2[g]) / dt
-                for lim, value in ((v_lim[g], speed), (a_lim[g], accel)):
-                    r = (lim - value) / lim if lim > 0.0 else -value
-                    m = -np.inf if r != r else min(m, r)
+                for lim, value, on in ((v_lim[g], speed, True), (a_lim[g], accel, has_acc[g])):
+                    if on:
+                        r = (lim - value) / lim if lim > 0.0 else -value
+                        m = -np.inf if r != r else min(m, r)
         out[k] = m
     return out
 
