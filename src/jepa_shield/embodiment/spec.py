@@ -189,6 +189,20 @@ class Embodiment(_Strict):
         return mask
 
     @cached_property
+    def joint_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower [n], upper [n]) joint position limits as read-only arrays, built once."""
+        lo = np.array([j.lower for j in self.kinematics.joints], dtype=np.float64)
+        hi = np.array([j.upper for j in self.kinematics.joints], dtype=np.float64)
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        return lo, hi
+
+    @cached_property
+    def footprint_radius(self) -> float:
+        """Largest distance of a footprint vertex from the base origin (0 without a footprint)."""
+        return max((float(np.hypot(*v)) for v in self.geometry.footprint), default=0.0)
+
+    @cached_property
     def forward_chain(self) -> Chain:
         """The forward models' array form of this spec, built once per (immutable) spec.
 

@@ -89,14 +89,12 @@ class CheckResult:
         as in the class."""
         m = np.asarray(margin, dtype=np.float64)
         passed = m >= 0  # NaN compares False: fails
-        if override is not None:
+        if override is not None and override.any():
             m = np.where(override, -np.inf, m)
-        codes = ("",) * m.shape[0]
-        if not passed.all() or (override is not None and override.any()):
-            codes = tuple(override_code if override is not None and override[i] else "" if p else code
-                          for i, p in enumerate(passed.tolist()))
-        if override is not None:
-            passed = passed & ~override
+            codes = tuple(override_code if o else "" if p else code
+                          for o, p in zip(override.tolist(), passed.tolist(), strict=True))
+            return CheckResult(passed & ~override, m, codes, applicable, settled)
+        codes = ("",) * m.shape[0] if passed.all() else tuple("" if p else code for p in passed.tolist())
         return CheckResult(passed, m, codes, applicable, settled)
 
     @staticmethod
@@ -289,10 +287,8 @@ def c2_joint_limits(traj: Trajectory, emb: Embodiment) -> CheckResult:
     """c2: lower <= q <= upper at every state (q is linear between states, so this is exact),
     and the forward model tracked the commanded motion (`tracked`, e.g. IK converged)."""
     untracked = ~np.asarray(traj.tracked, dtype=bool)
-    joints = emb.kinematics.joints
-    if joints:
-        lo = np.array([j.lower for j in joints])
-        hi = np.array([j.upper for j in joints])
+    if emb.kinematics.joints:
+        lo, hi = emb.joint_range
         margin = np.min(np.minimum(traj.q - lo, hi - traj.q), axis=(1, 2))  # [K]
     else:
         margin = np.full(traj.k, np.inf)
@@ -402,7 +398,7 @@ def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> n
     """
     pose = traj.base_pose  # [K, T+1, 3]
     if traj.horizon:
-        radius = max((float(np.hypot(*v)) for v in emb.geometry.footprint), default=0.0)
+        radius = emb.footprint_radius
         d = np.diff(pose, axis=1)  # [K, T, 3]
         travel = _norm(d[..., :2]) + radius * np.abs(d[..., 2])  # [K, T]
         n = np.maximum(1, np.ceil(travel / spacing_m)).astype(np.intp)  # [K, T]
@@ -434,11 +430,11 @@ def c5_terrain(traj: Trajectory, emb: Embodiment, scene: Scene) -> CheckResult:
     if worst_slope <= dyn.max_slope_rad and worst_step <= dyn.max_step_m:
         # The whole map is traversable: only "stays on the map" remains. Every footprint sample
         # lies within the footprint radius of a base position on a chord between two states.
-        radius = max((float(np.hypot(*v)) for v in emb.geometry.footprint), default=0.0)
+        radius = emb.footprint_radius
         lo = hm.origin_xy + radius
         hi = hm.origin_xy + (np.array(hm.z.shape[::-1]) - 1) * hm.resolution_m - radius
-        xy = traj.base_pose[..., :2]
-        if np.all((xy >= lo) & (xy <= hi)):
+        x, y = traj.base_pose[..., 0], traj.base_pose[..., 1]
+        if x.min() >= lo[0] and x.max() <= hi[0] and y.min() >= lo[1] and y.max() <= hi[1]:  # NaN: False
             m = min(dyn.max_slope_rad - worst_slope, dyn.max_step_m - worst_step)
             return CheckResult.of(np.full(traj.k, m), "c5_slope_step")
     xy = _footprint_samples(traj, emb, 0.5 * hm.resolution_m)

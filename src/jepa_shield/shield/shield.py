@@ -145,11 +145,8 @@ class Shield:
         actions = np.asarray(cand.actions, dtype=np.float64)  # [K, H, A]
         k, horizon = actions.shape[:2]
         live = np.asarray(cand.mask) & emb.mask  # [A]
-        pre_codes = np.full(k, "", dtype=object)
         nonfinite = ~np.all(np.isfinite(actions), axis=(1, 2))
         dead = np.any((actions != 0.0) & ~live, axis=(1, 2))  # NaN != 0: a NaN there counts too
-        pre_codes[dead] = "dead_channel_nonzero"
-        pre_codes[nonfinite] = "nonfinite_actions"
         clean = np.where(live & ~(nonfinite | dead)[:, None, None], actions, 0.0)
 
         try:
@@ -158,9 +155,10 @@ class Shield:
             logger.exception("shield: forward model failed")
             raise _Reject("forward_model_error") from None
         bad_traj = _trajectory_faults(traj, k, horizon)
-        pre_codes[(pre_codes == "") & bad_traj] = "nonfinite_trajectory"
-        pre_bad = pre_codes != ""
-        if np.any(pre_bad):
+        pre_bad = nonfinite | dead | bad_traj  # [K] rejected before the checks, with these codes:
+        pre_codes = np.where(nonfinite, "nonfinite_actions", np.where(dead, "dead_channel_nonzero",
+                             np.where(bad_traj, "nonfinite_trajectory", ""))) if pre_bad.any() else None
+        if pre_codes is not None:
             traj = _sanitised(traj, pre_bad)
 
         sweep = self.config.sweep
@@ -199,7 +197,7 @@ class Shield:
             r7,
             r8,
         ]
-        return _assemble(results, pre_codes)
+        return _assemble(results, pre_bad, pre_codes)
 
     def _two_tier(self, traj: Trajectory, runs: list[SweptRun]) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
@@ -367,17 +365,19 @@ def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) 
     return checks.CheckResult(passed, margin, tuple(codes), full.applicable)
 
 
-def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray) -> ShieldVerdict:
-    """Stack the eight results into a verdict; candidates rejected up front fail every check."""
+def _assemble(results: list[checks.CheckResult], pre_bad: np.ndarray, pre_codes: np.ndarray | None) -> ShieldVerdict:
+    """Stack the eight results into a verdict; candidates rejected up front (pre_bad [K], with
+    their codes pre_codes [K], None when there are none) fail every check with their code only."""
     assert len(results) == N_CHECKS
     passed = np.stack([r.passed for r in results], axis=1)  # [K, 8]
     margin = np.stack([r.margin for r in results], axis=1)  # [K, 8]
-    pre_bad = np.asarray(pre_codes != "", dtype=bool)
-    passed[pre_bad] = False
-    margin[pre_bad] = -np.inf
+    if pre_codes is not None:
+        passed[pre_bad] = False
+        margin[pre_bad] = -np.inf
     applicable = np.array([r.applicable for r in results], dtype=bool)
-    failed = ~np.all(passed, axis=1)
+    failed = (~np.all(passed, axis=1)).tolist()
+    codes = [r.codes for r in results]
     reasons = tuple(
-        ((str(pre_codes[kk]),) if pre_bad[kk] else tuple(r.codes[kk] for r in results if r.codes[kk]))
+        ((str(pre_codes[kk]),) if pre_codes is not None and pre_bad[kk] else tuple(c[kk] for c in codes if c[kk]))
         if failed[kk] else () for kk in range(passed.shape[0]))
     return ShieldVerdict(passed=passed, margin=margin, applicable=applicable, reasons=reasons)
