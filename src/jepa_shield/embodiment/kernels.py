@@ -26,36 +26,32 @@ FK = tuple[Any, ...]  # (offset_pos, offset_rot, hinge, mount_pos, mount_rot)
 def chain_frames(fk: FK, q: np.ndarray, rots: np.ndarray, pos: np.ndarray) -> None:
     """Forward kinematics of one configuration q [n] into rots [n+1, 3, 3], pos [n+1, 3].
 
-    Frame 0 is the robot base; frame i + 1 is joint i after its motion (base frame).
+    Frame 0 is the robot base; frame i + 1 is joint i after its motion (base frame): p_{i+1} =
+    p_i + R_i offset_i, R_{i+1} = (R_i offset_rot_i) Rz(q_i) for a hinge; a slide keeps
+    R_i offset_rot_i and moves along its z by q_i. Joint 0's parent is the mount. Indexed in
+    place (no views: each would cost numba an atomic reference-count update).
     """
     off_pos, off_rot, hinge, mount_pos, mount_rot = fk
-    rots[0] = 0.0
-    pos[0] = 0.0
     for a in range(3):
-        rots[0, a, a] = 1.0
+        pos[0, a] = 0.0
+        for b in range(3):
+            rots[0, a, b] = 1.0 if a == b else 0.0
     for i in range(q.shape[0]):
-        if i == 0:
-            _advance(mount_rot, mount_pos, off_pos[0], off_rot[0], q[0], hinge[0], rots[1], pos[1])
-        else:
-            _advance(rots[i], pos[i], off_pos[i], off_rot[i], q[i], hinge[i], rots[i + 1], pos[i + 1])
-
-
-@njit(cache=True, inline="always")
-def _advance(r: np.ndarray, p: np.ndarray, off: np.ndarray, rot: np.ndarray, qi: float, hinge: bool,
-             r_out: np.ndarray, p_out: np.ndarray) -> None:
-    """The next joint frame: p_out = p + r off, r_out = (r rot) Rz(qi) for a hinge; a slide
-    keeps r rot and moves along its z by qi."""
-    c, s = (np.cos(qi), np.sin(qi)) if hinge else (1.0, 0.0)
-    for a in range(3):
-        p_out[a] = p[a] + r[a, 0] * off[0] + r[a, 1] * off[1] + r[a, 2] * off[2]
-        w0 = r[a, 0] * rot[0, 0] + r[a, 1] * rot[1, 0] + r[a, 2] * rot[2, 0]
-        w1 = r[a, 0] * rot[0, 1] + r[a, 1] * rot[1, 1] + r[a, 2] * rot[2, 1]
-        w2 = r[a, 0] * rot[0, 2] + r[a, 1] * rot[1, 2] + r[a, 2] * rot[2, 2]
-        r_out[a, 0] = c * w0 + s * w1
-        r_out[a, 1] = c * w1 - s * w0
-        r_out[a, 2] = w2
-        if not hinge:
-            p_out[a] += w2 * qi
+        c, s = (np.cos(q[i]), np.sin(q[i])) if hinge[i] else (1.0, 0.0)
+        for a in range(3):
+            if i == 0:
+                r0, r1, r2, p = mount_rot[a, 0], mount_rot[a, 1], mount_rot[a, 2], mount_pos[a]
+            else:
+                r0, r1, r2, p = rots[i, a, 0], rots[i, a, 1], rots[i, a, 2], pos[i, a]
+            pos[i + 1, a] = p + r0 * off_pos[i, 0] + r1 * off_pos[i, 1] + r2 * off_pos[i, 2]
+            w0 = r0 * off_rot[i, 0, 0] + r1 * off_rot[i, 1, 0] + r2 * off_rot[i, 2, 0]
+            w1 = r0 * off_rot[i, 0, 1] + r1 * off_rot[i, 1, 1] + r2 * off_rot[i, 2, 1]
+            w2 = r0 * off_rot[i, 0, 2] + r1 * off_rot[i, 1, 2] + r2 * off_rot[i, 2, 2]
+            rots[i + 1, a, 0] = c * w0 + s * w1
+            rots[i + 1, a, 1] = c * w1 - s * w0
+            rots[i + 1, a, 2] = w2
+            if not hinge[i]:
+                pos[i + 1, a] += w2 * q[i]
 
 
 @njit(cache=True)
@@ -228,7 +224,7 @@ def _frames_lanes(fk: FK, q: np.ndarray, mount_r: np.ndarray, mount_p: np.ndarra
                 rots[0, a, b, kk] = 1.0 if a == b else 0.0
         for kk in range(nk):
             pos[0, a, kk] = 0.0
-    for i in range(q.shape[0]):  # `_advance` per lane; the parent of joint 0 is the mount
+    for i in range(q.shape[0]):  # `chain_frames` per lane; the parent of joint 0 is the mount
         if hinge[i]:
             for kk in range(nk):
                 c[kk], s[kk] = np.cos(q[i, kk]), np.sin(q[i, kk])
