@@ -16,8 +16,12 @@ SCRIPT = ROOT / "benchmarks" / "compare_shield.py"
 def test_compares_this_tree_with_a_revision() -> None:
     """Against HEAD (the same code, compiled afresh in its own worktree): every embodiment gets a
     row, the verdicts agree, and the temporary worktree is removed afterwards."""
-    before = subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True,
-                            check=True).stdout
+    def worktrees() -> list[str]:  # paths only: HEAD may move while the benchmark runs
+        out = subprocess.run(["git", "-C", str(ROOT), "worktree", "list", "--porcelain"], capture_output=True,
+                             text=True, check=True).stdout
+        return sorted(line for line in out.splitlines() if line.startswith("worktree "))
+
+    before = worktrees()
     done = subprocess.run([sys.executable, str(SCRIPT), "--against", "HEAD", "--rounds", "2", "--reps", "2"],
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
@@ -26,9 +30,7 @@ def test_compares_this_tree_with_a_revision() -> None:
 
     assert sorted(line.split()[0] for line in rows) == sorted(builtin_names())
     assert done.stdout.rstrip().endswith("same verdicts")
-    after = subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True,
-                           check=True).stdout
-    assert after == before
+    assert worktrees() == before
 
 
 def test_requires_a_revision() -> None:
