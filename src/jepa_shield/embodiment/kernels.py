@@ -71,31 +71,41 @@ def place(rots: np.ndarray, pos: np.ndarray, sphere_frame: np.ndarray, sphere_po
     i), sphere_pos [S, 3] in that frame; ee_off [3] in the last frame; base [N, 3] (x, y, yaw)
     and z [N] the base pose. Writes spheres [N, S, 3] and ee [N, 3]; returns finite [N]: False
     where a centre or the tool point is NaN or inf (or so large that their sum overflows).
+    A frame is read once for its run of spheres (the spec lists a link's spheres together; the
+    compiler cannot know that the stores leave the frame unchanged).
     """
     n_last = rots.shape[1] - 1
+    n_sph = sphere_frame.shape[0]
     finite = np.empty(rots.shape[0], dtype=np.bool_)
     for k in range(rots.shape[0]):
         c, s = np.cos(base[k, 2]), np.sin(base[k, 2])
+        bx, by, bz = base[k, 0], base[k, 1], z[k]
         total = 0.0
-        for j in range(sphere_frame.shape[0]):
-            _to_world(rots[k, sphere_frame[j]], pos[k, sphere_frame[j]], sphere_pos[j], c, s, base[k], z[k], spheres[k, j])
-            total += spheres[k, j, 0] + spheres[k, j, 1] + spheres[k, j, 2]
-        _to_world(rots[k, n_last], pos[k, n_last], ee_off, c, s, base[k], z[k], ee[k])
-        total += ee[k, 0] + ee[k, 1] + ee[k, 2]
+        f = -1
+        r00 = r01 = r02 = r10 = r11 = r12 = r20 = r21 = r22 = px = py = pz = 0.0
+        for j in range(n_sph + 1):  # the spheres, then the tool point (in the last frame)
+            fj = sphere_frame[j] if j < n_sph else n_last
+            if fj != f:
+                f = fj
+                r00, r01, r02 = rots[k, f, 0, 0], rots[k, f, 0, 1], rots[k, f, 0, 2]
+                r10, r11, r12 = rots[k, f, 1, 0], rots[k, f, 1, 1], rots[k, f, 1, 2]
+                r20, r21, r22 = rots[k, f, 2, 0], rots[k, f, 2, 1], rots[k, f, 2, 2]
+                px, py, pz = pos[k, f, 0], pos[k, f, 1], pos[k, f, 2]
+            if j < n_sph:
+                v0, v1, v2 = sphere_pos[j, 0], sphere_pos[j, 1], sphere_pos[j, 2]
+            else:
+                v0, v1, v2 = ee_off[0], ee_off[1], ee_off[2]
+            lx = px + r00 * v0 + r01 * v1 + r02 * v2  # in the base frame, then in the world
+            ly = py + r10 * v0 + r11 * v1 + r12 * v2
+            lz = pz + r20 * v0 + r21 * v1 + r22 * v2
+            wx, wy, wz = bx + c * lx - s * ly, by + s * lx + c * ly, bz + lz
+            if j < n_sph:
+                spheres[k, j, 0], spheres[k, j, 1], spheres[k, j, 2] = wx, wy, wz
+            else:
+                ee[k, 0], ee[k, 1], ee[k, 2] = wx, wy, wz
+            total += wx + wy + wz
         finite[k] = np.isfinite(0.0 * total)  # 0 * (a sum with a NaN or an inf in it) is NaN
     return finite
-
-
-@njit(cache=True, inline="always")
-def _to_world(r: np.ndarray, p: np.ndarray, v: np.ndarray, c: float, s: float, base: np.ndarray,
-              z: float, out: np.ndarray) -> None:
-    """A point v of a frame (r, p) in the base frame, then in the world: out [3]."""
-    lx = p[0] + r[0, 0] * v[0] + r[0, 1] * v[1] + r[0, 2] * v[2]
-    ly = p[1] + r[1, 0] * v[0] + r[1, 1] * v[1] + r[1, 2] * v[2]
-    lz = p[2] + r[2, 0] * v[0] + r[2, 1] * v[1] + r[2, 2] * v[2]
-    out[0] = base[0] + c * lx - s * ly
-    out[1] = base[1] + s * lx + c * ly
-    out[2] = z + lz
 
 
 @njit(cache=True)
