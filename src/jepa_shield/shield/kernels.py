@@ -311,6 +311,7 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
     st_l = np.empty(depth_max + 1)
     st_d = np.empty(depth_max + 1, dtype=np.int64)
     mid = np.empty(3)
+    mean, spread2 = np.empty(n_sph * 3), np.empty(n_sph)  # per (sphere, axis), per sphere
     for k in range(n_cand):
         margin = np.inf
         splits = 0
@@ -320,22 +321,28 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
         if not (np.all(np.isfinite(allowance[k])) and np.all(np.isfinite(req))):
             out[k] = -np.inf  # fail closed: min() and max() would drop a NaN operand
             continue
+        # Every sphere's mean and spread over the states, the states' loop outside: the inner
+        # loops are independent across spheres (each sum still runs over the states in order).
+        flat = centres[k].reshape(t1, n_sph * 3)
+        mean[:] = 0.0
+        spread2[:] = 0.0
+        for t in range(t1):
+            for j in range(n_sph * 3):
+                mean[j] += flat[t, j]
+        for j in range(n_sph * 3):
+            mean[j] /= t1
+        for t in range(t1):
+            for s in range(n_sph):
+                d2 = ((flat[t, 3 * s] - mean[3 * s]) ** 2 + (flat[t, 3 * s + 1] - mean[3 * s + 1]) ** 2
+                      + (flat[t, 3 * s + 2] - mean[3 * s + 2]) ** 2)
+                spread2[s] = d2 if d2 > spread2[s] else spread2[s]  # max(spread2, d2): NaN d2 ignored
         for s in range(n_sph):
-            mx, my, mz = 0.0, 0.0, 0.0
-            for t in range(t1):
-                mx += centres[k, t, s, 0]
-                my += centres[k, t, s, 1]
-                mz += centres[k, t, s, 2]
-            mx, my, mz = mx / t1, my / t1, mz / t1
+            mx, my, mz = mean[3 * s], mean[3 * s + 1], mean[3 * s + 2]
             if not (np.isfinite(mx) and np.isfinite(my) and np.isfinite(mz)):  # NaN/inf: fail
                 margin = -np.inf
                 settled[k] = True
                 break
-            spread2 = 0.0
-            for t in range(t1):
-                spread2 = max(spread2, (centres[k, t, s, 0] - mx) ** 2 + (centres[k, t, s, 1] - my) ** 2
-                              + (centres[k, t, s, 2] - mz) ** 2)
-            broad = field_value(mx, my, mz, field) - np.sqrt(spread2) - allow_max - req[s]
+            broad = field_value(mx, my, mz, field) - np.sqrt(spread2[s]) - allow_max - req[s]
             if broad >= 0.0:
                 margin = min(margin, broad)
                 continue
