@@ -409,17 +409,22 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
     r_max = 0.0
     for s in range(n_sph):
         r_max = max(r_max, radii[s])
+    r2 = np.empty(n_sph)
     for k in range(n_cand):
         rho = 0.0
         if n_sph:
-            reach2 = 0.0
+            # Per-sphere maxima (independent across spheres, so the inner loop pipelines), then
+            # their maximum: max() is exact, so the order does not change the result.
+            flat = spheres[k].reshape(t1, n_sph * 3)
+            r2[:] = 0.0
             for t in range(t1):
-                o = (base_pose[k, t, 0], base_pose[k, t, 1], base_z[k, t])
+                ox, oy, oz = base_pose[k, t, 0], base_pose[k, t, 1], base_z[k, t]
                 for s in range(n_sph):
-                    d2 = 0.0
-                    for a in range(3):
-                        d2 += (spheres[k, t, s, a] - o[a]) ** 2
-                    reach2 = max(reach2, d2)
+                    d2 = (flat[t, 3 * s] - ox) ** 2 + (flat[t, 3 * s + 1] - oy) ** 2 + (flat[t, 3 * s + 2] - oz) ** 2
+                    r2[s] = d2 if d2 > r2[s] else r2[s]  # max(r2, d2): NaN d2 ignored, as max() does
+            reach2 = 0.0
+            for s in range(n_sph):
+                reach2 = max(reach2, r2[s])
             rho = 2.0 * np.sqrt(reach2) + r_max
             if n_q:
                 rho = max(rho, 1.0)
