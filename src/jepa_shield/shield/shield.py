@@ -197,7 +197,7 @@ class Shield:
             r7,
             r8,
         ]
-        return _assemble(results, pre_bad, pre_codes)
+        return _assemble(results, pre_codes)
 
     def _two_tier(self, traj: Trajectory, runs: list[SweptRun]) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
@@ -365,19 +365,20 @@ def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) 
     return checks.CheckResult(passed, margin, tuple(codes), full.applicable)
 
 
-def _assemble(results: list[checks.CheckResult], pre_bad: np.ndarray, pre_codes: np.ndarray | None) -> ShieldVerdict:
-    """Stack the eight results into a verdict; candidates rejected up front (pre_bad [K], with
-    their codes pre_codes [K], None when there are none) fail every check with their code only."""
+def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray | None) -> ShieldVerdict:
+    """Stack the eight results into a verdict; candidates rejected up front (a code in pre_codes
+    [K], "" for the others; None when there are none) fail every check with that code only."""
     assert len(results) == N_CHECKS
     passed = np.stack([r.passed for r in results], axis=1)  # [K, 8]
     margin = np.stack([r.margin for r in results], axis=1)  # [K, 8]
+    pre = [""] * passed.shape[0] if pre_codes is None else [str(c) for c in pre_codes]
     if pre_codes is not None:
+        pre_bad = pre_codes != ""
         passed[pre_bad] = False
         margin[pre_bad] = -np.inf
     applicable = np.array([r.applicable for r in results], dtype=bool)
     failed = (~np.all(passed, axis=1)).tolist()
     codes = [r.codes for r in results]
-    reasons = tuple(
-        ((str(pre_codes[kk]),) if pre_codes is not None and pre_bad[kk] else tuple(c[kk] for c in codes if c[kk]))
-        if failed[kk] else () for kk in range(passed.shape[0]))
+    reasons = tuple(((pre[kk],) if pre[kk] else tuple(c[kk] for c in codes if c[kk])) if failed[kk] else ()
+                    for kk in range(passed.shape[0]))
     return ShieldVerdict(passed=passed, margin=margin, applicable=applicable, reasons=reasons)
