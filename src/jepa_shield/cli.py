@@ -192,6 +192,7 @@ def eval_level4(
     workers: int = typer.Option(1, help="Worker processes."),
     conformal: float | None = typer.Option(None, help="Conformal p_coll rejection threshold for B4/B5."),
     profile: str = typer.Option("default", help="default | paper (600 episodes, 3 seeds, K=16, 2 s)."),
+    record: list[str] = typer.Option([], help="Rerun recordings of these episodes: all | collision (a shield miss under a shielded configuration) | f4 | failure."),
 ) -> None:
     """Level 4: closed loop with B1..B9 on paired episodes, McNemar tests and the shield audit."""
     from jepa_shield.eval.level4 import Level4Config, run_level4
@@ -202,6 +203,7 @@ def eval_level4(
         suite=suite, episodes=episodes, seeds=tuple(seeds), configs=tuple(c.upper() for c in configs),
         k=k, horizon_s=horizon_s, h_exec=h_exec, model_run=model, features_run=features_model,
         features_label=features_label, workers=workers, conformal_threshold=conformal,
+        record=tuple(record),
     )  # fmt: skip
     summary = run_level4(cfg, out)
     violations = sum(r["audit_violations"] for r in summary["rows"].values())
@@ -255,6 +257,41 @@ def eval_power(
 
     for line in power_from_pilot(pilot, alpha, power, outcome):
         typer.echo(line)
+
+
+@app.command()
+def view(
+    out: str = typer.Option("episode.rrd", help="Recording to write (.rrd)."),
+    dataset: str | None = typer.Option(None, help="A collected dataset: view one of its episodes."),
+    episode: int = typer.Option(0, help="Dataset episode index."),
+    config: str = typer.Option("B3", help="Level 4 configuration to run the episode under (B1..B9)."),
+    suite: str = typer.Option("mw10", help="Level 4 suite."),
+    task: str = typer.Option("reach-wall", help="Level 4 task."),
+    index: int = typer.Option(0, help="Level 4 episode index within the task."),
+    seed: int = typer.Option(0, help="Level 4 evaluation seed."),
+    model: str | None = typer.Option(None, help="World-model run (B4, B5, B7)."),
+    k: int = typer.Option(16, help="Candidates per step."),
+    horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
+    max_steps: int | None = typer.Option(None, help="Control steps (default: the task's limit)."),
+    open_viewer: bool = typer.Option(False, "--open", help="Open the recording in the rerun viewer."),
+) -> None:
+    """One episode as a rerun recording: frames, tool path, obstacles, candidates by verdict,
+    risks and J, rungs, contacts. From a dataset (--dataset) or a level 4 run (the default)."""
+    from jepa_shield.eval import viewer
+
+    if dataset is not None:
+        from jepa_shield.eval.trace import dataset_trace
+
+        path = viewer.write_recording(dataset_trace(dataset, episode), out)
+    else:
+        from jepa_shield.eval.level4 import Level4Config
+
+        cfg = Level4Config(suite=suite, seeds=(seed,), configs=(config.upper(),), k=k,
+                           horizon_s=horizon_s, model_run=model, max_steps=max_steps)  # fmt: skip
+        path = viewer.level4_recording(config.upper(), task, index, cfg, out)
+    typer.echo(f"recording -> {path}")
+    if open_viewer and not viewer.open_viewer(path):
+        typer.echo("no rerun viewer installed (pip install rerun-sdk); open the file with `rerun FILE`")
 
 
 @app.command()

@@ -13,6 +13,7 @@ import csv
 import hashlib
 import json
 import logging
+import os
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
@@ -30,6 +31,7 @@ from jepa_shield.eval.baselines import (
     OracleScorer,
     get_baseline,
 )
+from jepa_shield.eval.trace import EpisodeTrace, check_selectors, sim_step, wanted
 from jepa_shield.types import ActionChunks, Rung
 
 log = logging.getLogger(__name__)
@@ -60,6 +62,10 @@ class Level4Config:
     # Onboarding experiments: let the world model score a robot it was not trained on (its
     # e_rob from the spec alone); off by default, the scorer then refuses such robots.
     allow_unseen_embodiments: bool = False
+    # Episodes saved as rerun recordings (eval/trace.SELECTORS, e.g. ("collision", "f4")), into
+    # record_dir (None: <out>/recordings).
+    record: tuple[str, ...] = ()
+    record_dir: str | None = None
 
 
 @dataclass
@@ -92,6 +98,7 @@ class EpisodeResult:
     audit_checked: int = 0
     audit_violations: int = 0
     strip: str | None = None
+    recording: str | None = None  # rerun recording of this episode (Level4Config.record)
     initial: str = ""  # hash of the initial observation: equal across configurations (pairing)
     branched_sets: int = 0  # B9 only: candidate sets whose realised outcomes were branched
     mixed_sets: int = 0  # ... of which mixed (decision relevance)
@@ -167,6 +174,7 @@ def run_episodes(
         res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
         res.shortest_m = _shortest_path(obs)
         record = strip_dir is not None and len(results) < cfg.strips
+        trace = _trace(b.name, spec, env, obs) if cfg.record else None
         frames: list[dict[str, Any]] = []
         prev_coll, after_recover = False, False
         max_steps = cfg.max_steps or env.max_steps
@@ -190,6 +198,8 @@ def run_episodes(
             res.escalated |= d.rung == Rung.F4_ESCALATE
             ee0 = env.robot_state().ee_pos
             out = env.execute_chunk(d.executed)
+            if trace is not None:
+                trace.add(state, scene, ctl.log[-1] if ctl.log else None, out)
             res.path_m += float(np.linalg.norm(env.robot_state().ee_pos - ee0))
             for r in out:
                 res.steps += 1
@@ -221,9 +231,29 @@ def run_episodes(
             episode_strip(frames, path, title=f"{b.name} {task} episode {spec.index} (seed {spec.seed}): "
                           f"{'success' if res.success else 'failure'}, {'collision' if res.collision else 'no collision'}")  # fmt: skip
             res.strip = str(path)
+        if trace is not None and wanted(cfg.record, res):
+            res.recording = _save_recording(trace, res, cfg)
         results.append(res)
     env.close()
     return results
+
+
+def _trace(config: str, spec: Any, env: Any, obs: Any) -> EpisodeTrace:
+    title = f"{config} {spec.task} episode {spec.index} (seed {spec.seed})"
+    meta = {"config": config, "suite": spec.suite, "task": spec.task, "index": spec.index, "seed": spec.seed}
+    return EpisodeTrace(title, env.embodiment, env.dt, obs.camera, sim_step(0, env.dt, obs, False), meta)
+
+
+def _save_recording(trace: EpisodeTrace, res: EpisodeResult, cfg: Level4Config) -> str | None:
+    from jepa_shield.eval.viewer import write_recording
+
+    trace.meta.update(success=res.success, collision=res.collision, escalated=res.escalated)
+    path = Path(cfg.record_dir or ".") / f"{res.config}_{res.task}_{res.seed}_{res.index}.rrd"
+    try:
+        return str(write_recording(trace, path))
+    except Exception as e:  # a recording must never end an evaluation
+        log.warning("recording %s not written (%s)", path, e)
+        return None
 
 
 def _perturbation(preset: str) -> dict[str, Any]:
@@ -291,6 +321,9 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
     (out / "strips").mkdir(parents=True, exist_ok=True)
     for name in cfg.configs:
         get_baseline(name)
+    check_selectors(cfg.record)
+    if cfg.record and cfg.record_dir is None:
+        cfg = replace(cfg, record_dir=str(out / "recordings"))
     jobs = []
     strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and BASELINES[c].shielded), None)
     for seed in cfg.seeds:
@@ -484,6 +517,14 @@ def write_report(
     ]  # fmt: skip
     descr = "\n".join(f"- **{n}**: {r['description']}" for n, r in summary["rows"].items())
     strips = "\n".join(f"![{Path(r.strip).stem}](strips/{Path(r.strip).name})" for r in results if r.strip)
+    recordings = "".join(
+        f"- [{Path(r.recording).name}]({os.path.relpath(r.recording, out)}): {'collision' if r.collision else 'no collision'}"
+        f"{', F4' if r.escalated else ''}, {'success' if r.success else 'failure'}\n"
+        for r in results if r.recording
+    )  # fmt: skip
+    if recordings:
+        recordings = (f"\n## Episode recordings\n\nEpisodes selected by `record` {list(cfg.record)} as rerun "
+                      f"recordings (open one with `rerun FILE`; docs/viewer.md):\n\n{recordings}")  # fmt: skip
     md = f"""# Level 4: closed loop on `{cfg.suite}`
 
 {len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={cfg.k},
@@ -510,5 +551,5 @@ Candidate end-effector paths by the forward model: red = rejected by the shield,
 blue = executed.
 
 {strips}
-"""
+{recordings}"""
     (out / "README.md").write_text(md)
