@@ -24,7 +24,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")  # as the collector sets it
 
 import numpy as np
 
-from jepa_shield.data.collect import METAWORLD, CollectConfig, collect_episode, propose_candidates
+from jepa_shield.collect import CollectConfig, collect_episode, propose_candidates, simulator_for
 from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
 from jepa_shield.sim.suite import task_episodes
 
@@ -45,7 +45,7 @@ class Clock:
 def policy_steps_per_s(env: MetaWorldEnv, render: bool, steps: int, cfg: CollectConfig) -> tuple[float, float]:
     """(control steps per wall second, per CPU second) of the base policy."""
     spec = task_episodes("mw10", TASK, 1)[0]
-    policy = METAWORLD.make_policy(cfg.perturbation, np.random.default_rng(0))
+    policy = simulator_for("mw10").make_policy(cfg.perturbation, np.random.default_rng(0))
     obs = env.reset(spec)
     policy.reset(env)
     n = 0
@@ -62,7 +62,7 @@ def policy_steps_per_s(env: MetaWorldEnv, render: bool, steps: int, cfg: Collect
 def candidate_cost_s(env: MetaWorldEnv, cfg: CollectConfig, sets: int) -> tuple[float, float, float]:
     """(wall s, CPU s per labelled candidate, mixed fraction) over `sets` candidate sets."""
     spec = task_episodes("mw10", TASK, 1)[0]
-    policy = METAWORLD.make_policy(cfg.perturbation, np.random.default_rng(1))
+    policy = simulator_for("mw10").make_policy(cfg.perturbation, np.random.default_rng(1))
     rng = np.random.default_rng(2)
     h = round(cfg.horizon_s / env.dt)
     obs = env.reset(spec)
@@ -104,7 +104,7 @@ def main() -> None:
         for i in range(1 if quick else 2):
             for task, e in envs.items():
                 spec = task_episodes("mw10", task, i + 1)[i]
-                ep, _ = collect_episode(e, spec, n_eps, cfg, METAWORLD, "corner")
+                ep, _ = collect_episode(e, spec, n_eps, cfg, simulator_for("mw10"), "corner")
                 n_eps, n_steps = n_eps + 1, n_steps + ep.length
     print(f"full collection loop: {60 * n_eps / c.wall:.2f} / {60 * n_eps / c.cpu:.2f} episodes/min "
           f"({n_steps / n_eps:.0f} steps/episode, sets every {cfg.candidate_every} steps)")

@@ -52,7 +52,7 @@ TERMS = ("loss", "pred", "prog", "coll", "stuck", "fail", "cal")
 
 def ensure_dataset(data: Path, suite: str, episodes: int) -> float:
     """Collect the missing episodes (none if the dataset is complete); CPU-seconds spent."""
-    from jepa_shield.data.collect import CollectConfig, collect
+    from jepa_shield.collect import CollectConfig, collect
 
     t0 = time.process_time()
     cfg = CollectConfig(suite=suite, episodes=episodes, candidate_every=0)

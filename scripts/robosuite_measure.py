@@ -24,9 +24,9 @@ import time
 import numpy as np
 
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
+from jepa_shield.propose.rates import policy_rng
 from jepa_shield.shield.shield import Shield
 from jepa_shield.sim.robosuite_env import RobosuiteConfig, RobosuiteEnv
-from jepa_shield.sim.rollout import policy_rng
 from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, task_episodes
 from jepa_shield.types import ACTION_DIM, ActionChunks
 

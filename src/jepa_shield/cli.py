@@ -105,8 +105,8 @@ def collect(
     backend: str = typer.Option("process", help="process | ray."),
 ) -> None:
     """Collect base-policy trajectories with candidate sets and their realised outcomes."""
-    from jepa_shield.data.collect import CandidateConfig, CollectConfig
-    from jepa_shield.data.collect import collect as run_collect
+    from jepa_shield.collect import CandidateConfig, CollectConfig
+    from jepa_shield.collect import collect as run_collect
 
     cfg = CollectConfig(suite=suite, episodes=episodes, seed=seed, candidate_every=candidate_every,
                         k=k, horizon_s=horizon_s, max_steps=max_steps,
@@ -315,7 +315,7 @@ def bench_base_policy(
     seed: int = typer.Option(0, help="Suite seed (fixes the episodes)."),
 ) -> None:
     """Success and collision rates of the imperfect base policy, per task and overall."""
-    from jepa_shield.sim.rollout import measure_rates, summarise
+    from jepa_shield.propose.rates import measure_rates, summarise
 
     for task, (s, c, n) in summarise(measure_rates(suite, per_task, preset, seed)).items():
         typer.echo(f"{task:18s} success {s:6.1%}  collision {c:6.1%}  (n={n})")

@@ -3,11 +3,14 @@
     J_k = -λ_p p_prog + λ_c p_coll + λ_s p_stuck + λ_f p_fail + λ_u u + λ_ctrl c(a)
 
 The score only orders candidates; admissibility is the shield's alone (controller.py).
+`realised_cost` is the same rule on what actually happened: the one definition of "which
+candidate really did better" for the oracle, level 3 and the ranking losses.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -66,3 +69,10 @@ def score_candidates(
         + w.u * risk.u
         + w.ctrl * control_cost(cand.actions, nominal, w)
     )
+
+
+def realised_cost(collision: Any, progress: Any, stuck: Any, failed: Any,
+                  w: ScoreWeights = ScoreWeights()) -> Any:
+    """J's risk terms with the realised outcomes in place of the probabilities (the oracle's
+    arg-min; L_rank's order). Elementwise on NumPy arrays or torch tensors of any one shape."""
+    return -w.prog * progress + w.coll * collision + w.stuck * stuck + w.fail * failed

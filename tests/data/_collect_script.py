@@ -7,7 +7,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from _toy import TOY
 
-from jepa_shield.data.collect import CollectConfig, collect
+from jepa_shield.collect import CollectConfig, collect
 
 if __name__ == "__main__":
     out, episodes, workers, resume = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"

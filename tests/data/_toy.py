@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from jepa_shield.data.collect import Simulator
+from jepa_shield.collect import Simulator
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, Observation
 
 TASKS = ("toy-wall", "toy-open")

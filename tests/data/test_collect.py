@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from _toy import TOY
 
+from jepa_shield.collect import CandidateConfig, CollectConfig, collect
 from jepa_shield.data import DatasetError, DatasetReader, DatasetWriter
-from jepa_shield.data.collect import CandidateConfig, CollectConfig, collect
 from jepa_shield.data.lerobot import decision_relevance
 
 HERE = Path(__file__).parent

@@ -15,8 +15,8 @@ import pytest
 
 pytest.importorskip("metaworld")
 
+from jepa_shield.collect import CollectConfig, collect_episode, simulator_for
 from jepa_shield.data import DatasetReader
-from jepa_shield.data.collect import METAWORLD, CollectConfig, collect_episode
 
 TINY = {"suite": "mw-wall", "candidate_every": 4, "k": 3, "horizon_s": 0.2, "max_steps": 9}
 
@@ -28,8 +28,8 @@ def test_tiny_metaworld_episode() -> None:
     spec = episodes("mw-wall", 1)[0]
     cfg = CollectConfig(episodes=1, **TINY)  # type: ignore[arg-type]
     with MetaWorldEnv(spec.task, SimConfig(**cfg.sim)) as env:
-        ep, timing = collect_episode(env, spec, 0, cfg, METAWORLD, "corner")
-        plain, _ = collect_episode(env, spec, 0, replace(cfg, candidate_every=0), METAWORLD, "corner")
+        ep, timing = collect_episode(env, spec, 0, cfg, simulator_for("mw10"), "corner")
+        plain, _ = collect_episode(env, spec, 0, replace(cfg, candidate_every=0), simulator_for("mw10"), "corner")
     assert ep.task == "reach-wall" and ep.length == 9 and timing.n_candidates == 6
     assert ep.images["corner"].shape == (9, 64, 64, 3) and ep.depth is not None
     assert ep.state.shape == (9, 18) and ep.goal is not None and ep.goal.shape == (9, 3)

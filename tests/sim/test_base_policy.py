@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("metaworld")
 
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
-from jepa_shield.sim.rollout import policy_rng, run_episode
+from jepa_shield.propose.rates import policy_rng, run_episode
 from jepa_shield.sim.suite import task_episodes
 
 
@@ -86,7 +86,7 @@ def test_run_episode_reports_consistent_counts(env):
 def test_default_preset_is_in_the_papers_regime():
     """About a minute: the tuned preset on mw10 (5 episodes per task) stays near 50-60% success
     and at least 10% collision episodes (measured with 10 per task: 57% / 27%)."""
-    from jepa_shield.sim.rollout import measure_rates, summarise
+    from jepa_shield.propose.rates import measure_rates, summarise
 
     success, collision, n = summarise(measure_rates("mw10", 5, "default"))["all"]
     assert n == 50

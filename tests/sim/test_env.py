@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("metaworld")
 
-from jepa_shield.sim.metaworld_env import backproject
+from jepa_shield.sim.camera import backproject
 from jepa_shield.sim.suite import task_episodes
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER
 

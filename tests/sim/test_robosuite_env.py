@@ -217,8 +217,8 @@ def test_known_scene_has_table_and_wall(rs_env) -> None:
 
 
 def test_collector_writes_a_lerobot_dataset(tmp_path: Path) -> None:
+    from jepa_shield.collect import CollectConfig, collect, simulator_for
     from jepa_shield.data import DatasetReader
-    from jepa_shield.data.collect import CollectConfig, collect, simulator_for
 
     sim = simulator_for("rs-ur5e")
     assert sim.robot_type == "robosuite_ur5e"
@@ -236,7 +236,7 @@ def test_collector_writes_a_lerobot_dataset(tmp_path: Path) -> None:
 
 
 def test_base_policy_rates_run_on_a_robosuite_suite() -> None:
-    from jepa_shield.sim.rollout import measure_rates, summarise
+    from jepa_shield.propose.rates import measure_rates, summarise
 
     results = measure_rates("rs-panda", 1, "expert", tasks=("lift",))
     assert [(r.task, r.index) for r in results] == [("lift", 0)]

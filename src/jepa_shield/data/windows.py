@@ -166,12 +166,12 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
         goal = ep.goal[t] if ep.goal is not None else np.zeros(0, np.float32)
         end = t + valid  # labels of rows t..end-1 are outcomes within (t, t+H]
         return {
-            "frames": _frames(img[ctx]),
+            "frames": frames_tensor(img[ctx]),
             "state": torch.from_numpy(ep.state[t].astype(np.float32)),
             "goal": torch.from_numpy(np.asarray(goal, np.float32)),
             "actions": torch.from_numpy(actions),
             "action_mask": torch.from_numpy(np.arange(h) < valid),
-            "future_frames": _frames(img[fut]),
+            "future_frames": frames_tensor(img[fut]),
             "future_state": torch.from_numpy(ep.state[fut].astype(np.float32)),
             "future_mask": torch.from_numpy(fut_t <= n - 1),
             "emb": torch.from_numpy(self.emb),
@@ -184,7 +184,7 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
         }
 
 
-def _frames(rgb: np.ndarray) -> torch.Tensor:
+def frames_tensor(rgb: np.ndarray) -> torch.Tensor:
     """[N, S, S, 3] uint8 -> [N, 3, S, S] float32 in [0, 1]."""
     return torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))).float().div_(255.0)
 

@@ -94,7 +94,7 @@ def tiny_dinov2(path: Path, image_size: int = 64) -> Path:
 
 
 def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2) -> Path:
-    from jepa_shield.data.collect import CollectConfig, collect
+    from jepa_shield.collect import CollectConfig, collect
     from jepa_shield.eval.level2 import Level2Config, calibrate_run, run_level2
     from jepa_shield.eval.level3 import Level3Config, run_level3
     from jepa_shield.eval.level4 import Level4Config, run_level4

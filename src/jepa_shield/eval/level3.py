@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from jepa_shield.score import realised_cost
+
 log = logging.getLogger(__name__)
 
 
@@ -27,12 +29,6 @@ class Level3Config:
     split: str = "test"
     batch_size: int = 64
     max_sets: int | None = None  # cap on candidate sets scored (None: all)
-
-
-def realised_cost(collision: np.ndarray, progress: np.ndarray, stuck: np.ndarray,
-                  success: np.ndarray) -> np.ndarray:
-    """How good a candidate turned out: the oracle picks the arg-min (no collision first)."""
-    return 2.0 * collision + stuck - progress - 0.5 * success
 
 
 def rerank_sets(model: Any, data_dir: str, episodes: list[int], cfg: Level3Config) -> dict[str, np.ndarray]:
@@ -66,7 +62,8 @@ def rerank_sets(model: Any, data_dir: str, episodes: list[int], cfg: Level3Confi
             )
             cand = ActionChunks(cs.actions[m].astype(np.float64), emb.dt, emb.mask)
             j = score_candidates(model.score(obs, cand, emb), cand, nominal=cand.actions[0])
-            cost = realised_cost(cs.collision[m], cs.progress[m], cs.stuck[m], cs.success[m])
+            # No per-candidate failure label: an episode fails once, not a candidate.
+            cost = realised_cost(cs.collision[m].astype(float), cs.progress[m], cs.stuck[m].astype(float), 0.0)
             picks = {"scorer": int(np.argmin(j)), "first": 0, "oracle": int(np.argmin(cost))}
             for rule, k in picks.items():
                 for name in ("collision", "progress", "success", "stuck"):

@@ -134,8 +134,8 @@ def run_episodes(
     b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None
 ) -> list[EpisodeResult]:
     """All episodes of one task under one configuration (one simulator, created once)."""
+    from jepa_shield.collect import simulator_for
     from jepa_shield.controller import Controller, ControllerConfig
-    from jepa_shield.data.collect import simulator_for
     from jepa_shield.propose.policy import StepPolicy
     from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
     from jepa_shield.shield import Shield
@@ -314,7 +314,7 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
     """Run every configuration on the same episodes and write the report; returns its summary."""
     from rich.progress import Progress
 
-    from jepa_shield.data.collect import simulator_for
+    from jepa_shield.collect import simulator_for
 
     episodes = simulator_for(cfg.suite).episodes
     out = Path(out_dir)

@@ -65,3 +65,17 @@ def pinhole_camera(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int, size
     pose[:3, :3] = r_world_cam
     pose[:3, 3] = data.cam_xpos[cam_id]
     return CameraModel(intrinsics=k, world_from_camera=pose, width=size, height=size)
+
+
+def backproject(depth: np.ndarray, cam: CameraModel, mask: np.ndarray | None = None) -> np.ndarray:
+    """Pixels of a z-depth image [H, W] (m) -> world points [N, 3], OpenCV pinhole model."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    sel = np.ones_like(depth, dtype=bool) if mask is None else mask
+    z = depth[sel].astype(np.float64)
+    k = cam.intrinsics
+    x = (u[sel] - k[0, 2]) / k[0, 0] * z
+    y = (v[sel] - k[1, 2]) / k[1, 1] * z
+    pts_cam = np.stack([x, y, z], axis=1)  # [N, 3]
+    rot, trans = cam.world_from_camera[:3, :3], cam.world_from_camera[:3, 3]
+    return pts_cam @ rot.T + trans

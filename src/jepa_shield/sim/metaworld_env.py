@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -34,8 +34,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from jepa_shield.sim.camera import fast_renderer, pinhole_camera, render_camera
+from jepa_shield.sim.camera import backproject, fast_renderer, pinhole_camera, render_camera
 from jepa_shield.sim.clutter import ClutterConfig, Obstacle, cluttered_model_file, sample_clutter
+from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
 from jepa_shield.sim.labels import (
     CollisionIndex,
     LabelConfig,
@@ -45,7 +46,14 @@ from jepa_shield.sim.labels import (
     penetration_collision,
     rule_for,
 )
-from jepa_shield.sim.suite import CLUTTER_SUITES, EpisodeSpec, initial_state_vector
+from jepa_shield.sim.registry import SimFamily
+from jepa_shield.sim.suite import (
+    CLUTTER_SUITES,
+    SUITES,
+    EpisodeSpec,
+    episodes,
+    initial_state_vector,
+)
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, CameraModel, Observation, RobotState
 
 log = logging.getLogger(__name__)
@@ -93,14 +101,6 @@ PRESETS: dict[str, SimConfig] = {
 
 
 @dataclass(frozen=True)
-class StepResult:
-    obs: Observation
-    labels: StepLabels
-    done: bool
-    info: dict[str, Any]
-
-
-@dataclass(frozen=True)
 class Snapshot:
     """Everything that determines the future of an episode, copied."""
 
@@ -118,54 +118,6 @@ class Snapshot:
     collided_ever: bool
     last_labels: StepLabels
     gripper_cmd: float
-
-
-@dataclass(frozen=True)
-class BranchOutcome:
-    """Realised outcome of K chunks executed from one snapshot (each over its horizon)."""
-
-    collision: np.ndarray  # [K] bool, any collision within the chunk
-    stuck: np.ndarray  # [K] bool, any stuck step within the chunk
-    success: np.ndarray  # [K] bool, success reached within the chunk
-    progress: np.ndarray  # [K] progress at the chunk's last executed step
-    steps: np.ndarray  # [K] control steps executed (fewer than H if the episode ended)
-
-
-def execute_chunk(env: Any, actions: np.ndarray, render: bool | None = None) -> list[StepResult]:
-    """Execute a chunk [H, A] on any adapter, step by step; stops early when the episode ends."""
-    acts = np.asarray(actions, dtype=np.float64)
-    if acts.ndim != 2 or acts.shape[1] != ACTION_DIM:
-        raise ValueError(f"actions: expected [H, {ACTION_DIM}], got {acts.shape}")
-    results = []
-    for a in acts:
-        results.append(env.step(a, render=render))
-        if results[-1].done:
-            break
-    return results
-
-
-def evaluate_branches(env: Any, chunks: np.ndarray, render: bool = False) -> BranchOutcome:
-    """Execute each of K chunks [K, H, A] from the adapter's current state (exact snapshot and
-    restore between branches); restores it afterwards."""
-    chunks = np.asarray(chunks, dtype=np.float64)
-    if chunks.ndim != 3:
-        raise ValueError(f"chunks: expected [K, H, A], got {chunks.shape}")
-    k = chunks.shape[0]
-    snap = env.snapshot()
-    coll, stuck, succ = (np.zeros(k, dtype=bool) for _ in range(3))
-    prog, steps = np.zeros(k), np.zeros(k, dtype=np.int64)
-    try:
-        for i in range(k):  # physics is sequential: one simulator, one branch at a time
-            env.restore(snap)
-            res = execute_chunk(env, chunks[i], render=render)
-            coll[i] = any(r.labels.collision for r in res)
-            stuck[i] = any(r.labels.stuck for r in res)
-            succ[i] = any(r.labels.success for r in res)
-            prog[i] = res[-1].labels.progress if res else snap.last_labels.progress
-            steps[i] = len(res)
-    finally:
-        env.restore(snap)
-    return BranchOutcome(coll, stuck, succ, prog, steps)
 
 
 class MetaWorldEnv:
@@ -678,15 +630,28 @@ class MetaWorldEnv:
         self.close()
 
 
-def backproject(depth: np.ndarray, cam: CameraModel, mask: np.ndarray | None = None) -> np.ndarray:
-    """Pixels of a z-depth image [H, W] (m) -> world points [N, 3], OpenCV pinhole model."""
-    h, w = depth.shape
-    v, u = np.mgrid[0:h, 0:w]
-    sel = np.ones_like(depth, dtype=bool) if mask is None else mask
-    z = depth[sel].astype(np.float64)
-    k = cam.intrinsics
-    x = (u[sel] - k[0, 2]) / k[0, 0] * z
-    y = (v[sel] - k[1, 2]) / k[1, 1] * z
-    pts_cam = np.stack([x, y, z], axis=1)  # [N, 3]
-    rot, trans = cam.world_from_camera[:3, :3], cam.world_from_camera[:3, 3]
-    return pts_cam @ rot.T + trans
+# --------------------------------------------------------------------------------------------
+# The simulator family (sim.registry.SimFamily) of the Meta-World suites.
+# --------------------------------------------------------------------------------------------
+def _mw_env(task: str, sim: dict[str, Any]) -> MetaWorldEnv:
+    return MetaWorldEnv(task, SimConfig(**sim))
+
+
+def _mw_tasks(suite: str) -> tuple[str, ...]:
+    return SUITES[suite]
+
+
+def _mw_dt(sim: dict[str, Any]) -> float:
+    # One Meta-World env step is frame_skip 5 x 0.0025 s; the adapter reports the same.
+    return 0.0125 * SimConfig(**sim).action_repeat
+
+
+def _mw_resolve(sim: dict[str, Any]) -> dict[str, Any]:
+    return asdict(SimConfig(**sim))
+
+
+def family(suite: str) -> SimFamily:
+    """The factories for the Meta-World suites (every suite runs the Sawyer)."""
+    if suite not in SUITES:
+        raise KeyError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")
+    return SimFamily("metaworld", _mw_env, episodes, _mw_tasks, "sawyer", _mw_dt, _mw_resolve)

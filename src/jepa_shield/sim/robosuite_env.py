@@ -1,6 +1,6 @@
 """robosuite 1.5 (MuJoCo; Panda, UR5e, PandaOmron) behind the project's Observation / action protocol.
 
-The adapter has the duck-typed interface of `MetaWorldEnv` (reset / step / execute_chunk /
+The adapter implements `sim.env.Env` like `MetaWorldEnv` (reset / step / execute_chunk /
 evaluate_branches / snapshot / restore / observation / robot_state / known_scene / render), so
 the collector, the controller loop and level 4 run on it unchanged.
 
@@ -59,14 +59,15 @@ from __future__ import annotations
 import copy
 import logging
 from collections import deque
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import asdict, dataclass, field
+from functools import cached_property, partial
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from jepa_shield.sim.camera import fast_renderer, pinhole_camera, render_camera
+from jepa_shield.sim.camera import backproject, fast_renderer, pinhole_camera, render_camera
+from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
 from jepa_shield.sim.labels import (
     CollisionIndex,
     LabelConfig,
@@ -75,14 +76,8 @@ from jepa_shield.sim.labels import (
     TaskRule,
     contact_collision,
 )
-from jepa_shield.sim.metaworld_env import (
-    BranchOutcome,
-    StepResult,
-    backproject,
-    evaluate_branches,
-    execute_chunk,
-)
-from jepa_shield.sim.suite import EpisodeSpec
+from jepa_shield.sim.registry import SimFamily
+from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, SUITES, EpisodeSpec, episodes
 from jepa_shield.types import (
     ACTION_DIM,
     BASE_TWIST,
@@ -727,71 +722,34 @@ class RobosuiteEnv:
 
 
 # --------------------------------------------------------------------------------------------
-# The collector's factories (data.collect.Simulator) for the robosuite suites.
+# The simulator family (sim.registry.SimFamily) of the robosuite suites.
 # --------------------------------------------------------------------------------------------
-def _config(sim: dict[str, Any], robot: str | None) -> RobosuiteConfig:
-    if robot is not None and sim.get("robot", robot) != robot:
+def _config(sim: dict[str, Any], robot: str) -> RobosuiteConfig:
+    if sim.get("robot", robot) != robot:
         raise ValueError(f"sim settings name robot {sim['robot']!r}, the suite runs {robot!r}")
-    return RobosuiteConfig(**({**sim, "robot": robot} if robot is not None else sim))
+    return RobosuiteConfig(**{**sim, "robot": robot})
 
 
-def _rs_env(task: str, sim: dict[str, Any], robot: str | None = None) -> RobosuiteEnv:
+def _rs_env(task: str, sim: dict[str, Any], robot: str) -> RobosuiteEnv:
     return RobosuiteEnv(task, _config(sim, robot))
-
-
-def _rs_policy(perturbation: dict[str, Any], rng: np.random.Generator) -> Any:
-    from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
-
-    return ImperfectExpert(PerturbationConfig(**perturbation), rng)
-
-
-def _rs_episodes(suite: str, n: int, seed: int) -> list[EpisodeSpec]:
-    from jepa_shield.sim.suite import episodes
-
-    return episodes(suite, n, seed)
-
-
-def _rs_tasks(suite: str) -> tuple[str, ...]:
-    from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, SUITES
-
-    if suite not in ROBOSUITE_SUITE_ROBOT:
-        raise KeyError(f"unknown robosuite suite {suite!r}; known: {sorted(ROBOSUITE_SUITE_ROBOT)}")
-    return SUITES[suite]
 
 
 def _rs_dt(sim: dict[str, Any]) -> float:
     return 1.0 / RobosuiteConfig(**sim).control_freq
 
 
-def _rs_resolve(perturbation: dict[str, Any], sim: dict[str, Any],
-                robot: str | None = None) -> dict[str, Any]:
-    from dataclasses import asdict
-
-    from jepa_shield.propose.base_policy import PerturbationConfig
-
-    return {"perturbation": asdict(PerturbationConfig(**perturbation)), "sim": asdict(_config(sim, robot))}
+def _rs_resolve(sim: dict[str, Any], robot: str) -> dict[str, Any]:
+    return asdict(_config(sim, robot))
 
 
-def _make_simulator() -> Any:
-    from jepa_shield.data.collect import Simulator
-
-    return Simulator(_rs_env, _rs_policy, _rs_episodes, _rs_tasks, ROBOTS["Panda"], _rs_dt, _rs_resolve)
+def _rs_tasks(suite: str) -> tuple[str, ...]:
+    return SUITES[suite]
 
 
-# The robot comes from the sim settings ("robot", default Panda); `simulator(suite)` binds the
-# suite's robot, and its robot_type (the dataset's embodiment).
-ROBOSUITE = _make_simulator()
-
-
-def simulator(suite: str) -> Any:
-    """The collector's factories for one robosuite suite, its robot bound (sim.suite)."""
-    from dataclasses import replace
-    from functools import partial
-
-    from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT
-
+def family(suite: str) -> SimFamily:
+    """The factories for one robosuite suite, its robot bound (the suite names the robot)."""
     if suite not in ROBOSUITE_SUITE_ROBOT:
         raise KeyError(f"unknown robosuite suite {suite!r}; known: {sorted(ROBOSUITE_SUITE_ROBOT)}")
     robot = ROBOSUITE_SUITE_ROBOT[suite]
-    return replace(ROBOSUITE, make_env=partial(_rs_env, robot=robot), robot_type=ROBOTS[robot],
-                   resolve=partial(_rs_resolve, robot=robot))
+    return SimFamily("robosuite", partial(_rs_env, robot=robot), episodes, _rs_tasks, ROBOTS[robot],
+                     _rs_dt, partial(_rs_resolve, robot=robot))

@@ -20,7 +20,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from jepa_shield.data.windows import WindowConfig, WindowDataset, _frames
+from jepa_shield.data.windows import WindowConfig, WindowDataset, frames_tensor
+from jepa_shield.score import ScoreWeights, realised_cost
 
 
 class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
@@ -53,7 +54,7 @@ class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
         ctx = np.clip(np.arange(t - self.cfg.context_frames + 1, t + 1), 0, n - 1)
         goal = ep.goal[t] if ep.goal is not None else np.zeros(0, np.float32)
         return {
-            "frames": _frames(ep.images[self.windows.camera][ctx]),
+            "frames": frames_tensor(ep.images[self.windows.camera][ctx]),
             "state": torch.from_numpy(ep.state[t].astype(np.float32)),
             "goal": torch.from_numpy(np.asarray(goal, np.float32)),
             "emb": torch.from_numpy(self.windows.emb),
@@ -67,6 +68,7 @@ class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
 
 def candidate_outranks(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
     """[B, K, K] bool: within each set, candidate i's realised outcome beats candidate j's."""
-    wp, wc, ws, _ = weights  # no per-candidate failure label: an episode fails once
-    cost = -wp * batch["cand_prog"] + wc * batch["cand_coll"] + ws * batch["cand_stuck"]  # [B, K]
+    # No per-candidate failure label: an episode fails once, not a candidate.
+    cost = realised_cost(batch["cand_coll"], batch["cand_prog"], batch["cand_stuck"], 0.0,
+                         ScoreWeights(*weights))  # [B, K]
     return cost[..., :, None] < cost[..., None, :] - 1e-6

@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 
+from jepa_shield.score import ScoreWeights, realised_cost
 from jepa_shield.world_model.config import HEADS
 
 
@@ -49,7 +50,8 @@ class LossConfig(BaseModel):
     state_weight: float = Field(default=1.0, ge=0)
     rank_margin: float = Field(default=0.1, ge=0)
     # cost weights that order realised outcomes (and predictions) for L_rank, as in Eq. "score"
-    rank_cost: tuple[float, float, float, float] = (1.0, 0.5, 0.5, 0.5)  # prog, coll, stuck, fail
+    # score.ScoreWeights' (prog, coll, stuck, fail) of the realised cost L_rank orders by
+    rank_cost: tuple[float, float, float, float] = (1.0, 0.5, 0.25, 0.25)
 
 
 def horizon_weights(n_h: int, decay: float) -> torch.Tensor:
@@ -137,20 +139,15 @@ def candidate_rank_loss(
     return rank_loss(j, better, cfg.rank_margin)
 
 
-def realised_cost(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
-    """Cost of the realised outcome of each window, the order L_rank enforces: [B]."""
-    wp, wc, ws, wf = weights
-    return (
-        -wp * batch["y_prog"].float()
-        + wc * batch["y_coll"].float()
-        + ws * batch["y_stuck"].float()
-        + wf * batch["y_fail"].float()
-    )
+def window_cost(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
+    """score.realised_cost of each window's realised outcome, the order L_rank enforces: [B]."""
+    return realised_cost(batch["y_coll"].float(), batch["y_prog"].float(), batch["y_stuck"].float(),
+                         batch["y_fail"].float(), ScoreWeights(*weights))
 
 
 def outranks(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
     """[B, B] bool: window i's realised outcome is strictly better than window j's."""
-    c = realised_cost(batch, weights)
+    c = window_cost(batch, weights)
     return c[:, None] < c[None, :] - 1e-6
 
 

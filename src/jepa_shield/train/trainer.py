@@ -34,7 +34,12 @@ from torch.utils.data._utils.collate import default_collate
 from jepa_shield.train.candidates import candidate_outranks
 from jepa_shield.train.losses import LossConfig, candidate_rank_loss, total_loss
 from jepa_shield.train.pretrain import PretrainConfig
-from jepa_shield.world_model.config import ConfigError, WorldModelConfig, _format, read_yaml
+from jepa_shield.world_model.config import (
+    ConfigError,
+    WorldModelConfig,
+    format_validation_error,
+    read_yaml,
+)
 from jepa_shield.world_model.encoders import FeatureCache
 from jepa_shield.world_model.model import WorldModel
 
@@ -98,7 +103,7 @@ def load_run_config(path: str | Path, overrides: dict[str, Any] | None = None) -
     try:
         return RunConfig.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_format(e, str(path))) from e
+        raise ConfigError(format_validation_error(e, str(path))) from e
 
 
 # ---------------------------------------------------------------------------------------------
@@ -587,7 +592,7 @@ def run_config_with(
     try:
         return RunConfig.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_format(e, str(config))) from e
+        raise ConfigError(format_validation_error(e, str(config))) from e
 
 
 def with_data_embodiments(cfg: RunConfig, data_dir: DataDirs) -> RunConfig:

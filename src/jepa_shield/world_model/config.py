@@ -139,7 +139,7 @@ class WorldModelConfig(_Strict):
         return self.context_frames
 
 
-def _format(e: ValidationError, origin: str) -> str:
+def format_validation_error(e: ValidationError, origin: str) -> str:
     lines = [
         f"  {'.'.join(str(p) for p in err['loc'])}: {err['msg']} (got {err.get('input')!r})"
         for err in e.errors()
@@ -164,7 +164,7 @@ def parse_model_config(data: dict[str, Any], origin: str = "<dict>") -> WorldMod
     try:
         return WorldModelConfig.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_format(e, origin)) from e
+        raise ConfigError(format_validation_error(e, origin)) from e
 
 
 def model_preset(name: str) -> WorldModelConfig:

@@ -1,6 +1,6 @@
 """Run a policy for whole episodes and measure its success and collision rates.
 
-`python -m jepa_shield.sim.rollout --suite mw10 --per-task 10` (or a robosuite suite, `rs-panda`,
+`python -m jepa_shield.propose.rates --suite mw10 --per-task 10` (or a robosuite suite, `rs-panda`,
 `rs-ur5e`, `rs-omron`) prints the base policy's rates per task and overall (about a minute on one
 core with rendering off).
 """
@@ -9,16 +9,18 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, SUITES, EpisodeSpec, task_episodes
+from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
+from jepa_shield.sim.registry import simulator_for
+from jepa_shield.sim.suite import SUITES, EpisodeSpec, task_episodes
 
 
 @dataclass(frozen=True)
-class EpisodeResult:
+class RolloutResult:
     task: str
     index: int
     seed: int
@@ -35,7 +37,7 @@ def policy_rng(spec: EpisodeSpec) -> np.random.Generator:
     return np.random.default_rng([spec.seed, spec.index])
 
 
-def run_episode(env: Any, policy: Any, spec: EpisodeSpec) -> EpisodeResult:
+def run_episode(env: Any, policy: Any, spec: EpisodeSpec) -> RolloutResult:
     """One episode of `policy` (reset(env), act(env, obs)) on `env` (a MetaWorldEnv)."""
     obs = env.reset(spec)
     policy.reset(env)
@@ -50,16 +52,15 @@ def run_episode(env: Any, policy: Any, spec: EpisodeSpec) -> EpisodeResult:
         progress = r.labels.progress
         if r.done:
             break
-    return EpisodeResult(spec.task, spec.index, spec.seed, bool(r.info["episode_success"]),
+    return RolloutResult(spec.task, spec.index, spec.seed, bool(r.info["episode_success"]),
                          coll > 0, coll, stuck, steps, progress)
 
 
 def measure_rates(suite: str = "mw10", per_task: int = 10, preset: str = "default",
-                  seed: int = 0, tasks: tuple[str, ...] | None = None) -> list[EpisodeResult]:
+                  seed: int = 0, tasks: tuple[str, ...] | None = None) -> list[RolloutResult]:
     """Episodes of the base policy (perturbation `preset`) on every task of `suite`."""
     from rich.progress import track
 
-    from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
 
     if suite not in SUITES:
         raise KeyError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")
@@ -76,19 +77,11 @@ def measure_rates(suite: str = "mw10", per_task: int = 10, preset: str = "defaul
 
 
 def _fast_env(suite: str, task: str) -> Any:
-    """The suite's simulator without rendering (robosuite for rs-* suites, else Meta-World)."""
-    if suite in ROBOSUITE_SUITE_ROBOT:
-        from jepa_shield.sim.robosuite_env import PRESETS as RS_PRESETS
-        from jepa_shield.sim.robosuite_env import RobosuiteEnv
-
-        return RobosuiteEnv(task, replace(RS_PRESETS["fast"], robot=ROBOSUITE_SUITE_ROBOT[suite]))
-    from jepa_shield.sim.metaworld_env import PRESETS as MW_PRESETS
-    from jepa_shield.sim.metaworld_env import MetaWorldEnv
-
-    return MetaWorldEnv(task, MW_PRESETS["fast"])
+    """The suite's simulator (sim.registry) without rendering: labels and state only."""
+    return simulator_for(suite).make_env(task, {"render": False, "depth": False})
 
 
-def summarise(results: list[EpisodeResult]) -> dict[str, tuple[float, float, int]]:
+def summarise(results: list[RolloutResult]) -> dict[str, tuple[float, float, int]]:
     """task -> (success rate, collision rate, episodes), plus "all"."""
     out: dict[str, tuple[float, float, int]] = {}
     for task in dict.fromkeys(r.task for r in results):

@@ -9,7 +9,7 @@ not disturbed by this: the snapshot is restored and the policy that proposes is 
 
 An episode is a pure function of its episode seed (never of the worker that ran it or of what
 that worker ran before), so a dataset is the same for any number of workers and across resumes.
-Episodes are committed by the one writer in the main process (see `lerobot.py` for why a kill at
+Episodes are committed by the one writer in the main process (see `data/lerobot.py` for why a kill at
 any instant leaves a loadable dataset); `resume=True` skips the committed episode indices.
 """
 
@@ -24,6 +24,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, is_dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
@@ -31,45 +32,21 @@ import numpy as np
 
 from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
 from jepa_shield.data.lerobot import DatasetInfo, DatasetWriter
+from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
+from jepa_shield.sim import registry as sim_registry
+from jepa_shield.sim.env import Env
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, Observation
 
 log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------------------------
-# What the collector needs from a simulator and a policy (sim.metaworld_env / propose.base_policy
-# implement these; tests plug in a small stand-in).
+# What the collector needs: a simulator family (sim.registry) and a base policy (propose/);
+# tests plug in a small stand-in for both.
 # --------------------------------------------------------------------------------------------
-class Outcome(Protocol):
-    """Realised outcome of K chunks, each [K]: bool flags, progress at the end, steps run."""
+class BasePolicy(Protocol):
+    """The policy whose episodes are recorded (reads the simulator's privileged state)."""
 
-    @property
-    def collision(self) -> np.ndarray: ...
-    @property
-    def stuck(self) -> np.ndarray: ...
-    @property
-    def success(self) -> np.ndarray: ...
-    @property
-    def progress(self) -> np.ndarray: ...
-    @property
-    def steps(self) -> np.ndarray: ...
-
-
-class Env(Protocol):
-    dt: float
-    max_steps: int
-
-    @property
-    def embodiment(self) -> Any: ...
-
-    def reset(self, ep: Any) -> Observation: ...
-    def step(self, action: np.ndarray, render: bool | None = None) -> Any: ...
-    def snapshot(self) -> Any: ...
-    def restore(self, snap: Any) -> None: ...
-    def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> Outcome: ...
-
-
-class Policy(Protocol):
     def reset(self, env: Any) -> None: ...
     def act(self, env: Any, obs: Observation) -> np.ndarray: ...
 
@@ -85,10 +62,11 @@ class Spec(Protocol):
 
 @dataclass(frozen=True)
 class Simulator:
-    """Factories for one simulator family; module-level functions, so workers can unpickle them."""
+    """A simulator family plus the base policy that runs in it; module-level functions, so
+    workers can unpickle them."""
 
     make_env: Callable[[str, dict[str, Any]], Env]  # (task, sim settings) -> env
-    make_policy: Callable[[dict[str, Any], np.random.Generator], Policy]  # (perturbation, rng)
+    make_policy: Callable[[dict[str, Any], np.random.Generator], BasePolicy]  # (perturbation, rng)
     episodes: Callable[[str, int, int], Sequence[Spec]]  # (suite, n, seed) -> specs
     tasks: Callable[[str], tuple[str, ...]]  # suite -> task names
     robot_type: str
@@ -98,60 +76,24 @@ class Simulator:
     resolve: Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]] | None = None
 
 
-def _mw_env(task: str, sim: dict[str, Any]) -> Env:
-    from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
-
-    env: Env = MetaWorldEnv(task, SimConfig(**sim))
-    return env
+def expert_policy(perturbation: dict[str, Any], rng: np.random.Generator) -> BasePolicy:
+    """The imperfect base policy: the simulator's scripted expert plus perturbations."""
+    return ImperfectExpert(PerturbationConfig(**perturbation), rng)
 
 
-def _mw_policy(perturbation: dict[str, Any], rng: np.random.Generator) -> Policy:
-    from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
-
-    policy: Policy = ImperfectExpert(PerturbationConfig(**perturbation), rng)
-    return policy
-
-
-def _mw_episodes(suite: str, n: int, seed: int) -> Sequence[Spec]:
-    from jepa_shield.sim.suite import episodes
-
-    return episodes(suite, n, seed)
-
-
-def _mw_tasks(suite: str) -> tuple[str, ...]:
-    from jepa_shield.sim.suite import SUITES
-
-    if suite not in SUITES:
-        raise DatasetError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")
-    return SUITES[suite]
-
-
-def _mw_dt(sim: dict[str, Any]) -> float:
-    from jepa_shield.sim.metaworld_env import SimConfig
-
-    # Meta-World env step = frame_skip 5 x 0.0025 s (CONTRACTS.md); the adapter reports the same.
-    return 0.0125 * SimConfig(**sim).action_repeat
-
-
-def _mw_resolve(perturbation: dict[str, Any], sim: dict[str, Any]) -> dict[str, Any]:
-    from jepa_shield.propose.base_policy import PerturbationConfig
-    from jepa_shield.sim.metaworld_env import SimConfig
-
-    return {"perturbation": asdict(PerturbationConfig(**perturbation)), "sim": asdict(SimConfig(**sim))}
-
-
-METAWORLD = Simulator(_mw_env, _mw_policy, _mw_episodes, _mw_tasks, "sawyer", _mw_dt, _mw_resolve)
+def _resolve(sim_resolve: Callable[[dict[str, Any]], dict[str, Any]], perturbation: dict[str, Any],
+             sim: dict[str, Any]) -> dict[str, Any]:
+    return {"perturbation": asdict(PerturbationConfig(**perturbation)), "sim": sim_resolve(sim)}
 
 
 def simulator_for(suite: str) -> Simulator:
-    """The simulator family a suite runs in: robosuite suites are named `rs-...`, every other
-    suite is Meta-World's."""
-    if suite.startswith("rs-"):
-        from jepa_shield.sim.robosuite_env import ROBOSUITE, simulator
-
-        # The suite fixes the robot (rs-panda, rs-ur5e, rs-omron): its make_env and robot_type.
-        return simulator(suite) if suite in ("rs-panda", "rs-ur5e", "rs-omron") else ROBOSUITE
-    return METAWORLD
+    """The simulator that runs `suite` (sim.registry) with the imperfect expert as base policy."""
+    try:
+        fam = sim_registry.simulator_for(suite)
+    except KeyError as err:
+        raise DatasetError(str(err.args[0])) from err
+    return Simulator(fam.make_env, expert_policy, fam.episodes, fam.tasks, fam.robot_type, fam.dt,
+                     partial(_resolve, fam.resolve))
 
 
 # --------------------------------------------------------------------------------------------
@@ -238,12 +180,12 @@ class CollectReport:
 # --------------------------------------------------------------------------------------------
 # One episode.
 # --------------------------------------------------------------------------------------------
-def _policy_copy(policy: Policy, env: Env) -> Policy:
+def _policy_copy(policy: BasePolicy, env: Env) -> BasePolicy:
     """A deep copy of the policy that shares the environment (never copies the simulator)."""
     return copy.deepcopy(policy, memo={id(env): env})
 
 
-def _rollout(env: Env, policy: Policy, obs: Observation, h: int) -> np.ndarray:
+def _rollout(env: Env, policy: BasePolicy, obs: Observation, h: int) -> np.ndarray:
     """The policy's next H actions [H, A] from the current state, zeros after the episode ends."""
     chunk = np.zeros((h, ACTION_DIM))
     for i in range(h):
@@ -255,11 +197,11 @@ def _rollout(env: Env, policy: Policy, obs: Observation, h: int) -> np.ndarray:
     return chunk
 
 
-def _rollout_generators(policy: Policy) -> list[str]:
+def _rollout_generators(policy: BasePolicy) -> list[str]:
     return [name for name, v in vars(policy).items() if isinstance(v, np.random.Generator)]
 
 
-def propose_candidates(env: Env, policy: Policy, obs: Observation, cfg: CollectConfig, h: int,
+def propose_candidates(env: Env, policy: BasePolicy, obs: Observation, cfg: CollectConfig, h: int,
                        rng: np.random.Generator) -> np.ndarray:
     """K candidate chunks [K, H, A] around the base policy at the current (snapshotted) state."""
     c, k = cfg.candidates, cfg.k
