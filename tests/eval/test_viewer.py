@@ -185,7 +185,7 @@ def test_level4_episode_recording_matches_the_closed_loop(tmp_path):
 
 @needs_metaworld
 def test_dataset_episode_recording_replays_and_checks_every_candidate_set(tmp_path):
-    from jepa_shield.data.collect import CollectConfig, collect
+    from jepa_shield.collect import CollectConfig, collect
     from jepa_shield.data.lerobot import DatasetReader
     from jepa_shield.eval.trace import dataset_trace
 

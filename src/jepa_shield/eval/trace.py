@@ -138,8 +138,8 @@ def dataset_trace(root: str, episode: int, h_exec: int = 1) -> EpisodeTrace:
     from the recorded initial state) for the robot state and scene, and the shield checks every
     recorded candidate set there. Frames and contact labels are the dataset's own; the replay's
     largest state deviation from the recorded one is in `meta["replay_state_dev"]`."""
+    from jepa_shield.collect import simulator_for
     from jepa_shield.controller import StepRecord
-    from jepa_shield.data.collect import simulator_for
     from jepa_shield.data.lerobot import DatasetReader
     from jepa_shield.shield import Shield
     from jepa_shield.sim.suite import EpisodeSpec

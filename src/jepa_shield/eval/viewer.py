@@ -187,7 +187,7 @@ def level4_recording(config: str, task: str, index: int, cfg: Any, out: str | Pa
     under configuration `config` with tracing on, and write its recording to `out`."""
     from dataclasses import replace
 
-    from jepa_shield.data.collect import simulator_for
+    from jepa_shield.collect import simulator_for
     from jepa_shield.eval.level4 import run_episodes
 
     sim = simulator_for(cfg.suite)
