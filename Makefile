@@ -9,7 +9,7 @@ export TRANSFORMERS_OFFLINE := 1
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: install test test-slow lint demo bench clean
+.PHONY: install test test-slow test-browser lint demo bench clean
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
@@ -30,6 +30,11 @@ test: lint
 
 test-slow: install
 	$(PY) -m pytest -q -m slow
+
+# The HTML report in headless Chromium (Debian's package, installed here when absent).
+test-browser: install
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
+	$(PY) -m pytest -q tests/eval/test_html.py
 
 demo: install
 	$(VENV)/bin/jepa-shield demo --out reports/demo

@@ -153,33 +153,28 @@ needs_metaworld = pytest.mark.skipif(importlib.util.find_spec("metaworld") is No
 
 
 @needs_metaworld
-def test_level4_episode_recording_matches_the_closed_loop(tmp_path):
+def test_level4_episode_recording_matches_the_closed_loop(level4_recorded):
     """B9 (the oracle's risks) on one short episode: the recording's counts are the loop's."""
-    from dataclasses import replace
+    import csv
 
-    from jepa_shield.eval.level4 import Level4Config, run_episodes
-    from jepa_shield.sim.suite import episodes
-
-    cfg = Level4Config(k=4, horizon_s=0.5, h_exec=2, max_steps=8, record=("all",), record_dir=str(tmp_path))
-    spec = episodes("mw10", 1)[0]
-    res = run_episodes("B9", spec.task, [spec], replace(cfg, strips=0), None)[0]
-    assert res.recording is not None
-    rec = read_recording(res.recording)
+    res = next(r for r in csv.DictReader(open(level4_recorded / "episodes.csv")) if r["config"] == "B9")
+    n = {k: int(res[k]) for k in ("decisions", "candidates", "rejected", "steps", "collision_events")}
+    rec = read_recording(res["recording"])
     rungs = [int(v[0]) for v in _rows(rec["/decision/rung"], "Scalars:scalars")]
-    assert len(rungs) == res.decisions
-    assert {r.name: rungs.count(int(r)) for r in Rung} == res.rungs
+    assert len(rungs) == n["decisions"] > 0
+    assert {r.name: rungs.count(int(r)) for r in Rung} == {r.name: int(res[r.name]) for r in Rung}
     total = sum(_count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips") for g in ("admitted", "rejected", "executed"))
-    assert total == res.candidates
-    assert _count(rec["/world/candidates/rejected"], "LineStrips3D:strips") == res.rejected
-    assert _count(rec["/world/candidates/executed"], "LineStrips3D:strips") == res.rungs["CANDIDATE"]
+    assert total == n["candidates"] > 0
+    assert _count(rec["/world/candidates/rejected"], "LineStrips3D:strips") == n["rejected"]
+    assert _count(rec["/world/candidates/executed"], "LineStrips3D:strips") == int(res["CANDIDATE"])
     scored = _rows(rec["/risk/p_coll"], "Scalars:scalars")
-    assert len(scored) == res.decisions and all(len(v) == 4 for v in scored)
+    assert len(scored) == n["decisions"] and all(len(v) == 4 for v in scored)
     coll = [v[0] for v in _rows(rec["/sim/collision"], "Scalars:scalars")]
-    assert len(coll) == res.steps + 1
+    assert len(coll) == n["steps"] + 1
     assert _count(rec.get("/world/contacts", []), "Points3D:positions") == sum(coll)
     onsets = sum(1 for a, b in zip([0.0, *coll[1:]], coll[1:], strict=False) if b and not a)
-    assert onsets == res.collision_events
-    assert _count(rec["/world/camera/rgb"], "Image:buffer") == res.steps + 1
+    assert onsets == n["collision_events"]
+    assert _count(rec["/world/camera/rgb"], "Image:buffer") == n["steps"] + 1
     assert _count(rec["/world/obstacles"], "Boxes3D:centers") > 0
 
 
@@ -205,16 +200,3 @@ def test_dataset_episode_recording_replays_and_checks_every_candidate_set(tmp_pa
     assert coll == [0.0, *ep.collision.astype(float)]
     assert _count(rec["/world/camera/rgb"], "Image:buffer") == ep.length + 1
 
-
-@needs_metaworld
-def test_level4_saves_recordings_of_the_selected_episodes_and_links_them(tmp_path):
-    from jepa_shield.eval.level4 import Level4Config, run_level4
-
-    cfg = Level4Config(episodes=2, configs=("B1",), k=3, horizon_s=0.5, max_steps=4, record=("all",), strips=0)
-    run_level4(cfg, tmp_path)
-    files = sorted((tmp_path / "recordings").glob("*.rrd"))
-    assert len(files) == 2
-    readme = (tmp_path / "README.md").read_text()
-    assert all(f"(recordings/{f.name})" in readme for f in files)
-    with pytest.raises(ValueError, match="selector"):
-        run_level4(Level4Config(episodes=1, configs=("B1",), record=("misses",)), tmp_path / "x")

@@ -452,7 +452,10 @@ brackets the copy baseline that predicts no change).
 
 {markdown_table(h2, t2)}
 {'' if fig is None else chr(10) + '![collision AUROC](level2_auroc.png)' + chr(10)}{l4}"""
+    from jepa_shield.eval.html import write_html
+
     (out / "README.md").write_text(md)
+    write_html(out / "README.md")
 
 
 def _rel(path: str, out: Path) -> str:

@@ -198,6 +198,9 @@ from {cal['n_pos']} positives of {cal['n_calib']} calibration windows.
 {section("Level 3", out / "level3" / "README.md")}
 {section("Level 4", out / "level4" / "README.md")}
 """
+    from jepa_shield.eval.html import write_html
+
     index = out / "README.md"
     index.write_text(md)
+    write_html(index)
     return index

@@ -292,5 +292,8 @@ the validation episodes hold no collision); probabilities temperature-scaled on 
 
 ![ROC and precision-recall](roc_pr.png)
 """
+    from jepa_shield.eval.html import write_html
+
     (out / "README.md").write_text(md)
+    write_html(out / "README.md")
     return summary

@@ -157,5 +157,8 @@ first candidate, Wilcoxon vs random.
 
 {rerank_md}
 """
+    from jepa_shield.eval.html import write_html
+
     (out / "README.md").write_text(md)
+    write_html(out / "README.md")
     return summary

@@ -541,7 +541,8 @@ Decision relevance (from B9's snapshot branching at every step of its episodes):
 
 ## Paired tests (same episodes)
 
-{markdown_table(["comparison", "pairs", "A only", "B only", "exact McNemar p", "two-proportion p"], test_rows)}
+{markdown_table(["comparison", "pairs", "A only", "B only", "exact McNemar p", "two-proportion p"], test_rows)
+ if test_rows else "None: the paired tests compare B5 with B3, B4, B1 and B3 with B1."}
 
 ![success and collision](success_collision.png)
 
@@ -552,4 +553,7 @@ blue = executed.
 
 {strips}
 {recordings}"""
+    from jepa_shield.eval.html import write_html
+
     (out / "README.md").write_text(md)
+    write_html(out / "README.md")
