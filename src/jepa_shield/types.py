@@ -122,6 +122,10 @@ class RobotState:
     ee_vel: np.ndarray  # [3] world frame
     base_z: float = 0.0  # height of the base frame above the world origin
     gripper: float = 0.0
+    # [3] world: the tool point the arm's low-level controller is already driving to (Meta-World's
+    # mocap target), which the tool reaches after a lag whatever is commanded next; None where
+    # the controller holds no goal beyond the current command (the tool point itself).
+    ee_goal: np.ndarray | None = None
 
     def validate(self, n_joints: int) -> None:
         fields = (
@@ -141,6 +145,10 @@ class RobotState:
                 _finite(name, v)
         if not np.isfinite(self.stamp) or not np.isfinite(self.base_z):
             raise InputError("state.stamp/base_z: not finite")
+        if self.ee_goal is not None:
+            if np.shape(self.ee_goal) != (3,):
+                raise InputError(f"state.ee_goal: expected shape (3,), got {np.shape(self.ee_goal)}")
+            _finite("state.ee_goal", np.asarray(self.ee_goal, dtype=np.float64))
 
 
 @dataclass(frozen=True)

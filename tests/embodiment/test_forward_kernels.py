@@ -167,10 +167,12 @@ def test_arm_track_is_goals_then_ik_then_the_tracking_test(name: str) -> None:
     lo = chain.clip_lower if chain.clip_lower is not None else np.zeros(3)
     hi = chain.clip_upper if chain.clip_upper is not None else np.zeros(3)
     clip = chain.clip_lower is not None
+    shift = rng.normal(0, 0.01, (k, 3))  # the controller's committed lead of the tool
     ok = kernels.arm_track(chain.fk, chain.ee_offset, chain.ik_weight, q0, base, z, twist, emb.dt, clip, lo, hi,
-                           cfg.ik_damping, cfg.ik_iters, cfg.track_tol_m, cfg.track_tol_rad, q, all_r, all_p)
+                           cfg.ik_damping, cfg.ik_iters, cfg.track_tol_m, cfg.track_tol_rad, shift, q, all_r, all_p)
     rots, pos = forward._chain_frames(chain, q0)
     tool, tool_rot = _tool(chain, rots, pos)
+    tool = tool + shift
     goal_p, goal_r = np.empty((k, h, 3)), np.empty((k, h, 3, 3))
     kernels.arm_goals(tool, np.ascontiguousarray(tool_rot), base, z, twist, emb.dt, clip, lo, hi, goal_p, goal_r)
     want_q = np.empty_like(q)

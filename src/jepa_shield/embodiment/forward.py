@@ -297,6 +297,7 @@ def _arm_ik(
     ee_twist: np.ndarray,  # [K, H, 6] world frame
     dt: float,
     cfg: ForwardConfig,
+    shift: np.ndarray,  # [K, 3] base frame: the controller's committed lead of the tool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Closed-loop DLS IK towards the integrated world tool target.
 
@@ -313,7 +314,8 @@ def _arm_ik(
                            np.ascontiguousarray(base_traj), np.ascontiguousarray(z_traj),
                            np.ascontiguousarray(ee_twist), float(dt), clip, _NO_CLIP if lo is None else lo,
                            _NO_CLIP if hi is None else hi, float(cfg.ik_damping), int(cfg.ik_iters),
-                           float(cfg.track_tol_m), float(cfg.track_tol_rad), q, all_r, all_p)
+                           float(cfg.track_tol_m), float(cfg.track_tol_rad),
+                           np.ascontiguousarray(shift, dtype=np.float64), q, all_r, all_p)
     return q, all_r, all_p, ok
 
 
@@ -326,6 +328,7 @@ def _rollout_from(
     dt: float,
     terrain: Terrain | None,
     cfg: ForwardConfig,
+    shift: np.ndarray | None = None,  # [K, 3] base frame; None: no committed lead
 ) -> Trajectory:
     chain = emb.forward_chain
     k_batch, horizon = actions.shape[:2]
@@ -354,7 +357,8 @@ def _rollout_from(
 
     if chain.n > 0:
         ee_twist = np.concatenate([cmd[..., EE_LINEAR], cmd[..., EE_ANGULAR]], axis=-1)
-        q, rots, pos, ok = _arm_ik(chain, q0, base, z, ee_twist, dt, cfg)
+        lead = np.zeros((k_batch, 3)) if shift is None else shift
+        q, rots, pos, ok = _arm_ik(chain, q0, base, z, ee_twist, dt, cfg, lead)
         rots, pos = rots.reshape((-1, *rots.shape[2:])), pos.reshape((-1, *pos.shape[2:]))
     else:
         q, ok = np.zeros((k_batch, horizon + 1, 0)), np.ones(k_batch, dtype=bool)
@@ -388,14 +392,36 @@ def rollout(
     terrain: Terrain | None = None,
     config: ForwardConfig = DEFAULT_CONFIG,
 ) -> Trajectory:
-    """Predict the state sequence of K candidates [K, H, A] from `state` (index 0 = state)."""
+    """Predict the state sequence of K candidates [K, H, A] from `state` (index 0 = state).
+
+    With `state.ee_goal` the tool targets integrate from that goal, not from the tool point: the
+    controller's committed motion is part of every step's prediction (`committed_lead`)."""
     a = _validate_actions(emb, actions, dt)
     state.validate(emb.n_joints)
     k_batch = a.shape[0]
     q0 = np.repeat(np.asarray(state.q, dtype=np.float64)[None], k_batch, axis=0)
     pose0 = np.repeat(np.asarray(state.base_pose, dtype=np.float64)[None], k_batch, axis=0)
     z0 = np.full(k_batch, float(state.base_z))
-    return _rollout_from(emb, q0, pose0, z0, a, float(dt), terrain, config)
+    lead = committed_lead(emb, state)
+    shift = None if lead is None else np.repeat(lead[None], k_batch, axis=0)
+    return _rollout_from(emb, q0, pose0, z0, a, float(dt), terrain, config, shift)
+
+
+def committed_lead(emb: Embodiment, state: RobotState) -> np.ndarray | None:
+    """[3] base frame: how far the arm's controller is already taking the tool beyond where it
+    is (state.ee_goal - the tool point at state.q), or None without a goal or an arm.
+
+    Meta-World's mocap target runs ahead of the hand by up to tens of centimetres; a model that
+    integrated commands from the hand would predict the tool stopping short of where the weld
+    keeps pulling it."""
+    if state.ee_goal is None or emb.forward_chain.n == 0:
+        return None
+    q = np.asarray(state.q, dtype=np.float64)[None]
+    pose = np.asarray(state.base_pose, dtype=np.float64)
+    tool = ee_position(emb, q, pose[None], np.array([float(state.base_z)]))[0]
+    d = np.asarray(state.ee_goal, dtype=np.float64) - tool  # [3] world
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
 
 
 def continue_rollout(

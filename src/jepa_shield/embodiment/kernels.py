@@ -411,16 +411,20 @@ def _store_lanes(q: np.ndarray, rots: np.ndarray, pos: np.ndarray, t: int, q_out
 def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, base: np.ndarray,
               z: np.ndarray, ee_twist: np.ndarray, dt: float, clip: bool, clip_lo: np.ndarray,
               clip_hi: np.ndarray, damping: float, iters: int, tol_m: float, tol_rad: float,
-              q_out: np.ndarray, rots_out: np.ndarray, pos_out: np.ndarray) -> np.ndarray:
+              shift: np.ndarray, q_out: np.ndarray, rots_out: np.ndarray,
+              pos_out: np.ndarray) -> np.ndarray:
     """`arm_goals` then `arm_ik` from q0 [K, n], and whether every step reached its goal within
-    tol_m and tol_rad -> tracked [K]. Shapes as in those two; writes q_out, rots_out, pos_out."""
+    tol_m and tol_rad -> tracked [K]. The goals integrate from the tool at q0 moved by shift
+    [K, 3] (base frame: where the arm's controller is already taking the tool). Shapes as in
+    those two; writes q_out, rots_out, pos_out."""
     n_cand, horizon, n = ee_twist.shape[0], ee_twist.shape[1], q0.shape[1]
     tool0, rot0 = np.empty((n_cand, 3)), np.empty((n_cand, 3, 3))
     for k in range(n_cand):
         chain_frames(fk, q0[k], rots_out[k, 0], pos_out[k, 0])
         r = rots_out[k, 0, n]
         for a in range(3):
-            tool0[k, a] = pos_out[k, 0, n, a] + r[a, 0] * ee_off[0] + r[a, 1] * ee_off[1] + r[a, 2] * ee_off[2]
+            tool0[k, a] = (pos_out[k, 0, n, a] + r[a, 0] * ee_off[0] + r[a, 1] * ee_off[1] + r[a, 2] * ee_off[2]
+                           + shift[k, a])
         rot0[k] = r
     goal_p, goal_r = np.empty((n_cand, horizon, 3)), np.empty((n_cand, horizon, 3, 3))
     arm_goals(tool0, rot0, base, z, ee_twist, dt, clip, clip_lo, clip_hi, goal_p, goal_r)

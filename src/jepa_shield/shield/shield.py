@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -190,7 +190,8 @@ class Shield:
         results = [
             r1,
             checks.c2_joint_limits(traj, emb),
-            checks.c3_vel_acc(traj, emb, clean, live, init_qd, init_twist, init_ee),
+            checks.c3_vel_acc(self._commanded(traj, state, clean, scene), emb, clean, live, init_qd,
+                              init_twist, init_ee),
             checks.c4_stability(traj, emb, init_twist, scene, self._support),
             checks.c5_terrain(traj, emb, scene),
             self._c6(traj, clean, scene, h_exec, region),
@@ -227,6 +228,24 @@ class Shield:
             else:
                 out.append(_merge(res, run(_select(sub, pick), tight[pick], idx[pick]), idx[pick]))
         return out
+
+    def _commanded(self, traj: Trajectory, state: RobotState, actions: np.ndarray,
+                   scene: Scene) -> Trajectory:
+        """The motion the candidates command, for c3: with a committed controller goal
+        (`state.ee_goal`) the checked trajectory starts with the tool's catch-up to that goal,
+        motion no candidate can change (its rate is the controller's, not an instant jump), so
+        rates are checked on the rollout from the tool point. Without a goal: `traj` itself."""
+        if forward.committed_lead(self.emb, state) is None:
+            return traj
+        try:
+            own = forward.rollout(self.emb, replace(state, ee_goal=None), actions, self.emb.dt,
+                                  terrain=scene.terrain)
+        except Exception:
+            logger.exception("shield: forward model failed")
+            raise _Reject("forward_model_error") from None
+        if np.any(_trajectory_faults(own, traj.k, traj.horizon)):
+            raise _Reject("forward_model_error")
+        return own
 
     def _tight_allowance(self, traj: Trajectory, cheap: np.ndarray | None = None) -> np.ndarray:
         """Chord-to-path allowance [K, T] tightened by forward kinematics at every step's

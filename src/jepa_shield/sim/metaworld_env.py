@@ -448,7 +448,9 @@ class MetaWorldEnv:
 
         `ee_pos` is body `hand` (the mocap weld target, Observation.state[:3]), the point the
         sawyer spec's `ee_offset` names; the labels' tool centre point between the pads is
-        4.5 cm below it.
+        4.5 cm below it. `ee_goal` is the mocap target itself: the weld keeps pulling the hand
+        there (median 3.4 cm ahead under the experts, tens of centimetres when the hand is
+        blocked) whatever is commanded next.
         """
         d = self.data
         vel = np.zeros(6)
@@ -467,6 +469,7 @@ class MetaWorldEnv:
             ee_vel=vel[3:].copy(),
             base_z=float(base[2]),
             gripper=1.0 - 2.0 * opening,  # [-1 open, +1 closed]
+            ee_goal=d.mocap_pos[0].copy(),
         )
 
     def _tcp(self) -> np.ndarray:
