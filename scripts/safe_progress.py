@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from jepa_shield.data.collect import simulator_for
 from jepa_shield.propose.policy import StepPolicy
 from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 from jepa_shield.shield import Shield
 from jepa_shield.sim.fidelity import tool_path_deviation
+from jepa_shield.sim.registry import simulator_for
 from jepa_shield.sim.suite import episodes
 from jepa_shield.types import GRIPPER, ActionChunks
 
