@@ -10,7 +10,7 @@ import pytest
 
 from jepa_shield.controller import Controller, ControllerConfig, GateConfig
 from jepa_shield.embodiment import parse_embodiment
-from jepa_shield.fallback import FallbackConfig
+from jepa_shield.fallback import FallbackConfig, detour_fan
 from jepa_shield.types import (
     ACTION_DIM,
     N_CHECKS,
@@ -218,7 +218,8 @@ def test_ladder_replans_then_escalates():
 
     calls = []
     config = ControllerConfig(k=4, h_exec=2, fallback=FallbackConfig())
-    ctl = Controller(EMB, FixedProposer(candidates([0.9] * 4)), None, LimitShield(), config, escalate=calls.append)
+    # LimitShield(0.2) also rejects F3's detour fan (side-steps at 0.25 x the 1 m/s limit).
+    ctl = Controller(EMB, FixedProposer(candidates([0.9] * 4)), None, LimitShield(0.2), config, escalate=calls.append)
     d = ctl.step(OBS, state(), None)
     assert d.rung == Rung.F4_ESCALATE and len(calls) == 1 and len(calls[0]) == 1
     np.testing.assert_array_equal(d.executed, 0.0)
@@ -287,3 +288,54 @@ def test_a_late_scorer_cannot_edit_what_the_shield_checked():
     assert d.scorer_status == "timeout"
     np.testing.assert_array_equal(d.executed, candidates([0.1])[0, :2])
     np.testing.assert_array_equal(ctl.log[-1].candidates.actions, candidates([0.1, 0.2, 0.3, 0.4]))
+
+
+def test_f3_detours_around_the_failed_nominal_towards_its_end_point():
+    """No `widened` proposer: F3 side-steps (the fan), and of the admissible detours picks the
+    one ending nearest the nominal chunk's end point."""
+    ctl = make([0.9, 0.9, 0.9, 0.9])  # LimitShield(0.5): every candidate rejected
+    d = ctl.step(OBS, state(), None)
+    assert d.rung == Rung.F3_REPLAN
+    np.testing.assert_allclose(d.executed[:, 3], [0.25, 0.25])  # the +x side-step: towards +x
+    assert ctl.fallback.counts["F3_REPLAN_tried"] == 1 and ctl.fallback.success_rates()["F3_REPLAN"] == 1.0
+
+
+def test_detour_fan_spans_the_live_channels_within_limits():
+    nominal = candidates([0.9])[0]
+    nominal[:, 9] = 0.7
+    fan = detour_fan(nominal, EMB, 64, 0.25)
+    assert fan.shape == (36, H, ACTION_DIM)  # 6 axis + 12 diagonal directions, 2 families each
+    np.testing.assert_array_equal(fan[..., 9], 0.7)  # the gripper keeps its command
+    assert np.all(fan[..., ~EMB.mask] == 0.0)
+    assert np.all(np.linalg.norm(fan[..., 3:6], axis=-1) <= 1.0 + 1e-12)
+    side = fan[0::2, 0, 3:6]  # first step of every side-step: every direction, both signs
+    assert {tuple(np.sign(v).astype(int)) for v in side} >= {(1, 0, 0), (-1, 0, 0), (0, 0, 1), (0, 0, -1)}
+    np.testing.assert_array_equal(fan, detour_fan(nominal, EMB, 64, 0.25))  # deterministic
+
+
+def test_f1_ends_when_the_tool_is_at_rest_whatever_the_joints_do():
+    arm = parse_embodiment({**TOY_ARM, "name": "toy_arm_rest"})
+    ctl = Controller(arm, FixedProposer(candidates([0.2] * 4)), None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl.step(OBS, state(), None)  # executes +0.2
+    ctl.proposer.actions = candidates([0.9] * 4)
+    slow = state(ee_vel=(0.05, 0.0, 0.0))  # below the rest speed (2 m/s^2 x 0.05 s = 0.1 m/s)
+    d = ctl.step(OBS, slow, None)
+    assert d.rung == Rung.F2_RECOVER
+
+
+def test_f1_is_capped_then_the_ladder_moves_again():
+    ctl = make([0.9, 0.9, 0.9, 0.9], fallback=FallbackConfig(stop_cap=3))
+    moving = state(ee_vel=(0.3, 0.0, 0.0))
+    rungs = [ctl.step(OBS, moving, None).rung for _ in range(5)]
+    assert rungs == [Rung.F1_STOP] * 3 + [Rung.F3_REPLAN, Rung.F1_STOP]
+
+
+def test_f2_replays_only_admitted_motion():
+    prop = FixedProposer(candidates([0.2, 0.2, 0.2, 0.2]))
+    ctl = Controller(EMB, prop, None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl.step(OBS, state(), None)  # admitted: +0.2 for two steps
+    prop.actions = candidates([0.9] * 4)
+    assert ctl.step(OBS, state(ee_vel=(0.3, 0.0, 0.0)), None).rung == Rung.F1_STOP  # a stop: not recorded
+    d = ctl.step(OBS, state(), None)
+    assert d.rung == Rung.F2_RECOVER
+    np.testing.assert_allclose(d.executed[:, 3], [-0.2, -0.2])  # the candidate's motion reversed

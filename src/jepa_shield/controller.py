@@ -311,7 +311,8 @@ class Controller:
             if self.shield is None:
                 raise RuntimeError("no shield to check fallback manoeuvres against")
             ctx = StepContext(
-                state, scene, self.shield, h_exec, obs, self.proposer, self.config.k, self.rng, now
+                state, scene, self.shield, h_exec, obs, self.proposer, self.config.k, self.rng, now,
+                cand,
             )
             fa = self.fallback.act(ctx)
             rung, executed = fa.rung, fa.actions
@@ -320,8 +321,8 @@ class Controller:
             rung, executed = Rung.F1_STOP, self._stop(state)
         if not np.all(np.isfinite(executed)):  # a brake computed from a broken state
             rung, executed = Rung.F1_STOP, np.zeros((h_exec, len(self.emb.mask)))
-        if rung != Rung.F2_RECOVER:
-            self.fallback.record(executed, from_candidate=False)
+        # F2 replays only admitted motion: F3's (its set was non-empty), not stops or replays.
+        self.fallback.record(executed, from_candidate=rung == Rung.F3_REPLAN)
         self.counts[rung.name] += 1
         timings["total"] = _ms(t0)
         k = cand.k if cand is not None else 0

@@ -3,19 +3,26 @@ admissible.
 
 The rungs are evaluated in order until one succeeds:
 
-- F1 safe stop: the embodiment's certified braking manoeuvre. It "succeeds" while the robot is
-  still moving: bringing it to rest comes before anything else. It is also the manoeuvre every
-  other rung falls back to, so the ladder can always act.
-- F2 recover: replay the executed actions in reverse, from the state buffer, towards the most
-  recent state at which the admissible set was non-empty; only if that reverse chunk passes the
-  shield.
-- F3 replan: re-invoke the proposer with K' > K, a shorter horizon and a wider temperature; the
-  first admissible candidate (proposer order) is executed.
+- F1 safe stop: the embodiment's certified braking manoeuvre, while the tool or the base still
+  moves faster than the rest speed (by default the speed the certified brake removes in one
+  control step; joint speeds do not count: a redundant arm drifts in its null space long after
+  the tool has stopped), for at most `stop_cap` decisions in a row: bringing the robot to rest
+  comes first, but a stop that never ends is no progress. It is also the manoeuvre every other
+  rung falls back to, so the ladder can always act.
+- F2 recover: replay in reverse the motion of admitted candidates (the buffer holds nothing
+  else: a reversed stop command is no recovery), towards the most recent state at which the
+  admissible set was non-empty; only if that reverse chunk passes the shield.
+- F3 replan: different candidates, not more draws from the distribution that just failed: the
+  proposer's `widened` set when it offers one, then a detour fan around the failed set's nominal
+  chunk (`detour_fan`: K' = replan_factor x K short chunks that side-step in every direction of
+  the live motion channels, alone or on top of the nominal motion). Of the admissible ones the
+  one whose predicted tool end point lies closest to the nominal's is executed.
 - F4 escalate: call the human-teleoperation callback with the logged observation window, and hold
   the certified stop until someone takes over.
 
 Every rung's output either passed the shield (F2, F3) or is the certified stop (F1, F4), so the
-ladder never weakens shield dominance.
+ladder never weakens shield dominance. `counts` has every rung's successes under its name and
+its attempts under `<name>_tried` (a rung's success rate is their ratio).
 """
 
 from __future__ import annotations
@@ -28,9 +35,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from jepa_shield.embodiment import Embodiment
+from jepa_shield.embodiment import Embodiment, forward
 from jepa_shield.shield.braking import certified_stop
 from jepa_shield.types import (
+    BASE_TWIST,
+    EE_LINEAR,
+    GRIPPER,
     ActionChunks,
     Observation,
     Proposer,
@@ -58,11 +68,16 @@ EscalateCallback = Callable[[Sequence[Observation]], None]
 
 @dataclass(frozen=True)
 class FallbackConfig:
-    rest_speed: float = 1e-3  # m/s (or rad/s): below this the robot counts as stopped
+    # Tool and base speeds (m/s; base yaw rad/s) below which the robot counts as at rest; None:
+    # what the certified brake removes in one control step (brake decel x dt).
+    rest_speed: float | None = None
+    rest_rate: float | None = None
+    stop_cap: int = 4  # F1 decisions in a row before the ladder tries to move again
     recover_steps: int = 8  # length of the reverse replay, control steps
     replan_factor: int = 2  # K' = replan_factor * K
     replan_horizon_factor: float = 0.5  # shorter horizon for F3
-    replan_tau_scale: float = 2.0  # wider proposal temperature for F3
+    replan_tau_scale: float = 2.0  # wider proposal temperature for a proposer's `widened`
+    replan_speed: float = 0.25  # detour fan speed, fraction of each channel's velocity limit
     buffer_len: int = 64  # executed steps kept for F2
     window_len: int = 16  # observations handed to F4
 
@@ -80,6 +95,7 @@ class StepContext:
     k: int
     rng: np.random.Generator
     now: float | None = None
+    cand: ActionChunks | None = None  # the set that had no admissible candidate (row 0: nominal)
 
 
 @dataclass(frozen=True)
@@ -89,9 +105,40 @@ class FallbackAction:
     reasons: tuple[str, ...] = ()
 
 
-def is_moving(state: RobotState, rest_speed: float) -> bool:
-    speeds = np.concatenate([np.abs(state.base_twist), np.abs(state.ee_vel), np.abs(state.qd)])
-    return bool(speeds.size and np.max(speeds) > rest_speed)
+def is_moving(state: RobotState, rest_speed: float, rest_rate: float) -> bool:
+    """Tool or base faster than rest_speed (m/s), or base yaw faster than rest_rate (rad/s)."""
+    tool = float(np.linalg.norm(state.ee_vel))
+    base = float(np.linalg.norm(np.asarray(state.base_twist)[:2]))
+    return tool > rest_speed or base > rest_speed or abs(float(state.base_twist[2])) > rest_rate
+
+
+def detour_fan(nominal: np.ndarray, emb: Embodiment, n: int, speed: float) -> np.ndarray:
+    """F3's candidates: n chunks [n, H, A] that side-step from the nominal chunk [H, A].
+
+    Directions: +-each live linear motion channel (tool xyz, base vx/vy) and their pairwise
+    diagonals, at `speed` x the channel's velocity limit; each direction alone for the first half
+    of the chunk then at rest ("sidestep"), and on top of the nominal motion ("detour"). The
+    gripper keeps the nominal command. Deterministic; fewer than n rows if there are fewer
+    directions."""
+    from jepa_shield.propose.control_space import channel_scale, clip_to_limits
+
+    horizon, a_dim = nominal.shape
+    lin = [c for c in (*range(BASE_TWIST.start, BASE_TWIST.start + 2), *range(EE_LINEAR.start, EE_LINEAR.stop))
+           if emb.mask[c]]
+    eye = np.eye(a_dim)
+    dirs = [s * eye[c] for c in lin for s in (1.0, -1.0)]
+    dirs += [(s * eye[c] + t * eye[d]) / np.sqrt(2) for i, c in enumerate(lin) for d in lin[i + 1:]
+             for s in (1.0, -1.0) for t in (1.0, -1.0)]
+    scale = channel_scale(emb)
+    out = []
+    for d in dirs:
+        side = np.zeros_like(nominal)
+        side[: max(1, horizon // 2)] = d * scale * speed
+        out.append(side)
+        out.append(nominal + d * scale * speed)
+    fan = np.array(out[:n]).reshape(-1, horizon, a_dim)
+    fan[..., GRIPPER] = nominal[:, GRIPPER]
+    return clip_to_limits(fan, emb)
 
 
 class FallbackLadder:
@@ -108,21 +155,29 @@ class FallbackLadder:
         self.escalate_cb = escalate
         self.counts: Counter[str] = Counter()
         self._executed: deque[np.ndarray] = deque(maxlen=config.buffer_len)  # [A] each
-        self._since_admissible = 0  # executed steps since the last non-empty admissible set
+        self._since_admissible = 0  # admitted steps since the last non-empty admissible set
         self._window: deque[Observation] = deque(maxlen=config.window_len)
+        self._stops = 0  # F1 decisions in a row
+        lim = emb.limits
+        self.rest_speed = config.rest_speed if config.rest_speed is not None else lim.brake_decel_mps2 * emb.dt
+        self.rest_rate = (config.rest_rate if config.rest_rate is not None
+                          else lim.brake_ang_decel_radps2 * emb.dt)
 
     # -- bookkeeping the controller calls every step -------------------------------------------
     def observe(self, obs: Observation) -> None:
         self._window.append(obs)
 
     def record(self, executed: np.ndarray, from_candidate: bool) -> None:
-        """Remember executed motion [h, A] for F2 (everything but F2's own replay).
+        """Remember executed motion [h, A] of an admitted candidate (the control step's or
+        F3's) for F2; other motion (stops, F2's own replay) is not recorded.
 
         A candidate was chosen from a non-empty admissible set, so the state it started from is
         the most recent one recovery may return to.
         """
-        if from_candidate:
-            self._since_admissible = 0
+        if not from_candidate:
+            return
+        self._since_admissible = 0
+        self._stops = 0
         for a in executed:
             self._executed.append(np.array(a, dtype=np.float64))
             self._since_admissible += 1
@@ -137,17 +192,28 @@ class FallbackLadder:
         return out
 
     def act(self, ctx: StepContext) -> FallbackAction:
-        if is_moving(ctx.state, self.config.rest_speed):
+        self.counts[f"{Rung.F1_STOP.name}_tried"] += 1
+        if self._stops < self.config.stop_cap and is_moving(ctx.state, self.rest_speed, self.rest_rate):
+            self._stops += 1
             return self._count(FallbackAction(Rung.F1_STOP, self.stop(ctx.state, ctx.h_exec)))
-        for rung in (self._recover, self._replan):
+        self._stops = 0
+        for rung, name in ((self._recover, Rung.F2_RECOVER), (self._replan, Rung.F3_REPLAN)):
+            self.counts[f"{name.name}_tried"] += 1
             action = rung(ctx)
             if action is not None:
                 return self._count(action)
+        self.counts[f"{Rung.F4_ESCALATE.name}_tried"] += 1
         return self._count(self._escalate(ctx.state, ctx.h_exec))
 
     def _count(self, fa: FallbackAction) -> FallbackAction:
         self.counts[fa.rung.name] += 1
         return fa
+
+    def success_rates(self) -> dict[str, float]:
+        """Each rung's successes over its attempts (rungs never tried are left out)."""
+        return {r.name: self.counts[r.name] / self.counts[f"{r.name}_tried"]
+                for r in (Rung.F1_STOP, Rung.F2_RECOVER, Rung.F3_REPLAN, Rung.F4_ESCALATE)
+                if self.counts[f"{r.name}_tried"]}
 
     def _recover(self, ctx: StepContext) -> FallbackAction | None:
         h_exec = ctx.h_exec
@@ -169,25 +235,51 @@ class FallbackLadder:
         return FallbackAction(Rung.F2_RECOVER, reverse[:steps].copy())
 
     def _replan(self, ctx: StepContext) -> FallbackAction | None:
-        proposer, h_exec = ctx.proposer, ctx.h_exec
-        if proposer is None:
+        for cand in (self._widened(ctx), self._fan(ctx)):
+            if cand is None:
+                continue
+            h = max(ctx.h_exec, round(cand.horizon * self.config.replan_horizon_factor))
+            h = min(h, cand.horizon)
+            short = ActionChunks(cand.actions[:, :h], cand.dt, cand.mask, cand.set_id, cand.source)
+            verdict = ctx.shield.check(ctx.state, short, ctx.scene, ctx.h_exec, ctx.now)
+            idx = np.flatnonzero(verdict.admissible)
+            if idx.size:
+                best = idx[0] if cand.source[:1] == ("widened",) else self._closest(ctx, short, idx)
+                return FallbackAction(Rung.F3_REPLAN, short.actions[best, :ctx.h_exec].copy())
+        return None
+
+    def _widened(self, ctx: StepContext) -> ActionChunks | None:
+        """The proposer's own wider set, if it offers one (first admissible in its order)."""
+        widen = getattr(ctx.proposer, "widened", None)
+        if not callable(widen):
             return None
         try:
-            widen = getattr(proposer, "widened", None)
-            prop = widen(self.config.replan_tau_scale) if callable(widen) else proposer
-            cand = prop.propose(ctx.obs, self.emb, self.config.replan_factor * ctx.k, ctx.rng)
+            cand = widen(self.config.replan_tau_scale).propose(
+                ctx.obs, self.emb, self.config.replan_factor * ctx.k, ctx.rng)
             cand.validate()
-        except Exception as e:  # a failing proposer is one more reason to escalate
+        except Exception as e:  # a failing proposer is one more reason to go on
             log.warning("F3 replan: proposer failed: %s", e)
             return None
-        h = max(h_exec, round(cand.horizon * self.config.replan_horizon_factor))
-        h = min(h, cand.horizon)
-        short = ActionChunks(cand.actions[:, :h], cand.dt, cand.mask, cand.set_id, cand.source)
-        verdict = ctx.shield.check(ctx.state, short, ctx.scene, h_exec, ctx.now)
-        idx = np.flatnonzero(verdict.admissible)
-        if idx.size == 0:
+        return ActionChunks(cand.actions, cand.dt, cand.mask, cand.set_id, ("widened",) * cand.k)
+
+    def _fan(self, ctx: StepContext) -> ActionChunks | None:
+        if ctx.cand is None:
             return None
-        return FallbackAction(Rung.F3_REPLAN, short.actions[idx[0], :h_exec].copy())
+        nominal = np.asarray(ctx.cand.actions[0], dtype=np.float64)  # [H, A]
+        if not np.all(np.isfinite(nominal)):
+            return None
+        fan = detour_fan(nominal, self.emb, self.config.replan_factor * ctx.k, self.config.replan_speed)
+        if fan.shape[0] == 0:
+            return None
+        return ActionChunks(np.concatenate([nominal[None], fan]), self.emb.dt, self.emb.mask,
+                            source=("nominal",) + ("detour",) * fan.shape[0])
+
+    def _closest(self, ctx: StepContext, cand: ActionChunks, idx: np.ndarray) -> int:
+        """The admissible candidate idx whose predicted tool end point is nearest the nominal's
+        (row 0): the detour that keeps most of the policy's intended progress."""
+        ee = forward.rollout(self.emb, ctx.state, cand.actions, self.emb.dt,
+                             terrain=getattr(ctx.scene, "terrain", None)).ee_pos[:, -1]  # [K, 3]
+        return int(idx[np.argmin(np.linalg.norm(ee[idx] - ee[0], axis=1))])
 
     def _escalate(self, state: RobotState, h_exec: int) -> FallbackAction:
         if self.escalate_cb is not None:
