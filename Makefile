@@ -9,7 +9,7 @@ export TRANSFORMERS_OFFLINE := 1
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: install test test-slow test-browser lint demo bench clean
+.PHONY: install test test-slow test-browser test-lerobot lint demo bench clean
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
@@ -36,6 +36,26 @@ test-browser: install
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 	$(PY) -m pytest -q tests/eval/test_html.py
 
+# lerobot 0.4.4 in its own environment (it pins torch<2.11); docs/lerobot.md explains each step.
+LR_VENV := .venv-lerobot
+LR_PIP  := $(LR_VENV)/bin/python -m pip install -q --no-compile -c scripts/lerobot-constraints.txt
+LR_DATA := reports/lerobot-check
+
+$(LR_VENV)/.installed: scripts/lerobot-constraints.txt scripts/lerobot_compat/torchvision/*.py
+	python3 -m venv $(LR_VENV)
+	$(LR_PIP) torch==2.13.0
+	$(LR_PIP) --no-deps lerobot==0.4.4
+	$(LR_PIP) datasets huggingface-hub av accelerate packaging numpy pyarrow pandas pillow
+	cp -r scripts/lerobot_compat/torchvision "$$($(LR_VENV)/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/"
+	touch $@
+
+# A fresh small collection (2 workers, so episodes finish out of order), opened by lerobot.
+test-lerobot: install $(LR_VENV)/.installed
+	rm -rf $(LR_DATA)
+	$(VENV)/bin/jepa-shield collect --out $(LR_DATA) --suite mw10 --episodes 4 --max-steps 30 \
+		--candidate-every 10 --k 4 --workers 2
+	HF_DATASETS_OFFLINE=1 $(LR_VENV)/bin/python scripts/lerobot_check.py $(LR_DATA)
+
 demo: install
 	$(VENV)/bin/jepa-shield demo --out reports/demo
 
@@ -43,4 +63,4 @@ bench: install
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(LR_VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -474,6 +474,7 @@ def _open_dataset(out: Path, cfg: CollectConfig, sim: Simulator, resume: bool) -
         fps=1.0 / sim.dt(cfg.sim),
         robot_type=sim.robot_type,
         tasks=sim.tasks(cfg.suite),
+        depth_max_m=content.get("resolved", {}).get("sim", {}).get("max_depth_m"),
         extra={
             "collection": _jsonable(content),
             "embodiment": sim.robot_type,
@@ -496,7 +497,7 @@ def collect(
     """Collect `cfg.episodes` episodes into the dataset at `out` (resume: skip committed ones).
 
     workers <= 1 runs in this process; more use a spawn process pool (or Ray actors), each
-    worker owning its environments. Episodes are committed as they finish, in completion order.
+    worker owning its environments. Episodes are committed in index order as they finish.
     """
     cfg.validate()
     sim = sim or simulator_for(cfg.suite)
@@ -518,19 +519,27 @@ def collect(
         stream = _run_process(jobs, sim, cfg, workers)
     t0 = time.perf_counter()
     report = CollectReport(out, [], 0, 0.0, 0, 0, float("nan"), float("nan"), {})
+    # Workers finish out of order; episodes are committed in index order (lerobot finds an
+    # episode by its row), so a finished episode waits here until those before it are done.
+    finished: dict[int, Episode] = {}
     pending: list[Episode] = []
     with _progress_bar(progress, len(jobs)) as advance:
         for ep, timing in stream:
-            pending.append(ep)
+            finished[ep.episode_index] = ep
             report.policy_steps += timing.policy_steps
             report.branch_steps += timing.branch_steps
+            while len(done) + len(pending) in finished:
+                pending.append(finished.pop(len(done) + len(pending)))
             if len(pending) >= episodes_per_commit:
                 writer.commit(pending)
                 report.committed_now += [e.episode_index for e in pending]
+                done = writer.committed
                 pending = []
             advance(ep, timing)
         writer.commit(pending)
         report.committed_now += [e.episode_index for e in pending]
+    if finished:
+        raise DatasetError(f"episodes {sorted(finished)} finished, but not all episodes before them")
     rows = writer.index_rows
     report.seconds = time.perf_counter() - t0
     report.total_episodes = len(rows)

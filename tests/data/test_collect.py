@@ -11,9 +11,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from _toy import TOY
 
+import jepa_shield.collect as collect_mod
 from jepa_shield.collect import CandidateConfig, CollectConfig, collect
 from jepa_shield.data import DatasetError, DatasetReader, DatasetWriter
 from jepa_shield.data.lerobot import decision_relevance
@@ -59,8 +61,29 @@ def test_dataset_has_labels_candidates_and_relevance(reference: Path) -> None:
     assert r.meta(0)["config"] and "camera" not in ep.config  # toy env has no camera model
 
 
+def _row_order(root: Path) -> list[int]:
+    """episode_index of the meta/episodes rows as lerobot reads them (files in path order)."""
+    files = sorted((root / "meta/episodes").glob("*/*.parquet"))
+    return [e for f in files for e in pq.read_table(f).column("episode_index").to_pylist()]
+
+
 def test_same_episodes_for_any_worker_count(reference: Path, tmp_path: Path) -> None:
     collect(_cfg(), tmp_path, workers=2, sim=TOY)
+    assert _same(_episodes(reference), _episodes(tmp_path))
+    assert _row_order(tmp_path) == list(range(6))
+
+
+def test_out_of_order_finishes_are_committed_in_order(reference: Path, tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    serial = collect_mod._run_serial
+
+    def shuffled(jobs: list, sim: object, cfg: object) -> object:  # 1, 0, 3, 2, 5, 4
+        done = list(serial(jobs, sim, cfg))  # type: ignore[arg-type]
+        return iter([done[i ^ 1] for i in range(len(done))])
+
+    monkeypatch.setattr(collect_mod, "_run_serial", shuffled)
+    report = collect(_cfg(), tmp_path, sim=TOY)
+    assert report.committed_now == list(range(6)) and _row_order(tmp_path) == list(range(6))
     assert _same(_episodes(reference), _episodes(tmp_path))
 
 
@@ -164,6 +187,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(reference: Path, tmp_pa
     assert all(partial[e].equals(ref[e]) for e in partial)  # type: ignore[attr-defined]
     subprocess.run([*script, "1"], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert _same(_episodes(tmp_path), ref)
+    assert _row_order(tmp_path) == list(range(6))
     assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]
 
 

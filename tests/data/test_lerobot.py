@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from _synth import TASKS, make_episode
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from PIL import Image
 
 from jepa_shield.data import DatasetError, DatasetInfo, DatasetReader, DatasetWriter
 
@@ -53,10 +56,16 @@ def test_layout_and_info(tmp_path: Path) -> None:
     assert sorted(set(t0.column("episode_index").to_pylist())) == [0, 1]
     idx = t0.column("index").to_pylist() + t1.column("index").to_pylist()
     assert idx == list(range(sum(lengths)))
-    img = np.asarray(t0.column("observation.images.corner")[0].as_py(), np.uint8).reshape(8, 8, 3)
+    # Frames are lerobot image features: lossless PNGs in a {bytes, path} struct.
+    assert feats["observation.images.corner"]["dtype"] == "image"
+    png = t0.column("observation.images.corner")[0].as_py()["bytes"]
+    img = np.asarray(Image.open(io.BytesIO(png)))
     assert np.array_equal(img, make_episode(0).images["corner"][0])
-    tasks = pq.read_table(tmp_path / "meta/tasks.parquet").to_pylist()
-    assert [t["task"] for t in tasks] == list(TASKS)
+    depth = np.asarray(t0.column("observation.depth")[0].as_py(), np.float32)  # nested [8][8]
+    assert depth.shape == (8, 8) and np.array_equal(depth, make_episode(0).depth[0])
+    # The tasks table is indexed by the task string (lerobot looks tasks up with .loc[task]).
+    tasks = pd.read_parquet(tmp_path / "meta/tasks.parquet")
+    assert list(tasks.index) == list(TASKS) and tasks.loc[TASKS[1]].task_index == 1
     eps = pq.read_table(tmp_path / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
     assert [e["episode_index"] for e in eps] == [0, 1]
     assert eps[0]["success"] is True and eps[1]["failure"] is True
@@ -75,6 +84,43 @@ def test_stats_match_numpy(tmp_path: Path) -> None:
     imgs = np.concatenate([make_episode(i).images["corner"] for i in range(4)]) / 255.0
     assert np.allclose(np.ravel(stats["observation.images.corner"]["mean"]), imgs.reshape(-1, 3).mean(0))
     assert stats["action"]["count"] == [len(states)]
+    assert np.array(stats["observation.images.corner"]["q50"]).shape == (3, 1, 1)
+    info = json.loads((tmp_path / "meta/info.json").read_text())
+    assert set(stats) == set(info["features"])  # every numeric and boolean feature, index columns too
+    for name, s in stats.items():
+        assert {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"} <= set(s), name
+    index = np.arange(len(states), dtype=np.float64)
+    assert stats["index"]["max"] == [index.max()] and np.isclose(stats["index"]["mean"][0], index.mean())
+    succ = np.concatenate([make_episode(i).success for i in range(4)])
+    assert np.isclose(stats["label.success"]["mean"][0], succ.mean())
+    q50 = np.median(make_episode(0).state[:, 0])  # one episode: its own exact quantile
+    one = tmp_path / "one"
+    _write(one, [[0]])
+    assert np.isclose(json.loads((one / "meta/stats.json").read_text())["observation.state"]["q50"][0], q50)
+
+
+def test_episodes_must_be_committed_in_order(tmp_path: Path) -> None:
+    w = _write(tmp_path, [[0, 1]])
+    with pytest.raises(DatasetError, match="out of order"):
+        w.commit([make_episode(3)])
+    with pytest.raises(DatasetError, match="out of order"):
+        w.commit([make_episode(3), make_episode(2)])
+    w.commit([make_episode(2), make_episode(3)])
+    assert DatasetReader(tmp_path).episode_indices == [0, 1, 2, 3]
+
+
+def test_depth_is_clipped_to_its_declared_range(tmp_path: Path) -> None:
+    ep = make_episode(0)
+    ep.depth = ep.depth * 200.0  # the far plane lies ~100 m away
+    w = DatasetWriter(tmp_path, DatasetInfo(fps=20.0, robot_type="sawyer", tasks=TASKS, depth_max_m=3.0))
+    w.commit([ep])
+    feat = w.info["features"]["observation.depth"]
+    assert feat["info"]["max_m"] == 3.0 and feat["shape"] == [8, 8]
+    back = DatasetReader(tmp_path).load_episode(0).depth
+    assert back is not None and back.max() == 3.0
+    assert np.array_equal(back, np.minimum(ep.depth, 3.0))
+    stats = json.loads((tmp_path / "meta/stats.json").read_text())
+    assert stats["observation.depth"]["max"] == [3.0]
 
 
 def test_decision_relevance_counts_mixed_sets(tmp_path: Path) -> None:
@@ -115,7 +161,7 @@ def test_refuses_duplicates_unknown_tasks_and_feature_changes(tmp_path: Path) ->
     with pytest.raises(DatasetError, match="unknown task"):
         w.commit([bad])
     with pytest.raises(DatasetError, match="features"):
-        w.commit([make_episode(2, size=16)])
+        w.commit([make_episode(1, size=16)])
     with pytest.raises(DatasetError, match="already exists"):
         DatasetWriter(tmp_path, INFO)
     assert DatasetReader(tmp_path).episode_indices == [0]

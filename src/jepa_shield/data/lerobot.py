@@ -1,31 +1,36 @@
-"""LeRobot v3.0 on-disk layout, written and read with pyarrow alone, committed crash-safely.
+"""LeRobot v3.0 on-disk layout, written and read with pyarrow, committed crash-safely.
 
-Layout under the dataset root (ENVIRONMENT.md, "Dataset layout convention")::
+Layout under the dataset root (lerobot 0.4's `LeRobotDataset` reads it; docs/lerobot.md)::
 
     meta/info.json                              codebase_version "v3.0", fps, features, templates
-    meta/tasks.parquet                          task_index, task
-    meta/stats.json                             per-feature min/max/mean/std/count
+    meta/tasks.parquet                          task_index, indexed (pandas) by the task string
+    meta/stats.json                             per-feature min/max/mean/std/count/q01..q99
     meta/episodes/chunk-XXX/file-XXX.parquet    one row per episode: offsets, length, labels, seed
     data/chunk-XXX/file-XXX.parquet             one row per control step, many episodes per file
     candidates/chunk-XXX/file-XXX.parquet       one row per (set, candidate) with realised outcome
 
-Images are stored raw: `observation.images.<camera>` is a fixed-size list of H*W*3 uint8 (row-major
-[H, W, 3]) and `observation.depth` a fixed-size list of H*W float32 metres; the shapes are in
-`info.json` features. Raw frames keep the files readable by pyarrow alone (no video or PNG
-decoder) and, compressed with zstd, cost little at 64x64.
+Camera frames are lerobot `image` features: a {bytes, path} struct holding a lossless PNG, which
+lerobot decodes to [3, H, W] float in [0, 1]. Depth is a declared [H, W] float32 array in metres,
+clipped to the declared `max_m` (the simulator's far plane lies ~100 m away; beyond `max_m` is
+background). `label.*` columns and `candidates/` are jepa-shield's own; lerobot carries them.
+
+Episodes are committed in `episode_index` order, 0, 1, 2, ...: lerobot finds episode e at row e
+of the concatenated `meta/episodes` files and frame i at row i of the concatenated data files.
 
 Crash safety. A commit (one or more finished episodes) writes its data file, then its candidate
 file, each to a temporary name, fsyncs it and renames it into place (`os.replace` is atomic), and
 only then writes the episode-index file `meta/episodes/.../file-N.parquet` the same way. The
 episode-index files are the source of truth: an episode exists if and only if an index row names
 it, so a process killed at any instant leaves either the whole commit or none of it. Data or
-candidate files that no index row names (and `*.tmp` files) are orphans: the reader never opens
-them and a resuming writer deletes them. `info.json` totals and `stats.json` are derived from the
-index and rewritten after each commit; the reader recomputes totals from the index.
+candidate files that no index row names (and `*.tmp` files) are orphans: our reader never opens
+them and a resuming writer deletes them (lerobot would read an orphaned data file: resume a
+killed collection before opening it there). `info.json` totals and `stats.json` are derived from
+the index and rewritten after each commit; the reader recomputes totals from the index.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -49,9 +54,8 @@ DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 CANDIDATES_PATH = "candidates/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 _FILE_RE = re.compile(r"chunk-(\d+)/file-(\d+)\.parquet$")
-_LABELS = ("collision", "progress", "stuck", "success")
-# Features whose per-episode statistics are kept and aggregated into stats.json.
-_STATS_PREFIXES = ("observation.", "action", "label.progress")
+IMAGE_TYPE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])  # datasets.Image()
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)  # lerobot's q01 .. q99
 
 
 # --------------------------------------------------------------------------------------------
@@ -97,40 +101,87 @@ def _template(template: str, file_index: int, chunks_size: int) -> str:
     return template.format(chunk_index=file_index // chunks_size, file_index=file_index)
 
 
-def _fixed_list(values: np.ndarray, dtype: pa.DataType) -> pa.FixedSizeListArray:
-    """[T, ...] array -> a fixed-size list column with one flattened row per step."""
-    flat = np.ascontiguousarray(values).reshape(values.shape[0], -1)
-    return pa.FixedSizeListArray.from_arrays(pa.array(flat.ravel(), type=dtype), flat.shape[1])
+# --------------------------------------------------------------------------------------------
+# Columns: NumPy arrays <-> Arrow, by lerobot feature type.
+# --------------------------------------------------------------------------------------------
+def encode_png(frames: np.ndarray) -> pa.StructArray:
+    """[T, H, W, 3] uint8 -> a datasets.Image column of lossless PNGs."""
+    from PIL import Image
+
+    blobs = []
+    for frame in frames:
+        buf = io.BytesIO()
+        Image.fromarray(np.ascontiguousarray(frame)).save(buf, format="PNG", compress_level=1)
+        blobs.append(buf.getvalue())
+    return pa.StructArray.from_arrays(
+        [pa.array(blobs, pa.binary()), pa.nulls(len(blobs), pa.string())], fields=list(IMAGE_TYPE)
+    )
 
 
-def _column_array(table: pa.Table, name: str, shape: Sequence[int], dtype: Any) -> np.ndarray:
-    """A fixed-size list column back to a [T, *shape] array."""
-    col = table.column(name).combine_chunks()
-    values = col.flatten().to_numpy(zero_copy_only=False)
-    return values.astype(dtype).reshape(len(table), *shape)  # a writable copy
+def decode_png(column: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    """A datasets.Image column -> [T, H, W, 3] uint8."""
+    from PIL import Image
+
+    blobs = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    frames = [np.asarray(Image.open(io.BytesIO(b)).convert("RGB")) for b in blobs.field("bytes").to_pylist()]
+    return np.stack(frames) if frames else np.zeros((0, 0, 0, 3), np.uint8)
+
+
+def _nested(values: np.ndarray) -> pa.Array:
+    """[T, *shape] -> a column of nested fixed-size lists ([T, H, W] -> list of H lists of W)."""
+    arr: pa.Array = pa.array(np.ascontiguousarray(values).ravel())
+    for size in reversed(values.shape[1:]):
+        arr = pa.FixedSizeListArray.from_arrays(arr, int(size))
+    return arr
+
+
+def _to_arrow(values: np.ndarray, feature: dict[str, Any]) -> pa.Array:
+    if feature["dtype"] == "image":
+        return encode_png(values)
+    if list(feature["shape"]) == [1]:
+        return pa.array(values.reshape(-1))
+    return _nested(values)
+
+
+def column_array(column: pa.ChunkedArray | pa.Array, feature: dict[str, Any]) -> np.ndarray:
+    """A column back to [T, *shape] (images [T, H, W, 3] uint8), for flat or nested lists."""
+    if feature["dtype"] == "image":
+        return decode_png(column)
+    col = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    n = len(col)
+    while pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type) or pa.types.is_large_list(col.type):
+        col = col.flatten()
+    values = col.to_numpy(zero_copy_only=False)
+    shape = [] if list(feature["shape"]) == [1] else list(feature["shape"])
+    return values.astype(feature["dtype"]).reshape(n, *shape)  # a writable copy
 
 
 # --------------------------------------------------------------------------------------------
 # Features (info.json) and statistics.
 # --------------------------------------------------------------------------------------------
-def episode_features(ep: Episode) -> dict[str, dict[str, Any]]:
+def _scalar(dtype: str) -> dict[str, Any]:
+    return {"dtype": dtype, "shape": [1], "names": None}
+
+
+def episode_features(ep: Episode, depth_max_m: float | None = None) -> dict[str, dict[str, Any]]:
     """LeRobot feature entries (dtype, shape, names) describing one episode's columns."""
     feats: dict[str, dict[str, Any]] = {
         "observation.state": {"dtype": "float32", "shape": [int(ep.state.shape[1])], "names": None},
     }
     if ep.goal is not None:
         feats["observation.goal"] = {"dtype": "float32", "shape": [int(ep.goal.shape[1])], "names": None}
-    for cam, img in ep.images.items():
-        h, w, c = (int(x) for x in img.shape[1:])
+    for cam in sorted(ep.images):
+        h, w, c = (int(x) for x in ep.images[cam].shape[1:])
         feats[f"observation.images.{cam}"] = {
-            "dtype": "uint8", "shape": [h, w, c], "names": ["height", "width", "channel"],
-            "info": {"storage": "raw row-major uint8, fixed_size_list of H*W*3"},
+            "dtype": "image", "shape": [h, w, c], "names": ["height", "width", "channels"],
         }  # fmt: skip
     if ep.depth is not None:
         h, w = (int(x) for x in ep.depth.shape[1:])
+        info: dict[str, Any] = {"unit": "m", "min_m": 0.0}
+        if depth_max_m is not None:
+            info.update(max_m=float(depth_max_m), beyond_max="clipped to max_m (background)")
         feats["observation.depth"] = {
-            "dtype": "float32", "shape": [h, w], "names": ["height", "width"],
-            "info": {"unit": "m", "storage": "raw row-major float32, fixed_size_list of H*W"},
+            "dtype": "float32", "shape": [h, w], "names": ["height", "width"], "info": info,
         }  # fmt: skip
     feats["action"] = {"dtype": "float32", "shape": [ACTION_DIM], "names": list(CHANNELS)}
     for name, dtype in (
@@ -139,47 +190,71 @@ def episode_features(ep: Episode) -> dict[str, dict[str, Any]]:
         ("label.collision", "bool"), ("label.progress", "float32"), ("label.stuck", "bool"),
         ("label.success", "bool"), ("label.failure", "bool"),
     ):  # fmt: skip
-        feats[name] = {"dtype": dtype, "shape": [1], "names": None}
+        feats[name] = _scalar(dtype)
     return feats
 
 
-def _episode_arrays(ep: Episode) -> dict[str, np.ndarray]:
-    """Numeric per-step arrays of an episode by feature name (for the statistics)."""
-    arrays = {"observation.state": ep.state, "action": ep.action, "label.progress": ep.progress[:, None]}
+def episode_columns(ep: Episode, first_index: int, task_index: int, fps: float,
+                    depth_max_m: float | None = None) -> dict[str, np.ndarray]:
+    """Every feature of one episode as a [T, *shape] array (the rows of its data file)."""
+    t = ep.length
+    frame = np.arange(t, dtype=np.int64)
+    cols: dict[str, np.ndarray] = {"observation.state": ep.state.astype(np.float32)}
     if ep.goal is not None:
-        arrays["observation.goal"] = ep.goal
+        cols["observation.goal"] = ep.goal.astype(np.float32)
+    for cam in sorted(ep.images):
+        cols[f"observation.images.{cam}"] = ep.images[cam]
     if ep.depth is not None:
-        arrays["observation.depth"] = ep.depth.reshape(ep.length, -1, 1)
-    for cam, img in ep.images.items():
-        arrays[f"observation.images.{cam}"] = img
-    return arrays
+        hi = np.inf if depth_max_m is None else depth_max_m
+        cols["observation.depth"] = np.clip(ep.depth, 0.0, hi).astype(np.float32)
+    cols.update({
+        "action": ep.action.astype(np.float32),
+        "timestamp": (frame / fps).astype(np.float32),
+        "frame_index": frame,
+        "episode_index": np.full(t, ep.episode_index, np.int64),
+        "index": np.arange(first_index, first_index + t, dtype=np.int64),
+        "task_index": np.full(t, task_index, np.int64),
+        "next.done": frame == t - 1,
+        "label.collision": ep.collision.astype(bool),
+        "label.progress": ep.progress.astype(np.float32),
+        "label.stuck": ep.stuck.astype(bool),
+        "label.success": ep.success.astype(bool),
+        "label.failure": np.full(t, ep.failure),
+    })  # fmt: skip
+    return cols
 
 
-def _episode_stats(ep: Episode) -> dict[str, dict[str, list[float]]]:
-    """min/max/mean/std/count per feature; images per channel in [0, 1] (LeRobot's convention)."""
-    out: dict[str, dict[str, list[float]]] = {}
-    for name, arr in _episode_arrays(ep).items():
-        x = arr.astype(np.float64)
-        if name.startswith("observation.images."):
-            x = x.reshape(-1, x.shape[-1]) / 255.0  # [T*H*W, 3]
-        elif name == "observation.depth":
-            x = x.reshape(-1, 1)
-        else:
-            x = x.reshape(x.shape[0], -1)
-        out[name] = {
-            "min": x.min(axis=0).tolist(), "max": x.max(axis=0).tolist(),
-            "mean": x.mean(axis=0).tolist(), "std": x.std(axis=0).tolist(),
-            "count": [float(x.shape[0])],
-        }  # fmt: skip
+def feature_stats(values: np.ndarray, feature: dict[str, Any]) -> dict[str, list[float]]:
+    """One episode's statistics of one feature, as lerobot computes them (count: frames).
+
+    Vectors per component, scalars [1]; images per channel in [0, 1]; other arrays (depth)
+    pooled over their pixels ([1], broadcastable to the feature's shape).
+    """
+    x = values.astype(np.float64)
+    if feature["dtype"] in ("image", "video"):
+        x = x.reshape(-1, x.shape[-1]) / 255.0  # [T*H*W, 3]
+    elif len(feature["shape"]) > 1:
+        x = x.reshape(-1, 1)
+    else:
+        x = x.reshape(x.shape[0], -1)  # [T, d]
+    out = {
+        "min": x.min(axis=0).tolist(), "max": x.max(axis=0).tolist(),
+        "mean": x.mean(axis=0).tolist(), "std": x.std(axis=0).tolist(),
+        "count": [float(values.shape[0])],
+    }  # fmt: skip
+    for q, v in zip(QUANTILES, np.quantile(x, QUANTILES, axis=0), strict=True):
+        out[f"q{round(q * 100):02d}"] = v.tolist()
     return out
 
 
-def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]]) -> dict[str, Any]:
-    """Pooled statistics over episodes (exact pooled mean and variance)."""
+def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]],
+                    features: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Pooled statistics over episodes: exact pooled mean and variance, min of mins, max of
+    maxes, quantiles the count-weighted mean of the episodes' (lerobot's aggregation)."""
     acc: dict[str, dict[str, np.ndarray]] = {}
     for stats in per_episode:
         for name, s in stats.items():
-            n = s["count"][0]
+            n = float(s["count"][0])
             mean, std = np.asarray(s["mean"]), np.asarray(s["std"])
             a = acc.setdefault(name, {
                 "n": np.zeros(1), "sum": np.zeros_like(mean), "sq": np.zeros_like(mean),
@@ -190,57 +265,34 @@ def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]]) ->
             a["sq"] += n * (std**2 + mean**2)
             a["min"] = np.minimum(a["min"], s["min"])
             a["max"] = np.maximum(a["max"], s["max"])
+            for key in (k for k in s if k[0] == "q" and k[1:].isdigit()):
+                a[key] = a.get(key, np.zeros_like(mean)) + n * np.asarray(s[key])
     out: dict[str, Any] = {}
     for name, a in acc.items():
         n = float(a["n"][0])
         mean = a["sum"] / n
         var = np.maximum(a["sq"] / n - mean**2, 0.0)
-        shape = [-1, 1, 1] if name.startswith("observation.images.") else [-1]
-        out[name] = {
-            "min": a["min"].reshape(shape).tolist(), "max": a["max"].reshape(shape).tolist(),
-            "mean": mean.reshape(shape).tolist(), "std": np.sqrt(var).reshape(shape).tolist(),
-            "count": [int(n)],
-        }  # fmt: skip
+        dtype = (features or {}).get(name, {}).get("dtype")
+        image = dtype in ("image", "video") or (dtype is None and name.startswith("observation.images."))
+        shape = [-1, 1, 1] if image else [-1]
+        entry = {"min": a["min"], "max": a["max"], "mean": mean, "std": np.sqrt(var)}
+        entry.update({k: v / n for k, v in a.items() if k[0] == "q"})
+        out[name] = {k: v.reshape(shape).tolist() for k, v in entry.items()}
+        out[name]["count"] = [int(n)]
     return out
 
 
 # --------------------------------------------------------------------------------------------
 # Tables.
 # --------------------------------------------------------------------------------------------
-def _data_table(episodes: Sequence[Episode], first_index: int, task_index: dict[str, int], fps: float) -> pa.Table:
-    cols: dict[str, list[pa.Array]] = {}
-
-    def add(name: str, arr: pa.Array) -> None:
-        cols.setdefault(name, []).append(arr)
-
-    index = first_index
-    for ep in episodes:
-        t = ep.length
-        add("observation.state", _fixed_list(ep.state.astype(np.float32), pa.float32()))
-        if ep.goal is not None:
-            add("observation.goal", _fixed_list(ep.goal.astype(np.float32), pa.float32()))
-        for cam in sorted(ep.images):
-            add(f"observation.images.{cam}", _fixed_list(ep.images[cam], pa.uint8()))
-        if ep.depth is not None:
-            add("observation.depth", _fixed_list(ep.depth.astype(np.float32), pa.float32()))
-        add("action", _fixed_list(ep.action.astype(np.float32), pa.float32()))
-        frame = np.arange(t, dtype=np.int64)
-        add("timestamp", pa.array((frame / fps).astype(np.float32)))
-        add("frame_index", pa.array(frame))
-        add("episode_index", pa.array(np.full(t, ep.episode_index, np.int64)))
-        add("index", pa.array(np.arange(index, index + t, dtype=np.int64)))
-        add("task_index", pa.array(np.full(t, task_index[ep.task], np.int64)))
-        add("next.done", pa.array(frame == t - 1))
-        add("label.collision", pa.array(ep.collision.astype(bool)))
-        add("label.progress", pa.array(ep.progress.astype(np.float32)))
-        add("label.stuck", pa.array(ep.stuck.astype(bool)))
-        add("label.success", pa.array(ep.success.astype(bool)))
-        add("label.failure", pa.array(np.full(t, ep.failure)))
-        index += t
-    lengths = {len(v) for v in cols.values()}
-    if lengths != {len(episodes)}:
-        raise DatasetError("episodes in one commit must have the same optional features")
-    return pa.table({k: pa.concat_arrays(v) for k, v in cols.items()})
+def _data_table(columns: Sequence[dict[str, np.ndarray]], features: dict[str, dict[str, Any]]) -> pa.Table:
+    """The data file of one commit: every episode's columns, in feature order."""
+    for cols in columns:
+        if cols.keys() != features.keys():
+            raise DatasetError("episodes in one commit must have the same optional features")
+    return pa.table({
+        name: pa.concat_arrays([_to_arrow(c[name], feat) for c in columns]) for name, feat in features.items()
+    })  # fmt: skip
 
 
 def _candidate_table(episodes: Sequence[Episode]) -> pa.Table | None:
@@ -256,7 +308,7 @@ def _candidate_table(episodes: Sequence[Episode]) -> pa.Table | None:
             "frame_index": pa.array(np.repeat(c.frame_index, k).astype(np.int64)),
             "cand_index": pa.array(np.tile(np.arange(k, dtype=np.int64), m)),
             "horizon": pa.array(np.full(m * k, h, np.int64)),
-            "actions": _fixed_list(flat, pa.float32()),
+            "actions": _nested(flat),
             "collision": pa.array(c.collision.reshape(-1)),
             "progress": pa.array(c.progress.reshape(-1).astype(np.float32)),
             "success": pa.array(c.success.reshape(-1)),
@@ -288,7 +340,7 @@ def _candidates_from_table(table: pa.Table) -> CandidateSets:
 
     return CandidateSets(
         frame_index=set_frames.astype(np.int64),
-        actions=_column_array(table, "actions", (h, ACTION_DIM), np.float32).reshape(m, k, h, ACTION_DIM),
+        actions=column_array(table.column("actions"), {"dtype": "float32", "shape": [h, ACTION_DIM]}).reshape(m, k, h, ACTION_DIM),
         collision=grid("collision", bool), progress=grid("progress", np.float32),
         success=grid("success", bool), stuck=grid("stuck", bool), steps=grid("steps", np.int64),
     )  # fmt: skip
@@ -305,7 +357,29 @@ class DatasetInfo:
     robot_type: str
     tasks: tuple[str, ...]
     chunks_size: int = 1000
+    depth_max_m: float | None = None  # depth is clipped to [0, depth_max_m] and declared so
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def write_tasks(path: Path, tasks: Sequence[str]) -> None:
+    """meta/tasks.parquet as lerobot reads it: a pandas frame of task_index indexed by task."""
+    import pandas as pd
+
+    frame = pd.DataFrame({"task_index": np.arange(len(tasks), dtype=np.int64)},
+                         index=pd.Index(list(tasks), name="task"))  # fmt: skip
+    _write_table(path, pa.Table.from_pandas(frame))
+
+
+def read_tasks(path: Path) -> dict[int, str]:
+    """task_index -> task of a tasks.parquet (the task string is a column or the pandas index)."""
+    table = _read_table(path)
+    text = (pa.types.is_string, pa.types.is_large_string)
+    names = [f.name for f in table.schema if f.name != "task_index" and any(t(f.type) for t in text)]
+    if "task_index" not in table.column_names or not names:
+        raise DatasetError(f"{path}: expected a task_index column and a task string column")
+    key = "task" if "task" in names else names[0]
+    idx = table.column("task_index").to_pylist()
+    return {int(i): str(t) for i, t in zip(idx, table.column(key).to_pylist(), strict=True)}
 
 
 def _read_index_files(root: Path) -> list[tuple[int, pa.Table]]:
@@ -342,6 +416,9 @@ class DatasetWriter:
                 raise DatasetError(f"{self.root}: a dataset already exists there (resume it or pick a new folder)")
             self.info = json.loads(info_path.read_text())
             self._load_index()
+            if [int(r["episode_index"]) for r in self._rows] != list(range(len(self._rows))):
+                raise DatasetError(f"{self.root}: its episodes are not committed in order 0, 1, 2, ...; "
+                                   "lerobot cannot read it, collect into a new folder")  # fmt: skip
             self._remove_orphans()
             self._write_derived()  # the last run may have died between its commit and these
         else:
@@ -361,17 +438,15 @@ class DatasetWriter:
             "chunks_size": info.chunks_size,
             "data_files_size_in_mb": 100,
             "video_files_size_in_mb": 200,
-            "fps": info.fps,
+            "fps": int(info.fps) if float(info.fps).is_integer() else info.fps,
             "splits": {},
             "data_path": DATA_PATH,
             "video_path": None,
             "candidates_path": CANDIDATES_PATH,
             "features": {},
-            "jepa_shield": dict(info.extra),
+            "jepa_shield": {**info.extra, "depth_max_m": info.depth_max_m},
         }
-        tasks = pa.table({"task_index": pa.array(np.arange(len(info.tasks), dtype=np.int64)),
-                          "task": pa.array(list(info.tasks), pa.string())})  # fmt: skip
-        _write_table(self.root / "meta" / "tasks.parquet", tasks)
+        write_tasks(self.root / "meta" / "tasks.parquet", info.tasks)
         self._rows: list[dict[str, Any]] = []
         self._next_file = 0
         _write_json(self.root / "meta" / "info.json", self.info)
@@ -400,7 +475,8 @@ class DatasetWriter:
 
     @property
     def tasks(self) -> list[str]:
-        return _read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+        by_index = read_tasks(self.root / "meta" / "tasks.parquet")
+        return [by_index[i] for i in sorted(by_index)]
 
     @property
     def index_rows(self) -> list[dict[str, Any]]:
@@ -417,27 +493,36 @@ class DatasetWriter:
 
     # -- commit -------------------------------------------------------------------------------
     def commit(self, episodes: Sequence[Episode]) -> None:
-        """Atomically add finished episodes: after return they are durable, before it absent."""
+        """Atomically add finished episodes: after return they are durable, before it absent.
+
+        They must continue the committed episodes in order (0, 1, 2, ...): lerobot finds an
+        episode by its row in meta/episodes.
+        """
         if not episodes:
             return
         task_index = {t: i for i, t in enumerate(self.tasks)}
         seen = self.committed
-        for ep in episodes:
+        for expected, ep in enumerate(episodes, start=len(self._rows)):
             ep.validate()
             if ep.episode_index in seen:
                 raise DatasetError(f"episode {ep.episode_index} is already in {self.root}")
+            if ep.episode_index != expected:
+                raise DatasetError(f"episode {ep.episode_index} committed out of order: the next is {expected}")
             if ep.task not in task_index:
                 raise DatasetError(f"episode {ep.episode_index}: unknown task {ep.task!r}")
             seen.add(ep.episode_index)
         self._check_features(episodes)
         size, file_index = int(self.info["chunks_size"]), self._next_file
-        first = self.total_frames
-        data_rel = _template(DATA_PATH, file_index, size)
-        _write_table(self.root / data_rel, _data_table(episodes, first, task_index, self.info["fps"]))
+        fps, depth_max = self.info["fps"], self.info["jepa_shield"].get("depth_max_m")
+        columns, start = [], self.total_frames
+        for ep in episodes:
+            columns.append(episode_columns(ep, start, task_index[ep.task], fps, depth_max))
+            start += ep.length
+        _write_table(self.root / _template(DATA_PATH, file_index, size), _data_table(columns, self.info["features"]))
         cand = _candidate_table(episodes)
         if cand is not None:
             _write_table(self.root / _template(CANDIDATES_PATH, file_index, size), cand)
-        rows = self._index_rows(episodes, file_index, first, task_index, with_candidates=cand is not None)
+        rows = self._index_rows(episodes, columns, file_index, with_candidates=cand is not None)
         # The commit point: from here on these episodes exist.
         _write_table(self.root / _template(EPISODES_PATH, file_index, size), pa.Table.from_pylist(rows))
         self._rows.extend(rows)
@@ -446,7 +531,7 @@ class DatasetWriter:
 
     def _check_features(self, episodes: Sequence[Episode]) -> None:
         for ep in episodes:
-            feats = episode_features(ep)
+            feats = episode_features(ep, self.info["jepa_shield"].get("depth_max_m"))
             if not self.info["features"]:
                 self.info["features"] = feats
                 _write_json(self.root / "meta" / "info.json", self.info)
@@ -455,16 +540,17 @@ class DatasetWriter:
                 diff = sorted(k for k in set(feats) | set(have) if feats.get(k) != have.get(k))
                 raise DatasetError(f"episode {ep.episode_index}: features {diff} differ from the dataset's")
 
-    def _index_rows(self, episodes: Sequence[Episode], file_index: int, first: int,
-                    task_index: dict[str, int], with_candidates: bool) -> list[dict[str, Any]]:
-        rows, start, row = [], first, 0
-        for ep in episodes:
+    def _index_rows(self, episodes: Sequence[Episode], columns: Sequence[dict[str, np.ndarray]],
+                    file_index: int, with_candidates: bool) -> list[dict[str, Any]]:
+        rows, row, feats = [], 0, self.info["features"]
+        for ep, cols in zip(episodes, columns, strict=True):
+            start = int(cols["index"][0])
             c = ep.candidates
             has_sets = c is not None and c.n_sets > 0
             r: dict[str, Any] = {
                 "episode_index": ep.episode_index,
                 "tasks": [ep.task],
-                "task_index": task_index[ep.task],
+                "task_index": int(cols["task_index"][0]),
                 "length": ep.length,
                 "data/chunk_index": file_index // int(self.info["chunks_size"]),
                 "data/file_index": file_index,
@@ -486,11 +572,10 @@ class DatasetWriter:
                 "seed": int(ep.seed),
                 "config": json.dumps(ep.config, sort_keys=True),
             }
-            for feat, stats in _episode_stats(ep).items():
-                for stat, value in stats.items():
-                    r[f"stats/{feat}/{stat}"] = value
+            for name, values in cols.items():
+                for stat, value in feature_stats(values, feats[name]).items():
+                    r[f"stats/{name}/{stat}"] = value
             rows.append(r)
-            start += ep.length
             row += ep.length
         return rows
 
@@ -501,7 +586,8 @@ class DatasetWriter:
         self.info["splits"] = {"all": f"0:{len(self._rows)}"}
         self.info["jepa_shield"]["decision_relevance"] = decision_relevance(self._rows)
         _write_json(self.root / "meta" / "info.json", self.info)
-        _write_json(self.root / "meta" / "stats.json", aggregate_stats(_stats_from_row(r) for r in self._rows))
+        stats = aggregate_stats((_stats_from_row(r) for r in self._rows), self.info["features"])
+        _write_json(self.root / "meta" / "stats.json", stats)
 
 
 def decision_relevance(rows: Sequence[dict[str, Any]]) -> dict[str, float | int]:
@@ -530,7 +616,7 @@ class DatasetReader:
         self.info: dict[str, Any] = json.loads(info_path.read_text())
         if self.info.get("codebase_version") != CODEBASE_VERSION:
             raise DatasetError(f"{self.root}: codebase_version {self.info.get('codebase_version')!r}, expected {CODEBASE_VERSION}")
-        self.tasks: list[str] = _read_table(self.root / "meta" / "tasks.parquet").column("task").to_pylist()
+        self.tasks: dict[int, str] = read_tasks(self.root / "meta" / "tasks.parquet")
         self._rows: dict[int, dict[str, Any]] = {}
         for _, table in _read_index_files(self.root):
             for r in table.to_pylist():
@@ -568,7 +654,7 @@ class DatasetReader:
 
     def stats(self) -> dict[str, Any]:
         """Pooled feature statistics over the committed episodes (recomputed from the index)."""
-        return aggregate_stats(_stats_from_row(r) for r in self._rows.values())
+        return aggregate_stats((_stats_from_row(r) for r in self._rows.values()), self.features)
 
     def decision_relevance(self) -> dict[str, float | int]:
         return decision_relevance(list(self._rows.values()))
@@ -600,7 +686,7 @@ class DatasetReader:
             raise DatasetError(f"{self.root}: index row of episode {episode} points at the wrong rows")
 
         def arr(name: str, dtype: Any) -> np.ndarray:
-            return _column_array(table, name, feats[name]["shape"], dtype)
+            return column_array(table.column(name), feats[name]).astype(dtype, copy=False)
 
         def col(name: str, dtype: Any) -> np.ndarray:
             return table.column(name).to_numpy(zero_copy_only=False).astype(dtype)
