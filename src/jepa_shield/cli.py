@@ -102,13 +102,14 @@ def collect(
     candidates: str = typer.Option("noise", help="Candidate source: noise | sampler | rollouts."),
     max_steps: int | None = typer.Option(None, help="Cap on control steps per episode."),
     seed: int = typer.Option(0, help="Suite seed."),
+    split: str = typer.Option("train", help="Episode range: train | calibrate | tune | eval."),
     backend: str = typer.Option("process", help="process | ray."),
 ) -> None:
     """Collect base-policy trajectories with candidate sets and their realised outcomes."""
     from jepa_shield.collect import CandidateConfig, CollectConfig
     from jepa_shield.collect import collect as run_collect
 
-    cfg = CollectConfig(suite=suite, episodes=episodes, seed=seed, candidate_every=candidate_every,
+    cfg = CollectConfig(suite=suite, episodes=episodes, seed=seed, split=split, candidate_every=candidate_every,
                         k=k, horizon_s=horizon_s, max_steps=max_steps,
                         candidates=CandidateConfig(mode=candidates))  # type: ignore[arg-type]
     r = run_collect(cfg, out, workers=workers, backend=backend, resume=resume, progress=True)  # type: ignore[arg-type]
@@ -185,7 +186,8 @@ def eval_level4(
     configs: list[str] = typer.Option(["B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9"], help="Configurations."),
     model: str | None = typer.Option(None, help="World-model run for B4, B5, B7."),
     features_model: str | None = typer.Option(None, help="B6: run over a frozen-feature encoder."),
-    features_label: str = typer.Option("frozen-feature encoder", help="How B6's encoder is labelled."),
+    features_label: str = typer.Option("", help="A note beside B6's encoder (read from its run)."),
+    split: str = typer.Option("eval", help="Episode range: eval | tune (sim/suite.py EPISODE_RANGES)."),
     k: int = typer.Option(16, help="Candidates per step."),
     horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
     h_exec: int = typer.Option(2, help="Control steps executed per decision."),
@@ -200,7 +202,7 @@ def eval_level4(
     if profile == "paper":
         episodes, seeds, k, horizon_s = max(episodes, 600), [0, 1, 2], 16, 2.0
     cfg = Level4Config(
-        suite=suite, episodes=episodes, seeds=tuple(seeds), configs=tuple(c.upper() for c in configs),
+        suite=suite, episodes=episodes, seeds=tuple(seeds), split=split, configs=tuple(c.upper() for c in configs),
         k=k, horizon_s=horizon_s, h_exec=h_exec, model_run=model, features_run=features_model,
         features_label=features_label, workers=workers, conformal_threshold=conformal,
         record=tuple(record),
@@ -299,11 +301,12 @@ def demo(
     out: str = typer.Option("reports/demo", help="Report directory."),
     profile: str = typer.Option("default", help="default (CPU, ~30 min) | smoke (tests) | paper."),
     workers: int = typer.Option(2, help="Worker processes for collection and level 4."),
+    dinov2: str | None = typer.Option(None, help="Local DINOv2 weights directory for B6."),
 ) -> None:
     """The whole pipeline: collect, pretrain, train, calibrate, levels 2-4, one report."""
     from jepa_shield.eval.demo import run_demo
 
-    index = run_demo(out, profile, workers)
+    index = run_demo(out, profile, workers, dinov2)
     typer.echo(f"report -> {index}")
 
 

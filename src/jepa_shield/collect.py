@@ -67,7 +67,7 @@ class Simulator:
 
     make_env: Callable[[str, dict[str, Any]], Env]  # (task, sim settings) -> env
     make_policy: Callable[[dict[str, Any], np.random.Generator], BasePolicy]  # (perturbation, rng)
-    episodes: Callable[[str, int, int], Sequence[Spec]]  # (suite, n, seed) -> specs
+    episodes: Callable[[str, int, int, str], Sequence[Spec]]  # (suite, n, seed, range) -> specs
     tasks: Callable[[str], tuple[str, ...]]  # suite -> task names
     robot_type: str
     dt: Callable[[dict[str, Any]], float]  # sim settings -> control period, s
@@ -133,6 +133,7 @@ class CollectConfig:
     suite: str = "mw10"
     episodes: int = 20
     seed: int = 0
+    split: str = "train"  # the named episode range (sim/suite.py EPISODE_RANGES) drawn from
     candidate_every: int = 20  # control steps between candidate sets; 0: no candidate sets
     k: int = 16
     horizon_s: float = 2.0
@@ -507,7 +508,7 @@ def collect(
     os.environ.setdefault("LP_NUM_THREADS", "1")
     out = Path(out)
     writer = _open_dataset(out, cfg, sim, resume)
-    specs = sim.episodes(cfg.suite, cfg.episodes, cfg.seed)
+    specs = sim.episodes(cfg.suite, cfg.episodes, cfg.seed, cfg.split)
     done = writer.committed
     jobs: list[Job] = [(i, s) for i, s in enumerate(specs) if i not in done]
     log.info("collecting %d episodes into %s (%d already committed)", len(jobs), out, len(done))

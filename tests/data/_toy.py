@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from jepa_shield.collect import Simulator
+from jepa_shield.sim.suite import range_start
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, Observation
 
 TASKS = ("toy-wall", "toy-open")
@@ -165,8 +166,9 @@ def make_policy(cfg: dict[str, Any], rng: np.random.Generator) -> ToyPolicy:
     return ToyPolicy(cfg, rng)
 
 
-def toy_episodes(suite: str, n: int, seed: int) -> list[ToySpec]:
-    return [ToySpec(suite, TASKS[i % 2], i // 2, int(np.random.SeedSequence([seed, i]).generate_state(1)[0])) for i in range(n)]
+def toy_episodes(suite: str, n: int, seed: int, split: str = "train") -> list[ToySpec]:
+    first = range_start(split)
+    return [ToySpec(suite, TASKS[i % 2], first + i // 2, int(np.random.SeedSequence([seed, 2 * first + i]).generate_state(1)[0])) for i in range(n)]
 
 
 def toy_tasks(suite: str) -> tuple[str, ...]:

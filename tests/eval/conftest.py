@@ -17,6 +17,7 @@ def tiny_run(tmp_path_factory):
     })  # fmt: skip
     run = tmp_path_factory.mktemp("run")
     WorldModel(cfg, trained_embodiments=("sawyer",)).save(run / "model.pt")
+    record_training_range(run)
     return run
 
 
@@ -30,3 +31,12 @@ def level4_recorded(tmp_path_factory):
                        strips=1, record=("all",))  # fmt: skip
     run_level4(cfg, out)
     return out
+
+
+def record_training_range(run, n=20):
+    """The run's provenance: as if trained on the first `n` episodes of mw10's train range."""
+    from jepa_shield.data.provenance import record
+    from jepa_shield.sim.suite import episodes
+
+    eps = [{"task": s.task, "seed": s.seed, "index": s.index, "suite": s.suite} for s in episodes("mw10", n)]
+    record(run, "trained", {"mw10-train": eps})

@@ -47,3 +47,15 @@ def test_level4_audit_is_clean_and_a_rerun_resumes(report):
     marks = sorted(p.stem for p in (out / ".stages").glob("*.json"))
     assert "level4" in marks and "collect" in marks
     assert run_demo(out, "smoke", workers=1).exists()  # every stage is skipped this time
+
+
+def test_level4_runs_on_held_out_episodes_and_says_which(report):
+    out, _ = report
+    text = (out / "level4" / "README.md").read_text()
+    assert "Episodes: range `eval`, per-task indices 300000..300000" in text
+    assert "none of these episodes is one it saw (checked)" in text
+    assert "DINOv2 architecture, untrained" in text
+    rec = json.loads((out / "runs" / "full" / "provenance.json").read_text())
+    assert set(rec) >= {"trained", "selected", "calibrated", "j_weights", "checksum"}
+    seen = {e["index"] for role in ("trained", "selected", "calibrated") for eps in rec[role].values() for e in eps}
+    assert seen and max(seen) < 100_000  # all in the train range

@@ -80,3 +80,26 @@ def test_every_collision_onset_is_attributed_to_the_rung_that_was_executing(repo
         per_config = [r for r in rows if r["config"] == name]
         assert row["collision_onsets"] == {k: sum(int(r[f"onsets_{k}"]) for r in per_config) for k in rungs}
     assert "onsets cand/F1/F2/F3/F4" in (out / "README.md").read_text()
+
+
+def test_level4_refuses_the_training_episodes_of_its_model(tiny_run, tmp_path):
+    from jepa_shield.data.provenance import EpisodeOverlap
+
+    cfg = Level4Config(episodes=2, configs=("B5",), split="train", k=4, horizon_s=0.5, max_steps=2,
+                       model_run=str(tiny_run))  # fmt: skip
+    with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
+        run_level4(cfg, tmp_path)
+    assert not (tmp_path / "README.md").exists()
+
+
+def test_level4_refuses_a_model_without_a_record_of_its_episodes(tiny_run, tmp_path):
+    import shutil
+
+    from jepa_shield.data.provenance import EpisodeOverlap
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    (run / "provenance.json").unlink()
+    cfg = Level4Config(episodes=2, configs=("B4",), k=4, horizon_s=0.5, max_steps=2, model_run=str(run))
+    with pytest.raises(EpisodeOverlap, match=r"no provenance\.json"):
+        run_level4(cfg, tmp_path / "out")

@@ -90,10 +90,14 @@ def tiny_dinov2(path: Path, image_size: int = 64) -> Path:
         cfg = Dinov2Config(hidden_size=64, num_hidden_layers=2, num_attention_heads=4,
                            mlp_ratio=2, image_size=image_size, patch_size=8)  # fmt: skip
         Dinov2Model(cfg).save_pretrained(path)
+        (path / "UNTRAINED").write_text("random initial weights: reports label B6 'untrained'\n")
     return path
 
 
-def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2) -> Path:
+def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
+             dinov2: str | None = None) -> Path:
+    """The pipeline; `dinov2` is a local DINOv2 weights directory for B6 (default: the
+    architecture with random weights, reported as untrained)."""
     from jepa_shield.collect import CollectConfig, collect
     from jepa_shield.eval.level2 import Level2Config, calibrate_run, run_level2
     from jepa_shield.eval.level3 import Level3Config, run_level3
@@ -129,7 +133,7 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2) ->
     _stage("train", marks / "train.json", lambda: _jsonable(train_from_dir(cfg_with(enc, p.train_epochs), data, full)), timings)
 
     def train_b6() -> dict[str, Any]:
-        cfg = cfg_with(str(tiny_dinov2(out / "dinov2-random")), p.train_epochs)
+        cfg = cfg_with(dinov2 or str(tiny_dinov2(out / "dinov2-random")), p.train_epochs)
         model = cfg.model.model_copy(update={"encoder": cfg.model.encoder.model_copy(update={"kind": "dinov2"})})
         return _jsonable(train_from_dir(cfg.model_copy(update={"model": model}), data, out / "runs" / "b6"))
 
@@ -146,7 +150,6 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2) ->
     l4 = Level4Config(
         episodes=p.level4_episodes, seeds=p.level4_seeds, configs=p.level4_configs, k=p.k,
         horizon_s=p.horizon_s, model_run=str(full), features_run=str(out / "runs" / "b6"),
-        features_label="DINOv2 architecture with random frozen weights (no pretrained weights offline)",
         workers=workers, max_steps=p.max_steps,
     )  # fmt: skip
     _stage("level4", marks / "level4.json", lambda: _jsonable(run_level4(l4, out / "level4")), timings)
@@ -182,7 +185,8 @@ Stage wall times this run: {times}.
 
 ## Data
 
-{col['episodes']} episodes of `mw10` from the imperfect base policy: success
+{col['episodes']} episodes of `mw10` (episode range `train`, per-task indices from 0) from the
+imperfect base policy, split by episode into train/val/calib/test: success
 {100 * col['success_rate']:.1f}%, episodes with a collision {100 * col['collision_rate']:.1f}%.
 Decision relevance: {100 * rel.get('fraction_mixed', float('nan')):.1f}% of {rel.get('n_sets', 0)}
 recorded candidate sets are mixed (some candidates collide or get stuck within the horizon, others

@@ -144,6 +144,8 @@ def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
     split; writes temperatures.json (applied by `load_run`) and conformal.json."""
     from jepa_shield.calibrate.conformal import ConformalRejector
     from jepa_shield.calibrate.temperature import ensemble_probability, fit_ensemble_temperature
+    from jepa_shield.data.provenance import dataset_episodes, record
+    from jepa_shield.train.trainer import load_run_config
     from jepa_shield.world_model.config import HEADS
     from jepa_shield.world_model.model import load_run
 
@@ -160,6 +162,8 @@ def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
     p_coll = ensemble_probability(pred["l_coll"], temps["coll"])
     rej = ConformalRejector.fit(p_coll, pred["y_coll"], alpha, delta)
     (run / "conformal.json").write_text(json.dumps(rej.to_dict(), indent=2))
+    split_seed = load_run_config(run / "config.yaml").train.split_seed
+    record(run, "calibrated", {str(data_dir): dataset_episodes(data_dir, "calib", split_seed)})
     return {"temperatures": temps, "conformal": rej.to_dict(), "n_calib": int(p_coll.size),
             "n_pos": int(pred["y_coll"].sum())}  # fmt: skip
 
@@ -177,11 +181,13 @@ def evaluate_row(
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Train (if a model row) and evaluate one row for one seed."""
     from jepa_shield.calibrate.metrics import prediction_metrics
+    from jepa_shield.data.provenance import check_disjoint_splits
     from jepa_shield.data.windows import WindowDataset
     from jepa_shield.train.trainer import build_datasets, train, window_config
     from jepa_shield.world_model.model import load_run
 
     base = run_config(cfg, over or {}, seed)
+    check_disjoint_splits(data_dir, base.train.split_seed)
     wc = window_config(base)
     splits = {s: WindowDataset(data_dir, s, wc) for s in ("val", "calib", "test")}
     preds: dict[str, dict[str, np.ndarray]] = {}
@@ -222,6 +228,7 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
     from rich.progress import Progress
 
     from jepa_shield.calibrate.metrics import uncertainty_error_correlation
+    from jepa_shield.data.provenance import dataset_episodes, describe_episodes
     from jepa_shield.eval.figures import reliability_figure, roc_pr_figure
     from jepa_shield.eval.level4 import markdown_table
     from jepa_shield.eval.stats import mean_sd
@@ -279,8 +286,11 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
         extra = (f"\nUncertainty (ensemble variance of p_coll) vs realised error |p - y|, Spearman "
                  f"rho = {full['u_error_spearman']:.3f} (full model, seed {cfg.seeds[0]}).\n")  # fmt: skip
     pos = np.mean([r["pos_rate_test"] for r in results])
+    test_eps = dataset_episodes(data_dir, "test", run_config(cfg, {}, cfg.seeds[0]).train.split_seed)
     md = f"""# Level 2: frozen-encoder risk prediction (collision head)
 
+Episodes: the test split of `{data_dir}`, {describe_episodes(test_eps)}; every row is trained,
+selected and calibrated on that dataset's other episodes, whose scenes are checked to be disjoint.
 Mean ± sd over seeds {list(cfg.seeds)}; test split, {results[0]['n_test']} windows, positive rate
 {100 * pos:.1f}%. Threshold for F1/FNR chosen at recall {cfg.target_recall} on the
 {'/'.join(sorted({r['threshold_split'] for r in results}))} split (validation, or calibration when

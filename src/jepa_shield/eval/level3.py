@@ -99,6 +99,12 @@ def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
 
 
 def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Config = Level3Config()) -> dict[str, Any]:
+    from jepa_shield.data.provenance import (
+        dataset_episodes,
+        describe,
+        describe_episodes,
+        refuse_overlap,
+    )
     from jepa_shield.data.windows import WindowDataset
     from jepa_shield.eval.level2 import predict
     from jepa_shield.eval.level4 import markdown_table
@@ -110,6 +116,8 @@ def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Conf
     model = load_run(run_dir)
     m = model.cfg
     wc = window_config(load_run_config(Path(run_dir) / "config.yaml"))
+    eps = dataset_episodes(data_dir, cfg.split, wc.split_seed)
+    refuse_overlap(run_dir, [(e["task"], e["seed"]) for e in eps], f"level 3 on the {cfg.split} split of {data_dir}")
     ds = WindowDataset(data_dir, cfg.split, wc)  # type: ignore[arg-type]
     pred = predict(model, ds, cfg.batch_size)
     horizons = [f"{h:g} s" for h in m.horizons_s]
@@ -144,6 +152,9 @@ def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Conf
             w.writerows(zip(*(sets[k] for k in keys), strict=True))
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     md = f"""# Level 3: action-conditioned prediction and offline reranking
+
+Episodes: the {cfg.split} split of `{data_dir}`, {describe_episodes(eps)}. Model: {describe(run_dir)}
+(none of these episodes is one the model was trained, selected or calibrated on: checked).
 
 Latent prediction error ||z_hat - z*|| / ||z*|| on the {cfg.split} split ({len(ds)} windows),
 next to the copy baseline (z_hat = z_t):

@@ -42,6 +42,7 @@ class Level4Config:
     suite: str = "mw10"
     episodes: int = 20  # per seed and configuration, spread round-robin over the suite's tasks
     seeds: tuple[int, ...] = (0,)
+    split: str = "eval"  # named episode range (sim/suite.py EPISODE_RANGES); "tune" for tuning
     configs: tuple[str, ...] = tuple(BASELINES)
     k: int = 16
     horizon_s: float = 1.0  # candidate chunk length
@@ -51,7 +52,7 @@ class Level4Config:
     perturbation: str = "default"  # base-policy perturbation preset
     model_run: str | None = None  # world-model run for B4/B5/B7
     features_run: str | None = None  # B6: world model over a frozen-feature encoder
-    features_label: str = "frozen-feature encoder"
+    features_label: str = ""  # a note beside B6's encoder label (which is read from its run)
     conformal_threshold: float | None = None
     workers: int = 1
     # Generous in simulation: a shared CPU must not turn scorer latency into degraded steps
@@ -318,16 +319,17 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
 
     episodes = simulator_for(cfg.suite).episodes
     out = Path(out_dir)
-    (out / "strips").mkdir(parents=True, exist_ok=True)
     for name in cfg.configs:
         get_baseline(name)
     check_selectors(cfg.record)
     if cfg.record and cfg.record_dir is None:
         cfg = replace(cfg, record_dir=str(out / "recordings"))
+    specs_by_seed = {seed: episodes(cfg.suite, cfg.episodes, seed, cfg.split) for seed in cfg.seeds}
+    models = held_out_models(cfg, [s for specs in specs_by_seed.values() for s in specs])
+    (out / "strips").mkdir(parents=True, exist_ok=True)
     jobs = []
     strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and BASELINES[c].shielded), None)
-    for seed in cfg.seeds:
-        specs = episodes(cfg.suite, cfg.episodes, seed)
+    for seed, specs in specs_by_seed.items():
         by_task: dict[str, list[Any]] = {}
         for s in specs:
             by_task.setdefault(s.task, []).append(s)
@@ -357,8 +359,26 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
                     progress.advance(bar, futures[f])
     results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index))
     summary = summarise(results, cfg)
+    summary["models"] = models
     write_report(results, summary, cfg, out)
     return summary
+
+
+def held_out_models(cfg: Level4Config, specs: list[Any]) -> dict[str, str]:
+    """Refuse to run when an episode is one a configuration's model saw; the models' records."""
+    from jepa_shield.data.provenance import describe, refuse_overlap
+
+    runs = {"model_run": cfg.model_run, "features_run": cfg.features_run}
+    needed = {("features_run" if BASELINES[c].scorer == "frozen_features" else "model_run")
+              for c in cfg.configs if BASELINES[c].scorer in ("world_model", "frozen_features", "energy")}  # fmt: skip
+    out = {}
+    for key in sorted(needed):
+        run = runs[key]
+        if run is None:
+            continue  # the configuration fails with its own error when it starts
+        refuse_overlap(run, [(s.task, s.seed) for s in specs], f"level 4 on range {cfg.split!r} of {cfg.suite}")
+        out[key] = describe(run)
+    return out
 
 
 def _rate(flags: list[bool]) -> dict[str, float]:
@@ -387,8 +407,7 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
         path = sum(r.path_m for r in rs)
         seeds = sorted({r.seed for r in rs})
         rows[name] = {
-            "description": BASELINES[name].description
-            + (f" [{cfg.features_label}]" if name == "B6" else ""),
+            "description": BASELINES[name].description + (_b6_label(cfg) if name == "B6" else ""),
             "episodes": len(rs),
             "success": _rate([r.success for r in rs]),
             "collision": _rate([r.collision for r in rs]),
@@ -429,6 +448,24 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
                     "mcnemar_p": mc.p_value, "two_proportion_p": tp.p_value,
                 }  # fmt: skip
     return {"config": asdict(cfg), "rows": rows, "tests": tests, "decision_relevance": relevance}
+
+
+def _b6_label(cfg: Level4Config) -> str:
+    """What B6's frozen encoder is, from its run's configuration: pretrained local weights, or
+    the architecture alone when the weights directory is marked untrained (`UNTRAINED`)."""
+    import yaml
+
+    note = f"; {cfg.features_label}" if cfg.features_label else ""
+    run_cfg = Path(cfg.features_run or "") / "config.yaml"
+    if cfg.features_run is None or not run_cfg.exists():
+        return f" [encoder unknown: no run configuration{note}]"
+    enc = yaml.safe_load(run_cfg.read_text())["model"]["encoder"]
+    path = enc.get("path")
+    if enc.get("kind") == "dinov2":
+        if path is None or (Path(path) / "UNTRAINED").exists():
+            return f" [DINOv2 architecture, untrained{note}]"
+        return f" [DINOv2 features, local weights `{path}`{note}]"
+    return f" [{enc.get('kind')} encoder, weights `{path}`{note}]"
 
 
 def _paired(a: list[EpisodeResult], b: list[EpisodeResult]) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
@@ -476,6 +513,18 @@ def _relevance(summary: dict[str, Any]) -> str:
     if not rel.get("sets"):
         return "not measured (B9 did not run)"
     return f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates collide or get stuck within B9's horizon, some do not)"
+
+
+def _provenance(results: list[EpisodeResult], summary: dict[str, Any], cfg: Level4Config) -> str:
+    from jepa_shield.score import ScoreWeights
+
+    idx = sorted({r.index for r in results}) or [0]
+    lines = [f"Episodes: range `{cfg.split}`, per-task indices {idx[0]}..{idx[-1]} of every task "
+             f"of `{cfg.suite}`, suite seeds {list(cfg.seeds)}."]  # fmt: skip
+    lines += [f"Model ({k}): {v}; none of these episodes is one it saw (checked)."
+              for k, v in summary.get("models", {}).items()]  # fmt: skip
+    lines.append(f"J weights: {asdict(ScoreWeights())}.")
+    return "\n".join(lines)
 
 
 def markdown_table(header: tuple[str, ...] | list[str], rows: list[list[str]]) -> str:
@@ -528,7 +577,9 @@ def write_report(
     md = f"""# Level 4: closed loop on `{cfg.suite}`
 
 {len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={cfg.k},
-candidate horizon {cfg.horizon_s} s, H_exec={cfg.h_exec} control steps. Rates in % with 95% Wilson
+candidate horizon {cfg.horizon_s} s, H_exec={cfg.h_exec} control steps.
+{_provenance(results, summary, cfg)}
+ Rates in % with 95% Wilson
 intervals. "audit viol." = executed chunks that a fresh shield rejects / chunks re-checked (must be 0).
 "onsets" = collisions by the rung that was executing when they began (candidate, F1..F4): the audit
 uses the shield's own model, the simulator does not.

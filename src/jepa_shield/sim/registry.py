@@ -28,7 +28,7 @@ class SimFamily:
 
     name: str
     make_env: Callable[[str, dict[str, Any]], Env]  # (task, sim settings) -> env
-    episodes: Callable[[str, int, int], Sequence[EpisodeSpec]]  # (suite, n, seed) -> specs
+    episodes: Callable[[str, int, int, str], Sequence[EpisodeSpec]]  # (suite, n, seed, range)
     tasks: Callable[[str], tuple[str, ...]]  # suite -> task names
     robot_type: str  # the embodiment spec the suite's robot uses
     dt: Callable[[dict[str, Any]], float]  # sim settings -> control period, s

@@ -5,6 +5,12 @@ suite seed alone, and it fixes the initial state (object and goal positions, sam
 task's own reset distribution by `initial_state_vector`). Two configurations given the same
 `episodes(...)` list therefore run on identical scenes, which is what paired statistics
 (McNemar) need.
+
+Every purpose draws its episodes from its own range of per-task indices (`EPISODE_RANGES`):
+collection for training (whose dataset is split into train/val/calib/test episodes), a separate
+calibration set, tuning (shield, ladder, J's weights) and closed-loop evaluation. Index i of one
+range is never index j of another, so no evaluation scene is a training scene by construction;
+`data/provenance.py` checks it again on the episodes a model actually saw.
 """
 
 from __future__ import annotations
@@ -42,6 +48,25 @@ for _suite in ROBOSUITE_SUITE_ROBOT:
     SUITES[_suite] = ("lift", "lift-obstacle")
 
 
+RANGE_SIZE = 100_000  # per-task indices per purpose
+EPISODE_RANGES: dict[str, int] = {"train": 0, "calibrate": 1, "tune": 2, "eval": 3}
+
+
+def range_start(name: str) -> int:
+    """The first per-task index of a named episode range."""
+    if name not in EPISODE_RANGES:
+        raise KeyError(f"unknown episode range {name!r}; known: {list(EPISODE_RANGES)}")
+    return EPISODE_RANGES[name] * RANGE_SIZE
+
+
+def range_of(index: int) -> str:
+    """The named range a per-task episode index belongs to."""
+    for name, k in EPISODE_RANGES.items():
+        if k * RANGE_SIZE <= index < (k + 1) * RANGE_SIZE:
+            return name
+    raise ValueError(f"episode index {index} is outside every named range")
+
+
 @dataclass(frozen=True)
 class EpisodeSpec:
     """One evaluation episode: the task, its index within the task, and its seed."""
@@ -63,29 +88,32 @@ def episode_seed(task: str, index: int, seed: int = 0) -> int:
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
-def episodes(suite: str, n: int, seed: int = 0) -> list[EpisodeSpec]:
-    """The first `n` episodes of `suite`, interleaved over its tasks (deterministic).
+def episodes(suite: str, n: int, seed: int = 0, split: str = "train") -> list[EpisodeSpec]:
+    """The first `n` episodes of range `split` of `suite`, interleaved over its tasks.
 
-    Episode i is task i mod T, index i div T, so every prefix is balanced across tasks and
-    `episodes(s, n)` is a prefix of `episodes(s, m)` for n <= m.
+    Episode i is task i mod T, index range_start(split) + i div T, so every prefix is balanced
+    across tasks and `episodes(s, n)` is a prefix of `episodes(s, m)` for n <= m.
     """
     if suite not in SUITES:
         raise KeyError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")
-    if n < 0:
-        raise ValueError(f"n must be >= 0, got {n}")
-    tasks = SUITES[suite]
+    if not 0 <= n <= RANGE_SIZE * len(SUITES[suite]):
+        raise ValueError(f"n must be in [0, {RANGE_SIZE} x tasks], got {n}")
+    tasks, first = SUITES[suite], range_start(split)
     out = []
     for i in range(n):
-        task, index = tasks[i % len(tasks)], i // len(tasks)
+        task, index = tasks[i % len(tasks)], first + i // len(tasks)
         out.append(EpisodeSpec(suite, task, index, episode_seed(task, index, seed)))
     return out
 
 
-def task_episodes(suite: str, task: str, n: int, seed: int = 0) -> list[EpisodeSpec]:
-    """The first `n` episodes of one task of `suite` (same seeds as in `episodes`)."""
+def task_episodes(
+    suite: str, task: str, n: int, seed: int = 0, split: str = "train"
+) -> list[EpisodeSpec]:
+    """The first `n` episodes of one task of `suite` in range `split` (seeds as in `episodes`)."""
     if task not in SUITES.get(suite, ()):
         raise KeyError(f"task {task!r} is not in suite {suite!r}")
-    return [EpisodeSpec(suite, task, i, episode_seed(task, i, seed)) for i in range(n)]
+    first = range_start(split)
+    return [EpisodeSpec(suite, task, i, episode_seed(task, i, seed)) for i in range(first, first + n)]
 
 
 def initial_state_vector(

@@ -626,7 +626,23 @@ def train_from_dir(
         parts = [CandidateSetDataset(d, "train", wc) for d in data_dirs(data_dir)]
         cand_ds = parts[0] if len(parts) == 1 else ConcatDataset(parts)
         log.info("L_rank over %d recorded candidate sets", len(cand_ds))
-    return fit(cfg, train_ds, val_ds, out_dir, resume=resume, cand_ds=cand_ds)[1]
+    summary = fit(cfg, train_ds, val_ds, out_dir, resume=resume, cand_ds=cand_ds)[1]
+    if _dist_info()[0] == 0:
+        record_episodes(out_dir, data_dir, cfg.train.split_seed)
+    return summary
+
+
+def record_episodes(out_dir: str | Path, data_dir: DataDirs, split_seed: int) -> None:
+    """The run's provenance: the episodes it was trained (train split) and selected (val) on,
+    and the J weights the controller scores it with."""
+    from dataclasses import asdict
+
+    from jepa_shield.data.provenance import dataset_episodes, record
+    from jepa_shield.score import ScoreWeights
+
+    for role, split in (("trained", "train"), ("selected", "val")):
+        eps = {str(d): dataset_episodes(d, split, split_seed) for d in data_dirs(data_dir)}
+        record(out_dir, role, eps, j_weights=asdict(ScoreWeights()))
 
 
 def pretrain_from_dir(cfg: RunConfig, data_dir: str | Path, out_dir: str | Path) -> Path:
