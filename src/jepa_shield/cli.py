@@ -269,7 +269,7 @@ def view(
     config: str = typer.Option("B3", help="Level 4 configuration to run the episode under (B1..B9)."),
     suite: str = typer.Option("mw10", help="Level 4 suite."),
     task: str = typer.Option("reach-wall", help="Level 4 task."),
-    index: int = typer.Option(0, help="Level 4 episode index within the task."),
+    index: int = typer.Option(300_000, help="Level 4 episode index within the task, as in its episodes.csv (the eval range starts at 300000)."),
     seed: int = typer.Option(0, help="Level 4 evaluation seed."),
     model: str | None = typer.Option(None, help="World-model run (B4, B5, B7)."),
     k: int = typer.Option(16, help="Candidates per step."),

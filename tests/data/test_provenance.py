@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from _toy import TOY
 
-from jepa_shield.data.collect import CollectConfig, collect
+from jepa_shield.collect import CollectConfig, collect
 from jepa_shield.data.provenance import (
     EpisodeOverlap,
     check_disjoint_splits,

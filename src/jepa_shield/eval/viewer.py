@@ -189,10 +189,12 @@ def level4_recording(config: str, task: str, index: int, cfg: Any, out: str | Pa
 
     from jepa_shield.collect import simulator_for
     from jepa_shield.eval.level4 import run_episodes
+    from jepa_shield.sim.suite import range_start
 
     sim = simulator_for(cfg.suite)
     n_tasks = len(sim.tasks(cfg.suite))
-    specs = [s for s in sim.episodes(cfg.suite, (index + 1) * n_tasks, cfg.seeds[0])
+    n = max(0, index - range_start(cfg.split) + 1) * n_tasks  # index: as in level 4's episodes.csv
+    specs = [s for s in sim.episodes(cfg.suite, n, cfg.seeds[0], cfg.split)
              if s.task == task and s.index == index]  # fmt: skip
     if not specs:
         raise ValueError(f"suite {cfg.suite} has no episode {index} of task {task!r}")
