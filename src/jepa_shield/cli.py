@@ -292,8 +292,9 @@ def view(
                            horizon_s=horizon_s, model_run=model, max_steps=max_steps)  # fmt: skip
         path = viewer.level4_recording(config.upper(), task, index, cfg, out)
     typer.echo(f"recording -> {path}")
-    if open_viewer and not viewer.open_viewer(path):
-        typer.echo("no rerun viewer installed (pip install rerun-sdk); open the file with `rerun FILE`")
+    why = viewer.open_viewer(path) if open_viewer else None
+    if why is not None:
+        typer.echo(f"not opened: {why}; open it with `rerun {path}` where there is one")
 
 
 @app.command()

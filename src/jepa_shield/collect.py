@@ -552,42 +552,25 @@ def collect(
 
 
 class _progress_bar:
-    """A rich progress bar over episodes (or nothing), advanced with each finished episode."""
+    """Progress over episodes (progress.RunProgress, or nothing), advanced with each finished one."""
 
     def __init__(self, enabled: bool, total: int) -> None:
         self.enabled, self.total = enabled, total
-        self.stats = {"n": 0, "succ": 0, "coll": 0, "sets": 0, "mixed": 0}
+        self.stats = {"sets": 0, "mixed": 0}
 
     def __enter__(self) -> Callable[[Episode, EpisodeTiming], None]:
-        if not self.enabled:
-            return lambda ep, timing: None
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
+        from jepa_shield.progress import RunProgress
 
-        self.bar = Progress(TextColumn("collect"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                            TimeRemainingColumn(), TextColumn("{task.fields[info]}"))  # fmt: skip
-        self.bar.__enter__()
-        self.task = self.bar.add_task("collect", total=self.total, info="")
+        self.bar = RunProgress("collect", self.total, "episodes", enabled=self.enabled).__enter__()
         return self._advance
 
     def _advance(self, ep: Episode, timing: EpisodeTiming) -> None:
         s = self.stats
-        s["n"] += 1
-        s["succ"] += ep.succeeded
-        s["coll"] += bool(ep.collision.any())
         if ep.candidates is not None:
             s["sets"] += ep.candidates.n_sets
             s["mixed"] += int(ep.candidates.mixed().sum())
         mixed = s["mixed"] / s["sets"] if s["sets"] else float("nan")
-        info = f"success {s['succ'] / s['n']:.0%}  collided {s['coll'] / s['n']:.0%}  mixed sets {mixed:.0%}"
-        self.bar.update(self.task, advance=1, info=info)
+        self.bar.advance(1, f"mixed sets {mixed:.0%}", success=ep.succeeded, collided=bool(ep.collision.any()))
 
     def __exit__(self, *exc: object) -> None:
-        if self.enabled:
-            self.bar.__exit__(None, None, None)
+        self.bar.__exit__(None, None, None)

@@ -6,6 +6,7 @@ the loop and the dataset report.
 """
 
 import importlib.util
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -180,16 +181,22 @@ def test_level4_episode_recording_matches_the_closed_loop(level4_recorded):
 
 @needs_metaworld
 def test_dataset_episode_recording_replays_and_checks_every_candidate_set(tmp_path):
+    from typer.testing import CliRunner
+
+    from jepa_shield.cli import app
     from jepa_shield.collect import CollectConfig, collect
     from jepa_shield.data.lerobot import DatasetReader
-    from jepa_shield.eval.trace import dataset_trace
 
     cfg = CollectConfig(suite="mw-wall", episodes=1, candidate_every=4, k=3, horizon_s=0.2, max_steps=9)
     collect(cfg, tmp_path / "data", workers=1)
     ep = DatasetReader(tmp_path / "data").load_episode(0)
-    trace = dataset_trace(str(tmp_path / "data"), 0)
-    assert trace.meta["replay_state_dev"] < 1e-4  # the replay is the recorded episode
-    rec = read_recording(write_recording(trace, tmp_path / "ep.rrd"))
+    result = CliRunner().invoke(app, ["view", "--dataset", str(tmp_path / "data"), "--episode", "0",
+                                      "--out", str(tmp_path / "ep.rrd")])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    rec = read_recording(tmp_path / "ep.rrd")
+    text = _rows(rec["/episode"], "TextDocument:text")[0][0]
+    dev = float(re.search(r"replay_state_dev: (\S+)", text).group(1))
+    assert dev < 1e-4  # the replay is the recorded episode
     assert ep.candidates is not None
     n_sets = ep.candidates.n_sets
     assert len(_rows(rec["/decision/rung"], "Scalars:scalars")) == n_sets == 2

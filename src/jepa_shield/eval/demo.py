@@ -150,7 +150,7 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
     l4 = Level4Config(
         episodes=p.level4_episodes, seeds=p.level4_seeds, configs=p.level4_configs, k=p.k,
         horizon_s=p.horizon_s, model_run=str(full), features_run=str(out / "runs" / "b6"),
-        workers=workers, max_steps=p.max_steps,
+        workers=workers, max_steps=p.max_steps, record=("collision", "f4"),
     )  # fmt: skip
     _stage("level4", marks / "level4.json", lambda: _jsonable(run_level4(l4, out / "level4")), timings)
     return write_index(out, p, profile, col, cal, timings)

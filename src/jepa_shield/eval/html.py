@@ -35,7 +35,7 @@ table { border-collapse: collapse; font-size: 13px; }
 th, td { border: 1px solid #ccd; padding: 3px 7px; text-align: right; white-space: nowrap; }
 th { background: #eef2f8; } td:first-child, th:first-child { text-align: left; }
 tr:nth-child(even) td { background: #f8f9fc; }
-img { max-width: 100%; height: auto; display: block; margin: .6em 0; }
+img { max-width: min(100%, 900px); height: auto; display: block; margin: .6em 0; }
 code { background: #f0f2f6; padding: 0 3px; border-radius: 3px; }
 .missing { color: #a33; font-style: italic; }
 .provenance { font-size: 12px; color: #556; border-top: 1px solid #ccd; margin-top: 2em; }

@@ -313,9 +313,8 @@ def _strip_frame(env: Any, emb: Any, state: Any, rec: Any) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------------------
 def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
     """Run every configuration on the same episodes and write the report; returns its summary."""
-    from rich.progress import Progress
-
     from jepa_shield.collect import simulator_for
+    from jepa_shield.progress import RunProgress
 
     episodes = simulator_for(cfg.suite).episodes
     out = Path(out_dir)
@@ -339,15 +338,14 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
                 jobs.append((name, task, task_specs, strips))
     strips_left = cfg.strips
     results: list[EpisodeResult] = []
-    with Progress() as progress:
-        bar = progress.add_task("level 4 episodes", total=sum(len(j[2]) for j in jobs))
+    with RunProgress("level 4", sum(len(j[2]) for j in jobs), "episodes") as progress:
         if cfg.workers <= 1:
             for name, task, specs, strips in jobs:
                 job_cfg = replace(cfg, strips=strips_left if strips else 0)
                 part = run_episodes(name, task, specs, job_cfg, strips)
                 strips_left -= sum(r.strip is not None for r in part)
                 results.extend(part)
-                progress.advance(bar, len(specs))
+                _advance(progress, part)
         else:
             with ProcessPoolExecutor(cfg.workers) as pool:
                 futures = {
@@ -356,7 +354,7 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
                 }
                 for f in as_completed(futures):
                     results.extend(f.result())
-                    progress.advance(bar, futures[f])
+                    _advance(progress, f.result())
     results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index))
     summary = summarise(results, cfg)
     summary["models"] = models
@@ -379,6 +377,10 @@ def held_out_models(cfg: Level4Config, specs: list[Any]) -> dict[str, str]:
         refuse_overlap(run, [(s.task, s.seed) for s in specs], f"level 4 on range {cfg.split!r} of {cfg.suite}")
         out[key] = describe(run)
     return out
+
+
+def _advance(progress: Any, part: list[EpisodeResult]) -> None:
+    progress.advance(len(part), success=sum(r.success for r in part), collision=sum(r.collision for r in part))
 
 
 def _rate(flags: list[bool]) -> dict[str, float]:

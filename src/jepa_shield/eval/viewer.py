@@ -153,9 +153,9 @@ def _describe(trace: EpisodeTrace) -> str:
     lines = [f"# {trace.title}", ""]
     lines += [f"- {k}: {v}" for k, v in trace.meta.items()]
     rungs = Counter(d.rung.name for d in trace.decisions if d.rung is not None)
-    lines += ["", f"{len(trace.decisions)} decisions: "
-              + ", ".join(f"{n} {c}" for n, c in sorted(rungs.items()))]  # fmt: skip
-    lines += [f"{sum(s.collision for s in trace.sim_steps)} control steps with a simulator collision"]
+    steps = trace.sim_steps[1:]
+    lines += ["", f"{len(steps)} control steps, {sum(s.collision for s in steps)} with a simulator collision; "
+              f"{rungs.total()} candidate sets decided: " + ", ".join(f"{n} {c}" for n, c in sorted(rungs.items()))]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -170,16 +170,21 @@ def read_recording(path: str | Path) -> dict[str, list[Any]]:
     return out
 
 
-def open_viewer(path: str | Path) -> bool:
-    """Open the recording in the rerun viewer if one is installed; False if none is."""
+def open_viewer(path: str | Path) -> str | None:
+    """Open the recording in the rerun viewer; None if it started, else why it could not."""
+    import os
     import shutil
     import subprocess
+    import sys
 
-    exe = shutil.which("rerun")
+    beside = Path(sys.executable).with_name("rerun")  # the viewer rerun-sdk installs in its env
+    exe = shutil.which("rerun") or (str(beside) if beside.exists() else None)
     if exe is None:
-        return False
+        return "no rerun viewer installed (rerun-sdk provides one)"
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display to open the viewer on"
     subprocess.Popen([exe, str(path)])
-    return True
+    return None
 
 
 def level4_recording(config: str, task: str, index: int, cfg: Any, out: str | Path) -> Path:

@@ -152,7 +152,7 @@ def pretrain_encoder(
     ds: Dataset, enc_cfg: EncoderConfig, cfg: PretrainConfig, out_dir: str | Path
 ) -> Path:
     """Pretrain a `VideoViT` on the frames of `ds`; writes OUT/encoder.pt and returns its path."""
-    from rich.progress import Progress
+    from jepa_shield.progress import RunProgress
 
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -179,8 +179,7 @@ def pretrain_encoder(
     history: list[float] = []
     spread = float("nan")
     step = 0
-    with Progress(disable=False) as bar:
-        task = bar.add_task("pretrain jepa-vit", total=total)
+    with RunProgress("pretrain jepa-vit", total, "steps") as bar:
         while step < total:
             for batch in loader:
                 clips = _clips(batch, enc_cfg.image_size, enc_cfg.vit_max_frames).to(cfg.device)
@@ -198,7 +197,7 @@ def pretrain_encoder(
                 history.append(float(loss.detach()))
                 spread = feature_spread(target, clips) if step % 20 == 0 else spread
                 step += 1
-                bar.update(task, completed=step)
+                bar.advance(1, f"loss {history[-1]:.4f}")
                 if step >= total:
                     break
     out = Path(out_dir)

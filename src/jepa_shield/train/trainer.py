@@ -374,13 +374,7 @@ def fit(
     (final `WorldModel.save`), summary.json; with `keep_best`, model_best.pt (the epoch with
     the lowest validation `select_on`, recorded in the summary as "best").
     """
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
+    from jepa_shield.progress import RunProgress
 
     cfg = infer_dims(cfg, train_ds)
     tc = cfg.train
@@ -432,15 +426,7 @@ def fit(
     step = start
     last_val: dict[str, float] = {}
     interrupted = False
-    columns = (
-        TextColumn("[bold]train"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("loss {task.fields[loss]:.4f}"),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, disable=rank != 0) as bar:
-        task = bar.add_task("train", total=total, completed=start, loss=float("nan"))
+    with RunProgress("train", total, "steps", completed=start, enabled=rank == 0) as bar:
         while step < total:
             epoch, within = divmod(step, spe)
             batches = epoch_batches(n, tc.batch_size, tc.seed, epoch, rank, world)[within:]
@@ -469,7 +455,7 @@ def fit(
                 opt.step()
                 sched.step()
                 step += 1
-                bar.update(task, completed=step, loss=float(loss.detach()))
+                bar.advance(1, f"loss {float(loss.detach()):.4f}")
                 if step % tc.log_every == 0 or step == total:
                     metrics.write(
                         {
