@@ -3,7 +3,7 @@
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_world_model.py [--preset cpu-small]
         [--k 16] [--device cpu] [--repeats 11]
 
-Measured side by side in one process (DESIGN.md), batched and sequential runs alternating so
+Measured side by side in one process, batched and sequential runs alternating so
 that load drift on a shared machine hits both alike:
 (1) `WorldModel.score` of K candidates in ONE call (one batched forward pass) versus K calls of
     `score` with one candidate each: the public scoring code on both sides (validation,

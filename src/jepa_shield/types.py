@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 # --------------------------------------------------------------------------------------------
-# Action channel layout, shared by every embodiment (DESIGN.md). All SI: m/s, rad/s.
+# Action channel layout, shared by every embodiment (docs/architecture.md). All SI: m/s, rad/s.
 # --------------------------------------------------------------------------------------------
 CHANNELS: tuple[str, ...] = (
     "base_vx", "base_vy", "base_wz",          # base twist, base frame
@@ -259,7 +259,7 @@ class Decision:
 
 
 # --------------------------------------------------------------------------------------------
-# The seams between stages (DESIGN.md). Any proposer, scorer or transport plugs in here.
+# The seams between stages (docs/architecture.md). Any proposer, scorer or transport plugs in here.
 # --------------------------------------------------------------------------------------------
 @runtime_checkable
 class Proposer(Protocol):

@@ -1,4 +1,4 @@
-"""Datasets: the LeRobot v3.0 layout writer/reader, crash-safe collection, training windows."""
+"""Datasets: the LeRobot v3.0 layout writer/reader (crash-safe commits), training windows."""
 
 from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
 from jepa_shield.data.lerobot import DatasetInfo, DatasetReader, DatasetWriter

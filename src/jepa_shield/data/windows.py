@@ -103,7 +103,7 @@ def _default_embedding(robot_type: str) -> np.ndarray:
 
 
 class WindowDataset(Dataset[dict[str, torch.Tensor]]):
-    """TrainBatch items (CONTRACTS.md) from the episodes of one split, held in memory.
+    """TrainBatch items (the keys `WorldModel.forward` reads) from one split's episodes, in memory.
 
     `emb` overrides the embodiment embedding (default: `embed()` of the dataset's robot_type).
     `episodes` overrides the split (an explicit list of committed episode indices).

@@ -1,7 +1,7 @@
 """The deliberately imperfect base policy: Meta-World's scripted expert plus perturbations.
 
 Gaussian noise alone barely hurts the experts (door-open, drawer-open and button-press stay at
-100% success even at sigma 1.0, ENVIRONMENT.md), so the perturbation model is structured, like
+100% success even at sigma 1.0, measured), so the perturbation model is structured, like
 the failures of a learned policy:
 
 * **noise** at temperature `tau`: AR(1)-correlated Gaussian velocity noise of standard deviation

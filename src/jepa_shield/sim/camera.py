@@ -9,7 +9,7 @@ from jepa_shield.types import CameraModel
 
 
 def fast_renderer(model: mujoco.MjModel, size: int) -> mujoco.Renderer:
-    """A size x size offscreen renderer with the fast settings of ENVIRONMENT.md (10-20x the
+    """A size x size offscreen renderer with fast settings (measured at 10-20x the
     default frame rate on a CPU renderer: small shadow map, no multisampling, shadows and
     reflections off)."""
     model.vis.quality.shadowsize = 1024

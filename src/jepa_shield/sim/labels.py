@@ -1,6 +1,6 @@
 """Per-step outcome labels computed from the simulator: collision, progress, stuck, success.
 
-Collision rules (decided per task; the measured expert behaviour in ENVIRONMENT.md shows naive
+Collision rules (decided per task; the scripted experts' measured contacts show that naive
 "any robot contact" rules label the scripted expert as colliding, which makes labels noise):
 
 * Robot geometry is every geom of the Sawyer's body tree (root body `base`). Contacts are

@@ -34,7 +34,7 @@ Tasks: `lift` (robosuite Lift) and `lift-obstacle` (Lift with a fixed wall betwe
 start and the cube, moved per episode with the cube; `sim/robosuite_tasks.py`).
 
 Rendering: RGB and depth of robosuite's `agentview` camera from a `mujoco.Renderer` the adapter
-owns (fast settings of ENVIRONMENT.md), not robosuite's camera observations. robosuite's visual
+owns (`sim/camera.py`'s fast settings), not robosuite's camera observations. robosuite's visual
 meshes are heavy for a CPU renderer: about 12 control steps/s with 64x64 RGB + depth against
 40-100 without (2-core machine under load; scripts/robosuite_measure.py).
 

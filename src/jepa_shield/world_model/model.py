@@ -4,7 +4,7 @@
 MC-dropout samples) out in ONE batched forward pass (the observation's history blocks once per
 MC sample, shared by the K candidates) and returns the `RiskEstimate`
 (p_prog, p_coll, p_stuck, p_fail, u) per candidate. `forward(batch, teacher_forcing)` is the
-training path over a `TrainBatch` dict (CONTRACTS.md) and returns what the losses need.
+training path over a `TrainBatch` dict (`data/windows.py`) and returns what the losses need.
 
 Candidate chunks shorter than the longest horizon are continued with zero commands (the robot
 holds still), longer ones are cut at it: the model predicts the horizons {h1, h2, h3} only.
@@ -150,7 +150,7 @@ class WorldModel(nn.Module):
     def forward(
         self, batch: dict[str, torch.Tensor], teacher_forcing: float = 0.0
     ) -> dict[str, Any]:
-        """Outputs for the losses from a TrainBatch (CONTRACTS.md):
+        """Outputs for the losses from a TrainBatch (`data/windows.py`):
 
         z_hat / z_star [B, n_h, N_vis, d], s_hat / s_star [B, n_h, d_s], logits [M, B, 4]
         (order `HEADS`), features [B, n_h, 3D].
