@@ -21,6 +21,9 @@ def test_index_links_every_level(report):
     for section in ("## Data", "## Calibration", "## Level 2", "## Level 3", "## Level 4"):
         assert section in text
     assert "(not run)" not in text
+    page = (index.parent / "index.html").read_text()  # its self-contained HTML twin
+    assert all(f"<h2>{s}</h2>" in page for s in ("Data", "Level 2", "Level 3", "Level 4"))
+    assert "data:image/png;base64," in page and "Provenance" in page
 
 
 def test_level2_report_has_every_row_and_per_example_predictions(report):

@@ -6,13 +6,11 @@ found: every image decoded, every table with rows. Without Chromium it skips and
 """
 
 import importlib.util
-import json
 import re
-import shutil
-import subprocess
 
 import pytest
 
+from jepa_shield.eval.browser import check_report, chromium
 from jepa_shield.eval.html import to_html, write_html
 
 
@@ -76,47 +74,21 @@ def test_level4_writes_index_html_that_links_its_recordings(level4_recorded):
         run_level4(Level4Config(episodes=1, configs=("B1",), record=("misses",)), out / "x")
 
 
-CHECK = """<script>
-window.addEventListener("load", () => {
-  const imgs = [...document.images];
-  const tables = [...document.querySelectorAll("table")];
-  const out = document.createElement("pre");
-  out.id = "check";
-  out.textContent = JSON.stringify({
-    images: imgs.length,
-    decoded: imgs.filter(i => i.complete && i.naturalWidth > 0).length,
-    tables: tables.length,
-    rows: tables.map(t => t.querySelectorAll("tbody tr").length),
-  });
-  document.body.appendChild(out);
-});
-</script></body>"""
-
-
-def browser() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser")
-
-
-def run_chromium(exe: str, page, tmp_path, *args: str) -> subprocess.CompletedProcess:
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run",
-             f"--user-data-dir={tmp_path / 'chromium-profile'}", "--virtual-time-budget=5000"]  # fmt: skip
-    return subprocess.run([exe, *flags, *args, page.as_uri()], capture_output=True, text=True, timeout=120)
-
-
 @needs_metaworld
 def test_report_renders_in_headless_chromium(level4_recorded, tmp_path):
-    exe = browser()
-    if exe is None:
+    if chromium() is None:
         pytest.skip("no chromium: `make test-browser` installs Debian's chromium and runs this test")
-    page = tmp_path / "check.html"
-    page.write_text((level4_recorded / "index.html").read_text().replace("</body>", CHECK, 1))
-    dom = run_chromium(exe, page, tmp_path, "--dump-dom")
-    m = re.search(r'<pre id="check">(.*?)</pre>', dom.stdout)
-    assert m is not None, dom.stderr[-2000:]
-    check = json.loads(m.group(1).replace("&quot;", '"'))
-    assert check["images"] == 2 and check["decoded"] == check["images"]
-    assert check["tables"] >= 2 and all(n > 0 for n in check["rows"])  # results, provenance
     shot = tmp_path / "report.png"
-    run_chromium(exe, level4_recorded / "index.html", tmp_path, "--screenshot=" + str(shot), "--window-size=1280,1600")
+    check = check_report(level4_recorded / "index.html", shot)
+    assert check["images"] == 2 and check["decoded"] == check["images"]  # rates figure, one strip
+    assert check["tables"] >= 2 and all(n > 0 for n in check["rows"])  # results, provenance
     assert shot.stat().st_size > 10_000  # a rendered page, not a blank one
+
+
+def test_browser_check_sees_a_broken_image_and_an_empty_table(tmp_path):
+    if chromium() is None:
+        pytest.skip("no chromium: `make test-browser` installs Debian's chromium and runs this test")
+    page = tmp_path / "index.html"
+    page.write_text('<html><head></head><body><img src="data:image/png;base64,AAAA">'
+                    "<table><tbody></tbody></table></body></html>")  # fmt: skip
+    assert check_report(page) == {"images": 1, "decoded": 0, "tables": 1, "rows": [0]}
