@@ -42,7 +42,7 @@ code { background: #f0f2f6; padding: 0 3px; border-radius: 3px; }
 """
 
 
-def provenance(command: list[str] | None = None) -> dict[str, str]:
+def provenance() -> dict[str, str]:
     """Which code and command produced a report: git commit (and whether the tree was dirty),
     the command line, the time, Python and the platform."""
     root = Path(__file__).resolve().parent
@@ -58,22 +58,21 @@ def provenance(command: list[str] | None = None) -> dict[str, str]:
     dirty = " (uncommitted changes)" if git("status", "--porcelain", "--untracked-files=no") else ""
     return {
         "commit": commit + dirty,
-        "command": " ".join(command if command is not None else ["jepa-shield", *sys.argv[1:]]),
+        "command": " ".join(["jepa-shield", *sys.argv[1:]]),
         "written": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
     }
 
 
-def write_html(markdown_path: str | Path, prov: dict[str, str] | None = None) -> Path:
+def write_html(markdown_path: str | Path) -> Path:
     """Write index.html beside a markdown report; images are resolved relative to it."""
     md_path = Path(markdown_path)
     base = md_path.parent
     text = md_path.read_text()
     title = next((ln[2:].strip() for ln in text.splitlines() if ln.startswith("# ")), base.name)
     body = to_html(text, base)
-    prov = provenance() if prov is None else prov
-    rows = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in prov.items())
+    rows = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in provenance().items())
     page = (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>{html.escape(_plain(title))}</title><style>{STYLE}</style></head><body>\n{body}\n"

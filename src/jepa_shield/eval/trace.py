@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from jepa_shield.types import CameraModel, RobotState, Rung
+
+if TYPE_CHECKING:  # level 4 imports this module; the controller's stack loads when it runs
+    from jepa_shield.controller import StepRecord
+    from jepa_shield.embodiment import Embodiment
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +42,7 @@ class DecisionTrace:
     step: int  # control steps executed before this decision
     sim_time_s: float
     state: RobotState
-    record: Any  # controller.StepRecord of this decision (None: not logged)
+    record: StepRecord | None  # the controller's log entry (None: a dataset step without a set)
     boxes: tuple[np.ndarray, np.ndarray]  # obstacle boxes of the shield's scene: lower, upper [B, 3]
     executed: tuple[SimStep, ...]
     # [K] bool: each candidate's realised collision within its horizon (dataset candidate sets)
@@ -54,17 +58,17 @@ class EpisodeTrace:
     """Every decision of one episode, in order, with what is needed to draw it."""
 
     title: str
-    emb: Any  # Embodiment: candidate tool paths are rolled out with its forward model
+    emb: Embodiment  # candidate tool paths are rolled out with its forward model
     dt: float  # control period, s
     camera: CameraModel | None
     initial: SimStep
     meta: dict[str, Any] = field(default_factory=dict)  # config, task, index, seed, outcome
     decisions: list[DecisionTrace] = field(default_factory=list)
 
-    def add(self, state: RobotState, scene: Any, record: Any, results: list[Any]) -> None:
+    def add(self, state: RobotState, scene: Any, record: StepRecord | None, results: list[Any]) -> None:
         """Append one decision: `record` is the controller's log entry, `results` the simulator's
         StepResults of the executed chunk."""
-        last = self.decisions[-1].executed[-1] if self.decisions and self.decisions[-1].executed else self.initial
+        last = self.sim_steps[-1]
         steps = tuple(
             sim_step(last.step + i + 1, self.dt, r.obs, r.labels.collision)
             for i, r in enumerate(results)
@@ -92,7 +96,7 @@ def sim_step(step: int, dt: float, obs: Any, collision: bool) -> SimStep:
     return SimStep(step, step * dt, ee.copy(), bool(collision), rgb, depth)
 
 
-def rejection_reason(record: Any, k: int) -> str | None:
+def rejection_reason(record: StepRecord, k: int) -> str | None:
     """Why candidate k was not admitted (its first reason code), or None if it was admitted.
 
     A candidate the shield passed can still be removed by the conformal rule; on a fallback step

@@ -97,16 +97,16 @@ def _log_decision(rec: Any, trace: EpisodeTrace, d: DecisionTrace) -> None:
         rec.log("world/obstacles", rr.Boxes3D(centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2,
                                               colors=[(150, 150, 150)]))  # fmt: skip
     r = d.record
-    if r is None or d.rung is None:  # a dataset step without a candidate set
+    if r is None:  # a dataset step without a candidate set: the last set is not this step's
+        _clear_candidates(rec)
         return
-    rung, chosen = d.rung, r.decision.chosen
+    rung, chosen = r.decision.rung, r.decision.chosen
     rec.log("decision/rung", rr.Scalars(float(int(rung))))
     text = rung.name + (f" candidate {chosen}" if chosen is not None else "")
     rec.log("decision/rung_text", rr.TextLog(text, level="INFO" if rung == Rung.CANDIDATE else "WARN"))
     cand = r.candidates
     if cand is None:
-        for group in ("admitted", "rejected", "executed"):
-            rec.log(f"world/candidates/{group}", rr.Clear(recursive=False))
+        _clear_candidates(rec)
         return
     reasons = [rejection_reason(r, k) for k in range(cand.k)]
     admitted = sum(x is None for x in reasons)
@@ -137,6 +137,13 @@ def _log_decision(rec: Any, trace: EpisodeTrace, d: DecisionTrace) -> None:
         rec.log(entity, rr.LineStrips3D([paths[k] for k in idx], labels=labels,
                                         colors=[colours[group]] * len(idx),
                                         radii=0.004 if group == "executed" else 0.0015))  # fmt: skip
+
+
+def _clear_candidates(rec: Any) -> None:
+    import rerun as rr
+
+    for group in ("admitted", "rejected", "executed"):
+        rec.log(f"world/candidates/{group}", rr.Clear(recursive=False))
 
 
 def _candidate_paths(trace: EpisodeTrace, d: DecisionTrace, cand: Any) -> np.ndarray | None:
