@@ -13,8 +13,9 @@ known scene. Prints, with the simulator's contacts as the judge where a number n
   those collision-free, tracked candidates (`sim/fidelity.py`), with and without the controller's
   committed goal in the state.
 
-Every number is printed beside the same number with `ee_goal` dropped from the state (the
-forward model starting from the tool point). Bounded: `--episodes` x `--max-decisions`.
+"new" is the shield as configured by default with the full state; "old" drops `ee_goal` (the
+forward model starting from the tool point) and turns the escape rule off, as before them.
+Bounded: `--episodes` x `--max-decisions`.
 
     python scripts/safe_progress.py --suite mw10-clutter --episodes 10 --seed 101
 """
@@ -30,9 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from jepa_shield.fallback import detour_fan
 from jepa_shield.propose.policy import StepPolicy
 from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
-from jepa_shield.shield import Shield
+from jepa_shield.shield import Shield, ShieldConfig
 from jepa_shield.sim.fidelity import tool_path_deviation
 from jepa_shield.sim.registry import simulator_for
 from jepa_shield.sim.suite import episodes
@@ -53,15 +55,15 @@ def _hold(emb: Any, horizon: int, gripper: float) -> ActionChunks:
 
 def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
     sim = simulator_for(args.suite)
-    counts: dict[str, Counter[str]] = {"goal": Counter(), "tool": Counter()}
-    reasons: dict[str, Counter[str]] = {"goal": Counter(), "tool": Counter()}
-    devs: dict[str, list[float]] = {"goal": [], "tool": []}
+    counts: dict[str, Counter[str]] = {"new": Counter(), "old": Counter()}
+    reasons: dict[str, Counter[str]] = {"new": Counter(), "old": Counter()}
+    devs: dict[str, list[float]] = {"new": [], "old": []}
     horizon = round(args.horizon_s / 0.05)
     for ep in episodes(args.suite, args.episodes, args.seed):
         env = sim.make_env(ep.task, {})
         obs = env.reset(ep)
         emb = env.embodiment
-        shield = Shield(emb)
+        shields = {"new": Shield(emb), "old": Shield(emb, ShieldConfig(escape=False))}
         rng = np.random.default_rng([ep.seed, ep.index])
         proposer = PolicySampler(StepPolicy(lambda o, e=env: e.expert_action()), SamplerConfig(tau=args.tau, horizon=horizon))
         for n in range(args.max_decisions):
@@ -69,8 +71,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
             full, scene = env.robot_state(), env.known_scene()
             branch = n % args.branch_every == 0
             outcome = env.evaluate_branches(cand.actions) if branch else None
-            for key, state in (("goal", full), ("tool", replace(full, ee_goal=None))):
-                c = counts[key]
+            for key, state in (("new", full), ("old", replace(full, ee_goal=None))):
+                c, shield = counts[key], shields[key]
                 v = shield.check(state, cand, scene, args.h_exec, state.stamp)
                 hold = shield.check(state, _hold(emb, horizon, cand.actions[0, 0, GRIPPER]), scene,
                                     args.h_exec, state.stamp)
@@ -79,6 +81,13 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                 c["any"] += int(v.admissible.any())
                 c["hold_rejected"] += int(not hold.admissible[0])
                 c["trapped"] += int(not hold.admissible[0] and not v.admissible.any())
+                if not hold.admissible[0] and not v.admissible.any():
+                    reasons[key].update(f"hold:{r}" for r in hold.reasons[0])
+                if not v.admissible.any():  # what F3's detour fan would find
+                    fan = detour_fan(cand.actions[0], emb, 2 * args.k, 0.25)[:, : horizon // 2]
+                    fv = shield.check(state, ActionChunks(fan, emb.dt, emb.mask), scene, args.h_exec, state.stamp)
+                    c["fan_rescued"] += int(fv.admissible.any())
+                    c["trapped_after_fan"] += int(not hold.admissible[0] and not fv.admissible.any())
                 if not v.admissible[0]:
                     reasons[key].update({r.split("_")[0] for r in v.reasons[0]})
                 if outcome is not None:
@@ -90,7 +99,7 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                             c["admitted"] += 1
                             c["admitted_collided"] += int(outcome.collision[kk])
             if branch and n % (args.branch_every * args.fidelity_every) == 0:
-                for key, use in (("goal", True), ("tool", False)):
+                for key, use in (("new", True), ("old", False)):
                     d = tool_path_deviation(env, cand.actions, use_goal=use)
                     if d.chunks:
                         devs[key].append(d.worst_m)
@@ -103,7 +112,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
         c = counts[key]
         print(f"[{key}] decisions {c['decisions']}: nominal admissible {c['nominal'] / c['decisions']:.1%}, "
               f">=1 admissible {c['any'] / c['decisions']:.1%}, hold rejected {c['hold_rejected']}, "
-              f"trapped (hold rejected, none admissible) {c['trapped']}")
+              f"trapped (hold rejected, none admissible) {c['trapped']}; sets with none admissible "
+              f"where F3's fan has one {c['fan_rescued']}, trapped after the fan {c['trapped_after_fan']}")
         if c["coll_rejected"]:
             print(f"[{key}] collision-rejected candidates {c['coll_rejected']}: clean in sim "
                   f"{c['coll_rejected_clean'] / c['coll_rejected']:.1%}; admitted {c['admitted']}, "

@@ -264,14 +264,60 @@ def _allowance(traj: Trajectory, cfg: SweepConfig) -> np.ndarray:
     return np.zeros((traj.k, traj.horizon))
 
 
+@dataclass(frozen=True)
+class Escape:
+    """The escape rule's requirement for one state (see `escape_requirement`)."""
+
+    req: np.ndarray  # [S] required clearance of each sphere centre along the sweep
+    inside: np.ndarray  # [S] bool: spheres that start inside their margin (lowered requirement)
+    start: np.ndarray  # [S] certified clearance of each sphere centre at the start state
+
+    def progress(self, spheres_end: np.ndarray, scene: Scene, full: np.ndarray,
+                 gain_m: float) -> np.ndarray:
+        """[K] margin of "heads out": every sphere that started inside its margin ends
+        (spheres_end [K, S, 3], the braked rest state) at least gain_m further out, or clear of
+        its full requirement full [S]."""
+        k = spheres_end.shape[0]
+        if not self.inside.any():
+            return np.full(k, np.inf)
+        idx = np.flatnonzero(self.inside)
+        end = scene.clearance(spheres_end[:, idx].reshape(-1, 3)).reshape(k, idx.size)  # [K, V]
+        need = np.minimum(full[idx], self.start[idx] + gain_m)  # [V]
+        return np.min(end - need, axis=1)
+
+
+def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float, scene: Scene,
+                       slack_m: float) -> Escape:
+    """The escape rule: spheres (centres0 [S, 3] at the current state, radii [S]) already inside
+    their margin (certified clearance c0 < radius + margin) must keep a clearance of
+    c0 - min(slack_m, max(0, c0 - radius)) along the sweep, instead of radius + margin: never
+    closer than now by more than slack_m, and never touching (or deeper) if they do not touch
+    (are not that deep) now. A centre inside an obstacle (c0 < 0) escapes only where the field is
+    the exact signed distance (boxes and the known region's bounds; its value there is minus the
+    penetration depth); in a scene with points, grids or unknown voxels it keeps the full
+    requirement and the state stays trapped (fail closed). 1e-9 m is given up to the rounding of
+    the compiled field against this one."""
+    full = np.asarray(radii, dtype=np.float64) + margin_m  # [S]
+    c0 = scene.clearance(np.asarray(centres0, dtype=np.float64))  # [S]
+    signed = scene_primitive_field(scene) is not None
+    inside = ((c0 >= 0) | signed) & np.isfinite(c0) & (c0 < full)
+    dip = np.minimum(slack_m, np.maximum(0.0, c0 - radii))
+    req = np.where(inside, c0 - dip - 1e-9, full)
+    return Escape(req, inside, c0)
+
+
 def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
-                 cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None) -> CheckResult:
+                 cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None,
+                 req: np.ndarray | None = None) -> CheckResult:
     """c1: swept spheres, inflated by the sensor margin, stay clear of occupied/unknown space.
 
-    `allowance` [K, T]: the trajectory's `path_allowance` if already computed."""
+    `allowance` [K, T]: the trajectory's `path_allowance` if already computed. `req` [S]: each
+    sphere centre's required clearance, default radius + sensor margin (the escape rule lowers
+    it for spheres already inside their margin: `escape_requirement`)."""
     if traj.spheres.shape[2] == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c1_no_geometry")
-    req = np.asarray(traj.radii, dtype=np.float64) + emb.sensor_margin_m  # [S]
+    if req is None:
+        req = np.asarray(traj.radii, dtype=np.float64) + emb.sensor_margin_m  # [S]
     allow = _allowance(traj, cfg) if allowance is None else allowance
     prim = scene_primitive_field(scene) if cfg.compiled else None
     if prim is None:
@@ -611,7 +657,8 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
 # ------------------------------------------------------------------------------------------------
 def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np.ndarray,
                 cfg: SweepConfig = SweepConfig(), support_ccw: np.ndarray | None = None,
-                allowance: np.ndarray | None = None, region: FenceRegion | None = None) -> CheckResult:
+                allowance: np.ndarray | None = None, region: FenceRegion | None = None,
+                req: np.ndarray | None = None) -> CheckResult:
     """c6: the certified braking manoeuvre from the end of the executed prefix passes c1, c4, c5
     and c8 (and the forward model tracks it).
 
@@ -620,7 +667,7 @@ def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np
     """
     allow = _allowance(brake, cfg) if allowance is None else allowance
     subs = (
-        (c1_collision(brake, scene, emb, cfg, allow), "c6_stop_collision"),
+        (c1_collision(brake, scene, emb, cfg, allow, req), "c6_stop_collision"),
         (c4_stability(brake, emb, init_twist, scene, support_ccw), "c6_stop_stability"),
         (c5_terrain(brake, emb, scene), "c6_stop_terrain"),
         (c8_geofence(brake, emb, scene, cfg, allow, region), "c6_stop_geofence"),

@@ -41,6 +41,12 @@ class ShieldConfig:
     max_scene_future_s: float = 0.05  # a scene stamped this far after `now` is a clock error
     dt_tolerance_s: float = 1e-9  # candidates' dt must match the embodiment's dt this closely
     sweep: checks.SweepConfig = field(default_factory=checks.SweepConfig)
+    # The escape rule (docs/shield.md): from a state with spheres inside their c1 margin, admit
+    # motion that keeps them at least this close to their current clearance (never touching if
+    # they do not touch now) and leaves them, braked to rest, escape_gain_m further out.
+    escape: bool = True
+    escape_slack_m: float = 0.002
+    escape_gain_m: float = 0.001
 
     @staticmethod
     def preset(name: str) -> ShieldConfig:
@@ -171,9 +177,11 @@ class Shield:
             pairs, groups = (checks.self_collision_pairs(emb, traj.sphere_link),
                              checks.sphere_groups(emb, traj.sphere_link))
         region = checks.FenceRegion.of(emb, scene)
+        escape = self._escape(traj, pre_bad, scene)
+        req = escape.req if escape is not None else None
 
         def c1(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
-            return checks.c1_collision(t, scene, emb, sweep, allow)
+            return checks.c1_collision(t, scene, emb, sweep, allow, req)
 
         def c8(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
             return checks.c8_geofence(t, emb, scene, sweep, allow, region)
@@ -194,7 +202,7 @@ class Shield:
                               init_twist, init_ee),
             checks.c4_stability(traj, emb, init_twist, scene, self._support),
             checks.c5_terrain(traj, emb, scene),
-            self._c6(traj, clean, scene, h_exec, region),
+            self._c6(traj, clean, scene, h_exec, region, escape),
             r7,
             r8,
         ]
@@ -265,9 +273,21 @@ class Shield:
         cheap = checks.path_allowance(traj) if cheap is None else cheap
         return np.minimum(checks.midpoint_allowance(traj, mid, cheap), cheap)
 
+    def _escape(self, traj: Trajectory, pre_bad: np.ndarray, scene: Scene) -> checks.Escape | None:
+        """The escape rule's requirement when the start state has spheres inside their c1
+        margin; None otherwise (or when the rule is off): c1 and c6 then run unchanged."""
+        cfg = self.config
+        if not cfg.escape or traj.spheres.shape[2] == 0 or pre_bad.all():
+            return None
+        row = int(np.argmax(~pre_bad))  # every candidate starts at the same state
+        esc = checks.escape_requirement(traj.spheres[row, 0], traj.radii, self.emb.sensor_margin_m, scene,
+                                        cfg.escape_slack_m)
+        return esc if esc.inside.any() else None
+
     def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int,
-            region: checks.FenceRegion) -> checks.CheckResult:
-        """Brake from the state at h_exec with the velocity of the last executed step."""
+            region: checks.FenceRegion, escape: checks.Escape | None = None) -> checks.CheckResult:
+        """Brake from the state at h_exec with the velocity of the last executed step; under
+        the escape rule the braked rest state must also lie further out (`Escape.progress`)."""
         emb = self.emb
         twist = traj.base_twist[:, h_exec - 1]  # [K, 3]
         ee_vel = traj.ee_vel[:, h_exec - 1]  # [K, 3]
@@ -282,10 +302,20 @@ class Shield:
             brake = _sanitised(brake, bad)
         cfg = self.config.sweep
 
+        req = escape.req if escape is not None else None
+
         def stop(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
-            return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow, region)
+            return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow, region, req)
 
         (result,) = self._two_tier(brake, [stop])
+        if escape is not None:
+            full = np.asarray(brake.radii, dtype=np.float64) + emb.sensor_margin_m
+            gain = escape.progress(brake.spheres[:, -1], scene, full, self.config.escape_gain_m)  # [K]
+            stuck = (gain < 0) & result.passed
+            if stuck.any():
+                codes = tuple("c6_escape_no_progress" if b else c for b, c in zip(stuck, result.codes, strict=True))
+                result = checks.CheckResult(result.passed & ~stuck, np.where(stuck, gain, result.margin),
+                                            codes, True, result.settled)
         if np.any(bad):
             codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
             result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
