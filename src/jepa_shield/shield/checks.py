@@ -298,8 +298,10 @@ def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float,
     requirement and the state stays trapped (fail closed). 1e-9 m is given up to the rounding of
     the compiled field against this one."""
     full = np.asarray(radii, dtype=np.float64) + margin_m  # [S]
-    c0 = scene.clearance(np.asarray(centres0, dtype=np.float64))  # [S]
-    signed = scene_primitive_field(scene) is not None
+    prim = scene_primitive_field(scene)
+    signed = prim is not None
+    x = np.ascontiguousarray(centres0, dtype=np.float64)
+    c0 = kernels.field_values(x, prim) if prim is not None else scene.clearance(x)  # [S]
     inside = ((c0 >= 0) | signed) & np.isfinite(c0) & (c0 < full)
     dip = np.minimum(slack_m, np.maximum(0.0, c0 - radii))
     req = np.where(inside, c0 - dip - 1e-9, full)

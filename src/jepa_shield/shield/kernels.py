@@ -289,6 +289,15 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
 
 
 @njit(cache=True)
+def field_values(points: np.ndarray, field: tuple) -> np.ndarray:
+    """`field_value` at points [N, 3] -> [N]."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = field_value(points[i, 0], points[i, 1], points[i, 2], field)
+    return out
+
+
+@njit(cache=True)
 def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                  field: tuple, max_depth: int, max_refine: int) -> tuple[np.ndarray, np.ndarray]:
     """checks.swept_margin for a primitive field, one candidate at a time -> margin [K], settled [K].
