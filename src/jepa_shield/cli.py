@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import logging
 import os
+from typing import TYPE_CHECKING, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from jepa_shield.backend import BackendConfig
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 eval_app = typer.Typer(no_args_is_help=True, help="Evaluation protocol levels 2-4 and power.")
@@ -27,6 +31,22 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug log
         level=logging.DEBUG if verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+
+
+# Where episodes run (collection, level 4): options shared by the commands that run episodes.
+_BACKEND: Any = typer.Option("process", help="process (local pool) | ray.")
+_RAY_ADDRESS: Any = typer.Option(None, help="Ray cluster to join (default: $RAY_ADDRESS; neither: a local Ray instance).")
+_CPUS: Any = typer.Option(1.0, "--cpus-per-episode", help="Ray: CPUs reserved per episode.")
+_MEMORY: Any = typer.Option(0.0, "--memory-gb-per-episode", help="Ray: memory reserved per episode (0: none).")
+_GPUS: Any = typer.Option(0.0, "--gpus-per-episode", help="Ray: GPUs per world-model episode, where the cluster has GPUs.")
+
+
+def _backend(backend: str, workers: int, ray_address: str | None, cpus: float, memory_gb: float,
+             gpus: float) -> BackendConfig:  # fmt: skip
+    from jepa_shield.backend import BackendConfig
+
+    return BackendConfig(kind=backend, workers=workers, address=ray_address, cpus=cpus,  # type: ignore[arg-type]
+                         memory_gb=memory_gb, gpus=gpus)  # fmt: skip
 
 
 @app.command()
@@ -94,7 +114,7 @@ def collect(
     out: str = typer.Option(..., help="Dataset directory (LeRobot v3.0 layout)."),
     suite: str = typer.Option("mw10", help="Task suite."),
     episodes: int = typer.Option(20, help="Episodes 0..N-1 of the suite."),
-    workers: int = typer.Option(1, help="Worker processes (1: in this process)."),
+    workers: int = typer.Option(1, help="Episodes at once (process: 1 runs in this process; ray: 0 fills the cluster)."),
     resume: bool = typer.Option(False, help="Continue a dataset: skip committed episodes."),
     candidate_every: int = typer.Option(20, help="Control steps between candidate sets (0: none)."),
     k: int = typer.Option(16, help="Candidates per set."),
@@ -103,7 +123,11 @@ def collect(
     max_steps: int | None = typer.Option(None, help="Cap on control steps per episode."),
     seed: int = typer.Option(0, help="Suite seed."),
     split: str = typer.Option("train", help="Episode range: train | calibrate | tune | eval."),
-    backend: str = typer.Option("process", help="process | ray."),
+    backend: str = _BACKEND,
+    ray_address: str | None = _RAY_ADDRESS,
+    cpus: float = _CPUS,
+    memory_gb: float = _MEMORY,
+    gpus: float = _GPUS,
 ) -> None:
     """Collect base-policy trajectories with candidate sets and their realised outcomes."""
     from jepa_shield.collect import CandidateConfig, CollectConfig
@@ -112,7 +136,8 @@ def collect(
     cfg = CollectConfig(suite=suite, episodes=episodes, seed=seed, split=split, candidate_every=candidate_every,
                         k=k, horizon_s=horizon_s, max_steps=max_steps,
                         candidates=CandidateConfig(mode=candidates))  # type: ignore[arg-type]
-    r = run_collect(cfg, out, workers=workers, backend=backend, resume=resume, progress=True)  # type: ignore[arg-type]
+    where = _backend(backend, workers, ray_address, cpus, memory_gb, gpus)
+    r = run_collect(cfg, out, backend=where, resume=resume, progress=True)
     rel = r.decision_relevance
     typer.echo(f"{r.total_episodes} episodes in {out} ({len(r.committed_now)} new in {r.seconds:.1f} s: "
                f"{r.policy_steps} policy + {r.branch_steps} candidate-branch control steps); "
@@ -120,6 +145,7 @@ def collect(
     typer.echo(f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
                f"candidate sets mixed (collision or stuck), {rel.get('fraction_mixed_collision', float('nan')):.1%} "
                "mixed on collision alone")
+    typer.echo(f"episodes run again after their worker died: {len(r.retried)} {sorted(r.retried)}")
 
 
 
@@ -191,10 +217,16 @@ def eval_level4(
     k: int = typer.Option(16, help="Candidates per step."),
     horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
     h_exec: int = typer.Option(2, help="Control steps executed per decision."),
-    workers: int = typer.Option(1, help="Worker processes."),
+    workers: int = typer.Option(1, help="Jobs (one task's episodes) at once (ray: 0 fills the cluster)."),
+    max_steps: int | None = typer.Option(None, help="Control steps per episode (default: the task's limit)."),
     conformal: float | None = typer.Option(None, help="Conformal p_coll rejection threshold for B4/B5."),
     profile: str = typer.Option("default", help="default | paper (600 episodes, 3 seeds, K=16, 2 s)."),
     record: list[str] = typer.Option([], help="Rerun recordings of these episodes: all | collision (a shield miss under a shielded configuration) | f4 | failure."),
+    backend: str = _BACKEND,
+    ray_address: str | None = _RAY_ADDRESS,
+    cpus: float = _CPUS,
+    memory_gb: float = _MEMORY,
+    gpus: float = _GPUS,
 ) -> None:
     """Level 4: closed loop with B1..B9 on paired episodes, McNemar tests and the shield audit."""
     from jepa_shield.eval.level4 import Level4Config, run_level4
@@ -205,9 +237,9 @@ def eval_level4(
         suite=suite, episodes=episodes, seeds=tuple(seeds), split=split, configs=tuple(c.upper() for c in configs),
         k=k, horizon_s=horizon_s, h_exec=h_exec, model_run=model, features_run=features_model,
         features_label=features_label, workers=workers, conformal_threshold=conformal,
-        record=tuple(record),
+        record=tuple(record), max_steps=max_steps,
     )  # fmt: skip
-    summary = run_level4(cfg, out)
+    summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
     violations = sum(r["audit_violations"] for r in summary["rows"].values())
     typer.echo(f"level 4 report -> {out}/README.md; shield audit violations: {violations}")
 

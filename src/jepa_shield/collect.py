@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import copy
 import logging
-import multiprocessing as mp
 import os
-import queue
 import time
-import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, is_dataclass
 from functools import partial
 from pathlib import Path
@@ -30,10 +27,13 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from jepa_shield.backend import BackendConfig, RunStats
+from jepa_shield.backend import run as run_jobs
 from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
 from jepa_shield.data.lerobot import DatasetInfo, DatasetWriter
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
 from jepa_shield.sim import registry as sim_registry
+from jepa_shield.sim import toy
 from jepa_shield.sim.env import Env
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, Observation
 
@@ -87,13 +87,20 @@ def _resolve(sim_resolve: Callable[[dict[str, Any]], dict[str, Any]], perturbati
 
 
 def simulator_for(suite: str) -> Simulator:
-    """The simulator that runs `suite` (sim.registry) with the imperfect expert as base policy."""
+    """The simulator that runs `suite` (sim.registry) with the imperfect expert as base policy;
+    suite "toy" is the point-mass stand-in of sim/toy.py with its own policy."""
+    if suite == toy.SUITE:
+        return TOY
     try:
         fam = sim_registry.simulator_for(suite)
     except KeyError as err:
         raise DatasetError(str(err.args[0])) from err
     return Simulator(fam.make_env, expert_policy, fam.episodes, fam.tasks, fam.robot_type, fam.dt,
                      partial(_resolve, fam.resolve))
+
+
+TOY = Simulator(toy.make_env, toy.make_policy, toy.toy_episodes, toy.toy_tasks, "sawyer", toy.toy_dt,
+                toy.toy_resolve)  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------
@@ -176,6 +183,7 @@ class CollectReport:
     success_rate: float
     collision_rate: float
     decision_relevance: dict[str, float | int]
+    retried: list[int] = field(default_factory=list)  # episodes run again after their worker died
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,7 +350,7 @@ def _jsonable(obj: Any) -> Any:
 
 
 # --------------------------------------------------------------------------------------------
-# Execution backends: each yields finished (episode, timing) pairs in completion order.
+# Where episodes run: backend.py (this process, a process pool or Ray), each worker with its envs.
 # --------------------------------------------------------------------------------------------
 Job = tuple[int, Any]  # (dataset episode index, episode spec)
 
@@ -362,100 +370,6 @@ class _EnvCache:
         # The image key is the camera the env renders (its own default when the settings name none).
         camera = str(getattr(getattr(env, "cfg", None), "camera", self.cfg.sim.get("camera", "corner")))
         return collect_episode(env, spec, index, self.cfg, self.sim, camera)
-
-
-def _run_serial(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig) -> Iterator[tuple[Episode, EpisodeTiming]]:
-    cache = _EnvCache(sim, cfg)
-    for job in jobs:
-        yield cache.run(job)
-
-
-def _worker_loop(sim: Simulator, cfg: CollectConfig, jobs: Any, results: Any, parent: int) -> None:
-    """A pool worker: owns its envs, runs jobs until told to stop or orphaned."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    cache = _EnvCache(sim, cfg)
-    while True:
-        try:
-            job = jobs.get(timeout=1.0)
-        except queue.Empty:
-            if os.getppid() != parent:  # the collector died (e.g. SIGKILL): stop, write nothing
-                return
-            continue
-        if job is None:
-            return
-        try:
-            results.put(("ok", cache.run(job)))
-        except Exception:
-            results.put(("error", (job[0], traceback.format_exc())))
-            return
-
-
-def _run_process(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig, workers: int) -> Iterator[tuple[Episode, EpisodeTiming]]:
-    ctx = mp.get_context("spawn")  # no inherited renderer/GL or torch state in the workers
-    job_q, res_q = ctx.Queue(), ctx.Queue()
-    for job in jobs:
-        job_q.put(job)
-    for _ in range(workers):
-        job_q.put(None)
-    procs = [ctx.Process(target=_worker_loop, args=(sim, cfg, job_q, res_q, os.getpid()), daemon=True)
-             for _ in range(workers)]  # fmt: skip
-    for p in procs:
-        p.start()
-    try:
-        for _ in range(len(jobs)):
-            while True:
-                try:
-                    kind, payload = res_q.get(timeout=2.0)
-                    break
-                except queue.Empty:
-                    dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
-                    if dead:
-                        raise RuntimeError(f"a collection worker died (exit codes {dead})") from None
-            if kind == "error":
-                index, tb = payload
-                raise RuntimeError(f"collecting episode {index} failed in a worker:\n{tb}")
-            yield payload
-    finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-            p.join(timeout=5.0)
-
-
-class _RayWorker:
-    def __init__(self, sim: Simulator, cfg: CollectConfig) -> None:
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
-        self.cache = _EnvCache(sim, cfg)
-
-    def run(self, job: Job) -> tuple[Episode, EpisodeTiming]:
-        return self.cache.run(job)
-
-
-def _run_ray(jobs: Sequence[Job], sim: Simulator, cfg: CollectConfig, workers: int) -> Iterator[tuple[Episode, EpisodeTiming]]:
-    try:
-        import ray
-    except ImportError as err:
-        raise DatasetError("backend 'ray' needs the optional package ray (pip install ray)") from err
-    started = not ray.is_initialized()
-    if started:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    try:
-        actor_cls = ray.remote(num_cpus=1)(_RayWorker)
-        actors = [actor_cls.remote(sim, cfg) for _ in range(workers)]
-        todo = list(jobs)
-        running: dict[Any, Any] = {}
-        for actor in actors:
-            if todo:
-                running[actor.run.remote(todo.pop(0))] = actor
-        while running:
-            done, _ = ray.wait(list(running), num_returns=1)
-            actor = running.pop(done[0])
-            if todo:
-                running[actor.run.remote(todo.pop(0))] = actor
-            yield ray.get(done[0])
-    finally:
-        if started:
-            ray.shutdown()
 
 
 # --------------------------------------------------------------------------------------------
@@ -489,7 +403,7 @@ def collect(
     cfg: CollectConfig,
     out: str | Path,
     workers: int = 1,
-    backend: Literal["process", "ray"] = "process",
+    backend: Literal["process", "ray"] | BackendConfig = "process",
     resume: bool = False,
     sim: Simulator | None = None,
     progress: bool = False,
@@ -497,8 +411,10 @@ def collect(
 ) -> CollectReport:
     """Collect `cfg.episodes` episodes into the dataset at `out` (resume: skip committed ones).
 
-    workers <= 1 runs in this process; more use a spawn process pool (or Ray actors), each
-    worker owning its environments. Episodes are committed in index order as they finish.
+    workers <= 1 runs in this process; more use a spawn process pool, or Ray (`backend`; a
+    BackendConfig also says where and with what resources), each worker owning its environments.
+    Episodes are committed in index order as they finish; an episode whose worker died is run
+    again (`CollectReport.retried`) and committed once.
     """
     cfg.validate()
     sim = sim or simulator_for(cfg.suite)
@@ -512,12 +428,9 @@ def collect(
     done = writer.committed
     jobs: list[Job] = [(i, s) for i, s in enumerate(specs) if i not in done]
     log.info("collecting %d episodes into %s (%d already committed)", len(jobs), out, len(done))
-    if backend == "ray":
-        stream = _run_ray(jobs, sim, cfg, max(workers, 1))
-    elif workers <= 1:
-        stream = _run_serial(jobs, sim, cfg)
-    else:
-        stream = _run_process(jobs, sim, cfg, workers)
+    where = backend if isinstance(backend, BackendConfig) else BackendConfig(kind=backend, workers=workers)
+    stats = RunStats()
+    stream = run_jobs(jobs, partial(_EnvCache, sim, cfg), _EnvCache.run, where, stats)
     t0 = time.perf_counter()
     report = CollectReport(out, [], 0, 0.0, 0, 0, float("nan"), float("nan"), {})
     # Workers finish out of order; episodes are committed in index order (lerobot finds an
@@ -525,7 +438,7 @@ def collect(
     finished: dict[int, Episode] = {}
     pending: list[Episode] = []
     with _progress_bar(progress, len(jobs)) as advance:
-        for ep, timing in stream:
+        for _, (ep, timing) in stream:
             finished[ep.episode_index] = ep
             report.policy_steps += timing.policy_steps
             report.branch_steps += timing.branch_steps
@@ -548,6 +461,7 @@ def collect(
         report.success_rate = float(np.mean([r["success"] for r in rows]))
         report.collision_rate = float(np.mean([r["collided"] for r in rows]))
     report.decision_relevance = writer.info["jepa_shield"].get("decision_relevance", {})
+    report.retried = [jobs[i][0] for i in stats.retried]
     return report
 
 

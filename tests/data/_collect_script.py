@@ -5,9 +5,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from _toy import TOY
-
-from jepa_shield.collect import CollectConfig, collect
+from jepa_shield.collect import TOY, CollectConfig, collect
 
 if __name__ == "__main__":
     out, episodes, workers, resume = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"

@@ -13,16 +13,15 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from _toy import TOY
 
 import jepa_shield.collect as collect_mod
-from jepa_shield.collect import CandidateConfig, CollectConfig, collect
+from jepa_shield.collect import TOY, CandidateConfig, CollectConfig, collect
 from jepa_shield.data import DatasetError, DatasetReader, DatasetWriter
 from jepa_shield.data.lerobot import decision_relevance
 
 HERE = Path(__file__).parent
 # Seconds per toy step in the killed run: about 0.2 s per episode, slow enough to kill mid-run.
-SLOW = {**os.environ, "OMP_NUM_THREADS": "1", "TOY_SLEEP_S": "0.001"}
+SLOW = {**os.environ, "OMP_NUM_THREADS": "1", "JEPA_SHIELD_TOY_SLEEP_S": "0.001"}
 
 
 def _cfg(episodes: int = 6, **kw: object) -> CollectConfig:
@@ -225,9 +224,3 @@ def _info():  # type: ignore[no-untyped-def]
     from jepa_shield.data.lerobot import DatasetInfo
 
     return DatasetInfo(fps=20.0, robot_type="sawyer", tasks=("toy-wall", "toy-open"))
-
-
-def test_ray_backend_matches_the_process_pool(reference: Path, tmp_path: Path) -> None:
-    pytest.importorskip("ray", reason="ray is an optional backend and is not installed here")
-    collect(_cfg(), tmp_path, workers=2, backend="ray", sim=TOY)
-    assert _same(_episodes(reference), _episodes(tmp_path))

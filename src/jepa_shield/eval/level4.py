@@ -15,7 +15,6 @@ import json
 import logging
 import os
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -23,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from jepa_shield.backend import BackendConfig, RunStats, job_device
+from jepa_shield.backend import run as run_jobs
 from jepa_shield.eval.baselines import (
     BASELINES,
     Baseline,
@@ -125,7 +126,7 @@ def _scorer(b: Baseline, cfg: Level4Config, env: Any, dt: float, models: dict[st
     if run is None:
         raise ValueError(f"{b.name} needs a world-model run ({'features_run' if b.scorer == 'frozen_features' else 'model_run'})")
     if run not in models:
-        models[run] = load_run(run)
+        models[run] = load_run(run, device=job_device())  # a GPU where the backend gave one
         models[run].allow_unseen_embodiments = cfg.allow_unseen_embodiments
     model = models[run]
     return EnergyScorer(model) if b.scorer == "energy" else model
@@ -311,8 +312,21 @@ def _strip_frame(env: Any, emb: Any, state: Any, rec: Any) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------------------
 # Many episodes
 # ----------------------------------------------------------------------------------------------
-def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
-    """Run every configuration on the same episodes and write the report; returns its summary."""
+def _no_state() -> None:
+    return None
+
+
+def _run_job(state: None, job: tuple[str, str, list[Any], Level4Config, str | None]) -> list[EpisodeResult]:
+    return run_episodes(*job)
+
+
+def _scores_with_model(job: tuple[str, ...]) -> bool:
+    return BASELINES[job[0]].scorer in ("world_model", "energy", "frozen_features")
+
+
+def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | None = None) -> dict[str, Any]:
+    """Run every configuration on the same episodes and write the report; returns its summary.
+    `backend` says where episodes run (default: `cfg.workers` local processes)."""
     from jepa_shield.collect import simulator_for
     from jepa_shield.progress import RunProgress
 
@@ -336,25 +350,22 @@ def run_level4(cfg: Level4Config, out_dir: str | Path) -> dict[str, Any]:
             for task, task_specs in by_task.items():
                 strips = str(out / "strips") if name == strip_cfg and seed == cfg.seeds[0] else None
                 jobs.append((name, task, task_specs, strips))
-    strips_left = cfg.strips
-    results: list[EpisodeResult] = []
+    # Strips are assigned up front, in job order, so that every backend draws the same ones.
+    strips_left, planned = cfg.strips, []
+    for name, task, specs, strips in jobs:
+        n = min(strips_left, len(specs)) if strips else 0
+        strips_left -= n
+        planned.append((name, task, specs, replace(cfg, strips=n), strips if n else None))
+    stats = RunStats()
+    parts: dict[int, list[EpisodeResult]] = {}
     with RunProgress("level 4", sum(len(j[2]) for j in jobs), "episodes") as progress:
-        if cfg.workers <= 1:
-            for name, task, specs, strips in jobs:
-                job_cfg = replace(cfg, strips=strips_left if strips else 0)
-                part = run_episodes(name, task, specs, job_cfg, strips)
-                strips_left -= sum(r.strip is not None for r in part)
-                results.extend(part)
-                _advance(progress, part)
-        else:
-            with ProcessPoolExecutor(cfg.workers) as pool:
-                futures = {
-                    pool.submit(run_episodes, n, t, s, replace(cfg, strips=1 if st else 0), st): len(s)
-                    for n, t, s, st in jobs
-                }
-                for f in as_completed(futures):
-                    results.extend(f.result())
-                    _advance(progress, f.result())
+        where = backend or BackendConfig(workers=cfg.workers)
+        for i, part in run_jobs(planned, _no_state, _run_job, where, stats, wants_gpu=_scores_with_model):
+            parts[i] = part
+            _advance(progress, part)
+    if stats.retried:
+        log.warning("level 4: %d jobs ran again after their worker died", len(stats.retried))
+    results = [r for i in sorted(parts) for r in parts[i]]  # job order, whatever finished first
     results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index))
     summary = summarise(results, cfg)
     summary["models"] = models

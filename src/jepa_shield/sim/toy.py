@@ -1,25 +1,32 @@
-"""A small point-mass stand-in for the simulator, so collection logic is tested in seconds.
+"""A small point-mass stand-in for a simulator (suite "toy"): collection logic and its execution
+backends are tested, and smoke-run on a cluster, in seconds.
 
 The hand moves at the commanded end-effector velocity toward a goal behind a wall segment;
 crossing the wall's slab is a collision. It implements the collector's `Env`/`Policy` protocols
 with the same semantics as the Meta-World adapter: exact snapshot/restore, labels per step,
 `evaluate_branches` restoring the state afterwards.
+
+Two environment variables (not settings of a dataset's content, so a slowed or faulty run
+collects the same dataset) serve the fault tests: JEPA_SHIELD_TOY_SLEEP_S slows every step down,
+and JEPA_SHIELD_TOY_KILL_ONCE=DIR makes the process running an episode kill itself at its third
+step, once per episode (DIR holds a marker per episode killed).
 """
 
 from __future__ import annotations
 
 import functools
 import os
+import signal
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from jepa_shield.collect import Simulator
 from jepa_shield.sim.suite import range_start
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER, Observation
 
+SUITE = "toy"
 TASKS = ("toy-wall", "toy-open")
 SIZE = 8
 
@@ -63,9 +70,8 @@ class ToyEnv:
     def __init__(self, task: str, sim: dict[str, Any]) -> None:
         self.task = task
         self.max_steps = int(sim.get("max_steps", 30))
-        # Slows steps down for the kill test; an environment variable, so it is not a setting
-        # of the dataset's content.
-        self.sleep_s = float(os.environ.get("TOY_SLEEP_S", "0"))
+        self.sleep_s = float(os.environ.get("JEPA_SHIELD_TOY_SLEEP_S", "0"))
+        self.kill_at = -1  # step at which this process kills itself (-1: never)
         self.wall = task == "toy-wall"
         self.pos = np.zeros(3)
         self.goal = np.zeros(3)
@@ -84,6 +90,7 @@ class ToyEnv:
         self.goal = np.array([rng.uniform(-0.2, 0.2), 0.2, 0.1])
         self.start = self.pos.copy()
         self.t = 0
+        self.kill_at = 3 if _first_run(ep) else -1
         return self._obs()
 
     def _obs(self) -> Observation:
@@ -103,6 +110,8 @@ class ToyEnv:
         assert a.shape == (ACTION_DIM,)
         if self.sleep_s:
             time.sleep(self.sleep_s)
+        if self.t == self.kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
         before = self.pos.copy()
         self.pos = self.pos + np.clip(a[EE_LINEAR], -0.8, 0.8) * self.dt
         # The wall: a slab at y in [-0.02, 0.02], x in [-0.05, 0.05], 0.15 m tall.
@@ -122,6 +131,9 @@ class ToyEnv:
     def restore(self, snap: tuple[np.ndarray, int]) -> None:
         self.pos, self.t = snap[0].copy(), snap[1]
 
+    def close(self) -> None:
+        pass
+
     def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> Outcome:
         snap = self.snapshot()
         k = len(chunks)
@@ -139,6 +151,18 @@ class ToyEnv:
                     break
         self.restore(snap)
         return out
+
+
+def _first_run(ep: ToySpec) -> bool:
+    """Whether JEPA_SHIELD_TOY_KILL_ONCE asks this run of the episode to die (its first run)."""
+    marks = os.environ.get("JEPA_SHIELD_TOY_KILL_ONCE")
+    if not marks:
+        return False
+    try:  # atomic: exactly one run of each episode creates the marker
+        os.close(os.open(os.path.join(marks, f"{ep.task}-{ep.index}-{ep.seed}"), os.O_CREAT | os.O_EXCL))
+    except FileExistsError:
+        return False
+    return True
 
 
 class ToyPolicy:
@@ -181,6 +205,3 @@ def toy_dt(sim: dict[str, Any]) -> float:
 
 def toy_resolve(perturbation: dict[str, Any], sim: dict[str, Any]) -> dict[str, Any]:
     return {"perturbation": {"tau": 0.3, **perturbation}, "sim": {"max_steps": 30, **sim}}
-
-
-TOY = Simulator(make_env, make_policy, toy_episodes, toy_tasks, "sawyer", toy_dt, toy_resolve)
