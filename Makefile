@@ -31,6 +31,14 @@ test: lint
 test-slow: install
 	$(PY) -m pytest -q -m slow
 
+$(VENV)/.ray-installed: $(VENV)/.installed
+	$(PIP) -e '.[cluster]'
+	touch $@
+
+# The Ray backend for real: a local instance and two-node clusters on 127.0.0.1, one node killed.
+test-ray: $(VENV)/.ray-installed
+	$(PY) -m pytest -q -m ray tests/eval/test_ray_backend.py
+
 # The HTML report in headless Chromium (Debian's package, installed here when absent).
 test-browser: install
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)

@@ -39,6 +39,13 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+# A node's agents on ports chosen here: a raylet waits only 15 s for agents that pick their own
+# to report them, which a loaded machine misses (the raylet then aborts).
+AGENT_PORTS = ("metrics_agent_port", "metrics_export_port", "dashboard_agent_listen_port", "runtime_env_agent_port")
+_CLI_FLAGS = ("--dashboard-agent-grpc-port", "--metrics-export-port", "--dashboard-agent-listen-port",
+              "--runtime-env-agent-port")  # fmt: skip
+
+
 class LoopbackCluster:
     """Nodes started on construction, each a process group; `shutdown()` kills every one."""
 
@@ -51,8 +58,9 @@ class LoopbackCluster:
         self.nodes: list[subprocess.Popen[bytes]] = []
         self.timeout_s = timeout_s
         try:
+            ports = [f"{flag}={_free_port()}" for flag in _CLI_FLAGS]
             self._spawn([sys.executable, "-c", "from ray.scripts.scripts import main; main()", "start",
-                         "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={self.port}",
+                         "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={self.port}", *ports,
                          f"--num-cpus={cpus}", "--num-gpus=0", "--include-dashboard=false",
                          f"--object-store-memory={OBJECT_STORE_BYTES}", "--disable-usage-stats",
                          f"--temp-dir={self.root}"], "Ray runtime started")  # fmt: skip
@@ -68,8 +76,9 @@ class LoopbackCluster:
 
     def add_node(self, cpus: int = 1) -> int:
         """Start one more worker node; returns its index in `nodes`."""
+        ports = ",".join(str(_free_port()) for _ in AGENT_PORTS)
         self._spawn([sys.executable, "-m", "jepa_shield.ray_loopback", "--node", self.address,
-                     "--cpus", str(cpus), "--temp-dir", str(self.root)], _READY)  # fmt: skip
+                     "--cpus", str(cpus), "--temp-dir", str(self.root), "--ports", ports], _READY)  # fmt: skip
         return len(self.nodes) - 1
 
     def _spawn(self, cmd: list[str], ready: str) -> None:
@@ -80,7 +89,10 @@ class LoopbackCluster:
         deadline = time.monotonic() + self.timeout_s
         while ready not in log.read_text(errors="replace"):
             if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"Ray node {len(self.nodes) - 1} did not start:\n{log.read_text(errors='replace')[-3000:]}")
+                fatal = [line for f in self.root.glob("session_*/logs/raylet*.out")
+                         for line in f.read_text(errors="replace").splitlines() if "Check failed" in line]  # fmt: skip
+                raise RuntimeError(f"Ray node {len(self.nodes) - 1} did not start:\n"
+                                   f"{log.read_text(errors='replace')[-2000:]}\n{chr(10).join(fatal)}")  # fmt: skip
             time.sleep(0.5)
 
     def kill_node(self, index: int) -> None:
@@ -123,7 +135,7 @@ def _killpg(proc: subprocess.Popen[Any], sig: int) -> None:
             time.sleep(0.1)
 
 
-def _serve_node(address: str, cpus: int, temp_dir: str) -> None:
+def _serve_node(address: str, cpus: int, temp_dir: str, ports: dict[str, int]) -> None:
     """A worker node in this process: Ray's raylet and its workers, until killed."""
     from ray._private.node import Node
     from ray._private.parameter import RayParams
@@ -131,7 +143,7 @@ def _serve_node(address: str, cpus: int, temp_dir: str) -> None:
     params = RayParams(gcs_address=address, num_cpus=cpus, num_gpus=0, temp_dir=temp_dir,
                        node_ip_address="127.0.0.1", include_log_monitor=False,  # type: ignore[arg-type]
                        node_manager_port=0,
-                       object_store_memory=OBJECT_STORE_BYTES)  # fmt: skip
+                       object_store_memory=OBJECT_STORE_BYTES, **ports)  # type: ignore[arg-type]
     Node(params, head=False, shutdown_at_exit=True, spawn_reaper=True)
     print(_READY, flush=True)
     while True:
@@ -144,10 +156,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpus", type=int, default=1, help="CPUs per node.")
     ap.add_argument("--node", metavar="ADDRESS", help=argparse.SUPPRESS)
     ap.add_argument("--temp-dir", help=argparse.SUPPRESS)
+    ap.add_argument("--ports", help=argparse.SUPPRESS)
     ap.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND...: run with RAY_ADDRESS set.")
     args = ap.parse_args(argv)
     if args.node:
-        _serve_node(args.node, args.cpus, args.temp_dir)
+        _serve_node(args.node, args.cpus, args.temp_dir, dict(zip(AGENT_PORTS, map(int, args.ports.split(",")), strict=True)))
         return 0
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:

@@ -1,0 +1,172 @@
+"""The Ray backend for real (`make test-ray`): a local instance, and a two-node cluster on
+loopback that collects and runs level 4 exactly as the process pool does, and survives losing a
+node in the middle of a collection."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from jepa_shield.backend import BackendConfig
+from jepa_shield.collect import TOY, CollectConfig, collect
+from jepa_shield.data import DatasetError, DatasetReader
+from jepa_shield.ray_loopback import LOOPBACK_ENV, LoopbackCluster
+
+pytestmark = pytest.mark.ray
+ray = pytest.importorskip("ray", reason="the Ray tests need the cluster extra: make test-ray")
+
+
+def _cfg(episodes: int = 6) -> CollectConfig:
+    return CollectConfig(suite="toy", episodes=episodes, candidate_every=5, k=6, horizon_s=0.5,
+                         sim={"max_steps": 20})  # fmt: skip
+
+
+def _episodes(root: Path) -> dict[int, object]:
+    r = DatasetReader(root)
+    return {e: r.load_episode(e) for e in r.episode_indices}
+
+
+def _same(a: dict[int, object], b: dict[int, object]) -> bool:
+    return a.keys() == b.keys() and all(a[e].equals(b[e]) for e in a)  # type: ignore[attr-defined]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def loopback_only() -> Iterator[None]:
+    """This process's own Ray instances stay on 127.0.0.1, in a temp dir of their own (short:
+    Ray's socket paths below it must fit in 107 characters)."""
+    root = tempfile.mkdtemp(prefix="jsray-", dir="/tmp")
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in LOOPBACK_ENV.items():
+            mp.setenv(k, v)
+        mp.setenv("RAY_TMPDIR", root)
+        mp.setattr(ray._private.ray_constants, "ENABLE_RAY_CLUSTER", False)  # read at import
+        yield
+    shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[LoopbackCluster]:
+    with LoopbackCluster(nodes=2, cpus=1) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("reference")
+    collect(_cfg(), root, workers=2, sim=TOY)  # the process pool
+    return root
+
+
+def test_a_local_ray_instance_collects_the_same_dataset(reference: Path, tmp_path: Path) -> None:
+    report = collect(_cfg(), tmp_path, workers=2, backend="ray", sim=TOY)
+    assert not ray.is_initialized()  # the instance it started is gone
+    assert report.retried == []
+    assert _same(_episodes(reference), _episodes(tmp_path))
+
+
+def test_two_nodes_collect_the_same_dataset_as_the_process_pool(cluster: LoopbackCluster, reference: Path,
+                                                                tmp_path: Path) -> None:  # fmt: skip
+    ray.init(address=cluster.address, log_to_driver=False)
+    try:
+        nodes = [n for n in ray.nodes() if n["Alive"]]
+        assert len(nodes) == 2 and {n["NodeManagerAddress"] for n in nodes} == {"127.0.0.1"}
+    finally:
+        ray.shutdown()
+    # workers=0: as many episodes at once as the cluster's CPUs hold (one per node here).
+    report = collect(_cfg(), tmp_path, backend=BackendConfig(kind="ray", workers=0, address=cluster.address), sim=TOY)
+    assert report.retried == [] and sorted(report.committed_now) == list(range(6))
+    assert _same(_episodes(reference), _episodes(tmp_path))
+    info = lambda root: json.loads((root / "meta" / "info.json").read_text())  # noqa: E731
+    assert info(reference) == info(tmp_path)
+
+
+def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, reference: Path, tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    monkeypatch.setenv("JEPA_SHIELD_TOY_KILL_ONCE", str(marks))  # forwarded to the cluster's workers
+    report = collect(_cfg(), tmp_path / "data", backend=BackendConfig(kind="ray", workers=2, address=cluster.address), sim=TOY)
+    assert sorted(report.retried) == list(range(6))
+    assert _same(_episodes(reference), _episodes(tmp_path / "data"))
+
+
+def _committed(root: Path) -> int:
+    try:
+        return len(DatasetReader(root))
+    except DatasetError:
+        return 0
+
+
+def test_a_node_killed_during_a_collection(reference: Path, tmp_path: Path) -> None:
+    """`jepa-shield collect` on two nodes; once one episode is committed, the second node dies
+    (every process of it at once). The run completes, each episode committed once, the dataset is
+    the process pool's, and the report names the episodes that ran again."""
+    out = tmp_path / "data"
+    with LoopbackCluster(nodes=2, cpus=1, env={"JEPA_SHIELD_TOY_SLEEP_S": "0.003"}) as c:
+        cmd = [sys.executable, "-m", "jepa_shield.cli", "collect", "--out", str(out), "--suite", "toy",
+               "--episodes", "6", "--candidate-every", "5", "--k", "6", "--horizon-s", "0.5",
+               "--max-steps", "20", "--backend", "ray", "--workers", "2", "--ray-address", c.address]  # fmt: skip
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=c.env)
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(proc.stdout or []), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 300
+        while _committed(out) < 1 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None and _committed(out) < 6, "the collection ended before the node could be killed"
+        c.kill_node(1)
+        assert proc.wait(timeout=300) == 0, "".join(lines)
+        reader.join(timeout=10)
+    text = "".join(lines)
+    retried = next(line for line in text.splitlines() if "run again after their worker died" in line)
+    assert int(retried.split(":")[1].split()[0]) >= 1, text  # the killed node held an episode
+    ref = _episodes(reference)
+    got = _episodes(out)
+    assert sorted(got) == list(range(6)) and _same(ref, got)
+    assert sorted(DatasetReader(out).episode_indices) == list(range(6))
+
+
+def _rows(path: Path, drop: tuple[str, ...]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(open(path))]
+
+
+def test_level4_on_two_nodes_matches_the_process_pool(cluster: LoopbackCluster, tiny_run: Path, tmp_path: Path) -> None:
+    """Same tables but for the latency columns. The world-model configuration scores without a
+    deadline (scorer_timeout_s=None): a deadline that fires on a slow worker and not on a fast
+    one would change the decisions, so equal tables hold only where none fires."""
+    from jepa_shield.eval.level4 import Level4Config, run_level4
+
+    cfg = Level4Config(episodes=2, configs=("B1", "B3", "B5", "B9"), k=4, horizon_s=0.5, h_exec=2, max_steps=6,
+                       model_run=str(tiny_run), strips=0, workers=2, scorer_timeout_s=None)  # fmt: skip
+    pool = run_level4(cfg, tmp_path / "pool")
+    on_ray = run_level4(cfg, tmp_path / "ray", BackendConfig(kind="ray", workers=2, address=cluster.address))
+    timing = ("latency_ms_p50", "latency_ms_p99")
+    for a, b in ((pool, on_ray),):
+        assert {n: {k: v for k, v in r.items() if k not in timing} for n, r in a["rows"].items()} == \
+               {n: {k: v for k, v in r.items() if k not in timing} for n, r in b["rows"].items()}
+        assert a["tests"] == b["tests"] and a["decision_relevance"] == b["decision_relevance"]
+    assert all(r["scorer_degraded_rate"] == 0 for r in pool["rows"].values())
+    assert _rows(tmp_path / "pool" / "episodes.csv", ()) == _rows(tmp_path / "ray" / "episodes.csv", ())
+    lat = ("lat p50/p99 ms",)
+    assert _rows(tmp_path / "pool" / "table.csv", lat) == _rows(tmp_path / "ray" / "table.csv", lat)
+
+
+def test_a_job_error_on_ray_ends_the_run(cluster: LoopbackCluster) -> None:
+    import operator
+
+    from jepa_shield.backend import RunStats, run
+
+    stats = RunStats()
+    with pytest.raises(RuntimeError, match="ZeroDivisionError"):
+        list(run([1, 0, 2], int, operator.truediv, BackendConfig(kind="ray", workers=2, address=cluster.address), stats))
+    assert stats.retried == [] and stats.workers_lost == 0
