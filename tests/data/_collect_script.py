@@ -1,9 +1,6 @@
 """Run a toy collection in its own process (the crash-safety test kills this with SIGKILL)."""
 
 import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).parent))
 
 from jepa_shield.collect import TOY, CollectConfig, collect
 

@@ -74,13 +74,13 @@ def test_same_episodes_for_any_worker_count(reference: Path, tmp_path: Path) -> 
 
 def test_out_of_order_finishes_are_committed_in_order(reference: Path, tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    serial = collect_mod._run_serial
+    in_order = collect_mod.run_jobs
 
-    def shuffled(jobs: list, sim: object, cfg: object) -> object:  # 1, 0, 3, 2, 5, 4
-        done = list(serial(jobs, sim, cfg))  # type: ignore[arg-type]
+    def shuffled(*args: object, **kw: object) -> object:  # 1, 0, 3, 2, 5, 4
+        done = list(in_order(*args, **kw))  # type: ignore[arg-type]
         return iter([done[i ^ 1] for i in range(len(done))])
 
-    monkeypatch.setattr(collect_mod, "_run_serial", shuffled)
+    monkeypatch.setattr(collect_mod, "run_jobs", shuffled)
     report = collect(_cfg(), tmp_path, sim=TOY)
     assert report.committed_now == list(range(6)) and _row_order(tmp_path) == list(range(6))
     assert _same(_episodes(reference), _episodes(tmp_path))

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from _toy import TOY
 
-from jepa_shield.collect import CollectConfig, collect
+from jepa_shield.collect import TOY, CollectConfig, collect
 from jepa_shield.data.provenance import (
     EpisodeOverlap,
     check_disjoint_splits,
