@@ -73,13 +73,21 @@ def train(
     epochs: int | None = typer.Option(None, help="Override train.epochs."),
     device: str | None = typer.Option(None, help="Override the device (cpu, cuda)."),
     resume: bool = typer.Option(True, help="Resume from OUT/ckpt_last.pt if present."),
+    mapping: str | None = typer.Option(
+        None, help="Robot mapping file (YAML) for LeRobot datasets not written by jepa-shield."
+    ),
 ) -> None:
     """Train the action-conditioned JEPA world model (also under torchrun for DDP)."""
     from jepa_shield.train.trainer import run_config_with, train_from_dir
 
     cfg = run_config_with(config, encoder, ablation, epochs, device)
+    if mapping is not None:
+        window = {**cfg.train.window, "mapping": mapping}
+        cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update={"window": window})})
     summary = train_from_dir(cfg, data[0] if len(data) == 1 else data, out, resume=resume)
     typer.echo(f"trained {summary['step']} steps -> {out}/model.pt; val {summary.get('val', {})}")
+    if summary.get("untrained_heads"):
+        typer.echo(f"heads untrained: {', '.join(summary['untrained_heads'])} (no labels in the data)")
 
 
 @app.command("warm-up")

@@ -127,3 +127,25 @@ def test_rank_loss_over_candidate_sets_hand_case() -> None:
     b2 = torch.tensor([[[False, True], [False, False]]] * 2)
     both = float(rank_loss(cost, b2, 0.1))
     assert both == pytest.approx((0.15 + 0.0) / 2)
+
+
+def test_heads_without_labels_are_not_trained() -> None:
+    out, batch = _out_and_batch()
+    b = batch["y_coll"].shape[0]
+    _, full = total_loss(out, batch, LossConfig())
+    ones = torch.ones(b, 4)
+    _, same = total_loss(out, {**batch, "label_mask": ones}, LossConfig())
+    for k in full:  # an all-ones mask changes nothing
+        assert float(same[k].detach()) == pytest.approx(float(full[k].detach()), rel=1e-6), k
+    mask = ones.clone()
+    mask[:, 1:3] = 0.0  # no collision or stuck labels anywhere (HEADS: prog, coll, stuck, fail)
+    mask[: b // 2, 3] = 0.0  # failure known for half the windows only
+    total, terms = total_loss(out, {**batch, "label_mask": mask}, LossConfig())
+    assert float(terms["coll"].detach()) == 0.0 and float(terms["stuck"].detach()) == 0.0
+    half = {k: v[:, b // 2 :] if k == "logits" else v for k, v in out.items()}
+    keep = {k: v[b // 2 :] for k, v in batch.items() if k.startswith("y_")}
+    want = focal_bce(half["logits"][..., 3], keep["y_fail"].expand_as(half["logits"][..., 3]), 2.0, 0.75)
+    assert float(terms["fail"].detach()) == pytest.approx(float(want.detach()), rel=1e-6)
+    total.backward()
+    grad = out["logits"].grad
+    assert grad is not None and float(grad[..., 1:3].abs().sum()) == 0.0 and float(grad[..., 0].abs().sum()) > 0

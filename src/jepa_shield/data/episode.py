@@ -90,6 +90,7 @@ class Episode:
     goal: np.ndarray | None = None  # [T, d_g] float32
     candidates: CandidateSets | None = None
     config: dict[str, Any] = field(default_factory=dict)  # perturbation and collection settings
+    unlabelled: tuple[str, ...] = ()  # labels no source gave ("collision", ...): zeros, not data
 
     @property
     def length(self) -> int:

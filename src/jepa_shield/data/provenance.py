@@ -43,8 +43,8 @@ def dataset_episodes(data_dir: str | Path, split: str, split_seed: int = 0) -> l
     out = []
     for p in split_episodes(len(committed), split_seed)[split]:
         row = reader.meta(committed[p])
-        cfg = json.loads(row["config"])
-        out.append({"task": str(row["tasks"][0]), "seed": int(row["seed"]),
+        cfg = json.loads(row.get("config") or "{}")  # absent in LeRobot datasets recorded elsewhere
+        out.append({"task": str(row["tasks"][0]), "seed": int(row.get("seed", -1)),
                     "index": int(cfg.get("task_episode", -1)), "suite": cfg.get("suite")})  # fmt: skip
     return out
 

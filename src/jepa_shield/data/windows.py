@@ -25,7 +25,7 @@ import torch
 from torch.utils.data import Dataset
 
 from jepa_shield.data.episode import DatasetError, Episode
-from jepa_shield.data.lerobot import DatasetReader
+from jepa_shield.data.lerobot_source import open_dataset
 
 Split = Literal["train", "val", "calib", "test"]
 SPLITS: tuple[str, ...] = ("train", "val", "calib", "test")
@@ -75,6 +75,7 @@ class WindowConfig:
     camera: str | None = None  # None: the dataset's first camera
     end_policy: Literal["pad", "drop"] = "pad"
     split_seed: int = 0
+    mapping: str | None = None  # robot mapping file of LeRobot datasets not written by jepa-shield
 
     def validate(self) -> None:
         if self.context_frames < 1 or self.horizon_steps < 1 or self.stride < 1:
@@ -119,7 +120,7 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
     ) -> None:
         self.cfg = cfg or WindowConfig()
         self.cfg.validate()
-        self.reader = DatasetReader(root)
+        self.reader = open_dataset(root, self.cfg.mapping)
         if split not in SPLITS:
             raise DatasetError(f"split {split!r}: expected one of {SPLITS}")
         committed = self.reader.episode_indices
@@ -179,9 +180,19 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
             "y_stuck": torch.tensor(float(ep.stuck[t:end].any())),
             "y_fail": torch.tensor(float(ep.failure)),
             "y_prog": torch.tensor(float(ep.progress[end - 1])),
+            "label_mask": label_mask(ep),
             "episode": torch.tensor(e, dtype=torch.int64),
             "t": torch.tensor(t, dtype=torch.int64),
         }
+
+
+# The label each head learns from, in HEADS order (prog, coll, stuck, fail).
+_HEAD_LABELS = ("progress", "collision", "stuck", "success")
+
+
+def label_mask(ep: Episode) -> torch.Tensor:
+    """[4] float: 1 where the episode has the head's label (HEADS order), 0 where it is unknown."""
+    return torch.tensor([float(name not in ep.unlabelled) for name in _HEAD_LABELS])
 
 
 def frames_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -212,7 +223,7 @@ class PooledWindows(Dataset[dict[str, torch.Tensor]]):
         self.cfg = cfg or WindowConfig()
         self.parts: list[WindowDataset] = []
         for root in roots:
-            robot = DatasetReader(root).info["robot_type"]
+            robot = open_dataset(root, self.cfg.mapping).info["robot_type"]
             emb = (embs or {}).get(robot)
             self.parts.append(WindowDataset(root, split, self.cfg, emb=emb))
         _check_compatible(self.parts, [str(r) for r in roots])

@@ -266,6 +266,17 @@ def ee_position(
     return _place(chain, rots, pos, base_pose, base_z)[1]
 
 
+def ee_frame(emb: Embodiment, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tool point [N, 3] and tool orientation [N, 3, 3] in the robot base frame, q [N, n].
+
+    The orientation is the last joint's frame up to a constant rotation (the chain's internal
+    re-orientation), so differences R_1 R_0^T, hence angular velocities, are exact.
+    """
+    n = np.asarray(q).shape[0]
+    chain, rots, pos, base_pose, base_z = _batch_fk(emb, q, np.zeros((n, 3)), np.zeros(n))
+    return _place(chain, rots, pos, base_pose, base_z)[1], rots[:, -1]
+
+
 # ------------------------------------------------------------------------------------------------
 # Base motion
 # ------------------------------------------------------------------------------------------------

@@ -83,8 +83,20 @@ def prediction_loss(
     return (w.to(per_h) * per_h).sum()
 
 
+def _mean(loss: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of loss [..., B] over the windows whose label exists (mask [B]; None: all)."""
+    if mask is None:
+        return loss.mean()
+    m = mask.to(loss.dtype).expand_as(loss)
+    return (loss * m).sum() / m.sum().clamp(min=1.0)
+
+
 def focal_bce(
-    logits: torch.Tensor, y: torch.Tensor, gamma: float = 2.0, alpha: float | None = None
+    logits: torch.Tensor,
+    y: torch.Tensor,
+    gamma: float = 2.0,
+    alpha: float | None = None,
+    mask: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Mean focal binary cross-entropy; gamma = 0 and alpha = None give plain BCE."""
     y = y.to(logits.dtype)
@@ -94,11 +106,13 @@ def focal_bce(
     loss = (1 - p_t).pow(gamma) * bce
     if alpha is not None:
         loss = (alpha * y + (1 - alpha) * (1 - y)) * loss
-    return loss.mean()
+    return _mean(loss, mask)
 
 
-def progress_loss(logits: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    return (torch.sigmoid(logits) - y.to(logits.dtype)).pow(2).mean()
+def progress_loss(
+    logits: torch.Tensor, y: torch.Tensor, mask: torch.Tensor | None = None
+) -> torch.Tensor:
+    return _mean((torch.sigmoid(logits) - y.to(logits.dtype)).pow(2), mask)
 
 
 def mmce(probs: torch.Tensor, y: torch.Tensor, width: float = 0.4) -> torch.Tensor:
@@ -159,6 +173,9 @@ def total_loss(
     w = horizon_weights(n_h, cfg.horizon_decay)
     logits = out["logits"]  # [M, B, 4]
     col = {h: logits[..., i] for i, h in enumerate(HEADS)}  # [M, B] each
+    # "label_mask" [B, 4] (HEADS order): a head learns only from windows that have its label.
+    mask = batch.get("label_mask")
+    known = {h: None if mask is None else mask[:, i] for i, h in enumerate(HEADS)}
     terms: dict[str, torch.Tensor] = {
         "pred": prediction_loss(
             out["z_hat"],
@@ -169,23 +186,20 @@ def total_loss(
             cfg.state_weight,
             batch.get("future_mask"),
         ),
-        "prog": progress_loss(col["prog"], batch["y_prog"].expand_as(col["prog"])),
+        "prog": progress_loss(col["prog"], batch["y_prog"].expand_as(col["prog"]), known["prog"]),
     }
     for h in ("coll", "stuck", "fail"):
         y = batch[f"y_{h}"].expand_as(col[h])
-        terms[h] = focal_bce(col[h], y, cfg.focal_gamma, cfg.focal_alpha)
+        terms[h] = focal_bce(col[h], y, cfg.focal_gamma, cfg.focal_alpha, known[h])
     probs = torch.sigmoid(logits).mean(dim=0)  # [B, 4] ensemble mean
     if cfg.calibration == "mmce":
-        terms["cal"] = (
-            sum(
-                (
-                    mmce(probs[:, HEADS.index(h)], batch[f"y_{h}"], cfg.mmce_width)
-                    for h in ("coll", "stuck", "fail")
-                ),
-                torch.zeros((), device=probs.device),
-            )
-            / 3
-        )
+        cal = torch.zeros((), device=probs.device)
+        for h in ("coll", "stuck", "fail"):
+            m = known[h]
+            rows = torch.ones_like(batch[f"y_{h}"], dtype=torch.bool) if m is None else m > 0
+            if bool(rows.any()):
+                cal = cal + mmce(probs[rows, HEADS.index(h)], batch[f"y_{h}"][rows], cfg.mmce_width)
+        terms["cal"] = cal / 3
     if cfg.rank > 0:
         j = predicted_cost(probs, cfg.rank_cost)
         terms["rank"] = rank_loss(j, outranks(batch, cfg.rank_cost), cfg.rank_margin)

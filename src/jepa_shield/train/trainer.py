@@ -173,11 +173,11 @@ def build_datasets(data_dir: DataDirs, cfg: RunConfig) -> tuple[Dataset, Dataset
     return PooledWindows(dirs, "train", wc), PooledWindows(dirs, "val", wc)
 
 
-def data_embodiments(data_dir: DataDirs) -> tuple[str, ...]:
+def data_embodiments(data_dir: DataDirs, mapping: str | None = None) -> tuple[str, ...]:
     """The robot types the datasets were recorded with, in order, without repeats."""
-    from jepa_shield.data.lerobot import DatasetReader
+    from jepa_shield.data.lerobot_source import open_dataset
 
-    robots = [str(DatasetReader(d).info["robot_type"]) for d in data_dirs(data_dir)]
+    robots = [str(open_dataset(d, mapping).info["robot_type"]) for d in data_dirs(data_dir)]
     return tuple(dict.fromkeys(robots))
 
 
@@ -216,7 +216,7 @@ def to_device(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Te
 def _auroc(y: np.ndarray, p: np.ndarray) -> float:
     from sklearn.metrics import roc_auc_score
 
-    if y.min() == y.max():
+    if len(y) == 0 or y.min() == y.max():  # no labels, or one class only
         return float("nan")
     return float(roc_auc_score(y, p))
 
@@ -245,16 +245,18 @@ def evaluate(model: WorldModel, ds: Dataset, cfg: RunConfig) -> dict[str, float]
         for k, v in {"loss": loss, **terms}.items():
             sums[k] = sums.get(k, 0.0) + float(v) * b
         probs = model.heads.probabilities(out["logits"]).mean(dim=0).cpu().numpy()  # [B, 4]
+        mask = batch.get("label_mask")
         for i, h in enumerate(("coll", "stuck", "fail"), start=1):
-            ys[h].append(batch[f"y_{h}"].cpu().numpy())
-            ps[h].append(probs[:, i])
+            known = np.ones(b, bool) if mask is None else mask[:, i].cpu().numpy() > 0
+            ys[h].append(batch[f"y_{h}"].cpu().numpy()[known])
+            ps[h].append(probs[known, i])
     model.train()
     res = {k: v / max(n, 1) for k, v in sums.items()}
     for h in ys:
         y, p = np.concatenate(ys[h]), np.concatenate(ps[h])
         res[f"auroc_{h}"] = _auroc(y, p)
     y, p = np.concatenate(ys["coll"]), np.concatenate(ps["coll"])
-    res["brier_coll"] = float(np.mean((p - y) ** 2))
+    res["brier_coll"] = float(np.mean((p - y) ** 2)) if len(y) else float("nan")
     res["n"] = float(n)
     return res
 
@@ -584,7 +586,7 @@ def run_config_with(
 def with_data_embodiments(cfg: RunConfig, data_dir: DataDirs) -> RunConfig:
     """`train.embodiments` set to the robots the data was recorded with (the model's scorer
     refuses others), replacing the configuration's list where it names other robots."""
-    robots = data_embodiments(data_dir)
+    robots = data_embodiments(data_dir, cfg.train.window.get("mapping"))
     if tuple(cfg.train.embodiments) == robots:
         return cfg
     log.info("train.embodiments %s -> %s (the datasets' robot types)", cfg.train.embodiments, robots)
@@ -602,6 +604,10 @@ def train_from_dir(
     cfg = with_data_embodiments(cfg, data_dir)
     train_ds, val_ds = build_datasets(data_dir, cfg)
     log.info("windows: %d train, %d val", len(train_ds), len(val_ds))  # type: ignore[arg-type]
+    untrained = untrained_heads(train_ds)
+    if untrained:
+        log.warning("no training window has a label for the %s head(s): they stay untrained "
+                    "(their loss terms are masked out); only their other terms train", ", ".join(untrained))  # fmt: skip
     cand_ds: Dataset | None = None
     if cfg.train.losses.rank > 0:
         from torch.utils.data import ConcatDataset
@@ -613,6 +619,10 @@ def train_from_dir(
         cand_ds = parts[0] if len(parts) == 1 else ConcatDataset(parts)
         log.info("L_rank over %d recorded candidate sets", len(cand_ds))
     summary = fit(cfg, train_ds, val_ds, out_dir, resume=resume, cand_ds=cand_ds)[1]
+    summary["untrained_heads"] = list(untrained)
+    path = Path(out_dir) / "summary.json"
+    if path.exists():
+        path.write_text(json.dumps({**json.loads(path.read_text()), "untrained_heads": list(untrained)}, indent=2))
     if _dist_info()[0] == 0:
         record_episodes(out_dir, data_dir, cfg.train.split_seed)
     return summary
@@ -629,6 +639,19 @@ def record_episodes(out_dir: str | Path, data_dir: DataDirs, split_seed: int) ->
     for role, split in (("trained", "train"), ("selected", "val")):
         eps = {str(d): dataset_episodes(d, split, split_seed) for d in data_dirs(data_dir)}
         record(out_dir, role, eps, j_weights=asdict(ScoreWeights()))
+
+
+def untrained_heads(ds: Dataset) -> tuple[str, ...]:
+    """The heads (HEADS order) that no episode of the dataset has a label for."""
+    from jepa_shield.data.windows import label_mask
+    from jepa_shield.world_model.config import HEADS
+
+    parts = getattr(ds, "parts", [ds])
+    masks = [label_mask(ep) for part in parts for ep in getattr(part, "_eps", {}).values()]
+    if not masks:
+        return ()
+    seen = torch.stack(masks).amax(dim=0)  # [4]
+    return tuple(h for h, v in zip(HEADS, seen.tolist(), strict=True) if v == 0)
 
 
 def pretrain_from_dir(cfg: RunConfig, data_dir: str | Path, out_dir: str | Path) -> Path:
