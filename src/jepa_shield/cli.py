@@ -236,7 +236,7 @@ def eval_level4(
     memory_gb: float = _MEMORY,
     gpus: float = _GPUS,
 ) -> None:
-    """Level 4: closed loop with B1..B9 on paired episodes, McNemar tests and the shield audit."""
+    """Level 4: closed loop with B1..B9 on held-out paired episodes, McNemar tests, simulator-truth audit."""
     from jepa_shield.eval.level4 import Level4Config, run_level4
 
     if profile == "paper":
@@ -248,8 +248,8 @@ def eval_level4(
         record=tuple(record), max_steps=max_steps,
     )  # fmt: skip
     summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
-    violations = sum(r["audit_violations"] for r in summary["rows"].values())
-    typer.echo(f"level 4 report -> {out}/README.md; shield audit violations: {violations}")
+    typer.echo(f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
+               f"admitted chunks): {len(summary['misses'])}")
 
 
 @eval_app.command("cross-embodiment")

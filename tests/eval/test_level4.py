@@ -48,12 +48,40 @@ def test_episodes_are_paired_across_configurations(report):
     assert all(c == set(BASELINES) for c in configs.values())
 
 
-def test_shield_audit_finds_no_violation(report):
+def test_the_consistency_recheck_agrees_with_the_shield(report):
     _, summary = report
     for name, row in summary["rows"].items():
         if BASELINES[name].shielded:
             assert row["audit_checked"] > 0 or row["fallback_per_step"]["F1_STOP"] > 0
             assert row["audit_violations"] == 0
+
+
+def test_the_audit_tallies_every_executed_chunk_from_the_simulators_contacts(report):
+    out, summary = report
+    for name, row in summary["rows"].items():
+        audit = row["audit"]
+        assert sum(a["chunks"] for a in audit.values()) == sum(row_rungs(out, name).values())
+        for rung, a in audit.items():
+            admitted = BASELINES[name].shielded and rung in ("CANDIDATE", "F2_RECOVER", "F3_REPLAN")
+            assert a["admitted"] == (a["chunks"] if admitted else 0)
+    text = (out / "README.md").read_text()
+    assert "## Simulator-truth audit" in text and "two-proportion" not in text
+    assert (out / "misses.csv").exists()
+
+
+def row_rungs(out, name):
+    rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] == name]
+    rungs = ("CANDIDATE", "F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")
+    return {k: sum(int(r[k]) for r in rows) for k in rungs}
+
+
+def test_the_paired_tests_report_mcnemar_and_a_paired_interval(report):
+    _, summary = report
+    t = summary["tests"]["B5_vs_B3_success"]
+    assert set(t) >= {"pairs", "a_only", "b_only", "mcnemar_p", "diff", "diff_low", "diff_high"}
+    assert "two_proportion_p" not in t
+    assert t["diff_low"] <= t["diff"] <= t["diff_high"]
+    assert t["diff"] == pytest.approx((t["a_only"] - t["b_only"]) / t["pairs"])
 
 
 def test_decision_relevance_is_measured_by_the_oracles_branching(report):

@@ -116,3 +116,13 @@ def test_pilot_outcomes_pairs_on_seed_and_episode():
         pw.pilot_outcomes(frame, "B5", "B3", outcome="collision")
     with pytest.raises(ValueError, match="twice"):
         pw.pilot_outcomes(pd.concat([frame, frame.iloc[:1]]), "B5", "B3")
+
+
+def test_the_power_analysis_uses_the_reports_mcnemar_test():
+    from jepa_shield.eval.stats import mcnemar_exact
+
+    for n10 in range(0, 12):
+        for n01 in range(0, 12):
+            a = np.array([1] * n10 + [0] * n01 + [1, 0], bool)
+            b = np.array([0] * n10 + [1] * n01 + [1, 0], bool)
+            assert pw.mcnemar_p_values(np.array(n10), np.array(n01)) == pytest.approx(mcnemar_exact(a, b).p_value)

@@ -122,3 +122,18 @@ def test_paired_degenerate():
         s.paired_ttest(np.array([1.0]), np.array([2.0]))
     with pytest.raises(ValueError, match="finite"):
         s.paired_wilcoxon(np.array([1.0, np.nan]), np.array([2.0, 1.0]))
+
+
+def test_paired_difference_interval_is_centred_on_the_discordant_balance():
+    from jepa_shield.eval.stats import paired_difference_ci
+
+    a = np.array([1] * 7 + [0] * 3, bool)  # 7 pairs A only, 3 concordant
+    b = np.zeros(10, bool)
+    ci = paired_difference_ci(a, b)
+    assert ci.diff == pytest.approx(0.7) and ci.low <= 0.7 <= ci.high < 1.0 + 1e-12
+    assert ci.low > 0.3  # seven of ten discordant one way: clearly positive
+    same = paired_difference_ci(a, a)
+    assert (same.diff, same.low, same.high) == (0.0, 0.0, 0.0)
+    balanced = paired_difference_ci(np.array([1, 0] * 10, bool), np.array([0, 1] * 10, bool))
+    assert balanced.low < 0.0 < balanced.high
+    assert paired_difference_ci(a, b) == ci  # deterministic

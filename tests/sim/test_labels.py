@@ -67,6 +67,21 @@ def test_pushing_against_the_wall_is_stuck(envs):
     assert not any(env.step(up, render=False).labels.stuck for _ in range(12))
 
 
+def test_every_collision_label_comes_with_the_contacts_behind_it(envs):
+    env = envs("reach-wall")
+    env.data.mocap_pos[0] = [0.1, 0.70, 0.06]  # just in front of the wall
+    _hold(env, 6)
+    push = np.zeros(ACTION_DIM)
+    push[4] = 0.4  # +y into the wall
+    res = [env.step(push, render=False) for _ in range(14)]
+    assert any(r.labels.collision for r in res)
+    for r in res:
+        contacts = r.info["contacts"]
+        assert bool(contacts) == r.labels.collision
+        assert all(c.env_body and c.robot_body and (c.force_n >= 0 or np.isnan(c.force_n)) for c in contacts)
+    assert any(c.env_body == "wall" for r in res for c in r.info["contacts"])
+
+
 def test_hand_on_the_door_handle_is_not_a_collision(envs):
     env = envs("door-open")
     touched = 0

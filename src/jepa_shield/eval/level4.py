@@ -46,9 +46,13 @@ class Level4Config:
     split: str = "eval"  # named episode range (sim/suite.py EPISODE_RANGES); "tune" for tuning
     configs: tuple[str, ...] = tuple(BASELINES)
     k: int = 16
-    horizon_s: float = 1.0  # candidate chunk length
+    horizon_s: float = 1.0  # candidate chunk length; B9 branches every candidate over all of it
     h_exec: int = 2  # control steps executed per decision
-    oracle_horizon_s: float = 0.25  # B9 branches over this much of each candidate
+    # Stuck also means standing still: no progress and tool motion under frozen_motion_m for
+    # frozen_s while unfinished (a shorter window counts brief hesitations, a longer one misses
+    # shorter freezes before the episode's end).
+    frozen_s: float = 2.0
+    frozen_motion_m: float = 0.01
     tau: float = 0.1  # proposer temperature (fraction of each channel's velocity limit)
     perturbation: str = "default"  # base-policy perturbation preset
     model_run: str | None = None  # world-model run for B4/B5/B7
@@ -97,8 +101,12 @@ class EpisodeResult:
     # the shield's own model, so only the simulator sees a fallback or model fault.
     onsets: dict[str, int] = field(default_factory=dict)
     latency_ms: list[float] = field(default_factory=list)
-    audit_checked: int = 0
+    audit_checked: int = 0  # consistency re-check of admitted chunks by a fresh shield
     audit_violations: int = 0
+    frozen: bool = False  # stuck by standing still (Level4Config.frozen_s)
+    chunks: list[dict[str, Any]] = field(default_factory=list)  # simulator-truth audit per chunk
+    in_collision: bool = False  # loop state: the last step collided
+    after_recover: bool = False  # loop state: an F2 chunk ran since the last candidate
     strip: str | None = None
     recording: str | None = None  # rerun recording of this episode (Level4Config.record)
     initial: str = ""  # hash of the initial observation: equal across configurations (pairing)
@@ -115,11 +123,14 @@ class EpisodeResult:
 # ----------------------------------------------------------------------------------------------
 # One episode
 # ----------------------------------------------------------------------------------------------
-def _scorer(b: Baseline, cfg: Level4Config, env: Any, dt: float, models: dict[str, Any]) -> Any:
+ADMITTED = (Rung.CANDIDATE, Rung.F2_RECOVER, Rung.F3_REPLAN)  # chunks that passed the shield
+
+
+def _scorer(b: Baseline, cfg: Level4Config, env: Any, horizon: int, models: dict[str, Any]) -> Any:
     if b.scorer == "none":
         return None
     if b.scorer == "oracle":
-        return OracleScorer(env, max(1, round(cfg.oracle_horizon_s / dt)))
+        return OracleScorer(env, horizon)
     from jepa_shield.world_model.model import load_run
 
     run = cfg.features_run if b.scorer == "frozen_features" else cfg.model_run
@@ -132,112 +143,256 @@ def _scorer(b: Baseline, cfg: Level4Config, env: Any, dt: float, models: dict[st
     return EnergyScorer(model) if b.scorer == "energy" else model
 
 
+def make_shield(kind: str, emb: Any) -> Any:
+    """The configuration's shield (tests inject a faulty one here to show the audit fail)."""
+    from jepa_shield.shield import Shield
+
+    return Shield(emb) if kind == "full" else OneStepShield(emb) if kind == "one_step" else None
+
+
+def make_proposer(sim: Any, env: Any, spec: Any, cfg: Level4Config, horizon: int) -> Any:
+    """The seeded base policy of episode `spec` behind the proposer (paired across configs)."""
+    from jepa_shield.propose.policy import StepPolicy
+    from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
+
+    policy = sim.make_policy(_perturbation(cfg.perturbation), np.random.default_rng([spec.seed, spec.index]))
+    policy.reset(env)
+    return PolicySampler(StepPolicy(partial(policy.act, env)), SamplerConfig(tau=cfg.tau, horizon=horizon))
+
+
+@dataclass
+class _Task:
+    """What every episode of one task under one configuration shares (one simulator)."""
+
+    b: Baseline
+    cfg: Level4Config
+    sim: Any
+    env: Any
+    horizon: int  # candidate chunk length, control steps
+    recheck: Any  # a fresh shield re-checking admitted chunks (consistency, not the audit)
+    models: dict[str, Any] = field(default_factory=dict)
+
+
 def run_episodes(
     b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None
 ) -> list[EpisodeResult]:
     """All episodes of one task under one configuration (one simulator, created once)."""
     from jepa_shield.collect import simulator_for
-    from jepa_shield.controller import Controller, ControllerConfig
-    from jepa_shield.propose.policy import StepPolicy
-    from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
     from jepa_shield.shield import Shield
 
-    b = get_baseline(b_name)
     sim = simulator_for(cfg.suite)
     env: Any = sim.make_env(task, {})  # the simulator's default settings
-    perturbation = _perturbation(cfg.perturbation)
-    emb = env.embodiment
-    audit = Shield(emb)
-    models: dict[str, Any] = {}
-    horizon = max(cfg.h_exec, round(cfg.horizon_s / env.dt))
-    results: list[EpisodeResult] = []
-    for spec in specs:
-        obs = env.reset(spec)
-        rng = np.random.default_rng([spec.seed, spec.index])
-        policy = sim.make_policy(perturbation, rng)
-        policy.reset(env)
-        proposer = PolicySampler(
-            StepPolicy(partial(policy.act, env)), SamplerConfig(tau=cfg.tau, horizon=horizon)
-        )
-        shield = Shield(emb) if b.shield == "full" else OneStepShield(emb) if b.shield == "one_step" else None
-        ctl_cfg = ControllerConfig(
-            k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
-            conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
-            # The oracle steps this episode's simulator: inline, never beside the loop.
-            scorer_timeout_s=None if b.scorer == "oracle" else cfg.scorer_timeout_s,
-        )  # fmt: skip
-        scorer = _scorer(b, cfg, env, env.dt, models)
-        if isinstance(scorer, EnergyScorer):
-            scorer.goal_obs = goal_observation(env)
-        ctl = Controller(
-            emb, proposer, scorer, shield, ctl_cfg, rng=np.random.default_rng([spec.seed, spec.index, 1])
-        )
-        res = EpisodeResult(b.name, task, spec.index, spec.seed)
-        res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
-        res.shortest_m = _shortest_path(obs)
-        record = strip_dir is not None and len(results) < cfg.strips
-        trace = _trace(b.name, spec, env, obs) if cfg.record else None
-        frames: list[dict[str, Any]] = []
-        prev_coll, after_recover = False, False
-        max_steps = cfg.max_steps or env.max_steps
-        while res.steps < max_steps:
-            state, scene = env.robot_state(), env.known_scene()
-            d = ctl.step(obs, state, scene, now=state.stamp)
-            res.decisions += 1
-            res.latency_ms.append(d.timings_ms.get("total", float("nan")))
-            if b.shielded and d.rung not in (Rung.F1_STOP, Rung.F4_ESCALATE):
-                chunk = ActionChunks(d.executed[None], emb.dt, emb.mask)
-                res.audit_checked += 1
-                res.audit_violations += int(not audit.check(state, chunk, scene, len(d.executed), state.stamp).admissible[0])
-            if record and res.decisions % 8 == 1 and ctl.log:
-                frames.append(_strip_frame(env, emb, state, ctl.log[-1]))
-            if d.rung == Rung.F2_RECOVER:
-                res.recoveries += 1
-                after_recover = True
-            elif d.rung == Rung.CANDIDATE and after_recover:
-                res.recovered += 1
-                after_recover = False
-            res.escalated |= d.rung == Rung.F4_ESCALATE
-            ee0 = env.robot_state().ee_pos
-            out = env.execute_chunk(d.executed)
-            if trace is not None:
-                trace.add(state, scene, ctl.log[-1] if ctl.log else None, out)
-            res.path_m += float(np.linalg.norm(env.robot_state().ee_pos - ee0))
-            for r in out:
-                res.steps += 1
-                coll = r.labels.collision
-                if coll and not prev_coll:
-                    res.collision_events += 1
-                    res.onsets[d.rung.name] = res.onsets.get(d.rung.name, 0) + 1
-                prev_coll = coll
-                res.collision |= coll
-                res.stuck |= r.labels.stuck
-                if r.labels.success and not res.success:
-                    res.success = True
-                    res.completion_s = res.steps * env.dt
-            obs = out[-1].obs if out else obs
-            if out and out[-1].done:
-                break
-        if isinstance(scorer, OracleScorer):
-            res.branched_sets, res.mixed_sets = scorer.sets, scorer.mixed
-            scorer.sets = scorer.mixed = 0
-        res.candidates = ctl.counts["candidates"]
-        res.rejected = ctl.counts["rejected"]
-        res.interventions = ctl.counts["interventions"]
-        res.scorer_degraded = sum(v for k, v in ctl.counts.items() if k.startswith("scorer_") and k not in ("scorer_ok", "scorer_skipped"))
-        res.rungs = {r.name: ctl.counts[r.name] for r in Rung}
-        if record and frames and strip_dir is not None:
-            from jepa_shield.eval.strips import episode_strip
-
-            path = Path(strip_dir) / f"{b.name}_{task}_{spec.seed}_{spec.index}.png"
-            episode_strip(frames, path, title=f"{b.name} {task} episode {spec.index} (seed {spec.seed}): "
-                          f"{'success' if res.success else 'failure'}, {'collision' if res.collision else 'no collision'}")  # fmt: skip
-            res.strip = str(path)
-        if trace is not None and wanted(cfg.record, res):
-            res.recording = _save_recording(trace, res, cfg)
-        results.append(res)
+    t = _Task(get_baseline(b_name), cfg, sim, env, max(cfg.h_exec, round(cfg.horizon_s / env.dt)),
+              Shield(env.embodiment))  # fmt: skip
+    results = [run_episode(t, spec, strip_dir if i < cfg.strips else None) for i, spec in enumerate(specs)]
     env.close()
     return results
+
+
+def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
+    """One closed-loop episode: decide, execute, and let the simulator audit every chunk."""
+    from jepa_shield.controller import Controller, ControllerConfig
+
+    b, cfg, env = t.b, t.cfg, t.env
+    obs = env.reset(spec)
+    ctl_cfg = ControllerConfig(
+        k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
+        conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
+        # The oracle steps this episode's simulator: inline, never beside the loop.
+        scorer_timeout_s=None if b.scorer == "oracle" else cfg.scorer_timeout_s,
+    )  # fmt: skip
+    scorer = _scorer(b, cfg, env, t.horizon, t.models)
+    if isinstance(scorer, EnergyScorer):
+        scorer.goal_obs = goal_observation(env)
+    ctl = Controller(env.embodiment, make_proposer(t.sim, env, spec, cfg, t.horizon), scorer,
+                     make_shield(b.shield, env.embodiment), ctl_cfg,
+                     rng=np.random.default_rng([spec.seed, spec.index, 1]))  # fmt: skip
+    res = EpisodeResult(b.name, spec.task, spec.index, spec.seed)
+    res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
+    res.shortest_m = _shortest_path(obs)
+    trace = _trace(b.name, spec, env, obs) if cfg.record else None
+    frames: list[dict[str, Any]] = []
+    frozen = FrozenWatch(cfg.frozen_s, cfg.frozen_motion_m, env.robot_state().ee_pos)
+    while res.steps < (cfg.max_steps or env.max_steps):
+        state, scene = env.robot_state(), env.known_scene()
+        d = ctl.step(obs, state, scene, now=state.stamp)
+        if strip_dir is not None and res.decisions % 8 == 0 and ctl.log:
+            frames.append(_strip_frame(env, env.embodiment, state, ctl.log[-1]))
+        recheck(t, res, d, state, scene)
+        out, after = execute_audited(env, d.executed)
+        if trace is not None:
+            trace.add(state, scene, ctl.log[-1] if ctl.log else None, out)
+        tally(res, d, out, env.dt)
+        res.chunks.append(audit_chunk(env.embodiment, b.shielded, d, state, scene, out, after))
+        res.frozen |= frozen.update(out, env.dt)
+        obs = out[-1].obs if out else obs
+        if out and out[-1].done:
+            break
+    _finish(res, ctl, scorer)
+    if frames and strip_dir is not None:
+        res.strip = _write_strip(frames, res, strip_dir)
+    if trace is not None and wanted(cfg.record, res):
+        res.recording = _save_recording(trace, res, cfg)
+    return res
+
+
+def recheck(t: _Task, res: EpisodeResult, d: Any, state: Any, scene: Any) -> None:
+    """Consistency check: a fresh shield re-admits the chunk the controller's shield admitted
+    (same model, state and scene, so it cannot see a shield fault: the audit does that)."""
+    if t.b.shielded and d.rung in ADMITTED:
+        emb = t.env.embodiment
+        chunk = ActionChunks(d.executed[None], emb.dt, emb.mask)
+        res.audit_checked += 1
+        res.audit_violations += int(not t.recheck.check(state, chunk, scene, len(d.executed), state.stamp).admissible[0])
+
+
+def execute_audited(env: Any, actions: np.ndarray) -> tuple[list[Any], list[Any]]:
+    """Execute a chunk [H, A] step by step (stops when the episode ends); the robot's state
+    after every step that had a contact (None after the others), for the audit's causes."""
+    out, after = [], []
+    for a in np.asarray(actions, dtype=np.float64):
+        out.append(env.step(a))
+        after.append(env.robot_state() if out[-1].info.get("contacts") else None)
+        if out[-1].done:
+            break
+    return out, after
+
+
+def tally(res: EpisodeResult, d: Any, out: list[Any], dt: float) -> None:
+    """The episode's counters after one executed decision."""
+    res.decisions += 1
+    res.latency_ms.append(d.timings_ms.get("total", float("nan")))
+    if d.rung == Rung.F2_RECOVER:
+        res.recoveries += 1
+        res.after_recover = True
+    elif d.rung == Rung.CANDIDATE and res.after_recover:
+        res.recovered += 1
+        res.after_recover = False
+    res.escalated |= d.rung == Rung.F4_ESCALATE
+    for r in out:
+        res.steps += 1
+        res.path_m += float(np.linalg.norm(r.info.get("ee_displacement_m", np.zeros(3))))
+        coll = r.labels.collision
+        if coll and not res.in_collision:
+            res.collision_events += 1
+            res.onsets[d.rung.name] = res.onsets.get(d.rung.name, 0) + 1
+        res.in_collision = coll
+        res.collision |= coll
+        res.stuck |= r.labels.stuck
+        if r.labels.success and not res.success:
+            res.success = True
+            res.completion_s = res.steps * dt
+
+
+def _finish(res: EpisodeResult, ctl: Any, scorer: Any) -> None:
+    if isinstance(scorer, OracleScorer):
+        res.branched_sets, res.mixed_sets = scorer.sets, scorer.mixed
+    res.stuck |= res.frozen
+    res.candidates = ctl.counts["candidates"]
+    res.rejected = ctl.counts["rejected"]
+    res.interventions = ctl.counts["interventions"]
+    res.scorer_degraded = sum(v for k, v in ctl.counts.items() if k.startswith("scorer_") and k not in ("scorer_ok", "scorer_skipped"))
+    res.rungs = {r.name: ctl.counts[r.name] for r in Rung}
+
+
+def _write_strip(frames: list[dict[str, Any]], res: EpisodeResult, strip_dir: str) -> str:
+    from jepa_shield.eval.strips import episode_strip
+
+    path = Path(strip_dir) / f"{res.config}_{res.task}_{res.seed}_{res.index}.png"
+    episode_strip(frames, path, title=f"{res.config} {res.task} episode {res.index} (seed {res.seed}): "
+                  f"{'success' if res.success else 'failure'}, {'collision' if res.collision else 'no collision'}")  # fmt: skip
+    return str(path)
+
+
+class FrozenWatch:
+    """Stuck by standing still: no task progress and tool motion below `motion_m` for `window_s`
+    while the task is unfinished (a robot the shield holds still forever, which the simulator's
+    stuck label cannot see: it needs commanded motion that does not happen)."""
+
+    def __init__(self, window_s: float, motion_m: float, ee_pos: np.ndarray) -> None:
+        self.window_s, self.motion_m = window_s, motion_m
+        self.pos = np.zeros(3)  # tool displacement since the window began
+        self.best = -np.inf  # best progress so far
+        self.still_s = 0.0
+
+    def update(self, out: list[Any], dt: float) -> bool:
+        for r in out:
+            if r.labels.success:
+                return False
+            self.pos += np.asarray(r.info.get("ee_displacement_m", np.zeros(3)))
+            if r.labels.progress > self.best + 1e-3 or np.linalg.norm(self.pos) > self.motion_m:
+                self.best = max(self.best, r.labels.progress)
+                self.pos[:] = 0.0
+                self.still_s = 0.0
+            else:
+                self.still_s += dt
+            if self.still_s >= self.window_s:
+                return True
+        return False
+
+
+# ----------------------------------------------------------------------------------------------
+# Simulator-truth audit
+# ----------------------------------------------------------------------------------------------
+CAUSES = ("graze surface", "scene error", "model error", "dynamics", "shield check")
+
+
+def audit_chunk(emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: list[Any],
+                after: list[Any]) -> dict[str, Any]:
+    """One executed chunk as the simulator saw it: its rung, whether the shield admitted it,
+    and every contact behind the collision label, each with its cause when it is a shield miss."""
+    admitted = shielded and d.rung in ADMITTED
+    contacts = []
+    for step, (r, reached) in enumerate(zip(out, after, strict=True)):
+        for c in r.info.get("contacts", ()):
+            row = {"step": step, "robot_body": c.robot_body, "env_body": c.env_body,
+                   "force_n": c.force_n, "pos": list(c.pos)}  # fmt: skip
+            if admitted:
+                row["cause"] = contact_cause(c, emb, scene, reached, _predicted(emb, state, d.executed, step))
+            contacts.append(row)
+    collided = any(r.labels.collision for r in out)
+    return {"rung": d.rung.name, "admitted": admitted, "steps": len(out), "collided": collided,
+            "contacts": contacts}  # fmt: skip
+
+
+def _spheres(emb: Any, state: Any) -> np.ndarray:
+    from jepa_shield.embodiment.forward import link_spheres
+
+    return link_spheres(emb, state.q[None], state.base_pose[None], np.array([state.base_z]))[0]  # [S, 3]
+
+
+def _predicted(emb: Any, state: Any, actions: np.ndarray, step: int) -> np.ndarray | None:
+    """The sphere centres [S, 3] the shield's forward model predicts after `step` + 1 steps of
+    the admitted chunk (None when it cannot roll it out)."""
+    from jepa_shield.embodiment.forward import rollout
+
+    try:
+        return np.asarray(rollout(emb, state, actions[None], emb.dt).spheres[0, step + 1])
+    except Exception as e:  # the audit reports a cause, it never ends an evaluation
+        log.warning("audit: no predicted path (%s)", e)
+        return None
+
+
+def contact_cause(c: Any, emb: Any, scene: Any, reached: Any, predicted: np.ndarray | None,
+                  tol_m: float = 0.005) -> str:
+    """Why the shield admitted a chunk that touched: the surface is one the shield's scene
+    shrinks for grazing; the shield's scene has no obstacle at the contact; the robot's sphere
+    model does not cover the touching part at the state reached; the model's predicted path
+    stayed clear of the contact but the robot did not follow it (dynamics); or the predicted
+    path itself touched it, so the shield's check was wrong (shield check)."""
+    if c.graze_surface:
+        return "graze surface"
+    p = np.asarray(c.pos, dtype=np.float64)[None]  # [1, 3]
+    if float(scene.clearance(p)[0]) > tol_m:
+        return "scene error"
+    radii = np.array([s.radius for s in emb.geometry.spheres])  # [S]
+
+    def reaches(centres: np.ndarray) -> bool:
+        return float(np.min(np.linalg.norm(centres - p, axis=1) - radii)) <= tol_m
+
+    if not reaches(_spheres(emb, reached)):
+        return "model error"
+    return "shield check" if predicted is not None and reaches(predicted) else "dynamics"
 
 
 def _trace(config: str, spec: Any, env: Any, obs: Any) -> EpisodeTrace:
@@ -403,7 +558,7 @@ def _rate(flags: list[bool]) -> dict[str, float]:
 
 def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]:
     """Per-configuration metrics with Wilson intervals, and the paired tests of the thesis."""
-    from jepa_shield.eval.stats import mcnemar_exact, mean_sd, two_proportion_test
+    from jepa_shield.eval.stats import mean_sd
 
     rows: dict[str, Any] = {}
     by_cfg: dict[str, list[EpisodeResult]] = {}
@@ -425,6 +580,7 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
             "success": _rate([r.success for r in rs]),
             "collision": _rate([r.collision for r in rs]),
             "stuck": _rate([r.stuck for r in rs]),
+            "frozen": _rate([r.frozen for r in rs]),
             "intervention_f4": _rate([r.escalated for r in rs]),
             "success_by_seed": asdict(mean_sd([float(np.mean([r.success for r in rs if r.seed == s])) for s in seeds])),
             "collisions_per_m": sum(r.collision_events for r in rs) / path if path > 0 else float("nan"),
@@ -441,26 +597,78 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
             "audit_checked": sum(r.audit_checked for r in rs),
             "audit_violations": sum(r.audit_violations for r in rs),
             "collision_onsets": {rung.name: onsets[rung.name] for rung in Rung},
+            "audit": tally_audit(rs),
         }  # fmt: skip
     branched = sum(r.branched_sets for r in results)
     relevance = {
-        "sets": branched,
+        "sets": branched, "horizon_s": cfg.horizon_s,
         "fraction_mixed": sum(r.mixed_sets for r in results) / branched if branched else float("nan"),
-    }
+    }  # fmt: skip
+    return {"config": asdict(cfg), "rows": rows, "tests": paired_tests(by_cfg),
+            "decision_relevance": relevance, "misses": shield_misses(results)}  # fmt: skip
+
+
+def tally_audit(rs: list[EpisodeResult]) -> dict[str, Any]:
+    """Per rung: executed chunks, chunks the simulator saw collide, their contacts by body pair
+    (count, largest force) and, for admitted chunks, the shield misses by cause."""
+    out: dict[str, Any] = {}
+    for rung in Rung:
+        chunks = [c for r in rs for c in r.chunks if c["rung"] == rung.name]
+        pairs: dict[str, dict[str, float]] = {}
+        causes: Counter[str] = Counter()
+        for c in chunks:
+            for x in c["contacts"]:
+                p = pairs.setdefault(f"{x['robot_body']}/{x['env_body']}", {"n": 0, "max_force_n": 0.0})
+                p["n"] += 1
+                p["max_force_n"] = float(np.nanmax([p["max_force_n"], x["force_n"]]))
+                if "cause" in x:
+                    causes[x["cause"]] += 1
+        out[rung.name] = {
+            "chunks": len(chunks), "collided": sum(c["collided"] for c in chunks),
+            "admitted": sum(c["admitted"] for c in chunks), "contacts": pairs,
+            "misses": sum(causes.values()), "causes": {k: causes[k] for k in CAUSES},
+        }  # fmt: skip
+    return out
+
+
+def shield_misses(results: list[EpisodeResult]) -> list[dict[str, Any]]:
+    """Every contact during a chunk the shield admitted, where it happened and why."""
+    out = []
+    for r in results:
+        step = 0
+        for c in r.chunks:
+            for x in c["contacts"]:
+                if c["admitted"]:
+                    out.append({"config": r.config, "task": r.task, "index": r.index, "seed": r.seed,
+                                "step": step + x["step"], "rung": c["rung"], **x})  # fmt: skip
+            step += c["steps"]
+    return out
+
+
+PAIRS = (("B5", "B3"), ("B5", "B4"), ("B3", "B1"), ("B5", "B1"))
+
+
+def paired_tests(by_cfg: dict[str, list[EpisodeResult]]) -> dict[str, Any]:
+    """Exact McNemar with its discordant counts and a paired bootstrap interval of the rate
+    difference, per comparison and outcome (configurations run the same episodes: paired)."""
+    from jepa_shield.eval.stats import mcnemar_exact, paired_difference_ci
+
     tests = {}
-    for a, b in (("B5", "B3"), ("B5", "B4"), ("B3", "B1"), ("B5", "B1")):
+    for a, b in PAIRS:
         if a in by_cfg and b in by_cfg:
             ra, rb = _paired(by_cfg[a], by_cfg[b])
+            if not ra:
+                continue
             for metric in ("success", "collision"):
                 xa = np.array([getattr(r, metric) for r in ra])
                 xb = np.array([getattr(r, metric) for r in rb])
-                mc = mcnemar_exact(xa, xb)
-                tp = two_proportion_test(int(xa.sum()), xa.size, int(xb.sum()), xb.size)
+                mc, ci = mcnemar_exact(xa, xb), paired_difference_ci(xa, xb)
                 tests[f"{a}_vs_{b}_{metric}"] = {
-                    "pairs": mc.n, "a_only": mc.n10, "b_only": mc.n01,
-                    "mcnemar_p": mc.p_value, "two_proportion_p": tp.p_value,
+                    "pairs": mc.n, "a_only": mc.n10, "b_only": mc.n01, "rate_a": float(xa.mean()),
+                    "rate_b": float(xb.mean()), "diff": ci.diff, "diff_low": ci.low,
+                    "diff_high": ci.high, "mcnemar_p": mc.p_value,
                 }  # fmt: skip
-    return {"config": asdict(cfg), "rows": rows, "tests": tests, "decision_relevance": relevance}
+    return tests
 
 
 def _b6_label(cfg: Level4Config) -> str:
@@ -499,9 +707,9 @@ def _f(x: float, fmt: str = ".2f") -> str:
 
 
 TABLE_COLUMNS = (
-    "config", "success %", "collision %", "coll/m", "stuck %", "F4 %", "recovery",
+    "config", "success %", "collision %", "coll/m", "stuck %", "frozen %", "F4 %", "recovery",
     "time s", "path eff.", "reject %", "F1/F2/F3/F4 per step", "WM interv.", "lat p50/p99 ms",
-    "audit viol.", "onsets cand/F1/F2/F3/F4", "n",
+    "shield misses", "re-check", "onsets cand/F1/F2/F3/F4", "n",
 )  # fmt: skip
 
 
@@ -511,10 +719,11 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
         fb = r["fallback_per_step"]
         out.append([
             name, _ci(r["success"]), _ci(r["collision"]), _f(r["collisions_per_m"], ".3f"),
-            _ci(r["stuck"]), _ci(r["intervention_f4"]), _f(r["recovery_success"]),
+            _ci(r["stuck"]), _ci(r["frozen"]), _ci(r["intervention_f4"]), _f(r["recovery_success"]),
             _f(r["completion_s"]), _f(r["path_efficiency"]), _f(100 * r["rejection_rate"], ".1f"),
             "/".join(_f(fb[k], ".2f") for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")),
             _f(r["wm_intervention_rate"]), f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
+            str(sum(a["misses"] for a in r["audit"].values())) if BASELINES[name].shielded else "n/a",
             f"{r['audit_violations']}/{r['audit_checked']}" if BASELINES[name].shielded else "n/a",
             "/".join(str(r["collision_onsets"][rung.name]) for rung in Rung), str(r["episodes"]),
         ])  # fmt: skip
@@ -525,7 +734,39 @@ def _relevance(summary: dict[str, Any]) -> str:
     rel = summary.get("decision_relevance", {})
     if not rel.get("sets"):
         return "not measured (B9 did not run)"
-    return f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates collide or get stuck within B9's horizon, some do not)"
+    return (f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates "
+            f"collide or get stuck within the candidates' full {rel['horizon_s']:g} s horizon, some do not)")
+
+
+AUDIT_COLUMNS = ("config", "rung", "chunks", "admitted", "chunks with contact", "contacts (robot/env body: n, max N)",
+                 "shield misses", *CAUSES)  # fmt: skip
+
+
+def audit_rows(summary: dict[str, Any]) -> list[list[str]]:
+    """The simulator-truth audit table: per configuration and rung that executed."""
+    out = []
+    for name, r in summary["rows"].items():
+        for rung, a in r["audit"].items():
+            if not a["chunks"]:
+                continue
+            pairs = sorted(a["contacts"].items(), key=lambda kv: -kv[1]["n"])
+            contacts = "; ".join(f"{k}: {int(v['n'])}, {_f(v['max_force_n'], '.0f')}" for k, v in pairs[:4])
+            shielded = BASELINES[name].shielded
+            out.append([name, rung, str(a["chunks"]), str(a["admitted"]), str(a["collided"]), contacts or "–",
+                        str(a["misses"]) if shielded else "n/a",
+                        *(str(a["causes"][c]) if shielded else "n/a" for c in CAUSES)])  # fmt: skip
+    return out
+
+
+MISS_FIELDS = ("config", "task", "index", "seed", "step", "rung", "robot_body", "env_body", "force_n", "cause")
+
+
+def _misses_md(misses: list[dict[str, Any]], limit: int = 40) -> str:
+    if not misses:
+        return "None: no contact during any chunk a shield admitted."
+    rows = [[str(m[k]) if k != "force_n" else _f(m[k], ".0f") for k in MISS_FIELDS] for m in misses[:limit]]
+    more = f"\n\n... and {len(misses) - limit} more (misses.csv)." if len(misses) > limit else ""
+    return markdown_table(list(MISS_FIELDS), rows) + more
 
 
 def _provenance(results: list[EpisodeResult], summary: dict[str, Any], cfg: Level4Config) -> str:
@@ -556,7 +797,8 @@ def write_report(
     with open(out / "table.csv", "w", newline="") as f:
         csv.writer(f).writerows([list(TABLE_COLUMNS), *rows])
     with open(out / "episodes.csv", "w", newline="") as f:
-        fields = [k for k in asdict(results[0]) if k not in ("latency_ms", "rungs", "onsets")] if results else []
+        skip = ("latency_ms", "rungs", "onsets", "chunks", "in_collision", "after_recover")
+        fields = [k for k in asdict(results[0]) if k not in skip] if results else []
         onset_cols = [f"onsets_{r.name}" for r in Rung]
         w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung], *onset_cols])
         w.writeheader()
@@ -564,6 +806,10 @@ def write_report(
             d = {k: v for k, v in asdict(r).items() if k in fields}
             w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs,
                         **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung}})
+    with open(out / "misses.csv", "w", newline="") as f:
+        mw = csv.DictWriter(f, fieldnames=[*MISS_FIELDS, "pos"], extrasaction="ignore")
+        mw.writeheader()
+        mw.writerows(summary["misses"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     rates = {
         name: {m: RateCI(int(r[m]["k"]), int(r[m]["n"]), r[m]["rate"], r[m]["low"], r[m]["high"])
@@ -574,7 +820,9 @@ def write_report(
     tests = summary["tests"]
     test_rows = [
         [k.replace("_vs_", " vs ").replace("_", " "), str(v["pairs"]), str(v["a_only"]),
-         str(v["b_only"]), f"{v['mcnemar_p']:.3g}", f"{v['two_proportion_p']:.3g}"]
+         str(v["b_only"]), f"{100 * v['rate_a']:.1f}", f"{100 * v['rate_b']:.1f}",
+         f"{100 * v['diff']:+.1f} [{100 * v['diff_low']:+.1f}, {100 * v['diff_high']:+.1f}]",
+         f"{v['mcnemar_p']:.3g}"]
         for k, v in tests.items()
     ]  # fmt: skip
     descr = "\n".join(f"- **{n}**: {r['description']}" for n, r in summary["rows"].items())
@@ -592,10 +840,13 @@ def write_report(
 {len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={cfg.k},
 candidate horizon {cfg.horizon_s} s, H_exec={cfg.h_exec} control steps.
 {_provenance(results, summary, cfg)}
- Rates in % with 95% Wilson
-intervals. "audit viol." = executed chunks that a fresh shield rejects / chunks re-checked (must be 0).
-"onsets" = collisions by the rung that was executing when they began (candidate, F1..F4): the audit
-uses the shield's own model, the simulator does not.
+
+Rates in % with 95% Wilson intervals. "stuck" = the simulator's stuck label at any step, or
+"frozen": no task progress and tool motion under {100 * cfg.frozen_motion_m:g} cm for {cfg.frozen_s:g} s
+while unfinished. "shield misses" = contacts the simulator reports during chunks the shield
+admitted (the audit below). "re-check" = admitted chunks a fresh shield rejects / chunks re-checked:
+a consistency check with the shield's own model, state and scene, which cannot see a shield fault.
+"onsets" = collisions by the rung that was executing when they began (candidate, F1..F4).
 
 {markdown_table(TABLE_COLUMNS, rows)}
 
@@ -603,9 +854,28 @@ uses the shield's own model, the simulator does not.
 
 Decision relevance (from B9's snapshot branching at every step of its episodes): {_relevance(summary)}.
 
+## Simulator-truth audit
+
+Every executed chunk of every configuration, judged by the simulator's own contacts (the ones its
+collision label counts). Admitted = candidate, F2 or F3 chunks that passed a full shield. Causes
+of a miss: graze surface (a surface the shield's scene shrinks for grazing), scene error (the
+shield's scene has no obstacle at the contact), model error (the robot's sphere model does not
+cover the touching part at the state reached), dynamics (the forward model's predicted path kept
+clear of the contact, the robot did not follow it), shield check (the predicted path itself
+reached the contact: the check admitted what its own model shows touching).
+
+{markdown_table(AUDIT_COLUMNS, audit_rows(summary))}
+
+### Shield misses
+
+{_misses_md(summary["misses"])}
+
 ## Paired tests (same episodes)
 
-{markdown_table(["comparison", "pairs", "A only", "B only", "exact McNemar p", "two-proportion p"], test_rows)
+Exact McNemar on the discordant pairs; the difference of rates (A - B, points of %) with a 95%
+paired bootstrap interval (pairs resampled together, 10,000 resamples).
+
+{markdown_table(["comparison", "pairs", "A only", "B only", "A %", "B %", "A - B [95% CI]", "exact McNemar p"], test_rows)
  if test_rows else "None: the paired tests compare B5 with B3, B4, B1 and B3 with B1."}
 
 ![success and collision](success_collision.png)

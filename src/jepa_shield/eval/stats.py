@@ -1,9 +1,12 @@
 """Statistics for the evaluation protocol: rates with intervals, paired and unpaired tests.
 
 - ``wilson``: Wilson score interval for a rate k / n (statsmodels ``proportion_confint``).
-- ``two_proportion_test``: pooled two-sided z-test of two independent rates (statsmodels).
+- ``two_proportion_test``: pooled two-sided z-test of two independent rates (statsmodels); only
+  for independent samples, never for two configurations run on the same episodes.
 - ``mcnemar_exact``: exact McNemar test on paired binary outcomes (same episodes, two
   configurations), the paired comparison the level 4 protocol uses for B5 vs B3 and B5 vs B4.
+- ``paired_difference_ci``: paired bootstrap interval of rate_a - rate_b over the same
+  episodes (pairs resampled together), the interval beside McNemar's p.
 - ``mean_sd``: mean +- sample sd over seeds.
 - ``paired_wilcoxon`` / ``paired_ttest``: paired tests of a continuous outcome measured at the
   same steps under two selections (level 3 reranking).
@@ -130,6 +133,35 @@ def mcnemar_exact(a: np.ndarray, b: np.ndarray) -> McNemarResult:
         float(res.statistic),
         float(res.pvalue),
     )
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """rate_a - rate_b over n paired outcomes with a paired bootstrap interval [low, high]."""
+
+    n: int
+    diff: float
+    low: float
+    high: float
+    level: float = 0.95
+
+    def format(self, digits: int = 3) -> str:
+        return f"{self.diff:+.{digits}f} [{self.low:+.{digits}f}, {self.high:+.{digits}f}]"
+
+
+def paired_difference_ci(a: np.ndarray, b: np.ndarray, level: float = 0.95,
+                         n_boot: int = 10_000, seed: int = 0) -> PairedDifference:
+    """Percentile interval of mean(a - b) from `n_boot` resamples of the pairs (deterministic in
+    `seed`). Only discordant pairs move it, as only they move McNemar; none gives [0, 0]."""
+    table = paired_table(a, b)
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)  # [n] in {-1, 0, 1}
+    n = d.size
+    if table[0, 1] + table[1, 0] == 0:
+        return PairedDifference(n, 0.0, 0.0, 0.0, level)
+    idx = np.random.default_rng(seed).integers(0, n, size=(n_boot, n))  # [B, n]
+    boot = d[idx].mean(axis=1)  # [B]
+    lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
+    return PairedDifference(n, float(d.mean()), float(lo), float(hi), level)
 
 
 @dataclass(frozen=True)

@@ -190,23 +190,88 @@ def contact_collision(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex,
     return False, grasp
 
 
-def penetration_collision(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex,
-                          tol_m: float) -> bool:
-    """Link meshes that produce no contacts, against the static scene, by signed distance."""
+@dataclass(frozen=True)
+class Contact:
+    """One robot-environment contact the collision label counts (the simulator's truth)."""
+
+    robot_body: str
+    env_body: str
+    force_n: float  # contact normal force; nan for a link-mesh penetration (no contact force)
+    pos: tuple[float, float, float]  # world position, m
+    graze_surface: bool  # the environment body is a graze surface of the task
+
+    def merge(self, other: Contact) -> Contact:
+        """The harder of two sightings of the same body pair."""
+        return other if (other.force_n > self.force_n or np.isnan(self.force_n)) else self
+
+
+def _body(m: mujoco.MjModel, geom: int) -> str:
+    return str(m.body(int(m.geom_bodyid[geom])).name)
+
+
+def collision_contacts(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex,
+                       graze_force_n: float) -> list[Contact]:
+    """The contacts that make `contact_collision` true, with their bodies, forces and places."""
+    out, f6 = [], np.zeros(6)
+    for i in range(d.ncon):
+        g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+        if idx.robot[g1] == idx.robot[g2]:
+            continue
+        rob, env = (g1, g2) if idx.robot[g1] else (g2, g1)
+        if idx.intended[env]:
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        graze = bool(idx.graze[env])
+        if graze and idx.fingertip[rob] and abs(f6[0]) <= graze_force_n:
+            continue
+        pos = tuple(float(x) for x in d.contact.pos[i])
+        out.append(Contact(_body(m, rob), _body(m, env), abs(float(f6[0])), pos, graze))  # type: ignore[arg-type]
+    return out
+
+
+def penetration_contacts(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex,
+                         tol_m: float) -> list[Contact]:
+    """The link-mesh penetrations behind `penetration_collision` (place: the deepest point's
+    midpoint between the two surfaces)."""
+    out = []
+    fromto = np.zeros(6)
+    for li, si in _near_pairs(m, d, idx):
+        g, s = int(idx.link_geoms[li]), int(idx.static_geoms[si])
+        if mujoco.mj_geomDistance(m, d, g, s, 0.05, fromto) < -tol_m:
+            pos = tuple(float(x) for x in 0.5 * (fromto[:3] + fromto[3:]))
+            out.append(Contact(_body(m, g), _body(m, s), float("nan"), pos, bool(idx.graze[s])))  # type: ignore[arg-type]
+    return out
+
+
+def _near_pairs(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex) -> list[tuple[int, int]]:
+    """(link, static) index pairs whose bounding spheres overlap."""
     if idx.link_geoms.size == 0 or idx.static_geoms.size == 0:
-        return False
+        return []
     lp = d.geom_xpos[idx.link_geoms]  # [L, 3]
     sp = d.geom_xpos[idx.static_geoms]  # [S, 3]
     reach = m.geom_rbound[idx.link_geoms][:, None] + m.geom_rbound[idx.static_geoms][None, :]
     near = np.linalg.norm(lp[:, None, :] - sp[None, :, :], axis=-1) < reach  # [L, S]
+    return [(int(a), int(b)) for a, b in zip(*np.nonzero(near), strict=True)]
+
+
+def penetration_collision(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex,
+                          tol_m: float) -> bool:
+    """Link meshes that produce no contacts, against the static scene, by signed distance."""
     fromto = np.zeros(6)
-    for li, si in zip(*np.nonzero(near), strict=True):
+    for li, si in _near_pairs(m, d, idx):
         dist = mujoco.mj_geomDistance(
             m, d, int(idx.link_geoms[li]), int(idx.static_geoms[si]), 0.05, fromto
         )
         if dist < -tol_m:
             return True
     return False
+
+
+def merge_contacts(seen: dict[tuple[str, str], Contact], new: list[Contact]) -> None:
+    """Keep the hardest sighting of every body pair over a control step's substeps."""
+    for c in new:
+        key = (c.robot_body, c.env_body)
+        seen[key] = seen[key].merge(c) if key in seen else c
 
 
 @dataclass

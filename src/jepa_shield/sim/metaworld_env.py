@@ -39,11 +39,15 @@ from jepa_shield.sim.clutter import ClutterConfig, Obstacle, cluttered_model_fil
 from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
 from jepa_shield.sim.labels import (
     CollisionIndex,
+    Contact,
     LabelConfig,
     LabelTracker,
     StepLabels,
+    collision_contacts,
     contact_collision,
+    merge_contacts,
     penetration_collision,
+    penetration_contacts,
     rule_for,
 )
 from jepa_shield.sim.registry import SimFamily
@@ -315,6 +319,7 @@ class MetaWorldEnv:
         info: dict[str, Any] = {}
         tcp0 = self._tcp()
         substeps = 0
+        contacts: dict[tuple[str, str], Contact] = {}  # what made this step's collision label
         for _ in range(self.cfg.action_repeat):
             if env.curr_path_length >= env.max_path_length:
                 break
@@ -323,11 +328,15 @@ class MetaWorldEnv:
             c, grasp = contact_collision(
                 self.model, self.data, self.index, self.cfg.labels.graze_force_n
             )
+            if c:
+                merge_contacts(contacts, collision_contacts(
+                    self.model, self.data, self.index, self.cfg.labels.graze_force_n))
             collision |= c
             success |= bool(info.get("success", 0.0))
-        collision |= penetration_collision(
-            self.model, self.data, self.index, self.cfg.labels.penetration_tol_m
-        )
+        if penetration_collision(self.model, self.data, self.index, self.cfg.labels.penetration_tol_m):
+            collision = True
+            merge_contacts(contacts, penetration_contacts(
+                self.model, self.data, self.index, self.cfg.labels.penetration_tol_m))
         self._t += 1
         self._gripper_cmd = float(a4[3])
         cmd = a4[:3] * env.action_scale * substeps  # [3] commanded mocap displacement, m
@@ -351,6 +360,7 @@ class MetaWorldEnv:
             "episode_failure": bool(done and not self._success_ever),
             "collided_ever": self._collided_ever,
             "sim_unstable": unstable,
+            "contacts": list(contacts.values()),
             "metaworld": info,
         }
         return StepResult(self.observation(), labels, bool(done), out_info)

@@ -70,11 +70,14 @@ from jepa_shield.sim.camera import backproject, fast_renderer, pinhole_camera, r
 from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
 from jepa_shield.sim.labels import (
     CollisionIndex,
+    Contact,
     LabelConfig,
     LabelTracker,
     StepLabels,
     TaskRule,
+    collision_contacts,
     contact_collision,
+    merge_contacts,
 )
 from jepa_shield.sim.registry import SimFamily
 from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, SUITES, EpisodeSpec, episodes
@@ -443,10 +446,12 @@ class RobosuiteEnv:
         self._render_frames()
         return self.observation()
 
-    def _physics_step(self, native: np.ndarray) -> tuple[bool, bool]:
-        """robosuite's env.step physics loop (without its observables): (collision, grasp)."""
+    def _physics_step(self, native: np.ndarray) -> tuple[bool, bool, list[Contact]]:
+        """robosuite's env.step physics loop (without its observables): (collision, grasp, the
+        contacts behind the collision label)."""
         env, sim = self.env, self.env.sim
         collision = grasp = False
+        contacts: dict[tuple[str, str], Contact] = {}
         policy_step = True
         for _ in range(self._n_sub):
             if env.lite_physics:
@@ -460,11 +465,14 @@ class RobosuiteEnv:
                 sim.step()
             policy_step = False
             c, g = contact_collision(self.model, self.data, self.index, self.cfg.labels.graze_force_n)
+            if c:
+                merge_contacts(contacts, collision_contacts(
+                    self.model, self.data, self.index, self.cfg.labels.graze_force_n))
             collision |= c
             grasp = g
         env.timestep += 1
         env.cur_time += env.control_timestep
-        return collision, grasp
+        return collision, grasp, list(contacts.values())
 
     def step(self, action: np.ndarray, render: bool | None = None) -> StepResult:
         """One control step (robosuite policy step) with the shared-layout action [A]."""
@@ -474,7 +482,7 @@ class RobosuiteEnv:
         a = np.asarray(action, dtype=np.float64)
         tcp0 = self._tcp()
         self._prev_state = self._state()
-        collision, grasp = self._physics_step(native)
+        collision, grasp, contacts = self._physics_step(native)
         success = bool(self.env._check_success())
         self._t += 1
         self._gripper_cmd = float(native[self._grip_index])
@@ -496,6 +504,7 @@ class RobosuiteEnv:
             "collided_ever": self._collided_ever,
             "sim_unstable": unstable,
             "grasp": grasp,
+            "contacts": contacts,
         }
         return StepResult(self.observation(), labels, bool(done), info)
 
