@@ -22,6 +22,9 @@ from jepa_shield.edge.client import AsyncRanker, ClientConfig
 from jepa_shield.edge.keys import ClientKeys, ephemeral_pair
 from jepa_shield.types import ActionChunks, Observation
 
+# Ticks allowed for reaching a freshly spawned server: the loop stops as soon as the link is up,
+# but the server process can take tens of seconds to import on a loaded 2-core machine.
+CONNECT_TICKS = 1200
 CFG = ClientConfig(delta_max_s=0.3, wait_budget_s=0.02, heartbeat_s=0.05, link_timeout_s=0.3)
 TICK_SLACK_S = 0.1  # shared 2-core test machines: scheduling jitter, not waiting
 EMB = toy_embodiment()
@@ -55,7 +58,7 @@ def ranker(server: ServerProcess, keys: tuple) -> Iterator[AsyncRanker]:
     for i in range(len(server.flags)):
         server.flags[i] = 0
     r = AsyncRanker(server.endpoint, keys[1][0], CFG)
-    run(r, EMB, 100, seed=99, until=recovered(3))  # connected and warm (other sets)
+    run(r, EMB, CONNECT_TICKS, seed=99, until=recovered(3))  # connected and warm (other sets)
     r.counters.clear()
     yield r
     r.close()
@@ -210,7 +213,7 @@ def test_server_killed_mid_episode_then_restarted(keys: tuple) -> None:
     srv = ServerProcess(keys[0]).start()
     r = AsyncRanker(srv.endpoint, keys[1][0], CFG)
     try:
-        log = run(r, EMB, 100, until=recovered(10))
+        log = run(r, EMB, CONNECT_TICKS, until=recovered(10))
         assert log.statuses[-1] == "ok"
         n_healthy = len(log.statuses)
         log = run(r, EMB, 20, log=log, on_tick=lambda i: srv.kill() if i == 2 else None)
@@ -220,7 +223,7 @@ def test_server_killed_mid_episode_then_restarted(keys: tuple) -> None:
         assert not r.link_up
         srv.start()
         t0 = time.monotonic()
-        log = run(r, EMB, 200, log=log, until=recovered())
+        log = run(r, EMB, CONNECT_TICKS, log=log, until=recovered())
         assert log.statuses[-1] == "ok", log.counts
         assert time.monotonic() - t0 < 10.0
         assert_invariants(log)
@@ -237,7 +240,7 @@ def test_oversized_payloads_are_refused_and_hung_scorer_times_out(keys: tuple) -
     ctx = zmq.Context()
     sock = _raw_dealer(ctx, srv.endpoint, keys[1][1])
     try:
-        assert run(r, EMB, 100, until=recovered(3)).statuses[-1] == "ok"
+        assert run(r, EMB, CONNECT_TICKS, until=recovered(3)).statuses[-1] == "ok"
         # one frame above libzmq's maxmsgsize: dropped with the connection, never answered
         assert _ask(sock, [b"\x00" * (80 * 1024)], timeout_s=0.5) is None
         # every frame small, their sum above the limit: refused from frame sizes alone
@@ -257,7 +260,7 @@ def test_oversized_payloads_are_refused_and_hung_scorer_times_out(keys: tuple) -
                 "timeout",
             }
             time.sleep(0.05)
-        log = run(r, EMB, 200, until=recovered())
+        log = run(r, EMB, CONNECT_TICKS, until=recovered())
         assert log.statuses[-1] == "ok"
         # a scorer that hangs: timeout error after the compute deadline, server still answers
         srv.set(HANG, 1)
@@ -270,7 +273,7 @@ def test_oversized_payloads_are_refused_and_hung_scorer_times_out(keys: tuple) -
         assert r.stats()["server_timeout"] >= 1
         assert r.link_up
         srv.set(HANG, 0)
-        log = run(r, EMB, 200, log=log, until=recovered())
+        log = run(r, EMB, CONNECT_TICKS, log=log, until=recovered())
         assert log.statuses[-1] == "ok"
         assert_invariants(log)
     finally:
