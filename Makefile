@@ -6,8 +6,6 @@ export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 export HF_HUB_OFFLINE  := 1
 export TRANSFORMERS_OFFLINE := 1
-export MUJOCO_GL ?= egl
-export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: install test test-slow test-browser test-lerobot lint demo bench clean
 

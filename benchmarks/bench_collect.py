@@ -8,7 +8,7 @@ Measures, side by side in one process on the Meta-World adapter:
   * episodes/min of the full collection loop (trajectory + candidate sets every 20 steps).
 The last line is the per-candidate labelling cost in units of one rendered policy step.
 
-    OMP_NUM_THREADS=1 MUJOCO_GL=egl .venv/bin/python benchmarks/bench_collect.py [--quick]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_collect.py [--quick]
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "1")  # as the collector sets it
 
 import numpy as np

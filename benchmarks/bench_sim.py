@@ -1,7 +1,7 @@
 """Simulator throughput on one core: control steps with and without rendering, and the cost of
 snapshot-branch labelling (K chunks of H control steps from one snapshot) per candidate.
 
-    MUJOCO_GL=egl OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_sim.py [--task push-wall]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_sim.py [--task push-wall]
 
 Last line: branch-labelling cost per candidate divided by the cost of one plain control step
 (H plus the restore overhead, in units of control steps).
@@ -14,7 +14,6 @@ import os
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 

@@ -13,10 +13,6 @@ Run: .venv/bin/python scripts/robosuite_measure.py [--episodes 3]
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering before mujoco is imported
-
 import argparse
 import collections
 import time

@@ -7,7 +7,6 @@ extra only breaks the command that needs it.
 from __future__ import annotations
 
 import logging
-import os
 from typing import TYPE_CHECKING, Any
 
 import typer
@@ -24,9 +23,9 @@ app.add_typer(bench_app, name="bench")
 
 @app.callback()
 def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging.")) -> None:
-    # Offscreen rendering without a display (Mesa EGL on CPUs, the driver's EGL on GPUs).
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    from jepa_shield.sim.rendering import configure_rendering
+
+    configure_rendering()  # before anything imports mujoco
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
