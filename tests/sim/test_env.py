@@ -164,3 +164,22 @@ def test_camera_projects_the_hand_where_it_is_rendered(env):
     win = seg[max(v - 2, 0): v + 3, max(u - 2, 0): u + 3]
     robot = env.index.robot
     assert np.any(robot[win[win >= 0]])
+
+
+def test_the_adapter_raises_no_third_party_warning() -> None:
+    """gymnasium's passive checker would warn at every reset and step (Meta-World's observations
+    leave its declared box); the adapter builds its envs without it."""
+    import warnings
+
+    from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = MetaWorldEnv("reach-wall", SimConfig(render=False, depth=False))
+        try:
+            env.reset(_ep("reach-wall"))
+            for _ in range(3):
+                env.step(np.zeros(ACTION_DIM))
+        finally:
+            env.close()
+    assert [str(w.message) for w in caught] == []

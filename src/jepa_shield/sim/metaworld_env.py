@@ -34,6 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.sim.camera import backproject, fast_renderer, pinhole_camera, render_camera
 from jepa_shield.sim.clutter import ClutterConfig, Obstacle, cluttered_model_file, sample_clutter
 from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
@@ -67,7 +68,7 @@ ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
 FLIPPED_CAMERAS = frozenset({"topview", "corner", "corner2", "corner3", "corner4"})
 
 
-@dataclass(frozen=True)
+@config
 class SimConfig:
     image_size: int = 64  # square RGB / depth images, pixels
     camera: str = "corner"
@@ -140,7 +141,8 @@ class MetaWorldEnv:
         self._mt1_tasks: list[Any] | None = None
         self.obstacles: list[Obstacle] = []  # the loaded model's clutter (empty: stock scene)
         self._model_file: Path | None = None  # None: the task's stock MJCF
-        self._gym = gym.make("Meta-World/MT1", env_name=f"{task}-v3", seed=self.cfg.mt1_seed)
+        self._gym = gym.make("Meta-World/MT1", env_name=f"{task}-v3", seed=self.cfg.mt1_seed,
+                             disable_env_checker=True)
         self._load()
         self._renderer: mujoco.Renderer | None = None
         self._episode: EpisodeSpec | None = None
@@ -201,7 +203,7 @@ class MetaWorldEnv:
             self._renderer = None
         self._gym.close()
         if model_file is None:
-            self._gym = gym.make("Meta-World/MT1", env_name=name, seed=seed)
+            self._gym = gym.make("Meta-World/MT1", env_name=name, seed=seed, disable_env_checker=True)
         else:
             base = ALL_V3_ENVIRONMENTS[name]
             path = str(model_file)
