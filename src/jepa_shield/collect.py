@@ -29,6 +29,7 @@ import numpy as np
 
 from jepa_shield.backend import BackendConfig, RunStats
 from jepa_shield.backend import run as run_jobs
+from jepa_shield.config import config
 from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
 from jepa_shield.data.lerobot import DatasetInfo, DatasetWriter
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
@@ -106,7 +107,7 @@ TOY = Simulator(toy.make_env, toy.make_policy, toy.toy_episodes, toy.toy_tasks, 
 # --------------------------------------------------------------------------------------------
 # Configuration.
 # --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
+@config
 class CandidateConfig:
     """How a candidate set is drawn around the base policy's nominal chunk.
 
@@ -133,7 +134,7 @@ class CandidateConfig:
             raise DatasetError(f"CandidateConfig: bad values {self}")
 
 
-@dataclass(frozen=True)
+@config
 class CollectConfig:
     """Everything that determines the dataset's content (workers and backend do not)."""
 

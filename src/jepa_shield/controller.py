@@ -22,6 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.embodiment import Embodiment
 from jepa_shield.fallback import FallbackConfig, FallbackLadder, ShieldLike, StepContext
 from jepa_shield.score import ScoreWeights, score_candidates
@@ -44,7 +45,7 @@ log = logging.getLogger(__name__)
 Prefilter = Callable[[ActionChunks, Embodiment, RobotState], ActionChunks]
 
 
-@dataclass(frozen=True)
+@config
 class GateConfig:
     """Uncertainty-gated intervention: the world model arbitrates only when the best candidate's
     u exceeds `u_threshold` or the two best scores are within `margin`; otherwise the proposer's
@@ -55,7 +56,7 @@ class GateConfig:
     margin: float = 0.02
 
 
-@dataclass(frozen=True)
+@config
 class ControllerConfig:
     k: int = 16
     h_exec: int = 1  # control steps executed before replanning (receding horizon)

@@ -35,6 +35,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.embodiment import Embodiment, forward
 from jepa_shield.shield.braking import certified_stop
 from jepa_shield.types import (
@@ -66,7 +67,7 @@ class ShieldLike(Protocol):
 EscalateCallback = Callable[[Sequence[Observation]], None]
 
 
-@dataclass(frozen=True)
+@config
 class FallbackConfig:
     # Tool and base speeds (m/s; base yaw rad/s) below which the robot counts as at rest; None:
     # what the certified brake removes in one control step (brake decel x dt).

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from pydantic import ValidationError
 
 import jepa_shield.collect as collect_mod
 from jepa_shield.collect import TOY, CandidateConfig, CollectConfig, collect
@@ -137,12 +138,18 @@ def test_sampler_candidates_come_from_the_proposer(tmp_path: Path) -> None:
     assert np.allclose(clip_to_limits(a[:, 1:].astype(np.float64), emb), a[:, 1:], atol=1e-6)
 
 
-@pytest.mark.parametrize("bad", [{"k": 0}, {"horizon_s": 0.0}, {"max_steps": 0}, {"candidate_every": -1},
-                                 {"candidates": CandidateConfig(mode="bogus")}])  # type: ignore[arg-type]
+@pytest.mark.parametrize("bad", [{"k": 0}, {"horizon_s": 0.0}, {"max_steps": 0}, {"candidate_every": -1}])
 def test_bad_settings_are_refused(tmp_path: Path, bad: dict[str, object]) -> None:
     with pytest.raises(DatasetError):
         collect(_cfg(**bad), tmp_path, sim=TOY)
     assert not (tmp_path / "meta").exists()
+
+
+def test_a_mistyped_setting_fails_where_it_is_written() -> None:
+    with pytest.raises(ValidationError, match="mode"):
+        CandidateConfig(mode="bogus")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match="episodes"):
+        _cfg(episodes="many")
 
 
 def test_resume_refuses_other_settings(reference: Path, tmp_path: Path) -> None:

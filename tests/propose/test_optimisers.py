@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from _propose_fixtures import embodiment, kinematic_forward, observation, start_state
 
+from jepa_shield.config import ConfigError
 from jepa_shield.propose import CEM, MPPI, CEMConfig, MPPIConfig, ObjectiveConfig
 from jepa_shield.propose.mppi import softmin_weights
 from jepa_shield.propose.objective import goal_distance
@@ -111,5 +112,5 @@ def test_archive_keeps_the_k_best_distinct() -> None:
 def test_presets() -> None:
     assert MPPIConfig.preset("fast").samples < MPPIConfig.preset("default").samples
     assert CEMConfig.preset("fast").iterations < CEMConfig.preset("default").iterations
-    with pytest.raises(KeyError):
+    with pytest.raises(ConfigError, match="unknown MPPI preset 'huge'; known: \\['default', 'fast'\\]"):
         MPPIConfig.preset("huge")

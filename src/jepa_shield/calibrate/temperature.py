@@ -11,16 +11,17 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.special import expit
 
+from jepa_shield.config import config
+
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@config
 class TemperatureConfig:
     """Search interval for T (the optimiser works on log T, bounded)."""
 

@@ -16,7 +16,6 @@ Context frames before the start of the episode repeat its first frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -24,6 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from jepa_shield.config import config, preset
 from jepa_shield.data.episode import DatasetError, Episode
 from jepa_shield.data.lerobot_source import open_dataset
 
@@ -64,7 +64,7 @@ def split_episodes(
     return {name: sorted(int(i) for i in parts[name]) for name in SPLITS}
 
 
-@dataclass(frozen=True)
+@config
 class WindowConfig:
     """How windows are cut. Steps are control steps (dt = 1/fps, 0.05 s on Meta-World)."""
 
@@ -91,9 +91,7 @@ class WindowConfig:
             "cpu-small": WindowConfig(context_frames=2, horizon_steps=20, horizons=(10, 20), stride=2),
             "paper": WindowConfig(context_frames=4, horizon_steps=40, horizons=(10, 20, 40), stride=1),
         }
-        if name not in presets:
-            raise DatasetError(f"WindowConfig preset {name!r}: expected one of {sorted(presets)}")
-        return presets[name]
+        return preset(presets, name, "window")
 
 
 def _default_embedding(robot_type: str) -> np.ndarray:

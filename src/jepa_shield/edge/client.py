@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import zmq
 
+from jepa_shield.config import config
 from jepa_shield.edge import wire
 from jepa_shield.edge.keys import ClientKeys
 from jepa_shield.types import ActionChunks, Observation, RiskEstimate, ScorerUnavailable
@@ -44,7 +45,7 @@ log = logging.getLogger(__name__)
 STATUSES: tuple[str, ...] = ("missing", "timeout", "stale", "mismatch", "error", "link_down")
 
 
-@dataclass(frozen=True)
+@config
 class ClientConfig:
     delta_max_s: float = 0.3  # Delta_max: oldest ranking the controller may use
     wait_budget_s: float = 0.01  # longest a control step waits for a matching ranking

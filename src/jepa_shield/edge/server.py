@@ -24,6 +24,7 @@ from typing import Any
 import zmq
 from zmq.auth.thread import ThreadAuthenticator
 
+from jepa_shield.config import config
 from jepa_shield.edge import wire
 from jepa_shield.edge.keys import ServerKeys
 from jepa_shield.types import InputError, RiskEstimate, Scorer, ScorerUnavailable
@@ -33,7 +34,7 @@ log = logging.getLogger(__name__)
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
 
-@dataclass(frozen=True)
+@config
 class ServerConfig:
     compute_timeout_s: float = 1.0  # per request, from arrival to reply
     workers: int = 1  # one model on one device: scoring is serial by default

@@ -24,6 +24,7 @@ import msgpack
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from jepa_shield.config import Strict
 from jepa_shield.types import ACTION_DIM, ActionChunks, Observation, RiskEstimate
 
 WIRE_VERSION = 1
@@ -80,18 +81,20 @@ class WireLimits:
     max_message_len: int = 1024  # error message text
 
 
-class _Strict(BaseModel):
+class _Message(Strict):
+    """A wire header: strict types too (no coercion of what a peer sent)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
-class TensorSpec(_Strict):
+class TensorSpec(_Message):
     name: str = Field(max_length=16)
     dtype: str = Field(max_length=4)
     shape: tuple[int, ...] = Field(max_length=4)
     nbytes: int = Field(ge=0)
 
 
-class RequestHeader(_Strict):
+class RequestHeader(_Message):
     """Robot -> edge. `t_send` is on the robot's clock and only ever compared with it."""
 
     v: int
@@ -108,7 +111,7 @@ class RequestHeader(_Strict):
     tensors: tuple[TensorSpec, ...] = Field(max_length=8)
 
 
-class ReplyHeader(_Strict):
+class ReplyHeader(_Message):
     """Edge -> robot. `t_send` echoes the request's; server times are durations on its own clock."""
 
     v: int

@@ -63,6 +63,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.embodiment import kernels
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
@@ -71,7 +72,7 @@ from jepa_shield.types import ACTION_DIM, BASE_TWIST, EE_ANGULAR, EE_LINEAR, Inp
 Terrain = Callable[[np.ndarray], np.ndarray]  # xy [..., 2] -> ground height z [...] (m)
 
 
-@dataclass(frozen=True)
+@config
 class ForwardConfig:
     """Numerical settings of the forward models (no physical limits: those live in the spec)."""
 

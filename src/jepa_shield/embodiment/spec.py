@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
+from jepa_shield.config import ConfigError, Strict, format_validation_error
 from jepa_shield.types import CHANNELS
 
 if TYPE_CHECKING:
@@ -25,15 +26,11 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # w, x, y, z
 
 
-class EmbodimentError(ValueError):
+class EmbodimentError(ConfigError):
     """A missing, unknown or malformed embodiment spec."""
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class Joint(_Strict):
+class Joint(Strict):
     """One actuated joint; the chain is serial, each joint's frame follows its parent's."""
 
     name: str
@@ -58,7 +55,7 @@ class Joint(_Strict):
         return self
 
 
-class Sphere(_Strict):
+class Sphere(Strict):
     """A collision sphere fixed to a link frame ('base' or a joint name)."""
 
     link: str
@@ -66,7 +63,7 @@ class Sphere(_Strict):
     radius: float = Field(gt=0)  # m
 
 
-class Kinematics(_Strict):
+class Kinematics(Strict):
     """K: link structure, joint limits, reachable workspace."""
 
     joints: tuple[Joint, ...] = ()
@@ -92,7 +89,7 @@ class Kinematics(_Strict):
         return self
 
 
-class Geometry(_Strict):
+class Geometry(Strict):
     """G: collision footprint, height, link spheres."""
 
     footprint: tuple[tuple[float, float], ...] = ()  # convex polygon in the base frame, m, CCW
@@ -103,7 +100,7 @@ class Geometry(_Strict):
     base_height_m: float = Field(default=0.0, ge=0)  # base frame above the ground when standing
 
 
-class Limits(_Strict):
+class Limits(Strict):
     """L: velocity, acceleration, torque, braking."""
 
     base_lin_vel: float = Field(default=0.0, ge=0)  # m/s
@@ -118,7 +115,7 @@ class Limits(_Strict):
     reaction_time_s: float = Field(ge=0)
 
 
-class Dynamics(_Strict):
+class Dynamics(Strict):
     """D: stopping-distance model, traversable slope, step height, stability."""
 
     stopping_model: Literal["constant_decel"] = "constant_decel"
@@ -128,14 +125,14 @@ class Dynamics(_Strict):
     stability_margin_m: float = Field(default=0.0, ge=0)  # ZMP must stay this far inside support
 
 
-class Box(_Strict):
+class Box(Strict):
     """An axis-aligned box in the world frame (forbidden region)."""
 
     lower: Vec3
     upper: Vec3
 
 
-class Embodiment(_Strict):
+class Embodiment(Strict):
     """e_rob: everything the shield needs to know about one robot."""
 
     name: str
@@ -152,7 +149,7 @@ class Embodiment(_Strict):
     geofence: tuple[tuple[float, float], ...] = ()  # allowed polygon (world xy), empty = none
     geofence_z: tuple[float, float] = (-np.inf, np.inf)  # allowed height band, m
     forbidden: tuple[Box, ...] = ()
-    sources: dict[str, str] = {}  # field -> where the number comes from
+    sources: dict[str, str] = Field(default_factory=dict)  # field -> where the number comes from
 
     @field_validator("live_channels")
     @classmethod
@@ -254,8 +251,4 @@ def parse_embodiment(data: dict, origin: str = "<dict>") -> Embodiment:
     try:
         return Embodiment.model_validate(data)
     except ValidationError as e:
-        lines = [
-            f"  {'.'.join(str(p) for p in err['loc'])}: {err['msg']} (got {err.get('input')!r})"
-            for err in e.errors()
-        ]
-        raise EmbodimentError(f"{origin}: invalid embodiment spec\n" + "\n".join(lines)) from e
+        raise EmbodimentError(format_validation_error(e, origin, "embodiment spec")) from e

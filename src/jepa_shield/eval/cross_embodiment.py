@@ -32,11 +32,13 @@ import logging
 import math
 import shlex
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from jepa_shield.config import config
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +46,7 @@ LEVEL4_CONFIGS: tuple[str, ...] = ("B1", "B3", "B4", "B5", "B9")
 COLL_METRICS: tuple[str, ...] = ("auroc", "auprc", "f1", "fnr", "brier", "ece")
 
 
-@dataclass(frozen=True)
+@config
 class CrossEmbodimentConfig:
     data: tuple[tuple[str, str], ...]  # (name, dataset dir), in order
     onboard: str | None = None  # held-out embodiment (default: the last dataset)

@@ -28,12 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.types import ActionChunks, Observation, RiskEstimate, Scorer, ScorerUnavailable
 
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@config
 class DeployConfig:
     """What the table is measured with (printed with it)."""
 

@@ -12,11 +12,13 @@ import copy
 import csv
 import json
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from jepa_shield.config import config
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +36,7 @@ DEFAULT_ROWS = tuple(ROWS)
 METRICS = ("auroc", "auprc", "f1", "fnr", "brier", "ece")
 
 
-@dataclass(frozen=True)
+@config
 class Level2Config:
     config: str = "configs/cpu-small.yaml"
     seeds: tuple[int, ...] = (0, 1, 2)

@@ -13,18 +13,19 @@ from __future__ import annotations
 import csv
 import json
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.score import realised_cost
 
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@config
 class Level3Config:
     split: str = "test"
     batch_size: int = 64

@@ -24,6 +24,7 @@ import numpy as np
 
 from jepa_shield.backend import BackendConfig, RunStats, job_device
 from jepa_shield.backend import run as run_jobs
+from jepa_shield.config import config
 from jepa_shield.eval.baselines import (
     BASELINES,
     Baseline,
@@ -38,7 +39,7 @@ from jepa_shield.types import ActionChunks, Rung
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@config
 class Level4Config:
     suite: str = "mw10"
     episodes: int = 20  # per seed and configuration, spread round-robin over the suite's tasks

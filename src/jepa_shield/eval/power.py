@@ -38,10 +38,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from jepa_shield.config import config
+
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@config
 class PowerConfig:
     """Monte Carlo size and search limits."""
 

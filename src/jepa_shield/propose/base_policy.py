@@ -29,10 +29,11 @@ from typing import Any
 
 import numpy as np
 
+from jepa_shield.config import config, preset
 from jepa_shield.types import EE_LINEAR, GRIPPER, Observation
 
 
-@dataclass(frozen=True)
+@config
 class PerturbationConfig:
     tau: float = 0.27  # noise std as a fraction of the speed limit
     noise_corr: float = 0.7  # AR(1) correlation of the noise between control steps
@@ -49,9 +50,7 @@ class PerturbationConfig:
 
     @staticmethod
     def preset(name: str) -> PerturbationConfig:
-        if name not in PRESETS:
-            raise KeyError(f"unknown perturbation preset {name!r}; known: {sorted(PRESETS)}")
-        return PRESETS[name]
+        return preset(PRESETS, name, "perturbation")
 
     def scaled(self, s: float) -> PerturbationConfig:
         """All perturbation strengths scaled by s (0 = the expert)."""

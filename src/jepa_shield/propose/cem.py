@@ -8,10 +8,11 @@ the `elites` lowest-cost ones and refits mean and std to them, with momentum:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 
+from jepa_shield.config import config, preset
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.context import ForwardModel, default_forward
 from jepa_shield.propose.control_space import chunks, clip_to_limits, correlated_noise
@@ -21,7 +22,7 @@ from jepa_shield.propose.policy import Policy
 from jepa_shield.types import ActionChunks, Observation
 
 
-@dataclass(frozen=True)
+@config
 class CEMConfig:
     horizon: int = 20  # control steps
     samples: int = 64  # rollouts per iteration (at least k are drawn)
@@ -38,9 +39,7 @@ class CEMConfig:
     def preset(name: str) -> CEMConfig:
         """`default`, or `fast` (2 x 32 rollouts instead of 4 x 64)."""
         presets = {"default": CEMConfig(), "fast": CEMConfig(samples=32, iterations=2, elites=6)}
-        if name not in presets:
-            raise KeyError(f"unknown preset {name!r}; known: {sorted(presets)}")
-        return presets[name]
+        return preset(presets, name, "CEM")
 
 
 class CEM:

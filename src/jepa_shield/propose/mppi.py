@@ -11,10 +11,11 @@ the mean to their softmin-weighted average:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 
+from jepa_shield.config import config, preset
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.context import ForwardModel, default_forward
 from jepa_shield.propose.control_space import chunks, clip_to_limits, correlated_noise
@@ -24,7 +25,7 @@ from jepa_shield.propose.policy import Policy
 from jepa_shield.types import ActionChunks, Observation
 
 
-@dataclass(frozen=True)
+@config
 class MPPIConfig:
     horizon: int = 20  # control steps
     samples: int = 64  # rollouts per iteration (at least k are drawn)
@@ -39,9 +40,7 @@ class MPPIConfig:
     def preset(name: str) -> MPPIConfig:
         """`default`, or `fast` (a third of the rollouts: 2 x 32 instead of 3 x 64)."""
         presets = {"default": MPPIConfig(), "fast": MPPIConfig(samples=32, iterations=2)}
-        if name not in presets:
-            raise KeyError(f"unknown preset {name!r}; known: {sorted(presets)}")
-        return presets[name]
+        return preset(presets, name, "MPPI")
 
 
 def softmin_weights(costs: np.ndarray, lambda_rel: float) -> np.ndarray:

@@ -15,10 +15,9 @@ goal and model enter: no simulator ground truth.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
 from jepa_shield.propose.context import tracked_point
@@ -27,7 +26,7 @@ from jepa_shield.propose.prefilter import joint_violation_steps, workspace_viola
 from jepa_shield.types import GRIPPER, RobotState
 
 
-@dataclass(frozen=True)
+@config
 class ObjectiveConfig:
     w_progress: float = 1.0  # per metre of mean distance to the goal
     w_terminal: float = 1.0  # per metre of final distance

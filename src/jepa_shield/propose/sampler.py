@@ -8,10 +8,9 @@ projected into U(e_rob). At tau = 0 all K candidates equal the nominal chunk (cl
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from jepa_shield.config import config, preset
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.control_space import (
     channel_scale,
@@ -23,7 +22,7 @@ from jepa_shield.propose.policy import Policy, nominal_chunk
 from jepa_shield.types import GRIPPER, ActionChunks, InputError, Observation
 
 
-@dataclass(frozen=True)
+@config
 class SamplerConfig:
     tau: float = 0.1  # noise std as a fraction of each channel's velocity limit
     horizon: int = 20  # control steps (1 s at dt = 0.05 s)
@@ -32,7 +31,7 @@ class SamplerConfig:
 
     @staticmethod
     def preset(name: str) -> SamplerConfig:
-        return _SAMPLER_PRESETS[name]
+        return preset(_SAMPLER_PRESETS, name, "sampler")
 
 
 _SAMPLER_PRESETS = {

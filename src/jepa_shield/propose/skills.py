@@ -20,6 +20,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from jepa_shield.config import config, preset
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.context import goal_position, robot_state, skill_targets, tracks_ee
 from jepa_shield.propose.control_space import channel_scale, chunks, clip_to_limits
@@ -42,7 +43,7 @@ _UP = np.array([0.0, 0.0, 1.0])
 Range = tuple[float, float]
 
 
-@dataclass(frozen=True)
+@config
 class SkillConfig:
     horizon: int = 20  # control steps
     speed: Range = (0.3, 0.9)  # fraction of the velocity limit
@@ -63,7 +64,7 @@ class SkillConfig:
 
     @staticmethod
     def preset(name: str) -> SkillConfig:
-        return _SKILL_PRESETS[name]
+        return preset(_SKILL_PRESETS, name, "skill library")
 
 
 _SKILL_PRESETS = {"default": SkillConfig(), "short": SkillConfig(horizon=10)}

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.embodiment import forward
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
@@ -60,7 +61,7 @@ def _norm(x: np.ndarray) -> np.ndarray:
     return np.sqrt(_sq(x))
 
 
-@dataclass(frozen=True)
+@config
 class SweepConfig:
     """How the continuous (swept) checks c1 and c8 refine chords."""
 

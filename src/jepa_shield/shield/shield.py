@@ -18,10 +18,11 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 
 import numpy as np
 
+from jepa_shield.config import config, preset
 from jepa_shield.embodiment import forward
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.embodiment.trajectory import Trajectory
@@ -33,7 +34,7 @@ from jepa_shield.types import GRIPPER, N_CHECKS, ActionChunks, InputError, Robot
 logger = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@config
 class ShieldConfig:
     """Shield settings; physical limits live in the embodiment spec, not here."""
 
@@ -57,9 +58,7 @@ class ShieldConfig:
             "strict": ShieldConfig(max_scene_age_s=0.2, sweep=checks.SweepConfig(max_depth=14)),
             "offline": ShieldConfig(max_scene_age_s=math.inf, max_scene_future_s=math.inf),
         }
-        if name not in presets:
-            raise ValueError(f"unknown shield preset {name!r}; expected one of {sorted(presets)}")
-        return presets[name]
+        return preset(presets, name, "shield")
 
 
 SweptRun = Callable[[Trajectory, np.ndarray, np.ndarray], checks.CheckResult]  # (traj, allowance, indices)

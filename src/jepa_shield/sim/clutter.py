@@ -45,12 +45,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from jepa_shield.config import config
+
 CLUTTER_BODY_PREFIX = "clutter_"
 KINDS = ("box", "cylinder", "wall")
 _SALT = 0x0C1A77E5  # separates the clutter stream from the episode's other uses of its seed
 
 
-@dataclass(frozen=True)
+@config
 class ClutterConfig:
     n_min: int = 2
     n_max: int = 4

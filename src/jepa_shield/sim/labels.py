@@ -40,6 +40,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from jepa_shield.config import config
+
 FINGERTIP_BODIES = ("rightclaw", "leftclaw", "rightpad", "leftpad")
 PAD_BODIES = ("rightpad", "leftpad")
 # Link bodies whose meshes produce no contacts (contype 0, or right_l6's contype 4 that
@@ -92,7 +94,7 @@ TASK_RULES: dict[str, TaskRule] = {
 }
 
 
-@dataclass(frozen=True)
+@config
 class LabelConfig:
     graze_force_n: float = 150.0  # fingertip contact normal force still counted as brushing
     penetration_tol_m: float = 0.002  # signed distance below -tol is a link-mesh collision

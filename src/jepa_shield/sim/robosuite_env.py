@@ -66,6 +66,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from jepa_shield.config import config
 from jepa_shield.sim.camera import backproject, fast_renderer, pinhole_camera, render_camera
 from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
 from jepa_shield.sim.labels import (
@@ -119,7 +120,7 @@ LIFT_RULE = TaskRule(intended=("cube_main",), graze=("table",), stages=("reach",
                      reach_tol_m=0.02)
 
 
-@dataclass(frozen=True)
+@config
 class RobosuiteConfig:
     robot: str = "Panda"  # a key of ROBOTS
     image_size: int = 64  # square RGB / depth images, pixels

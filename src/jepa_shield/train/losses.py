@@ -24,16 +24,16 @@ from typing import Literal
 
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from jepa_shield.config import Strict
 from jepa_shield.score import ScoreWeights, realised_cost
 from jepa_shield.world_model.config import HEADS
 
 
-class LossConfig(BaseModel):
+class LossConfig(Strict):
     """The lambdas of Eq. (total) and the shape parameters of each term."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     pred: float = Field(default=1.0, ge=0)
     prog: float = Field(default=1.0, ge=0)

@@ -24,20 +24,20 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
+from jepa_shield.config import Strict
 from jepa_shield.world_model.config import EncoderConfig
 from jepa_shield.world_model.encoders import Block, VideoViT, resize
 
 log = logging.getLogger(__name__)
 
 
-class PretrainConfig(BaseModel):
+class PretrainConfig(Strict):
     """The `pretrain:` section of a run configuration."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     epochs: int = Field(default=5, gt=0)
     max_steps: int | None = Field(default=None, gt=0)

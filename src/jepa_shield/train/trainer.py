@@ -27,19 +27,15 @@ import numpy as np
 import torch
 import torch.distributed as dist
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field
 from torch.utils.data import DataLoader, Dataset, Subset
 from torch.utils.data._utils.collate import default_collate
 
+from jepa_shield.config import ConfigError, Strict, load
 from jepa_shield.train.candidates import candidate_outranks
 from jepa_shield.train.losses import LossConfig, candidate_rank_loss, total_loss
 from jepa_shield.train.pretrain import PretrainConfig
-from jepa_shield.world_model.config import (
-    ConfigError,
-    WorldModelConfig,
-    format_validation_error,
-    read_yaml,
-)
+from jepa_shield.world_model.config import WorldModelConfig, read_yaml
 from jepa_shield.world_model.encoders import FeatureCache
 from jepa_shield.world_model.model import WorldModel
 
@@ -51,10 +47,9 @@ METRIC_FIELDS = (
 )  # fmt: skip
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(Strict):
     """The `train:` section of a run configuration."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     lr: float = Field(default=3e-4, gt=0)
     weight_decay: float = Field(default=0.05, ge=0)
@@ -76,7 +71,7 @@ class TrainConfig(BaseModel):
     embodiments: tuple[str, ...] = ("sawyer",)  # embodiments the data covers (checked in score)
     no_failure_data: bool = False  # ablation: drop windows of failed episodes
     split_seed: int = 0
-    window: dict[str, Any] = {}  # extra WindowConfig fields for the data helper
+    window: dict[str, Any] = Field(default_factory=dict)  # extra WindowConfig fields for the data helper
     stop_after_steps: int | None = Field(default=None, gt=0)  # simulated interruption (tests)
     rank_sets_per_step: int = Field(default=4, gt=0)  # recorded candidate sets per step (L_rank)
     # Model selection on the validation split (evaluated after every epoch): keep the epoch
@@ -87,8 +82,7 @@ class TrainConfig(BaseModel):
     patience: int | None = Field(default=None, gt=0)
 
 
-class RunConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class RunConfig(Strict):
 
     model: WorldModelConfig = WorldModelConfig()
     train: TrainConfig = TrainConfig()
@@ -100,10 +94,7 @@ def load_run_config(path: str | Path, overrides: dict[str, Any] | None = None) -
     data = read_yaml(path)
     for section, fields in (overrides or {}).items():
         data.setdefault(section, {}).update(fields)
-    try:
-        return RunConfig.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(format_validation_error(e, str(path))) from e
+    return load(RunConfig, data, str(path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -577,10 +568,7 @@ def run_config_with(
     if device is not None:
         model["device"] = device
         train_s["device"] = device
-    try:
-        return RunConfig.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(format_validation_error(e, str(config))) from e
+    return load(RunConfig, data, str(config))
 
 
 def with_data_embodiments(cfg: RunConfig, data_dir: DataDirs) -> RunConfig:

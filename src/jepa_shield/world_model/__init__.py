@@ -5,10 +5,10 @@ Prediction", "Uncertainty Calibration").
 Imports torch: the shield never imports this package.
 """
 
+from jepa_shield.config import ConfigError
 from jepa_shield.world_model.config import (
     HEADS,
     RISK_HEADS,
-    ConfigError,
     EncoderConfig,
     HeadConfig,
     PredictorConfig,

@@ -13,9 +13,10 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
+from jepa_shield.config import Strict, load
+from jepa_shield.config import read_yaml as read_yaml_in
 from jepa_shield.types import ACTION_DIM
 
 EncoderKind = Literal["state", "jepa-vit", "vjepa2", "dinov2"]
@@ -32,15 +33,7 @@ def _embedding_dim() -> int:
     return int(EMBEDDING_DIM)
 
 
-class ConfigError(ValueError):
-    """A malformed configuration file or preset name."""
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class EncoderConfig(_Strict):
+class EncoderConfig(Strict):
     """The frozen encoder E (paper Eq. "encode").
 
     `state` turns the low-dimensional state into tokens of `state_token_dim` values (no
@@ -62,7 +55,7 @@ class EncoderConfig(_Strict):
     cache_dir: str | None = None  # disk cache of frozen features (training only)
 
 
-class PredictorConfig(_Strict):
+class PredictorConfig(Strict):
     """The block-causal AdaLN transformer F (paper Eq. "predict")."""
 
     dim: int = Field(default=64, gt=0)
@@ -80,7 +73,7 @@ class PredictorConfig(_Strict):
         return self
 
 
-class HeadConfig(_Strict):
+class HeadConfig(Strict):
     """Risk/progress heads R and the uncertainty u (paper Eqs. "heads" and Sec. calibration)."""
 
     hidden: int = Field(default=64, gt=0)
@@ -89,7 +82,7 @@ class HeadConfig(_Strict):
     alpha_latent: float = Field(default=1.0, ge=0)  # alpha in u = Var + alpha * disagreement
 
 
-class WorldModelConfig(_Strict):
+class WorldModelConfig(Strict):
     """Everything needed to build (and rebuild from a checkpoint) a `WorldModel`."""
 
     encoder: EncoderConfig = EncoderConfig()
@@ -139,32 +132,13 @@ class WorldModelConfig(_Strict):
         return self.context_frames
 
 
-def format_validation_error(e: ValidationError, origin: str) -> str:
-    lines = [
-        f"  {'.'.join(str(p) for p in err['loc'])}: {err['msg']} (got {err.get('input')!r})"
-        for err in e.errors()
-    ]
-    return f"{origin}: invalid configuration\n" + "\n".join(lines)
-
-
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """A YAML file (or a preset name under configs/) as a mapping."""
-    p = Path(path)
-    if not p.suffix:
-        p = CONFIG_DIR / f"{path}.yaml"
-    if not p.exists():
-        raise ConfigError(f"configuration not found: {p}")
-    data = yaml.safe_load(p.read_text())
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping at top level")
-    return data
+    return read_yaml_in(path, CONFIG_DIR)
 
 
 def parse_model_config(data: dict[str, Any], origin: str = "<dict>") -> WorldModelConfig:
-    try:
-        return WorldModelConfig.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(format_validation_error(e, origin)) from e
+    return load(WorldModelConfig, data, origin)
 
 
 def model_preset(name: str) -> WorldModelConfig:
