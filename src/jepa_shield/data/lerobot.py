@@ -248,7 +248,7 @@ def feature_stats(values: np.ndarray, feature: dict[str, Any]) -> dict[str, list
 
 
 def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]],
-                    features: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+                    features: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Pooled statistics over episodes: exact pooled mean and variance, min of mins, max of
     maxes, quantiles the count-weighted mean of the episodes' (lerobot's aggregation)."""
     acc: dict[str, dict[str, np.ndarray]] = {}
@@ -272,9 +272,7 @@ def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]],
         n = float(a["n"][0])
         mean = a["sum"] / n
         var = np.maximum(a["sq"] / n - mean**2, 0.0)
-        dtype = (features or {}).get(name, {}).get("dtype")
-        image = dtype in ("image", "video") or (dtype is None and name.startswith("observation.images."))
-        shape = [-1, 1, 1] if image else [-1]
+        shape = [-1, 1, 1] if features[name]["dtype"] in ("image", "video") else [-1]
         entry = {"min": a["min"], "max": a["max"], "mean": mean, "std": np.sqrt(var)}
         entry.update({k: v / n for k, v in a.items() if k[0] == "q"})
         out[name] = {k: v.reshape(shape).tolist() for k, v in entry.items()}
