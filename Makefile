@@ -29,8 +29,11 @@ test: lint
 test-slow: install
 	$(PY) -m pytest -q -m slow
 
+# Ray's own agents must start within 15 s of their raylet (a hard-coded wait): with bytecode
+# compiled once they do on a loaded 2-core machine, compiling on every start they do not.
 $(VENV)/.ray-installed: $(VENV)/.installed
 	$(PIP) -e '.[cluster]'
+	$(PY) -c "import compileall, os, ray; compileall.compile_dir(os.path.dirname(ray.__file__), quiet=1, workers=2)"
 	touch $@
 
 # The Ray backend for real: a local instance and two-node clusters on 127.0.0.1, one node killed.

@@ -240,8 +240,16 @@ def connect_ray(cfg: BackendConfig) -> bool:
     else:
         # "local": a private instance even where another one runs on this machine.
         cpus = math.ceil(cfg.workers * cfg.cpus) if cfg.workers else None
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False,
-                 configure_logging=False, runtime_env={"env_vars": env})  # fmt: skip
+        for attempt in (1, 2, 3):
+            try:
+                ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False, runtime_env={"env_vars": env})  # fmt: skip
+                break
+            except Exception as err:  # its raylet waits 15 s for its agents, a loaded machine misses it
+                if attempt == 3 or "timed out during startup" not in str(err):
+                    raise
+                log.warning("the local Ray instance did not start (%s); again", err)
+                ray.shutdown()
     return True
 
 
@@ -277,9 +285,10 @@ def _run_ray(jobs: Sequence[Any], setup: Callable[[], Any], work: Callable[[Any,
         pending: dict[Any, tuple[Any, int | None]] = {}  # ref -> (actor, job index; None: probe)
         left, failed_starts = len(jobs), 0
         while left:
+            running = [i for _, i in pending.values() if i is not None]
             for g in (False, True):  # actors for the jobs still to run, up to n of each shape
-                want = min(n, sum(needs[i] == g for i in todo) + sum(1 for a, i in pending.values() if i is not None and needs[i] == g))
-                for _ in range(want - sum(1 for a in shape if shape[a] == g)):
+                want = min(n, sum(needs[i] == g for i in (*todo, *running)))
+                for _ in range(want - sum(h == g for h in shape.values())):
                     actor = actor_cls.options(**opts, num_gpus=gpus if g else 0).remote(setup, work)
                     shape[actor], slots[actor] = g, False
                     pending[actor.ready.remote()] = (actor, None)
@@ -310,8 +319,9 @@ def _run_ray(jobs: Sequence[Any], setup: Callable[[], Any], work: Callable[[Any,
             except ray.exceptions.RayTaskError as err:
                 raise RuntimeError(f"job {i} failed in a Ray worker:\n{err}") from err
             slots[actor] = True
-            failed_starts = 0 if i is None else failed_starts
-            if i is not None:
+            if i is None:
+                failed_starts = 0
+            else:
                 left -= 1
                 yield i, value
     finally:

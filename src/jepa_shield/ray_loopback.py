@@ -23,6 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -58,9 +59,10 @@ class LoopbackCluster:
         self.nodes: list[subprocess.Popen[bytes]] = []
         self.timeout_s = timeout_s
         try:
-            ports = [f"{flag}={_free_port()}" for flag in _CLI_FLAGS]
-            self._spawn([sys.executable, "-c", "from ray.scripts.scripts import main; main()", "start",
-                         "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={self.port}", *ports,
+            self._spawn(lambda: [
+                         sys.executable, "-c", "from ray.scripts.scripts import main; main()", "start",
+                         "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={self.port}",
+                         *(f"{flag}={_free_port()}" for flag in _CLI_FLAGS),
                          f"--num-cpus={cpus}", "--num-gpus=0", "--include-dashboard=false",
                          f"--object-store-memory={OBJECT_STORE_BYTES}", "--disable-usage-stats",
                          f"--temp-dir={self.root}"], "Ray runtime started")  # fmt: skip
@@ -76,24 +78,33 @@ class LoopbackCluster:
 
     def add_node(self, cpus: int = 1) -> int:
         """Start one more worker node; returns its index in `nodes`."""
-        ports = ",".join(str(_free_port()) for _ in AGENT_PORTS)
-        self._spawn([sys.executable, "-m", "jepa_shield.ray_loopback", "--node", self.address,
-                     "--cpus", str(cpus), "--temp-dir", str(self.root), "--ports", ports], _READY)  # fmt: skip
+        self._spawn(lambda: [sys.executable, "-m", "jepa_shield.ray_loopback", "--node", self.address,
+                             "--cpus", str(cpus), "--temp-dir", str(self.root),
+                             "--ports", ",".join(str(_free_port()) for _ in AGENT_PORTS)], _READY)  # fmt: skip
         return len(self.nodes) - 1
 
-    def _spawn(self, cmd: list[str], ready: str) -> None:
-        log = self.root / f"node-{len(self.nodes)}.log"
-        with open(log, "wb") as f:
-            proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
-        self.nodes.append(proc)
-        deadline = time.monotonic() + self.timeout_s
-        while ready not in log.read_text(errors="replace"):
-            if proc.poll() is not None or time.monotonic() > deadline:
-                fatal = [line for f in self.root.glob("session_*/logs/raylet*.out")
-                         for line in f.read_text(errors="replace").splitlines() if "Check failed" in line]  # fmt: skip
-                raise RuntimeError(f"Ray node {len(self.nodes) - 1} did not start:\n"
-                                   f"{log.read_text(errors='replace')[-2000:]}\n{chr(10).join(fatal)}")  # fmt: skip
-            time.sleep(0.5)
+    def _spawn(self, command: Callable[[], list[str]], ready: str, attempts: int = 3) -> None:
+        """Start a node and wait for it; again (fresh ports) where its raylet gave up waiting
+        for its agents (a loaded machine)."""
+        for attempt in range(attempts):
+            log = self.root / f"node-{len(self.nodes)}-{attempt}.log"
+            with open(log, "wb") as f:
+                proc = subprocess.Popen(command(), stdout=f, stderr=subprocess.STDOUT, env=self.env,
+                                        start_new_session=True)  # fmt: skip
+            deadline = time.monotonic() + self.timeout_s
+            while ready not in log.read_text(errors="replace"):
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    break
+                time.sleep(0.5)
+            else:
+                self.nodes.append(proc)
+                return
+            _killpg(proc, signal.SIGKILL)
+            proc.wait()
+        fatal = [line for f in self.root.glob("session_*/logs/raylet*.out")
+                 for line in f.read_text(errors="replace").splitlines() if "Check failed" in line]  # fmt: skip
+        raise RuntimeError(f"Ray node {len(self.nodes)} did not start in {attempts} attempts:\n"
+                           f"{log.read_text(errors='replace')[-2000:]}\n{chr(10).join(fatal)}")  # fmt: skip
 
     def kill_node(self, index: int) -> None:
         """SIGKILL every process of one node at once: a node failure as the cluster sees it."""

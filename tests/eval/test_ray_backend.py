@@ -67,13 +67,6 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def test_a_local_ray_instance_collects_the_same_dataset(reference: Path, tmp_path: Path) -> None:
-    report = collect(_cfg(), tmp_path, workers=2, backend="ray", sim=TOY)
-    assert not ray.is_initialized()  # the instance it started is gone
-    assert report.retried == []
-    assert _same(_episodes(reference), _episodes(tmp_path))
-
-
 def test_two_nodes_collect_the_same_dataset_as_the_process_pool(cluster: LoopbackCluster, reference: Path,
                                                                 tmp_path: Path) -> None:  # fmt: skip
     ray.init(address=cluster.address, log_to_driver=False)
@@ -170,3 +163,10 @@ def test_a_job_error_on_ray_ends_the_run(cluster: LoopbackCluster) -> None:
     with pytest.raises(RuntimeError, match="ZeroDivisionError"):
         list(run([1, 0, 2], int, operator.truediv, BackendConfig(kind="ray", workers=2, address=cluster.address), stats))
     assert stats.retried == [] and stats.workers_lost == 0
+
+
+def test_a_local_ray_instance_collects_the_same_dataset(reference: Path, tmp_path: Path) -> None:
+    report = collect(_cfg(), tmp_path, workers=2, backend="ray", sim=TOY)
+    assert not ray.is_initialized()  # the instance it started is gone
+    assert report.retried == []
+    assert _same(_episodes(reference), _episodes(tmp_path))
