@@ -1,4 +1,5 @@
-"""Generate the robosuite embodiment specs (robosuite_panda / robosuite_ur5e / robosuite_panda_omron).
+"""Generate the robosuite embodiment specs (robosuite_panda / robosuite_ur5e /
+robosuite_panda_omron).
 
 The chain (offsets, axes, ranges) comes from the model robosuite itself composes for the Lift task
 (robot MJCF + default gripper + base), read with mujoco through `embodiment.mjcf.joints_from_mjcf`;
@@ -8,7 +9,8 @@ not in MJCF: they are the datasheet numbers below (sources in each YAML).
 Collision spheres: per link, the points of its collision geoms (mesh vertices, box and cylinder
 surface samples; gripper fingers sampled over their whole travel) get one sphere holding them
 all plus `MARGIN_M`, split in two at the median along their principal axis while it is larger
-than `max_radius_m` (recursively). tests/embodiment/test_robosuite_specs.py checks every point is covered at random q.
+than `max_radius_m` (recursively). tests/embodiment/test_robosuite_specs.py checks every point is
+covered at random q.
 
 Run: .venv/bin/python scripts/robosuite_specs.py  (writes src/jepa_shield/embodiment/library/)
 """
@@ -124,7 +126,8 @@ def link_points(path: Path, r: RobotSpec, samples: int = 5) -> dict[str, np.ndar
     chain_ids = [m.joint(n).id for n in r.joints]
     link_of = _chain_link_of(m, chain_ids, r.joints)
     root = m.body(r.root_body).id
-    excluded = [m.body(b).id for b in r.exclude if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) >= 0]
+    excluded = [m.body(b).id for b in r.exclude
+                if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) >= 0]
     others = [j for j in range(m.njnt) if j not in chain_ids and m.jnt_limited[j]
               and int(m.jnt_type[j]) in (2, 3) and _in_subtree(m, int(m.jnt_bodyid[j]), root)]
     pts: dict[str, list[np.ndarray]] = {}
@@ -142,7 +145,8 @@ def link_points(path: Path, r: RobotSpec, samples: int = 5) -> dict[str, np.ndar
         for g in range(m.ngeom):
             b = int(m.geom_bodyid[g])
             collides = m.geom_contype[g] != 0 or m.geom_conaffinity[g] != 0
-            if not collides or not _in_subtree(m, b, root) or any(_in_subtree(m, b, e) for e in excluded):
+            if (not collides or not _in_subtree(m, b, root)
+                    or any(_in_subtree(m, b, e) for e in excluded)):
                 continue
             link = link_of[b]
             pts.setdefault(link, []).append(frames[link].inverse_apply(_geom_points(m, d, g)))
@@ -154,7 +158,8 @@ def _bounding(points: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.max(np.linalg.norm(points - c, axis=1))) + MARGIN_M
 
 
-def split_spheres(points: np.ndarray, max_radius_m: float, depth: int = 0) -> list[tuple[np.ndarray, float]]:
+def split_spheres(points: np.ndarray, max_radius_m: float,
+                  depth: int = 0) -> list[tuple[np.ndarray, float]]:
     """Spheres covering `points` [P, 3]: one about the points' bounding-box centre holding them
     all (+ MARGIN_M), or, while that is larger than `max_radius_m`, the two halves split at the
     median along the points' principal axis, recursively."""
@@ -195,7 +200,8 @@ def chain(path: Path, r: RobotSpec) -> tuple[list[dict], list[float]]:
     return out, [round(float(v), 6) for v in ee]
 
 
-HELD_JOINTS = {"joint_torso_height"}  # the adapter holds them and robosuite's arm controller does not drive them
+# The adapter holds them and robosuite's arm controller does not drive them.
+HELD_JOINTS = {"joint_torso_height"}
 
 
 def build(r: RobotSpec, path: Path, body: dict) -> dict:
