@@ -38,20 +38,25 @@ def make_scene(emb: Embodiment, state: RobotState) -> Scene:
     """A workspace with obstacles near the nominal motion (arms: a table and a block by the
     tool; bases: two boxes ahead, a gentle ramp and a site geofence)."""
     if emb.name == "sawyer":
-        return Scene.from_boxes([((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)), ((0.1, 0.72, 0.2), (0.03,) * 3)],
+        return Scene.from_boxes([((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)),
+                                 ((0.1, 0.72, 0.2), (0.03,) * 3)],
                                 [-1.2, -0.6, -0.2], [1.2, 1.8, 1.6], 0.0)
-    if emb.kind == "arm":  # the other arms: placed as for the panda, relative to the rest tool point
+    # The other arms: placed as for the panda, relative to the rest tool point.
+    if emb.kind == "arm":
         ee = np.asarray(state.ee_pos) - np.array([0.307, 0.0, 0.487])  # 0 for the panda
         table, block = ee + np.array([0.6, 0.0, -0.05]), ee + np.array([0.45, 0.1, 0.45])
         return Scene.from_boxes([(table, (0.3, 0.5, 0.05)), (block, (0.03,) * 3)],
-                                ee + np.array([-1.2, -1.2, -0.2]), ee + np.array([1.6, 1.2, 1.6]), 0.0)
+                                ee + np.array([-1.2, -1.2, -0.2]), ee + np.array([1.6, 1.2, 1.6]),
+                                0.0)
     res = 0.1
     x = np.arange(81) * res - 4.0
     z = np.repeat((0.02 * x)[None], 81, axis=0)  # 1.1 degree ramp along x
     hm = Heightmap.create(z, (-4.0, -4.0), res)
     fence = np.array([[-3.5, -3.5], [3.5, -3.5], [3.5, 3.5], [-3.5, 3.5]])
-    return Scene.from_boxes([((1.6, 0.3, 0.3), (0.2, 0.2, 0.3)), ((1.0, -0.9, 0.3), (0.2, 0.2, 0.3))],
-                            [-4.0, -4.0, -0.5], [4.0, 4.0, 2.5], 0.0, heightmap=hm, geofences=[fence])
+    return Scene.from_boxes([((1.6, 0.3, 0.3), (0.2, 0.2, 0.3)),
+                             ((1.0, -0.9, 0.3), (0.2, 0.2, 0.3))],
+                            [-4.0, -4.0, -0.5], [4.0, 4.0, 2.5], 0.0, heightmap=hm,
+                            geofences=[fence])
 
 
 def make_candidates(emb: Embodiment, rng: np.random.Generator) -> np.ndarray:
@@ -100,7 +105,8 @@ class Reference:
         assert scene.grid is None and scene.unknown is None and not scene.points.size
         self.bounds = (scene.bounds_lower.tolist(), scene.bounds_upper.tolist())
         self.boxes = list(zip(scene.boxes_lower.tolist(), scene.boxes_upper.tolist(), strict=True))
-        self.fences = [g.tolist() for g in scene.geofences] + ([list(map(list, emb.geofence))] if emb.geofence else [])
+        self.fences = [g.tolist() for g in scene.geofences] + (
+            [list(map(list, emb.geofence))] if emb.geofence else [])
         self.forbidden = [(list(b.lower), list(b.upper)) for b in emb.forbidden] + list(
             zip(scene.forbidden_lower.tolist(), scene.forbidden_upper.tolist(), strict=True))
         self.z_band = emb.geofence_z
@@ -128,12 +134,14 @@ class Reference:
         return c
 
     def has_fence(self) -> bool:
-        return bool(self.fences or self.forbidden or math.isfinite(self.z_band[0]) or math.isfinite(self.z_band[1]))
+        return bool(self.fences or self.forbidden or math.isfinite(self.z_band[0])
+                    or math.isfinite(self.z_band[1]))
 
     # ----------------------------------------------------------------------------- sweep
     def _refine(self, field: Callable[[Vec], float], a: Vec, b: Vec, ca: float, cb: float,
                 length: float, need: float, depth: int) -> bool:
-        bound = (0.5 * (ca + cb - length) if abs(ca - cb) <= length else max(ca, cb) - length) - need
+        bound = (0.5 * (ca + cb - length) if abs(ca - cb) <= length
+                 else max(ca, cb) - length) - need
         if bound >= 0:
             return True
         if depth == self.sweep.max_depth or max(ca, cb) < need:
@@ -159,12 +167,14 @@ class Reference:
             for t in range(n - 1):
                 a, b = track[t], track[t + 1]
                 length = math.sqrt(sum((b[i] - a[i]) ** 2 for i in range(3)))
-                if not self._refine(field, a, b, cache[t], cache[t + 1], length, req[s] + allow[t], 0):
+                if not self._refine(field, a, b, cache[t], cache[t + 1], length,
+                                    req[s] + allow[t], 0):
                     return False
         return True
 
     def allowance(self, tr: dict) -> Vec:
-        """The shield's chord allowance: min(M/8, |e(1/2)| + M/32), midpoints by forward kinematics."""
+        """The shield's chord allowance: min(M/8, |e(1/2)| + M/32), midpoints by forward
+        kinematics."""
         pose, z, sph, radii = tr["base_pose"], tr["base_z"], tr["spheres"], tr["radii"]
         reach = 0.0
         for t, state in enumerate(sph):
@@ -177,8 +187,10 @@ class Reference:
         n_steps = len(pose) - 1
         if n_steps == 0:
             return []
-        q_mid = [[0.5 * (a + b) for a, b in zip(tr["q"][t], tr["q"][t + 1], strict=True)] for t in range(n_steps)]
-        pose_mid = C.se2_midpoint(np.array(pose[:-1])[None], np.array(tr["base_twist"])[None], tr["dt"])[0]
+        q_mid = [[0.5 * (a + b) for a, b in zip(tr["q"][t], tr["q"][t + 1], strict=True)]
+                 for t in range(n_steps)]
+        pose_mid = C.se2_midpoint(np.array(pose[:-1])[None], np.array(tr["base_twist"])[None],
+                                  tr["dt"])[0]
         z_mid = [0.5 * (z[t] + z[t + 1]) for t in range(n_steps)]
         mid = forward.link_spheres(self.emb, np.array(q_mid).reshape(n_steps, -1), pose_mid,
                                    np.array(z_mid)).tolist()
@@ -202,7 +214,8 @@ class Reference:
     def c8(self, tr: dict) -> bool:
         if not self.has_fence():
             return True
-        return bool(tr["radii"]) and self.swept(self.fence, tr["spheres"], tr["radii"], self.allowance(tr))
+        return bool(tr["radii"]) and self.swept(self.fence, tr["spheres"], tr["radii"],
+                                                self.allowance(tr))
 
     def c2(self, tr: dict) -> bool:
         if not tr["tracked"]:
@@ -231,7 +244,8 @@ class Reference:
                     return False
             if any(mask[3:6]):
                 ev = tr["ee_vel"][t]
-                speed = max(math.sqrt(sum(x * x for x in ev)), math.sqrt(sum(x * x for x in a[3:6])))
+                speed = max(math.sqrt(sum(x * x for x in ev)),
+                            math.sqrt(sum(x * x for x in a[3:6])))
                 acc = math.sqrt(sum((ev[i] - prev_ee[i]) ** 2 for i in range(3))) / dt
                 if not (ok(lim.ee_lin_vel, speed) and ok(lim.ee_lin_acc, acc)):
                     return False
@@ -245,7 +259,8 @@ class Reference:
                 ang = max(abs(tw[2]), abs(a[2]))
                 dv = [(tw[i] - prev_tw[i]) / dt for i in range(3)]
                 if not (ok(lim.base_lin_vel, lin) and ok(lim.base_ang_vel, ang)
-                        and ok(lim.base_lin_acc, math.hypot(dv[0], dv[1])) and ok(lim.base_ang_acc, abs(dv[2]))):
+                        and ok(lim.base_lin_acc, math.hypot(dv[0], dv[1]))
+                        and ok(lim.base_ang_acc, abs(dv[2]))):
                     return False
                 prev_tw = tw
             prev_qd, prev_ee = tr["qd"][t], tr["ee_vel"][t]
@@ -296,7 +311,8 @@ class Reference:
         if not emb.moves_base:
             return True
         if self.hm is None:
-            return self.scene.flat_ground_z is not None and min(emb.dynamics.max_slope_rad, emb.dynamics.max_step_m) >= 0
+            return self.scene.flat_ground_z is not None and min(
+                emb.dynamics.max_slope_rad, emb.dynamics.max_step_m) >= 0
         z, slope, step, (ox, oy), res, _ = self.hm
         ny, nx = len(z), len(z[0])
         fp = [(0.0, 0.0), *[tuple(v) for v in emb.geometry.footprint]]
@@ -315,7 +331,8 @@ class Reference:
                 ix, iy = round((px - ox) / res), round((py - oy) / res)
                 if not (0 <= ix <= nx - 1 and 0 <= iy <= ny - 1):
                     return False
-                if not min(emb.dynamics.max_slope_rad - slope[iy][ix], emb.dynamics.max_step_m - step[iy][ix]) >= 0:
+                if not min(emb.dynamics.max_slope_rad - slope[iy][ix],
+                           emb.dynamics.max_step_m - step[iy][ix]) >= 0:
                     return False
         return True
 
@@ -346,11 +363,13 @@ class Reference:
             tw = traj.base_twist[:, h_exec - 1]
             brake_cmd = braking_actions(emb, tw, traj.ee_vel[:, h_exec - 1], emb.dt,
                                         gripper=actions[k:k + 1, h_exec - 1, 9])
-            brake = _as_lists(forward.continue_rollout(emb, traj, h_exec, brake_cmd, terrain=self.scene.terrain))
+            brake = _as_lists(forward.continue_rollout(emb, traj, h_exec, brake_cmd,
+                                                       terrain=self.scene.terrain))
             c6 = (brake["tracked"] and self.c1(brake) and self.c4(brake, tw[0].tolist())
                   and self.c5(brake) and self.c8(brake))
             act = actions[k].tolist()
-            out.append([self.c1(tr), self.c2(tr), self.c3(tr, act, state), self.c4(tr, list(state.base_twist)),
+            out.append([self.c1(tr), self.c2(tr), self.c3(tr, act, state),
+                        self.c4(tr, list(state.base_twist)),
                         self.c5(tr), bool(c6), self.c7(tr, pairs), self.c8(tr)])
         return out
 
@@ -358,7 +377,8 @@ class Reference:
 def _as_lists(traj: Trajectory) -> dict:
     """Candidate 0 of a trajectory as nested Python lists."""
     return {
-        "dt": traj.dt, "base_pose": traj.base_pose[0].tolist(), "base_twist": traj.base_twist[0].tolist(),
+        "dt": traj.dt, "base_pose": traj.base_pose[0].tolist(),
+        "base_twist": traj.base_twist[0].tolist(),
         "base_z": traj.base_z[0].tolist(), "q": traj.q[0].tolist(), "qd": traj.qd[0].tolist(),
         "ee_vel": traj.ee_vel[0].tolist(), "spheres": traj.spheres[0].tolist(),
         "radii": traj.radii.tolist(), "tracked": bool(traj.tracked[0]),
@@ -404,35 +424,43 @@ def main() -> None:
         ref_passed = np.array(ref.check(state, actions, H_EXEC))
         if not np.array_equal(verdict.passed, ref_passed):
             diff = np.argwhere(verdict.passed != ref_passed)
-            raise SystemExit(f"{name}: verdicts differ from the reference at (candidate, check) {diff.tolist()}")
-        t_fwd = _median_ms(lambda: forward.rollout(emb, state, actions, emb.dt, terrain=scene.terrain), args.reps)  # noqa: B023
+            raise SystemExit(f"{name}: verdicts differ from the reference at (candidate, check) "
+                             f"{diff.tolist()}")
+        t_fwd = _median_ms(lambda: forward.rollout(
+            emb, state, actions, emb.dt, terrain=scene.terrain), args.reps)  # noqa: B023
         traj = forward.rollout(emb, state, actions, emb.dt, terrain=scene.terrain)
-        brake_cmd = braking_actions(emb, traj.base_twist[:, H_EXEC - 1], traj.ee_vel[:, H_EXEC - 1], emb.dt,
+        brake_cmd = braking_actions(emb, traj.base_twist[:, H_EXEC - 1],
+                                    traj.ee_vel[:, H_EXEC - 1], emb.dt,
                                     gripper=actions[:, H_EXEC - 1, 9])
-        t_brake = _median_ms(lambda: forward.continue_rollout(emb, traj, H_EXEC, brake_cmd, terrain=scene.terrain),  # noqa: B023
-                             args.reps)
+        t_brake = _median_ms(lambda: forward.continue_rollout(
+            emb, traj, H_EXEC, brake_cmd, terrain=scene.terrain), args.reps)  # noqa: B023
         t_shield = _median_ms(lambda: shield.check(state, cand, scene, H_EXEC), args.reps)  # noqa: B023
         t_ref = _median_ms(lambda: ref.check(state, actions, H_EXEC), args.ref_reps)  # noqa: B023
         fails = verdict.passed.shape[0] - verdict.passed.sum(axis=0)
         t_checks = t_shield[1] - t_fwd[1] - t_brake[1]  # derived: CPU time outside the two rollouts
         rows.append((name, int(verdict.admissible.sum()), t_fwd, t_shield, t_ref,
-                     t_ref[1] / t_shield[1], " ".join(f"{int(f)}" for f in fails), t_brake, t_checks))
+                     t_ref[1] / t_shield[1], " ".join(f"{int(f)}" for f in fails), t_brake,
+                     t_checks))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"Shield.check, K={K}, H={H}, h_exec={H_EXEC}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
+    print(f"Shield.check, K={K}, H={H}, h_exec={H_EXEC}, "
+          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
           f"{os.cpu_count()} cores, load average {load:.1f}; times: median CPU ms (median wall ms)")
-    print(f"{'embodiment':21s} {'adm':>5s} {'rollout':>15s} {'brake rollout':>15s} {'Shield.check':>15s} "
-          f"{'fastest':>7s} {'checks':>7s} {'reference':>17s} {'speedup':>8s}  rejections per check c1..c8")
+    print(f"{'embodiment':21s} {'adm':>5s} {'rollout':>15s} {'brake rollout':>15s} "
+          f"{'Shield.check':>15s} {'fastest':>7s} {'checks':>7s} {'reference':>17s} "
+          f"{'speedup':>8s}  rejections per check c1..c8")
     for name, adm, tf, ts, tr, sp, fails, tb, tc in rows:
         print(f"{name:21s} {adm:2d}/{K} {tf[1]:6.2f} ({tf[0]:6.2f}) {tb[1]:6.2f} ({tb[0]:6.2f}) "
-              f"{ts[1]:6.2f} ({ts[0]:6.2f}) {ts[2]:7.2f} {tc:7.2f} {tr[1]:7.1f} ({tr[0]:7.1f}) {sp:7.1f}x  {fails}")
-    print("fastest = the fastest Shield.check call, CPU; checks = Shield.check CPU minus both rollouts (derived); "
-          "speedup = reference / Shield.check, CPU")
+              f"{ts[1]:6.2f} ({ts[0]:6.2f}) {ts[2]:7.2f} {tc:7.2f} {tr[1]:7.1f} ({tr[0]:7.1f}) "
+              f"{sp:7.1f}x  {fails}")
+    print("fastest = the fastest Shield.check call, CPU; checks = Shield.check CPU minus both "
+          "rollouts (derived); speedup = reference / Shield.check, CPU")
     assert N_CHECKS == 8
     worst_cpu = max(r[3][1] for r in rows)
     worst_wall = max(r[3][0] for r in rows)
     speedup = min(r[5] for r in rows)
-    print(f"shield K={K} H={H}: worst-case median {worst_cpu:.2f} ms CPU ({worst_wall:.2f} ms wall) incl. "
-          f"forward model; minimum speedup {speedup:.1f}x over the per-candidate pure-Python reference; same verdicts")
+    print(f"shield K={K} H={H}: worst-case median {worst_cpu:.2f} ms CPU ({worst_wall:.2f} ms "
+          f"wall) incl. forward model; minimum speedup {speedup:.1f}x over the per-candidate "
+          "pure-Python reference; same verdicts")
 
 
 if __name__ == "__main__":

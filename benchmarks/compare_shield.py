@@ -62,8 +62,8 @@ def worker(reps: int) -> None:
 
 def _run(src: Path, reps: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(src)}
-    done = subprocess.run([sys.executable, __file__, "--worker", "--reps", str(reps)], env=env, check=True,
-                          capture_output=True, text=True, cwd=ROOT / "benchmarks")
+    done = subprocess.run([sys.executable, __file__, "--worker", "--reps", str(reps)], env=env,
+                          check=True, capture_output=True, text=True, cwd=ROOT / "benchmarks")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -71,7 +71,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--against", help="git revision to compare with (e.g. HEAD~3)")
     ap.add_argument("--rounds", type=int, default=6)
-    ap.add_argument("--reps", type=int, default=60, help="Shield.check calls per embodiment and process")
+    ap.add_argument("--reps", type=int, default=60,
+                    help="Shield.check calls per embodiment and process")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -81,20 +82,24 @@ def main() -> None:
         ap.error("--against REV is required")
     with tempfile.TemporaryDirectory() as tmp:
         other = Path(tmp) / "other"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(other), args.against],
-                       check=True)
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(other),
+                        args.against], check=True)
         try:
             _run(other / "src", 1)  # compile the other tree's kernels into its own cache
             rounds = []  # (other tree's result, this tree's) per round
-            for r in range(args.rounds):  # alternate which tree goes first, so drift favours neither
+            # Alternate which tree goes first, so drift favours neither.
+            for r in range(args.rounds):
                 trees = (other / "src", ROOT / "src")[:: 1 if r % 2 == 0 else -1]
                 first, second = (_run(tree, args.reps) for tree in trees)
                 rounds.append((first, second) if r % 2 == 0 else (second, first))
         finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)], check=False)
-    print(f"Shield.check, K=16, H=16, CPU ms; {args.rounds} rounds of alternating processes, {args.reps} calls each; "
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)],
+                           check=False)
+    print(f"Shield.check, K=16, H=16, CPU ms; {args.rounds} rounds of alternating processes, "
+          f"{args.reps} calls each; "
           f"this tree vs {args.against}")
-    print(f"{'embodiment':22s} {'median call':>15s} {'fastest call':>15s} {'speed-up: median':>17s} {'fastest':>8s}")
+    print(f"{'embodiment':22s} {'median call':>15s} {'fastest call':>15s} "
+          f"{'speed-up: median':>17s} {'fastest':>8s}")
     for name in rounds[0][0]:
         old, new = [r[0][name] for r in rounds], [r[1][name] for r in rounds]
         if any(o["passed"] != n["passed"] for o, n in zip(old, new, strict=True)):
@@ -102,9 +107,12 @@ def main() -> None:
         cols = []
         for key in ("median", "fastest"):
             cols += [statistics.median(x[key] for x in old), statistics.median(x[key] for x in new)]
-        gain = [statistics.median(o[key] / n[key] for o, n in zip(old, new, strict=True)) for key in ("median", "fastest")]
-        print(f"{name:22s} {cols[0]:6.2f} -> {cols[1]:5.2f} {cols[2]:6.2f} -> {cols[3]:5.2f} {gain[0]:16.2f}x {gain[1]:7.2f}x")
-    print(f"CPU ms, medians over rounds; speed-up = {args.against} / this tree within each round; same verdicts")
+        gain = [statistics.median(o[key] / n[key] for o, n in zip(old, new, strict=True))
+                for key in ("median", "fastest")]
+        print(f"{name:22s} {cols[0]:6.2f} -> {cols[1]:5.2f} {cols[2]:6.2f} -> {cols[3]:5.2f} "
+              f"{gain[0]:16.2f}x {gain[1]:7.2f}x")
+    print(f"CPU ms, medians over rounds; speed-up = {args.against} / this tree within each round; "
+          "same verdicts")
 
 
 if __name__ == "__main__":
