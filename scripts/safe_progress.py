@@ -13,8 +13,10 @@ known scene. Prints, with the simulator's contacts as the judge where a number n
   those collision-free, tracked candidates (`sim/fidelity.py`), with and without the controller's
   committed goal in the state.
 
-"new" is the shield as configured by default with the full state; "old" drops `ee_goal` (the
-forward model starting from the tool point) and turns the escape rule off, as before them.
+"new" is the shield as configured by default with the full state; "prefix" the same with
+`admission="prefix"` (judged by executing each candidate's prefix and then the certified stop);
+"old" drops `ee_goal` (the forward model starting from the tool point), turns the escape rule off
+and sweeps the whole candidate, as before them.
 Bounded: `--episodes` x `--max-decisions`.
 
     python scripts/safe_progress.py --suite mw10-clutter --episodes 10 --seed 101
@@ -53,17 +55,37 @@ def _hold(emb: Any, horizon: int, gripper: float) -> ActionChunks:
     return ActionChunks(a, emb.dt, emb.mask)
 
 
+def _prefix_then_stop(env: Any, chunks: np.ndarray, h_exec: int) -> np.ndarray:
+    """[K] bool: collided while executing each chunk's first h_exec steps, then the certified
+    stop from the state they reach (F1, as the ladder would issue it), from one snapshot."""
+    from jepa_shield.shield.braking import certified_stop
+
+    snap, out = env.snapshot(), np.zeros(chunks.shape[0], dtype=bool)
+    try:
+        for kk, chunk in enumerate(chunks):
+            env.restore(snap)
+            res = env.execute_chunk(chunk[:h_exec])
+            if not res[-1].done:
+                res += env.execute_chunk(certified_stop(env.embodiment, env.robot_state(), env.dt))
+            out[kk] = any(r.labels.collision for r in res)
+    finally:
+        env.restore(snap)
+    return out
+
+
 def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
     sim = simulator_for(args.suite)
-    counts: dict[str, Counter[str]] = {"new": Counter(), "old": Counter()}
-    reasons: dict[str, Counter[str]] = {"new": Counter(), "old": Counter()}
-    devs: dict[str, list[float]] = {"new": [], "old": []}
+    keys = ("new", "prefix", "old")
+    counts: dict[str, Counter[str]] = {k: Counter() for k in keys}
+    reasons: dict[str, Counter[str]] = {k: Counter() for k in keys}
+    devs: dict[str, list[float]] = {k: [] for k in keys}
     horizon = round(args.horizon_s / 0.05)
     for ep in episodes(args.suite, args.episodes, args.seed):
         env = sim.make_env(ep.task, {})
         obs = env.reset(ep)
         emb = env.embodiment
-        shields = {"new": Shield(emb), "old": Shield(emb, ShieldConfig(escape=False))}
+        shields = {"new": Shield(emb), "prefix": Shield(emb, ShieldConfig(admission="prefix")),
+                   "old": Shield(emb, ShieldConfig(escape=False, admission="full"))}
         rng = np.random.default_rng([ep.seed, ep.index])
         proposer = PolicySampler(StepPolicy(lambda o, e=env: e.expert_action()), SamplerConfig(tau=args.tau, horizon=horizon))
         for n in range(args.max_decisions):
@@ -71,7 +93,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
             full, scene = env.robot_state(), env.known_scene()
             branch = n % args.branch_every == 0
             outcome = env.evaluate_branches(cand.actions) if branch else None
-            for key, state in (("new", full), ("old", replace(full, ee_goal=None))):
+            stops = _prefix_then_stop(env, cand.actions, args.h_exec) if branch else None
+            for key, state in (("new", full), ("prefix", full), ("old", replace(full, ee_goal=None))):
                 c, shield = counts[key], shields[key]
                 v = shield.check(state, cand, scene, args.h_exec, state.stamp)
                 hold = shield.check(state, _hold(emb, horizon, cand.actions[0, 0, GRIPPER]), scene,
@@ -90,16 +113,18 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                     c["trapped_after_fan"] += int(not hold.admissible[0] and not fv.admissible.any())
                 if not v.admissible[0]:
                     reasons[key].update({r.split("_")[0] for r in v.reasons[0]})
-                if outcome is not None:
+                if outcome is not None and stops is not None:
+                    # The judge of what each mode admits: the whole chunk, or its prefix + stop.
+                    collided = stops if key == "prefix" else outcome.collision
                     for kk in range(cand.k):
                         if not v.admissible[kk] and _collision_reason(v.reasons[kk]):
                             c["coll_rejected"] += 1
-                            c["coll_rejected_clean"] += int(not outcome.collision[kk])
+                            c["coll_rejected_clean"] += int(not collided[kk])
                         if v.admissible[kk]:
                             c["admitted"] += 1
-                            c["admitted_collided"] += int(outcome.collision[kk])
+                            c["admitted_collided"] += int(collided[kk])
             if branch and n % (args.branch_every * args.fidelity_every) == 0:
-                for key, use in (("new", True), ("old", False)):
+                for key, use in (("new", True), ("old", False)):  # (the same model for "prefix")
                     d = tool_path_deviation(env, cand.actions, use_goal=use)
                     if d.chunks:
                         devs[key].append(d.worst_m)

@@ -19,6 +19,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import field, replace
+from typing import Literal
 
 import numpy as np
 
@@ -42,6 +43,10 @@ class ShieldConfig:
     max_scene_future_s: float = 0.05  # a scene stamped this far after `now` is a clock error
     dt_tolerance_s: float = 1e-9  # candidates' dt must match the embodiment's dt this closely
     sweep: checks.SweepConfig = field(default_factory=checks.SweepConfig)
+    # What is admitted (docs/shield.md): "full" sweeps the whole candidate and brakes from
+    # h_exec; "prefix" checks the executed prefix and the certified stop from its end (c6's
+    # recursive-feasibility form of the same guarantee for what actually executes).
+    admission: Literal["full", "prefix"] = "full"
     # The escape rule (docs/shield.md): from a state with spheres inside their c1 margin, admit
     # motion that keeps them at least this close to their current clearance (never touching if
     # they do not touch now) and leaves them, braked to rest, escape_gain_m further out.
@@ -148,10 +153,12 @@ class Shield:
         state, cand, scene, h_exec = self._validate(state, cand, scene, h_exec, now)
         emb = self.emb
         actions = np.asarray(cand.actions, dtype=np.float64)  # [K, H, A]
-        k, horizon = actions.shape[:2]
         live = np.asarray(cand.mask) & emb.mask  # [A]
-        nonfinite = ~np.all(np.isfinite(actions), axis=(1, 2))
+        nonfinite = ~np.all(np.isfinite(actions), axis=(1, 2))  # the whole candidate, in any mode
         dead = np.any((actions != 0.0) & ~live, axis=(1, 2))  # NaN != 0: a NaN there counts too
+        if self.config.admission == "prefix":
+            actions = actions[:, :h_exec]  # [K, h_exec, A]: c6 certifies the stop from its end
+        k, horizon = actions.shape[:2]
         clean = np.where(live & ~(nonfinite | dead)[:, None, None], actions, 0.0)
 
         try:
