@@ -19,7 +19,7 @@ known scene. Prints, with the simulator's contacts as the judge where a number n
 and sweeps the whole candidate, as before them.
 Bounded: `--episodes` x `--max-decisions`.
 
-    python scripts/safe_progress.py --suite mw10-clutter --episodes 10 --seed 101
+    python scripts/safe_progress.py --suite mw10-clutter --episodes 10 --max-decisions 30
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
     reasons: dict[str, Counter[str]] = {k: Counter() for k in keys}
     devs: dict[str, list[float]] = {k: [] for k in keys}
     horizon = round(args.horizon_s / 0.05)
-    for ep in episodes(args.suite, args.episodes, args.seed):
+    for ep in episodes(args.suite, args.episodes, args.seed, args.split):
         env = sim.make_env(ep.task, {})
         obs = env.reset(ep)
         emb = env.embodiment
@@ -154,7 +154,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--suite", default="mw10-clutter")
     p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=101, help="episode seed (held out: no model saw it)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--split", default="eval", help="episode range (sim/suite.py): eval is held out")
     p.add_argument("--max-decisions", type=int, default=40)
     p.add_argument("--k", type=int, default=16)
     p.add_argument("--h-exec", type=int, default=2)
