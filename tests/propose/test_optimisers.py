@@ -114,3 +114,32 @@ def test_presets() -> None:
     assert CEMConfig.preset("fast").iterations < CEMConfig.preset("default").iterations
     with pytest.raises(ConfigError, match="unknown MPPI preset 'huge'; known: \\['default', 'fast'\\]"):
         MPPIConfig.preset("huge")
+
+
+def test_a_scene_in_the_context_steers_the_optimisers_clear_of_obstacles() -> None:
+    """A block sits on the straight line from the tool to the goal: with the shield's scene in the
+    context the best MPPI and CEM candidates pass it with more clearance than without, and the
+    objective's clearance term is 0 far from everything."""
+    from jepa_shield.propose.context import with_context
+    from jepa_shield.propose.objective import clearance_shortfall
+    from jepa_shield.shield import Scene
+
+    emb = embodiment("test_arm")
+    state = start_state(emb)
+    start = np.asarray(state.ee_pos)
+    goal = start + np.array([0.3, 0.0, 0.0])
+    block = Scene.from_boxes([((start + np.array([0.15, 0.0, 0.0])).tolist(), [0.02, 0.02, 0.02])],
+                             [-3.0, -3.0, -3.0], [3.0, 3.0, 3.0], 0.0)
+    policy = away_policy(np.zeros(3), slice(3, 6))
+    plain = observation(emb, state, goal)
+    aware = with_context(plain, scene=block)
+    for name, opt in _optimisers(policy).items():
+        closest = []
+        for obs in (plain, aware):
+            best = opt.propose(obs, emb, 4, np.random.default_rng(0)).actions[:1]
+            traj = kinematic_forward(emb, state, best, emb.dt)
+            closest.append(block.clearance(traj.spheres[0].reshape(-1, 3)).min())
+        assert closest[1] > closest[0] + 0.01, (name, closest)
+    far = Scene.from_boxes([([2.5, 2.5, 2.5], [0.01, 0.01, 0.01])], [-3.0, -3.0, -3.0], [3.0, 3.0, 3.0], 0.0)
+    traj = kinematic_forward(emb, state, np.zeros((2, H, len(emb.mask))), emb.dt)
+    np.testing.assert_array_equal(clearance_shortfall(traj, emb, far, 0.03), 0.0)

@@ -14,6 +14,8 @@ read simulator ground truth. The conventions (documented once, here):
 - **Skill targets.** `obs.extras["skill_targets"]` ([M, 3] world frame, m): points of interest a
   perception stack reports (handles, buttons, objects). The skill library anchors its primitives
   on them; the goal position is always one of the anchors.
+- **Scene.** `obs.extras["scene"]`: the shield's scene (anything with `clearance(x [N, 3]) -> [N]`),
+  so that the optimisers' objective can keep candidates clear of what the shield will reject.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ log = logging.getLogger(__name__)
 ROBOT_STATE_KEY = "robot_state"
 GOAL_KEY = "goal_pos"
 SKILL_TARGETS_KEY = "skill_targets"
+SCENE_KEY = "scene"
 
 # (emb, state, actions [K, H, A], dt) -> Trajectory; embodiment.forward.rollout by default.
 ForwardModel = Callable[[Embodiment, RobotState, np.ndarray, float], Trajectory]
@@ -103,11 +106,20 @@ def skill_targets(obs: Observation) -> np.ndarray:
     return t
 
 
+def scene_of(obs: Observation) -> Any:
+    """The reported scene (an object with a `clearance` method), or None."""
+    scene = obs.extras.get(SCENE_KEY)
+    if scene is not None and not callable(getattr(scene, "clearance", None)):
+        raise InputError(f"observation.extras[{SCENE_KEY!r}]: expected an object with clearance(x)")
+    return scene
+
+
 def with_context(
     obs: Observation,
     state: RobotState | None = None,
     goal_pos: np.ndarray | None = None,
     targets: np.ndarray | None = None,
+    scene: Any = None,
 ) -> Observation:
     """A copy of `obs` whose extras carry the proposer conventions above (others kept)."""
     extras = dict(obs.extras)
@@ -115,6 +127,7 @@ def with_context(
         (ROBOT_STATE_KEY, state),
         (GOAL_KEY, goal_pos),
         (SKILL_TARGETS_KEY, targets),
+        (SCENE_KEY, scene),
     ):
         if value is not None:
             extras[key] = value

@@ -5,15 +5,20 @@
            + w_prior * mean_t ||(a_t - a_t^warm) / s||^2
            + w_untracked * [model could not track] + w_limits * (fraction of steps that break a
              joint or workspace limit; graded, so the optimisers can climb back to feasibility)
+           + w_clearance * mean_t max(0, clearance_m - min_s (d_s,t - r_s - sensor margin))
 
 p_t is the tracked point of the forward model's trajectory (tool point, or base xy), g the goal
 position (context.goal_position), s the channel scales (velocity limits), a_{-1} the command the
 robot executes now (from its measured velocities). The gripper channel is excluded from the
 action terms: it is a discrete choice the forward model does not see. Only the robot's own state,
-goal and model enter: no simulator ground truth.
+goal and model enter: no simulator ground truth. The clearance term needs the shield's scene in
+the observation's context (context.scene_of): d_s,t is the scene's clearance of sphere s's
+centre after step t, so candidates stay `clearance_m` beyond what c1 requires where they can.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +40,8 @@ class ObjectiveConfig:
     w_prior: float = 0.01  # stay near the warm start (its semantic region)
     w_untracked: float = 1.0
     w_limits: float = 10.0
+    w_clearance: float = 20.0  # per metre of mean shortfall (only with a scene in the context)
+    clearance_m: float = 0.03  # wanted clearance beyond c1's requirement
 
 
 def _normalised(actions: np.ndarray, emb: Embodiment) -> np.ndarray:
@@ -59,6 +66,7 @@ def objective(
     goal: np.ndarray | None,
     cfg: ObjectiveConfig,
     warm: np.ndarray | None = None,
+    scene: Any = None,
 ) -> np.ndarray:
     """[K] cost of candidates `actions` [K, H, A] whose predicted trajectory is `traj`."""
     an = _normalised(actions, emb)  # [K, H, A]
@@ -75,4 +83,15 @@ def objective(
     q_pos, q_speed = joint_violation_steps(traj, emb)  # [K, H+1], [K, H]
     broken = (q_pos | workspace_violation_steps(traj, emb))[:, 1:] | q_speed  # [K, H]
     cost += cfg.w_untracked * ~np.asarray(traj.tracked, dtype=bool) + cfg.w_limits * broken.mean(1)
+    if scene is not None and cfg.w_clearance and traj.spheres.shape[2]:
+        cost += cfg.w_clearance * clearance_shortfall(traj, emb, scene, cfg.clearance_m).mean(axis=1)
     return cost
+
+
+def clearance_shortfall(traj: Trajectory, emb: Embodiment, scene: Any, want_m: float) -> np.ndarray:
+    """[K, H] how far (m) the closest sphere after each step falls short of c1's requirement
+    plus want_m (0 where it does not)."""
+    k, t1, s, _ = traj.spheres.shape
+    c = np.asarray(scene.clearance(traj.spheres[:, 1:].reshape(-1, 3)), dtype=np.float64).reshape(k, t1 - 1, s)
+    gap = c - (np.asarray(traj.radii) + emb.sensor_margin_m)  # [K, H, S]
+    return np.maximum(0.0, want_m - np.min(gap, axis=-1))

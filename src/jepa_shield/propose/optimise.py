@@ -10,12 +10,18 @@ objective than the warm start.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from jepa_shield.embodiment.spec import Embodiment
-from jepa_shield.propose.context import ForwardModel, goal_position, robot_state, tracked_point
+from jepa_shield.propose.context import (
+    ForwardModel,
+    goal_position,
+    robot_state,
+    scene_of,
+    tracked_point,
+)
 from jepa_shield.propose.control_space import channel_scale
 from jepa_shield.propose.objective import ObjectiveConfig, objective
 from jepa_shield.propose.policy import Policy, ZeroPolicy, nominal_chunk
@@ -34,6 +40,7 @@ class Problem:
     warm: np.ndarray  # [H, A] the policy's nominal chunk
     forward: ForwardModel
     cfg: ObjectiveConfig
+    scene: Any = None  # the shield's scene, for the objective's clearance term (None: no term)
 
     @staticmethod
     def build(
@@ -57,12 +64,12 @@ class Problem:
             ]
         else:
             goal = goal_position(obs, emb)
-        return Problem(emb, state, goal, warm, forward, cfg)
+        return Problem(emb, state, goal, warm, forward, cfg, scene_of(obs))
 
     def cost(self, actions: np.ndarray) -> np.ndarray:
         """[K] objective of actions [K, H, A] (one batched forward rollout)."""
         traj = self.forward(self.emb, self.state, actions, self.emb.dt)
-        return objective(traj, actions, self.emb, self.state, self.goal, self.cfg, self.warm)
+        return objective(traj, actions, self.emb, self.state, self.goal, self.cfg, self.warm, self.scene)
 
     def noise_scale(self, fraction: float) -> np.ndarray:
         """[A] exploration std per channel; the gripper keeps the warm start's decision."""
