@@ -84,14 +84,17 @@ def objective(
     broken = (q_pos | workspace_violation_steps(traj, emb))[:, 1:] | q_speed  # [K, H]
     cost += cfg.w_untracked * ~np.asarray(traj.tracked, dtype=bool) + cfg.w_limits * broken.mean(1)
     if scene is not None and cfg.w_clearance and traj.spheres.shape[2]:
-        cost += cfg.w_clearance * clearance_shortfall(traj, emb, scene, cfg.clearance_m).mean(axis=1)
+        short = clearance_shortfall(traj, emb, scene, cfg.clearance_m)  # [K, H]
+        cost += cfg.w_clearance * short.mean(axis=1)
     return cost
 
 
-def clearance_shortfall(traj: Trajectory, emb: Embodiment, scene: Any, want_m: float) -> np.ndarray:
+def clearance_shortfall(traj: Trajectory, emb: Embodiment, scene: Any,
+                        want_m: float) -> np.ndarray:
     """[K, H] how far (m) the closest sphere after each step falls short of c1's requirement
     plus want_m (0 where it does not)."""
     k, t1, s, _ = traj.spheres.shape
-    c = np.asarray(scene.clearance(traj.spheres[:, 1:].reshape(-1, 3)), dtype=np.float64).reshape(k, t1 - 1, s)
+    c = np.asarray(scene.clearance(traj.spheres[:, 1:].reshape(-1, 3)), dtype=np.float64)
+    c = c.reshape(k, t1 - 1, s)
     gap = c - (np.asarray(traj.radii) + emb.sensor_margin_m)  # [K, H, S]
     return np.maximum(0.0, want_m - np.min(gap, axis=-1))

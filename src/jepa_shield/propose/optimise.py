@@ -69,7 +69,8 @@ class Problem:
     def cost(self, actions: np.ndarray) -> np.ndarray:
         """[K] objective of actions [K, H, A] (one batched forward rollout)."""
         traj = self.forward(self.emb, self.state, actions, self.emb.dt)
-        return objective(traj, actions, self.emb, self.state, self.goal, self.cfg, self.warm, self.scene)
+        return objective(traj, actions, self.emb, self.state, self.goal, self.cfg, self.warm,
+                         self.scene)
 
     def noise_scale(self, fraction: float) -> np.ndarray:
         """[A] exploration std per channel; the gripper keeps the warm start's decision."""
