@@ -14,7 +14,9 @@ def test_log_lines_report_units_rates_and_eta(caplog):
     assert first.startswith("level 4: 2/4 episodes (50%), ") and "episodes/s" in first
     assert "success 50%, collision 0%" in first and "ETA " in first
     last = caplog.records[-1].getMessage()
-    assert "4/4 episodes (100%)" in last and "success 75%, collision 25%" in last and "done in" in last
+    assert (
+        "4/4 episodes (100%)" in last and "success 75%, collision 25%" in last and "done in" in last
+    )
 
 
 def test_resumed_runs_rate_only_what_this_run_did(caplog):

@@ -54,11 +54,19 @@ class RunProgress:
 
         console = Console(stderr=True)
         if self._tty if self._tty is not None else console.is_terminal:
-            self._bar = Progress(TextColumn(f"[bold]{self.label}"), BarColumn(), MofNCompleteColumn(),
-                                 TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}"),
-                                 console=console)  # fmt: skip
+            self._bar = Progress(
+                TextColumn(f"[bold]{self.label}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[info]}"),
+                console=console,
+            )
             self._bar.__enter__()
-            self._task = self._bar.add_task(self.label, total=self.total, completed=self.done, info="")
+            self._task = self._bar.add_task(
+                self.label, total=self.total, completed=self.done, info=""
+            )
         return self
 
     def advance(self, n: int = 1, info: str | None = None, **counts: float) -> None:
@@ -81,7 +89,10 @@ class RunProgress:
         left = self.total - self.done
         eta = _duration(left / rate) if rate > 0 else "unknown"
         pct = f" ({100 * self.done / self.total:.0f}%)" if self.total else ""
-        parts = [f"{self.label}: {self.done}/{self.total} {self.unit}{pct}", f"{rate:.3g} {self.unit}/s"]
+        parts = [
+            f"{self.label}: {self.done}/{self.total} {self.unit}{pct}",
+            f"{rate:.3g} {self.unit}/s",
+        ]
         if self._rates():
             parts.append(self._rates())
         parts.append(f"ETA {eta}" if left > 0 else f"done in {_duration(elapsed)}")

@@ -40,11 +40,11 @@ Some **bold** text & a [recording](recordings/a.rrd).
 """
     page = to_html(md, tmp_path)
     assert "<h1>Title with <code>code</code></h1>" in page
-    assert "<strong>bold</strong> text &amp; a <a href=\"recordings/a.rrd\">recording</a>" in page
+    assert '<strong>bold</strong> text &amp; a <a href="recordings/a.rrd">recording</a>' in page
     assert page.count("<tr>") == 3 and "<td>75.0</td>" in page and "<th>success %</th>" in page
     assert "<li>one</li><li>two</li>" in page
     assert 'src="data:image/png;base64,' in page
-    assert "(figure not available: missing.png)" in page and "missing.png\"" not in page
+    assert "(figure not available: missing.png)" in page and 'missing.png"' not in page
 
 
 def test_index_html_needs_no_network(tmp_path):
@@ -56,7 +56,9 @@ def test_index_html_needs_no_network(tmp_path):
     assert "Provenance" in page and "commit" in page
 
 
-needs_metaworld = pytest.mark.skipif(importlib.util.find_spec("metaworld") is None, reason="no metaworld")
+needs_metaworld = pytest.mark.skipif(
+    importlib.util.find_spec("metaworld") is None, reason="no metaworld"
+)
 
 
 @needs_metaworld
@@ -77,7 +79,9 @@ def test_level4_writes_index_html_that_links_its_recordings(level4_recorded):
 @needs_metaworld
 def test_report_renders_in_headless_chromium(level4_recorded, tmp_path):
     if chromium() is None:
-        pytest.skip("no chromium: `make test-browser` installs Debian's chromium and runs this test")
+        pytest.skip(
+            "no chromium: `make test-browser` installs Debian's chromium and runs this test"
+        )
     shot = tmp_path / "report.png"
     check = check_report(level4_recorded / "index.html", shot)
     assert check["images"] == 2 and check["decoded"] == check["images"]  # rates figure, one strip
@@ -87,8 +91,12 @@ def test_report_renders_in_headless_chromium(level4_recorded, tmp_path):
 
 def test_browser_check_sees_a_broken_image_and_an_empty_table(tmp_path):
     if chromium() is None:
-        pytest.skip("no chromium: `make test-browser` installs Debian's chromium and runs this test")
+        pytest.skip(
+            "no chromium: `make test-browser` installs Debian's chromium and runs this test"
+        )
     page = tmp_path / "index.html"
-    page.write_text('<html><head></head><body><img src="data:image/png;base64,AAAA">'
-                    "<table><tbody></tbody></table></body></html>")  # fmt: skip
+    page.write_text(
+        '<html><head></head><body><img src="data:image/png;base64,AAAA">'
+        "<table><tbody></tbody></table></body></html>"
+    )
     assert check_report(page) == {"images": 1, "decoded": 0, "tables": 1, "rows": [0]}

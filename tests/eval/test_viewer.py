@@ -29,11 +29,16 @@ from jepa_shield.types import (
     ShieldVerdict,
 )
 
-EMB = parse_embodiment({
-    "name": "toy_arm", "kind": "arm", "control": "ee_twist",
-    "live_channels": ["ee_vx", "ee_vy", "ee_vz", "gripper"], "dt": 0.05,
-    "limits": {"ee_lin_vel": 1.0, "brake_decel_mps2": 2.0, "reaction_time_s": 0.05},
-})  # fmt: skip
+EMB = parse_embodiment(
+    {
+        "name": "toy_arm",
+        "kind": "arm",
+        "control": "ee_twist",
+        "live_channels": ["ee_vx", "ee_vy", "ee_vz", "gripper"],
+        "dt": 0.05,
+        "limits": {"ee_lin_vel": 1.0, "brake_decel_mps2": 2.0, "reaction_time_s": 0.05},
+    }
+)
 K, H = 4, 6
 
 
@@ -71,8 +76,11 @@ def _state(t: float) -> RobotState:
 def _results(first: int, n: int, contacts: set[int]) -> list:
     out = []
     for i in range(first, first + n):
-        obs = Observation(state=np.array([0.01 * i, 0.0, 0.2]),
-                          rgb=np.full((1, 8, 8, 3), i, np.uint8), depth=np.ones((1, 8, 8), np.float32))  # fmt: skip
+        obs = Observation(
+            state=np.array([0.01 * i, 0.0, 0.2]),
+            rgb=np.full((1, 8, 8, 3), i, np.uint8),
+            depth=np.ones((1, 8, 8), np.float32),
+        )
         out.append(SimpleNamespace(obs=obs, labels=SimpleNamespace(collision=i in contacts)))
     return out
 
@@ -87,13 +95,25 @@ def _count(batches, column: str) -> int:
 
 
 def _rows(batches, column: str) -> list:
-    return [v for b in batches if column in b.schema.names for v in b.column(column).to_pylist() if v is not None]
+    return [
+        v
+        for b in batches
+        if column in b.schema.names
+        for v in b.column(column).to_pylist()
+        if v is not None
+    ]
 
 
 @pytest.fixture(scope="module")
 def scripted(tmp_path_factory):
     """Three decisions: a mixed set (conformal rule on), then two sets the shield rejects."""
-    speeds = [[0.1, 0.2, 0.9, 0.3], [0.9, 0.8, 0.7, 0.6], [0.9, 0.8, 0.7, 0.6], [0.9] * 8, [0.9] * 8]
+    speeds = [
+        [0.1, 0.2, 0.9, 0.3],
+        [0.9, 0.8, 0.7, 0.6],
+        [0.9, 0.8, 0.7, 0.6],
+        [0.9] * 8,
+        [0.9] * 8,
+    ]
     cfg = ControllerConfig(k=K, h_exec=2, conformal_threshold=0.5)
     ctl = Controller(EMB, ScriptedProposer(speeds), TableScorer(), LimitShield(), cfg)
     trace = EpisodeTrace("scripted", EMB, EMB.dt, None, SimStep(0, 0.0, np.zeros(3), False))
@@ -110,16 +130,30 @@ def test_candidates_are_split_by_verdict_with_their_first_reason_code(scripted):
     trace, ctl, rec = scripted
     first = trace.decisions[0].record
     assert first.decision.rung == Rung.CANDIDATE
-    assert [rejection_reason(first, k) for k in range(K)] == [None, None, "c3_vel_acc", "conformal_p_coll"]
+    assert [rejection_reason(first, k) for k in range(K)] == [
+        None,
+        None,
+        "c3_vel_acc",
+        "conformal_p_coll",
+    ]
     rejected = _rows(rec["/world/candidates/rejected"], "LineStrips3D:labels")
     assert rejected[0] == ["2 c3_vel_acc", "3 conformal_p_coll"]
     assert rejected[1] == [f"{k} c3_vel_acc" for k in range(K)]  # the whole set rejected
     executed = _rows(rec["/world/candidates/executed"], "LineStrips3D:labels")
-    assert executed == [[str(first.decision.chosen)]]  # only the first decision executed a candidate
+    assert executed == [
+        [str(first.decision.chosen)]
+    ]  # only the first decision executed a candidate
     # Every candidate of every set is drawn once, in exactly one group.
-    total = sum(_count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips") for g in ("admitted", "rejected", "executed"))
+    total = sum(
+        _count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips")
+        for g in ("admitted", "rejected", "executed")
+    )
     assert total == ctl.counts["candidates"] == 3 * K
-    assert _count(rec["/world/candidates/rejected"], "LineStrips3D:strips") == ctl.counts["rejected"] == 2 + 2 * K
+    assert (
+        _count(rec["/world/candidates/rejected"], "LineStrips3D:strips")
+        == ctl.counts["rejected"]
+        == 2 + 2 * K
+    )
 
 
 def test_risks_scores_rungs_and_contacts_are_logged_per_decision(scripted):
@@ -150,7 +184,9 @@ def test_recording_selectors():
         wanted(("misses",), r)
 
 
-needs_metaworld = pytest.mark.skipif(importlib.util.find_spec("metaworld") is None, reason="no metaworld")
+needs_metaworld = pytest.mark.skipif(
+    importlib.util.find_spec("metaworld") is None, reason="no metaworld"
+)
 
 
 @needs_metaworld
@@ -158,13 +194,20 @@ def test_level4_episode_recording_matches_the_closed_loop(level4_recorded):
     """B9 (the oracle's risks) on one short episode: the recording's counts are the loop's."""
     import csv
 
-    res = next(r for r in csv.DictReader(open(level4_recorded / "episodes.csv")) if r["config"] == "B9")
-    n = {k: int(res[k]) for k in ("decisions", "candidates", "rejected", "steps", "collision_events")}
+    res = next(
+        r for r in csv.DictReader(open(level4_recorded / "episodes.csv")) if r["config"] == "B9"
+    )
+    n = {
+        k: int(res[k]) for k in ("decisions", "candidates", "rejected", "steps", "collision_events")
+    }
     rec = read_recording(res["recording"])
     rungs = [int(v[0]) for v in _rows(rec["/decision/rung"], "Scalars:scalars")]
     assert len(rungs) == n["decisions"] > 0
     assert {r.name: rungs.count(int(r)) for r in Rung} == {r.name: int(res[r.name]) for r in Rung}
-    total = sum(_count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips") for g in ("admitted", "rejected", "executed"))
+    total = sum(
+        _count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips")
+        for g in ("admitted", "rejected", "executed")
+    )
     assert total == n["candidates"] > 0
     assert _count(rec["/world/candidates/rejected"], "LineStrips3D:strips") == n["rejected"]
     assert _count(rec["/world/candidates/executed"], "LineStrips3D:strips") == int(res["CANDIDATE"])
@@ -187,11 +230,23 @@ def test_dataset_episode_recording_replays_and_checks_every_candidate_set(tmp_pa
     from jepa_shield.collect import CollectConfig, collect
     from jepa_shield.data.lerobot import DatasetReader
 
-    cfg = CollectConfig(suite="mw-wall", episodes=1, candidate_every=4, k=3, horizon_s=0.2, max_steps=9)
+    cfg = CollectConfig(
+        suite="mw-wall", episodes=1, candidate_every=4, k=3, horizon_s=0.2, max_steps=9
+    )
     collect(cfg, tmp_path / "data", workers=1)
     ep = DatasetReader(tmp_path / "data").load_episode(0)
-    result = CliRunner().invoke(app, ["view", "--dataset", str(tmp_path / "data"), "--episode", "0",
-                                      "--out", str(tmp_path / "ep.rrd")])  # fmt: skip
+    result = CliRunner().invoke(
+        app,
+        [
+            "view",
+            "--dataset",
+            str(tmp_path / "data"),
+            "--episode",
+            "0",
+            "--out",
+            str(tmp_path / "ep.rrd"),
+        ],
+    )
     assert result.exit_code == 0, result.output
     rec = read_recording(tmp_path / "ep.rrd")
     text = _rows(rec["/episode"], "TextDocument:text")[0][0]
@@ -200,10 +255,12 @@ def test_dataset_episode_recording_replays_and_checks_every_candidate_set(tmp_pa
     assert ep.candidates is not None
     n_sets = ep.candidates.n_sets
     assert len(_rows(rec["/decision/rung"], "Scalars:scalars")) == n_sets == 2
-    total = sum(_count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips") for g in ("admitted", "rejected"))
+    total = sum(
+        _count(rec[f"/world/candidates/{g}"], "LineStrips3D:strips")
+        for g in ("admitted", "rejected")
+    )
     assert total == 3 * n_sets
     assert len(_rows(rec["/shield/missed"], "Scalars:scalars")) == n_sets
     coll = [v[0] for v in _rows(rec["/sim/collision"], "Scalars:scalars")]
     assert coll == [0.0, *ep.collision.astype(float)]
     assert _count(rec["/world/camera/rgb"], "Image:buffer") == ep.length + 1
-

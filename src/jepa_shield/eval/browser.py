@@ -41,14 +41,26 @@ def chromium() -> str | None:
 
 
 def _run(exe: str, page: Path, profile: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
-             f"--user-data-dir={profile}", "--virtual-time-budget=5000"]  # fmt: skip
-    return subprocess.run([exe, *flags, *args, page.resolve().as_uri()], capture_output=True, text=True, timeout=180)
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--hide-scrollbars",
+        f"--user-data-dir={profile}",
+        "--virtual-time-budget=5000",
+    ]
+    return subprocess.run(
+        [exe, *flags, *args, page.resolve().as_uri()], capture_output=True, text=True, timeout=180
+    )
 
 
-def check_report(index: str | Path, screenshot: str | Path | None = None,
-                 window: tuple[int, int] = (1280, 2200)) -> dict[str, Any]:  # fmt: skip
+def check_report(
+    index: str | Path, screenshot: str | Path | None = None, window: tuple[int, int] = (1280, 2200)
+) -> dict[str, Any]:
     """Images (found, decoded) and rows per table of `index` as Chromium renders it; with
     `screenshot`, a PNG of the page's top in a window of `window` pixels."""
     exe = chromium()
@@ -66,8 +78,13 @@ def check_report(index: str | Path, screenshot: str | Path | None = None,
             raise RuntimeError(f"chromium returned no check result: {dom.stderr[-1000:]}")
         result: dict[str, Any] = json.loads(m.group(1).replace("&quot;", '"'))
         if screenshot is not None:
-            _run(exe, index, Path(tmp) / "profile", f"--screenshot={Path(screenshot).resolve()}",
-                 f"--window-size={window[0]},{window[1]}")  # fmt: skip
+            _run(
+                exe,
+                index,
+                Path(tmp) / "profile",
+                f"--screenshot={Path(screenshot).resolve()}",
+                f"--window-size={window[0]},{window[1]}",
+            )
     return result
 
 

@@ -72,11 +72,16 @@ def write_html(markdown_path: str | Path) -> Path:
     text = md_path.read_text()
     title = next((ln[2:].strip() for ln in text.splitlines() if ln.startswith("# ")), base.name)
     body = to_html(text, base)
-    rows = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in provenance().items())
-    page = (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-            f"<title>{html.escape(_plain(title))}</title><style>{STYLE}</style></head><body>\n{body}\n"
-            f"<div class=\"provenance\"><h3>Provenance</h3><table>{rows}</table></div>\n</body></html>\n")  # fmt: skip
+    rows = "".join(
+        f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
+        for k, v in provenance().items()
+    )
+    page = (
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f'<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f"<title>{html.escape(_plain(title))}</title><style>{STYLE}</style></head><body>\n{body}\n"
+        f'<div class="provenance"><h3>Provenance</h3><table>{rows}</table></div>\n</body></html>\n'
+    )
     out = base / "index.html"
     out.write_text(page)
     return out
@@ -132,8 +137,11 @@ def _cells(row: str) -> list[str]:
 def _table(block: list[str], base: Path) -> str:
     header, body = block[0], [r for r in block[1:] if not re.fullmatch(r"\|?[\s:|-]+\|?", r)]
     head = "".join(f"<th>{_inline(c, base)}</th>" for c in _cells(header))
-    rows = "".join("<tr>" + "".join(f"<td>{_inline(c, base)}</td>" for c in _cells(r)) + "</tr>" for r in body)
-    return f'<div class="table"><table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table></div>'
+    rows = "".join(
+        "<tr>" + "".join(f"<td>{_inline(c, base)}</td>" for c in _cells(r)) + "</tr>" for r in body
+    )
+    table = f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>"
+    return f'<div class="table">{table}</div>'
 
 
 def _inline(text: str, base: Path) -> str:
@@ -152,7 +160,9 @@ def _spans(text: str) -> str:
     links: list[str] = []
 
     def keep(m: re.Match[str]) -> str:
-        links.append(f'<a href="{html.escape(m.group(2), quote=True)}">{html.escape(m.group(1))}</a>')
+        links.append(
+            f'<a href="{html.escape(m.group(2), quote=True)}">{html.escape(m.group(1))}</a>'
+        )
         return f"\x00{len(links) - 1}\x00"
 
     s = html.escape(_LINK.sub(keep, text), quote=False)
@@ -171,4 +181,3 @@ def _image(alt: str, src: str, base: Path) -> str:
 
 def _plain(text: str) -> str:
     return _CODE.sub(r"\1", _BOLD.sub(r"\1", text))
-

@@ -43,7 +43,9 @@ class DecisionTrace:
     sim_time_s: float
     state: RobotState
     record: StepRecord | None  # the controller's log entry (None: a dataset step without a set)
-    boxes: tuple[np.ndarray, np.ndarray]  # obstacle boxes of the shield's scene: lower, upper [B, 3]
+    boxes: tuple[
+        np.ndarray, np.ndarray
+    ]  # obstacle boxes of the shield's scene: lower, upper [B, 3]
     executed: tuple[SimStep, ...]
     # [K] bool: each candidate's realised collision within its horizon (dataset candidate sets)
     realised_collision: np.ndarray | None = None
@@ -65,7 +67,9 @@ class EpisodeTrace:
     meta: dict[str, Any] = field(default_factory=dict)  # config, task, index, seed, outcome
     decisions: list[DecisionTrace] = field(default_factory=list)
 
-    def add(self, state: RobotState, scene: Any, record: StepRecord | None, results: list[Any]) -> None:
+    def add(
+        self, state: RobotState, scene: Any, record: StepRecord | None, results: list[Any]
+    ) -> None:
         """Append one decision: `record` is the controller's log entry, `results` the simulator's
         StepResults of the executed chunk."""
         last = self.sim_steps[-1]
@@ -90,7 +94,11 @@ def _boxes(scene: Any) -> tuple[np.ndarray, np.ndarray]:
 def sim_step(step: int, dt: float, obs: Any, collision: bool) -> SimStep:
     """A SimStep from an Observation: its newest frame and the tool position it reports."""
     rs = (obs.extras or {}).get("robot_state")
-    ee = np.asarray(rs.ee_pos, np.float64) if rs is not None else np.asarray(obs.state[:3], np.float64)
+    ee = (
+        np.asarray(rs.ee_pos, np.float64)
+        if rs is not None
+        else np.asarray(obs.state[:3], np.float64)
+    )
     rgb = obs.rgb[-1] if obs.rgb is not None and len(obs.rgb) else None
     depth = obs.depth[-1] if obs.depth is not None and len(obs.depth) else None
     return SimStep(step, step * dt, ee.copy(), bool(collision), rgb, depth)
@@ -122,7 +130,9 @@ SELECTORS: tuple[str, ...] = ("all", "collision", "f4", "failure")
 def check_selectors(selectors: tuple[str, ...]) -> None:
     unknown = set(selectors) - set(SELECTORS)
     if unknown:
-        raise ValueError(f"unknown recording selector(s) {sorted(unknown)}; expected {list(SELECTORS)}")
+        raise ValueError(
+            f"unknown recording selector(s) {sorted(unknown)}; expected {list(SELECTORS)}"
+        )
 
 
 def wanted(selectors: tuple[str, ...], result: Any) -> bool:
@@ -163,11 +173,24 @@ def dataset_trace(root: str, episode: int, h_exec: int = 1) -> EpisodeTrace:
             depth = ep.depth[t] if ep.depth is not None and t < len(ep.depth) else step.depth
             return SimStep(step.step, step.sim_time_s, step.ee_pos, step.collision, rgb, depth)
 
-        meta = {"dataset": str(root), "episode": episode, "suite": suite, "task": ep.task,
-                "index": spec.index, "seed": ep.seed, "success": ep.succeeded,
-                "collision": bool(ep.collision.any())}  # fmt: skip
-        trace = EpisodeTrace(f"dataset {root} episode {episode} ({ep.task})", env.embodiment, env.dt,
-                             env.camera_model(), frame(0, obs), meta)  # fmt: skip
+        meta = {
+            "dataset": str(root),
+            "episode": episode,
+            "suite": suite,
+            "task": ep.task,
+            "index": spec.index,
+            "seed": ep.seed,
+            "success": ep.succeeded,
+            "collision": bool(ep.collision.any()),
+        }
+        trace = EpisodeTrace(
+            f"dataset {root} episode {episode} ({ep.task})",
+            env.embodiment,
+            env.dt,
+            env.camera_model(),
+            frame(0, obs),
+            meta,
+        )
         sets = ep.candidates
         at = {int(t): m for m, t in enumerate(sets.frame_index)} if sets is not None else {}
         shield, dev = Shield(env.embodiment), 0.0
@@ -177,22 +200,39 @@ def dataset_trace(root: str, episode: int, h_exec: int = 1) -> EpisodeTrace:
             record, realised = None, None
             if sets is not None and t in at:
                 m = at[t]
-                cand = ActionChunks(sets.actions[m].astype(np.float64), env.dt, env.embodiment.mask, m)
+                cand = ActionChunks(
+                    sets.actions[m].astype(np.float64), env.dt, env.embodiment.mask, m
+                )
                 verdict = shield.check(state, cand, scene, h_exec, state.stamp)
-                decision = Decision(Rung.CANDIDATE, ep.action[t : t + 1].astype(np.float64), None,
-                                    False, "skipped", verdict.admissible, None, {}, verdict.reasons)  # fmt: skip
+                decision = Decision(
+                    Rung.CANDIDATE,
+                    ep.action[t : t + 1].astype(np.float64),
+                    None,
+                    False,
+                    "skipped",
+                    verdict.admissible,
+                    None,
+                    {},
+                    verdict.reasons,
+                )
                 record = StepRecord(state.stamp, m, decision, None, verdict, cand)
                 realised = sets.collision[m]
             # The dataset holds the frame before each action: the last one is rendered here.
-            res = env.step(ep.action[t].astype(np.float64), render=frames is None or t + 1 >= len(frames))
+            res = env.step(
+                ep.action[t].astype(np.float64), render=frames is None or t + 1 >= len(frames)
+            )
             obs = res.obs
             step = frame(t + 1, obs)
-            trace.decisions.append(DecisionTrace(t, t * env.dt, state, record, _boxes(scene), (step,), realised))
+            trace.decisions.append(
+                DecisionTrace(t, t * env.dt, state, record, _boxes(scene), (step,), realised)
+            )
             if res.done:
                 break
         trace.meta["replay_state_dev"] = dev
         if dev > 1e-3:
-            log.warning("replay of episode %d deviates from the recording by up to %.3g", episode, dev)
+            log.warning(
+                "replay of episode %d deviates from the recording by up to %.3g", episode, dev
+            )
         return trace
     finally:
         env.close()

@@ -4,7 +4,7 @@ Entities (two timelines: `step`, the control step, and `sim_time`, simulated sec
 
     world/obstacles                  Boxes3D      the shield's scene at each decision
     world/tool/path, world/tool/now  LineStrips3D / Points3D, the tool's executed path
-    world/contacts                   Points3D     the tool at every step the simulator reported a collision
+    world/contacts                   Points3D     the tool at each step with a simulator collision
     world/candidates/{admitted,rejected,executed}
                                      LineStrips3D every candidate's tool path (forward model),
                                                   labelled with its index and first reason code
@@ -51,10 +51,15 @@ def write_recording(trace: EpisodeTrace, path: str | Path) -> Path:
     if trace.camera is not None:
         cam = trace.camera
         w2c = np.asarray(cam.world_from_camera)
-        rec.log("world/camera", rr.Transform3D(translation=w2c[:3, 3], mat3x3=w2c[:3, :3]), static=True)
+        rec.log(
+            "world/camera", rr.Transform3D(translation=w2c[:3, 3], mat3x3=w2c[:3, :3]), static=True
+        )
         size = trace.initial.rgb.shape[:2] if trace.initial.rgb is not None else (0, 0)
-        rec.log("world/camera", rr.Pinhole(image_from_camera=np.asarray(cam.intrinsics),
-                                           resolution=[size[1], size[0]]), static=True)  # fmt: skip
+        rec.log(
+            "world/camera",
+            rr.Pinhole(image_from_camera=np.asarray(cam.intrinsics), resolution=[size[1], size[0]]),
+            static=True,
+        )
     path_so_far: list[np.ndarray] = []
     _log_sim_step(rec, trace.initial, path_so_far)
     for d in trace.decisions:
@@ -78,7 +83,9 @@ def _log_sim_step(rec: Any, s: SimStep, path_so_far: list[np.ndarray]) -> None:
     path_so_far.append(s.ee_pos)
     rec.log("world/tool/now", rr.Points3D([s.ee_pos], radii=0.012, colors=[(250, 250, 250)]))
     if len(path_so_far) > 1:
-        rec.log("world/tool/path", rr.LineStrips3D([np.stack(path_so_far)], colors=[(250, 250, 250)]))
+        rec.log(
+            "world/tool/path", rr.LineStrips3D([np.stack(path_so_far)], colors=[(250, 250, 250)])
+        )
     rec.log("sim/collision", rr.Scalars(float(s.collision)))
     if s.collision:
         rec.log("world/contacts", rr.Points3D([s.ee_pos], radii=0.02, colors=[REJECTED]))
@@ -94,8 +101,10 @@ def _log_decision(rec: Any, trace: EpisodeTrace, d: DecisionTrace) -> None:
     _at(rec, d.step, d.sim_time_s)
     lo, hi = d.boxes
     if len(lo):
-        rec.log("world/obstacles", rr.Boxes3D(centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2,
-                                              colors=[(150, 150, 150)]))  # fmt: skip
+        rec.log(
+            "world/obstacles",
+            rr.Boxes3D(centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2, colors=[(150, 150, 150)]),
+        )
     r = d.record
     if r is None:  # a dataset step without a candidate set: the last set is not this step's
         _clear_candidates(rec)
@@ -103,7 +112,9 @@ def _log_decision(rec: Any, trace: EpisodeTrace, d: DecisionTrace) -> None:
     rung, chosen = r.decision.rung, r.decision.chosen
     rec.log("decision/rung", rr.Scalars(float(int(rung))))
     text = rung.name + (f" candidate {chosen}" if chosen is not None else "")
-    rec.log("decision/rung_text", rr.TextLog(text, level="INFO" if rung == Rung.CANDIDATE else "WARN"))
+    rec.log(
+        "decision/rung_text", rr.TextLog(text, level="INFO" if rung == Rung.CANDIDATE else "WARN")
+    )
     cand = r.candidates
     if cand is None:
         _clear_candidates(rec)
@@ -112,11 +123,19 @@ def _log_decision(rec: Any, trace: EpisodeTrace, d: DecisionTrace) -> None:
     admitted = sum(x is None for x in reasons)
     rec.log("shield/admitted", rr.Scalars(float(admitted)))
     counts = Counter(x for x in reasons if x is not None)
-    rec.log("shield/verdict", rr.TextLog(f"{admitted}/{cand.k} admitted; rejected: "
-                                         + (", ".join(f"{c} x{n}" for c, n in counts.most_common()) or "none")))  # fmt: skip
+    rec.log(
+        "shield/verdict",
+        rr.TextLog(
+            f"{admitted}/{cand.k} admitted; rejected: "
+            + (", ".join(f"{c} x{n}" for c, n in counts.most_common()) or "none")
+        ),
+    )
     hit = d.realised_collision
     if hit is not None:  # admitted candidates that collided when executed: shield misses
-        rec.log("shield/missed", rr.Scalars(float(sum(bool(hit[k]) for k, x in enumerate(reasons) if x is None))))
+        rec.log(
+            "shield/missed",
+            rr.Scalars(float(sum(bool(hit[k]) for k, x in enumerate(reasons) if x is None))),
+        )
     if r.risk is not None:
         for head in RISK_HEADS:
             rec.log(f"risk/{head}", rr.Scalars(np.asarray(getattr(r.risk, head), np.float64)))
@@ -132,11 +151,21 @@ def _log_decision(rec: Any, trace: EpisodeTrace, d: DecisionTrace) -> None:
         if not idx or paths is None:
             rec.log(entity, rr.Clear(recursive=False))
             continue
-        labels = [f"{k}" + (f" {reasons[k]}" if reasons[k] else "")
-                  + (" collided" if hit is not None and hit[k] else "") for k in idx]
-        rec.log(entity, rr.LineStrips3D([paths[k] for k in idx], labels=labels,
-                                        colors=[colours[group]] * len(idx),
-                                        radii=0.004 if group == "executed" else 0.0015))  # fmt: skip
+        labels = [
+            f"{k}"
+            + (f" {reasons[k]}" if reasons[k] else "")
+            + (" collided" if hit is not None and hit[k] else "")
+            for k in idx
+        ]
+        rec.log(
+            entity,
+            rr.LineStrips3D(
+                [paths[k] for k in idx],
+                labels=labels,
+                colors=[colours[group]] * len(idx),
+                radii=0.004 if group == "executed" else 0.0015,
+            ),
+        )
 
 
 def _clear_candidates(rec: Any) -> None:
@@ -161,8 +190,12 @@ def _describe(trace: EpisodeTrace) -> str:
     lines += [f"- {k}: {v}" for k, v in trace.meta.items()]
     rungs = Counter(d.rung.name for d in trace.decisions if d.rung is not None)
     steps = trace.sim_steps[1:]
-    lines += ["", f"{len(steps)} control steps, {sum(s.collision for s in steps)} with a simulator collision; "
-              f"{rungs.total()} candidate sets decided: " + ", ".join(f"{n} {c}" for n, c in sorted(rungs.items()))]  # fmt: skip
+    lines += [
+        "",
+        f"{len(steps)} control steps, {sum(s.collision for s in steps)} with a collision; "
+        f"{rungs.total()} candidate sets decided: "
+        + ", ".join(f"{n} {c}" for n, c in sorted(rungs.items())),
+    ]
     return "\n".join(lines)
 
 
@@ -188,7 +221,9 @@ def open_viewer(path: str | Path) -> str | None:
     exe = shutil.which("rerun") or (str(beside) if beside.exists() else None)
     if exe is None:
         return "no rerun viewer installed (rerun-sdk provides one)"
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
         return "no display to open the viewer on"
     subprocess.Popen([exe, str(path)])
     return None
@@ -206,8 +241,11 @@ def level4_recording(config: str, task: str, index: int, cfg: Any, out: str | Pa
     sim = simulator_for(cfg.suite)
     n_tasks = len(sim.tasks(cfg.suite))
     n = max(0, index - range_start(cfg.split) + 1) * n_tasks  # index: as in level 4's episodes.csv
-    specs = [s for s in sim.episodes(cfg.suite, n, cfg.seeds[0], cfg.split)
-             if s.task == task and s.index == index]  # fmt: skip
+    specs = [
+        s
+        for s in sim.episodes(cfg.suite, n, cfg.seeds[0], cfg.split)
+        if s.task == task and s.index == index
+    ]
     if not specs:
         raise ValueError(f"suite {cfg.suite} has no episode {index} of task {task!r}")
     out = Path(out)
