@@ -17,8 +17,8 @@ from jepa_shield.embodiment.spec import (
     parse_embodiment,
 )
 
-BUILTINS = ["diffdrive", "go2", "mobile_manipulator", "panda", "robosuite_panda", "robosuite_panda_omron",
-            "robosuite_ur5e", "sawyer"]
+BUILTINS = ["diffdrive", "go2", "mobile_manipulator", "panda", "robosuite_panda",
+            "robosuite_panda_omron", "robosuite_ur5e", "sawyer"]
 
 
 def _raw(name: str) -> dict:

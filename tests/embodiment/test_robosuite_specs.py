@@ -20,7 +20,8 @@ ASSETS = Path(robosuite.__file__).parent / "models" / "assets"
 
 # spec -> (robosuite robot, its MJCF joint names in chain order, spec base body, yaw anchor)
 ROBOTS = {
-    "robosuite_panda": ("Panda", [f"robot0_joint{i}" for i in range(1, 8)], "robot0_base", (0, 0, 0)),
+    "robosuite_panda": ("Panda", [f"robot0_joint{i}" for i in range(1, 8)], "robot0_base",
+                        (0, 0, 0)),
     "robosuite_ur5e": ("UR5e", [f"robot0_{n}" for n in (
         "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
         "wrist_2_joint", "wrist_3_joint")], "robot0_base", (0, 0, 0)),
@@ -172,4 +173,5 @@ def test_same_candidate_is_rejected_for_the_panda_only_by_its_joint_limit() -> N
     qp_in = qp.copy()
     qp_in[0] = 2.30
     cand = ActionChunks(actions=actions, dt=dt, mask=panda.mask)
-    assert Shield(panda).check(_state(panda, qp_in), cand, scene, h_exec=h).admissible.tolist() == [True]
+    assert Shield(panda).check(
+        _state(panda, qp_in), cand, scene, h_exec=h).admissible.tolist() == [True]

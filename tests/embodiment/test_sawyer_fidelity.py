@@ -73,7 +73,8 @@ def test_sawyer_model_tracks_metaworld() -> None:
         f"\nsawyer vs Meta-World, {steps} chunks of H={H} over {TASKS}: hand error median "
         f"{np.median(err) * 100:.2f} cm, 95% {np.quantile(err, 0.95) * 100:.2f} cm, max "
         f"{err.max() * 100:.2f} cm (commanded path itself: median {np.median(cmd_err) * 100:.2f}"
-        f" cm, 95% {np.quantile(cmd_err, 0.95) * 100:.2f} cm); chunks over a joint velocity limit {over_vel / steps:.1%}, "
+        f" cm, 95% {np.quantile(cmd_err, 0.95) * 100:.2f} cm); chunks over a joint velocity limit "
+        f"{over_vel / steps:.1%}, "
         f"untracked {untracked / steps:.1%}"
     )
     # the model must stand for the simulator to within the margins the shield adds

@@ -1,4 +1,5 @@
-"""A fixed-length numeric embedding of e_rob for the learned model (paper Sec. "Problem Formulation").
+"""A fixed-length numeric embedding of e_rob for the learned model (paper Sec. "Problem
+Formulation").
 
 The shield reads the spec exactly; the world model reads this vector. Every feature is a spec
 number divided by a documented scale (SCALES: a typical magnitude for robots of this library), so
@@ -51,7 +52,8 @@ _FIXED_FEATURES = (
     + 7 * MAX_JOINTS  # present, hinge, lower, upper, vel, acc, torque
     + 13  # limits
     + 4  # slope, step, com height, stability margin
-    + 10  # footprint extent (2), support extent (2), height, base height, spheres (2), reach, sensor
+    + 10  # footprint extent (2), support extent (2), height, base height, spheres (2),
+          # reach, sensor
     + 7  # workspace lower/upper (6) + bounded flag
 )  # fmt: skip
 EMBEDDING_DIM: int = _FIXED_FEATURES

@@ -154,7 +154,8 @@ def joints_from_mjcf(
 def point_in_joint_frame(
     path: str | Path, joint_name: str, body: str, site: str = ""
 ) -> np.ndarray:
-    """A body origin (or a site) expressed in `joint_name`'s frame at q = 0 (e.g. the tool point)."""
+    """A body origin (or a site) expressed in `joint_name`'s frame at q = 0 (e.g. the tool
+    point)."""
     mujoco, model = _load(path)
     (jid,) = _joint_ids(mujoco, model, [joint_name])
     data = _rest_data(mujoco, model)
