@@ -1,4 +1,5 @@
-"""Temperature scaling: recovers a known temperature, never changes the ranking, improves NLL/ECE."""
+"""Temperature scaling: recovers a known temperature, never changes the ranking, improves
+NLL/ECE."""
 
 import numpy as np
 import pytest
@@ -57,7 +58,8 @@ def test_fit_is_the_nll_minimum():
 )
 def test_ranking_unchanged(logits, t, seed):
     p = apply_temperature(logits, t)
-    # Strict order of every pair preserved (ties stay ties) wherever the float result can resolve it.
+    # Strict order of every pair preserved (ties stay ties) wherever the float result can
+    # resolve it.
     dz = np.sign(logits[:, None] - logits[None, :])
     dp = np.sign(p[:, None] - p[None, :])
     resolvable = np.abs(p[:, None] - p[None, :]) > 0

@@ -108,7 +108,8 @@ class ConformalRejector:
         k = marginal_rank(s.size, alpha) if delta is None else pac_rank(s.size, alpha, delta)
         if k == 0:
             log.warning(
-                "conformal rule with %d calibration positives at alpha=%g%s rejects every candidate",
+                "conformal rule with %d calibration positives at alpha=%g%s rejects every "
+                "candidate",
                 s.size,
                 alpha,
                 "" if delta is None else f", delta={delta:g}",
