@@ -39,7 +39,8 @@ def fixed_embedder(emb: object) -> np.ndarray:
 
 def make_model(cfg: WorldModelConfig | None = None, seed: int = 0) -> WorldModel:
     torch.manual_seed(seed)
-    model = WorldModel(cfg or tiny_config(), trained_embodiments=["sawyer"], embedder=fixed_embedder)
+    model = WorldModel(cfg or tiny_config(), trained_embodiments=["sawyer"],
+                       embedder=fixed_embedder)
     return model.eval()
 
 
@@ -64,7 +65,8 @@ def candidates(k: int, h: int, rng: np.random.Generator, dt: float = 0.05) -> Ac
     return ActionChunks(actions=a, dt=dt, mask=mask)
 
 
-def batch(cfg: WorldModelConfig, b: int = 3, size: int = 16, seed: int = 0) -> dict[str, torch.Tensor]:
+def batch(cfg: WorldModelConfig, b: int = 3, size: int = 16,
+          seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     n_h = len(cfg.horizons_s)
     h = max(cfg.horizon_steps(cfg.dt))

@@ -89,7 +89,8 @@ def test_hf_encoders_load_from_a_local_directory_offline(
     kind: str, make, tmp_path: Path, no_network: None  # type: ignore[no-untyped-def]
 ) -> None:
     make(tmp_path / kind)
-    enc = build_encoder(EncoderConfig(kind=kind, path=str(tmp_path / kind), pool_grid=2), state_dim=3)
+    enc = build_encoder(EncoderConfig(kind=kind, path=str(tmp_path / kind), pool_grid=2),
+                        state_dim=3)
     assert enc.dim == 32 and enc.n_tokens == 4
     z = enc(torch.rand(2, 3, 64, 64), torch.zeros(2, 3))
     assert z.shape == (2, 4, 32) and torch.isfinite(z).all()

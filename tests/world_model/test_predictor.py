@@ -24,7 +24,8 @@ def test_mask_lets_no_block_see_a_later_block(n_blocks: int, per_block: int) -> 
 def _predictor(depth: int = 2) -> Predictor:
     torch.manual_seed(0)
     cfg = PredictorConfig(dim=16, depth=depth, heads=2, cond_dim=8, dropout=0.0, max_blocks=8)
-    return Predictor(cfg, n_vis=3, enc_dim=5, state_dim=4, goal_dim=2, action_in=6, emb_dim=3).eval()
+    return Predictor(cfg, n_vis=3, enc_dim=5, state_dim=4, goal_dim=2, action_in=6,
+                     emb_dim=3).eval()
 
 
 def test_perturbing_a_later_block_leaves_earlier_outputs_unchanged() -> None:
