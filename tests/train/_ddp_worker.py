@@ -22,7 +22,8 @@ def main(out: str) -> None:
     model, summary = fit(cfg, SyntheticWindows(48, cfg.model, seed=0, image_size=16), None, out)
     rank = int(os.environ["RANK"])
     assert summary["world_size"] == 2
-    torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, Path(out) / f"rank{rank}.pt")
+    torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()},
+               Path(out) / f"rank{rank}.pt")
     torch.distributed.destroy_process_group()
 
 

@@ -49,7 +49,8 @@ def test_tube_mask_partitions_patches_identically_in_every_frame() -> None:
 def test_target_branch_gets_no_gradient() -> None:
     torch.manual_seed(0)
     online, target = VideoViT(ENC), VideoViT(ENC).requires_grad_(False)
-    pred = LatentPredictor(ENC, PretrainConfig(predictor_dim=8, predictor_depth=1, predictor_heads=2))
+    pred = LatentPredictor(ENC, PretrainConfig(predictor_dim=8, predictor_depth=1,
+                                               predictor_heads=2))
     loss = jepa_loss(online, target, pred, torch.rand(2, 2, 3, 16, 16), 0.5, torch.Generator())
     loss.backward()
     assert all(p.grad is None for p in target.parameters())
@@ -60,7 +61,8 @@ class _Frames(torch.utils.data.Dataset):
     def __init__(self, n: int) -> None:
         g = torch.Generator().manual_seed(0)
         base = torch.rand(4, 3, 16, 16, generator=g)  # a few recurring "scenes"
-        self.x = [base[i % 4][None].repeat(2, 1, 1, 1) + 0.05 * torch.rand(2, 3, 16, 16, generator=g)
+        self.x = [base[i % 4][None].repeat(2, 1, 1, 1)
+                  + 0.05 * torch.rand(2, 3, 16, 16, generator=g)
                   for i in range(n)]
 
     def __len__(self) -> int:

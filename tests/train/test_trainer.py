@@ -102,14 +102,16 @@ def test_no_failure_data_drops_failed_windows() -> None:
     assert all(float(kept[i]["y_fail"]) == 0.0 for i in range(len(kept)))
 
 
-def test_train_from_a_collected_dataset_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_train_from_a_collected_dataset_directory(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     """The thin path: WindowDataset of a LeRobot-layout directory -> a run."""
     from jepa_shield.data import CandidateSets, DatasetInfo, DatasetWriter, Episode, windows
     from jepa_shield.train.trainer import train_from_dir
     from jepa_shield.types import ACTION_DIM
 
     monkeypatch.setattr(windows, "_default_embedding", lambda robot: np.full(4, 0.2, np.float32))
-    w = DatasetWriter(tmp_path / "data", DatasetInfo(fps=20.0, robot_type="sawyer", tasks=("reach-wall-v3",)))
+    w = DatasetWriter(tmp_path / "data",
+                      DatasetInfo(fps=20.0, robot_type="sawyer", tasks=("reach-wall-v3",)))
     rng = np.random.default_rng(0)
     eps = []
     for i in range(8):
@@ -133,7 +135,8 @@ def test_train_from_a_collected_dataset_directory(tmp_path: Path, monkeypatch: p
     cfg = tiny_run(epochs=1, batch_size=16, window={"stride": 5}, losses={"rank": 0.5})
     summary = train_from_dir(cfg, tmp_path / "data", tmp_path / "run")
     assert summary["step"] >= 1 and (tmp_path / "run" / "model.pt").exists()
-    rows = [r for r in csv.DictReader((tmp_path / "run" / "metrics.csv").open()) if r["split"] == "train"]
+    rows = [r for r in csv.DictReader((tmp_path / "run" / "metrics.csv").open())
+            if r["split"] == "train"]
     assert all(float(r["rank"]) >= 0 for r in rows)  # L_rank over the recorded candidate sets
     from jepa_shield.data.windows import WindowConfig
     from jepa_shield.train.candidates import CandidateSetDataset
@@ -141,7 +144,8 @@ def test_train_from_a_collected_dataset_directory(tmp_path: Path, monkeypatch: p
     sets = CandidateSetDataset(tmp_path / "data", "train", WindowConfig(context_frames=2))
     assert len(sets) == 2 * len(sets.windows.episodes)
     item = sets[0]
-    assert item["cand_actions"].shape == (4, 40, ACTION_DIM) and item["frames"].shape == (2, 3, 16, 16)
+    assert (item["cand_actions"].shape == (4, 40, ACTION_DIM)
+            and item["frames"].shape == (2, 3, 16, 16))
 
 
 def test_keep_best_saves_the_lowest_validation_epoch_and_patience_stops(tmp_path: Path) -> None:
