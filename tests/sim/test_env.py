@@ -168,7 +168,8 @@ def test_camera_projects_the_hand_where_it_is_rendered(env):
 
 def test_the_adapter_raises_no_third_party_warning() -> None:
     """gymnasium's passive checker would warn at every reset and step (Meta-World's observations
-    leave its declared box); the adapter builds its envs without it."""
+    leave its declared box), and the scripted experts at most steps far from a sub-goal; the
+    adapter builds its envs without the checker and silences only the experts' gain warning."""
     import warnings
 
     from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
@@ -180,6 +181,8 @@ def test_the_adapter_raises_no_third_party_warning() -> None:
             env.reset(_ep("reach-wall"))
             for _ in range(3):
                 env.step(np.zeros(ACTION_DIM))
+            for _ in range(10):
+                env.step(env.expert_action())
         finally:
             env.close()
     assert [str(w.message) for w in caught] == []

@@ -22,7 +22,6 @@ paper's regime (54% success, 18% episodes with a collision); see `measure_rates`
 
 from __future__ import annotations
 
-import warnings
 from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -133,9 +132,7 @@ class ImperfectExpert:
         if plan.wrong_start >= 0 and plan.wrong_start <= self._t < plan.wrong_start + c.wrong_steps:
             seen[4:7] += plan.wrong_offset  # object 1 where it is not
             seen[36:39] += plan.wrong_offset  # and the goal too
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # the experts' "constant too high"
-            a = env.from_metaworld(env.expert_action_metaworld(seen))
+        a = env.from_metaworld(env.expert_action_metaworld(seen))
         v_max = float(env.ee_speed_mps)
         eps = rng.normal(size=3)
         rho = c.noise_corr

@@ -25,6 +25,7 @@ drifts when it branches from snapshots; the 500-step limit is enforced here.
 from __future__ import annotations
 
 import logging
+import warnings
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
@@ -261,7 +262,7 @@ class MetaWorldEnv:
 
     def expert_action(self) -> np.ndarray:
         """The scripted expert's action for the current state, shared layout [A]."""
-        return self.from_metaworld(self._expert.get_action(self._mw_obs))
+        return self.from_metaworld(self._expert_get_action(self._mw_obs))
 
     def expert_action_metaworld(self, mw_obs: np.ndarray | None = None) -> np.ndarray:
         """The expert's Meta-World action [4] for `mw_obs` [39] (default: the current one).
@@ -270,7 +271,14 @@ class MetaWorldEnv:
         policy's delayed and wrong sub-goals are made.
         """
         src = self._mw_obs if mw_obs is None else np.asarray(mw_obs, dtype=np.float64)
-        return np.clip(self._expert.get_action(src), -1.0, 1.0)
+        return np.clip(self._expert_get_action(src), -1.0, 1.0)
+
+    def _expert_get_action(self, mw_obs: np.ndarray) -> np.ndarray:
+        # The experts' proportional gains exceed 1 far from a sub-goal and Meta-World warns
+        # "Constant(s) may be too high" at every such step; the action is clipped anyway.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Constant\\(s\\) may be too high", UserWarning)
+            return np.asarray(self._expert.get_action(mw_obs), dtype=np.float64)
 
     @property
     def mw_obs(self) -> np.ndarray:
