@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import logging
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +32,6 @@ from jepa_shield.data.lerobot import (
 )
 from jepa_shield.data.mapping import LABELS, RobotMapping, shared_actions, shared_state
 from jepa_shield.data.video import decode_video, frames_at
-
-log = logging.getLogger(__name__)
 
 
 def is_jepa_shield(root: str | Path) -> bool:
