@@ -150,8 +150,8 @@ def collect(
                f"{r.policy_steps} policy + {r.branch_steps} candidate-branch control steps); "
                f"success {r.success_rate:.0%}, collided {r.collision_rate:.0%}")
     typer.echo(f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
-               f"candidate sets mixed (collision or stuck), {rel.get('fraction_mixed_collision', float('nan')):.1%} "
-               "mixed on collision alone")
+               f"candidate sets mixed (collision or stuck within the candidates' {horizon_s:g} s horizon), "
+               f"{rel.get('fraction_mixed_collision', float('nan')):.1%} mixed on collision alone")
     typer.echo(f"episodes run again after their worker died: {len(r.retried)} {sorted(r.retried)}")
 
 

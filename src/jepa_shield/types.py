@@ -233,6 +233,14 @@ class ShieldVerdict:
         )
 
 
+def decision_relevant(bad: np.ndarray) -> np.ndarray:
+    """Decision relevance, the one definition every report uses: a candidate set [..., K] is
+    mixed when some candidates turn out bad (collide or get stuck within the candidates' own
+    horizon) and some do not; only there can a ranking change the outcome. -> [...] bool"""
+    b = np.asarray(bad, dtype=bool)
+    return np.asarray(b.any(axis=-1) & ~b.all(axis=-1))
+
+
 class Rung(IntEnum):
     """Where the executed action came from: a candidate or a fallback rung (paper Sec. fallback)."""
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from jepa_shield.types import ACTION_DIM
+from jepa_shield.types import ACTION_DIM, decision_relevant
 
 
 class DatasetError(ValueError):
@@ -47,8 +47,7 @@ class CandidateSets:
         "Bad" is collision or stuck (collision only with `collision_only`): only at such steps
         can any ranking of the candidates change the outcome.
         """
-        bad = self.collision if collision_only else (self.collision | self.stuck)  # [M, K]
-        return np.asarray(bad.any(axis=1) & ~bad.all(axis=1))
+        return decision_relevant(self.collision if collision_only else (self.collision | self.stuck))
 
     def validate(self) -> None:
         m = self.frame_index.shape[0]

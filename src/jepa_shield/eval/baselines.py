@@ -20,6 +20,7 @@ from jepa_shield.types import (
     RiskEstimate,
     RobotState,
     ShieldVerdict,
+    decision_relevant,
 )
 
 ShieldKind = Literal["none", "one_step", "full"]
@@ -49,9 +50,11 @@ BASELINES: dict[str, Baseline] = {
         Baseline("B4", "+ JEPA reranking, no shield", "none", "world_model", "score"),
         Baseline("B5", "full framework (shield + JEPA reranking)", "full", "world_model", "score"),
         Baseline("B6", "full, frozen-feature encoder predictor", "full", "frozen_features", "score"),
-        Baseline("B7", "V-JEPA-2-AC-style goal-latent energy", "full", "energy", "score"),
+        Baseline("B7", "V-JEPA-2-AC-style goal-latent energy (B5's predictor, risk heads unused; "
+                 "goal image: the unperturbed scripted expert's last frame from the episode's start)",
+                 "full", "energy", "score"),
         Baseline("B8", "random candidate selection through the shield", "full", "none", "random"),
-        Baseline("B9", "oracle selection by realised outcome (upper bound)", "full", "oracle", "score"),
+        Baseline("B9", "oracle selection by each candidate's realised outcome over its full horizon (ceiling)", "full", "oracle", "score"),
     )
 }
 
@@ -95,8 +98,8 @@ class OneStepShield:
 
 
 class OracleScorer:
-    """B9: the realised outcome of every candidate, from the simulator snapshot. An upper bound on
-    any ranking; it needs the simulator, so it is never a method."""
+    """B9: the realised outcome of every candidate over its full horizon, from the simulator
+    snapshot. An upper bound on any ranking; it needs the simulator, so it is never a method."""
 
     def __init__(self, env: Any, horizon: int) -> None:
         self.env = env
@@ -108,7 +111,7 @@ class OracleScorer:
         out = self.env.evaluate_branches(cand.actions[:, : self.horizon])
         bad = out.collision | out.stuck  # [K]
         self.sets += 1
-        self.mixed += int(bad.any() and not bad.all())
+        self.mixed += int(decision_relevant(bad))
         coll = out.collision.astype(np.float64)
         return RiskEstimate(
             p_prog=np.clip(out.progress, 0.0, 1.0).astype(np.float64),

@@ -189,8 +189,8 @@ Stage wall times this run: {times}.
 imperfect base policy, split by episode into train/val/calib/test: success
 {100 * col['success_rate']:.1f}%, episodes with a collision {100 * col['collision_rate']:.1f}%.
 Decision relevance: {100 * rel.get('fraction_mixed', float('nan')):.1f}% of {rel.get('n_sets', 0)}
-recorded candidate sets are mixed (some candidates collide or get stuck within the horizon, others
-do not).
+recorded candidate sets are mixed (some candidates collide or get stuck within the candidates'
+2 s horizon, others do not; level 4's figure below uses its own candidate horizon, stated there).
 
 ## Calibration
 

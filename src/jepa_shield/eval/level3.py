@@ -4,8 +4,10 @@ execute this level).
 1. Multi-step latent prediction error ||z_hat - z*|| / ||z*|| at each horizon on the test split,
    next to the "copy" baseline that predicts no change (z_hat = z_t).
 2. Offline reranking: at every recorded candidate set of the test episodes (K proposer chunks
-   whose realised outcomes came from snapshot branching), the scorer's choice is compared with
-   the proposer's first candidate, random selection and the oracle, paired over the same sets.
+   whose realised outcomes came from snapshot branching), two choices side by side: the model's
+   own ranking (J's risk terms alone) and the controller's full J (with the control cost, whose
+   deviation-from-nominal term favours the proposer's first candidate), each compared with the
+   first candidate, random selection and the oracle, paired over the same sets.
 """
 
 from __future__ import annotations
@@ -20,9 +22,12 @@ from typing import Any
 import numpy as np
 
 from jepa_shield.config import config
-from jepa_shield.score import realised_cost
+from jepa_shield.score import ScoreWeights, realised_cost
 
 log = logging.getLogger(__name__)
+# J's risk terms alone: the world model's own ranking, without the control cost whose
+# deviation-from-nominal term favours the proposer's first candidate.
+RISK_ONLY = ScoreWeights(ctrl=0.0)
 
 
 @config
@@ -62,40 +67,49 @@ def rerank_sets(model: Any, data_dir: str, episodes: list[int], cfg: Level3Confi
                 stamp=t * emb.dt,
             )
             cand = ActionChunks(cs.actions[m].astype(np.float64), emb.dt, emb.mask)
-            j = score_candidates(model.score(obs, cand, emb), cand, nominal=cand.actions[0])
+            risk = model.score(obs, cand, emb)
+            j_full = score_candidates(risk, cand, nominal=cand.actions[0])  # [K] the controller's J
+            j_risk = score_candidates(risk, cand, RISK_ONLY)  # [K] the model's own ranking
             # No per-candidate failure label: an episode fails once, not a candidate.
             cost = realised_cost(cs.collision[m].astype(float), cs.progress[m], cs.stuck[m].astype(float), 0.0)
-            picks = {"scorer": int(np.argmin(j)), "first": 0, "oracle": int(np.argmin(cost))}
+            picks = {"model": int(np.argmin(j_risk)), "controller": int(np.argmin(j_full)), "first": 0,
+                     "oracle": int(np.argmin(cost))}  # fmt: skip
             for rule, k in picks.items():
                 for name in ("collision", "progress", "success", "stuck"):
                     rows.setdefault(f"{rule}_{name}", []).append(getattr(cs, name)[m, k])
             for name in ("collision", "progress", "success", "stuck"):  # random: expectation
                 rows.setdefault(f"random_{name}", []).append(float(np.mean(getattr(cs, name)[m])))
             rows.setdefault("mixed", []).append(bool(cs.mixed()[m]))
+            for rule in ("model", "controller"):
+                rows.setdefault(f"{rule}_picks_first", []).append(picks[rule] == 0)
             rows.setdefault("episode", []).append(e)
             rows.setdefault("frame", []).append(t)
             n += 1
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
-def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
+def _paired_p(name: str, a: np.ndarray, b: np.ndarray) -> float:
+    """Paired test of two selections' realised outcomes over the same sets (nan below two)."""
     from jepa_shield.eval.stats import mcnemar_exact, paired_wilcoxon
 
+    if a.size < 2:
+        return float("nan")
+    if name == "progress" or not np.all((b == 0) | (b == 1)):
+        return paired_wilcoxon(a, b).p_value
+    return mcnemar_exact(a.astype(bool), b.astype(bool)).p_value
+
+
+HEADER = ["outcome", "model (risk terms)", "controller (full J)", "first", "random", "oracle",
+          "p model vs first", "p controller vs first", "p model vs random"]  # fmt: skip
+
+
+def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
     out = []
     for name in ("collision", "success", "progress", "stuck"):
-        s = sets[f"scorer_{name}"][mask].astype(float)
-        f = sets[f"first_{name}"][mask].astype(float)
-        r = sets[f"random_{name}"][mask].astype(float)
-        o = sets[f"oracle_{name}"][mask].astype(float)
-        p_first = p_random = float("nan")  # paired tests need at least two sets
-        if s.size >= 2:
-            if name == "progress":
-                p_first = paired_wilcoxon(s, f).p_value
-            else:
-                p_first = mcnemar_exact(s.astype(bool), f.astype(bool)).p_value
-            p_random = paired_wilcoxon(s, r).p_value
-        out.append([name, f"{s.mean():.3f}", f"{f.mean():.3f}", f"{r.mean():.3f}", f"{o.mean():.3f}",
-                    f"{p_first:.3g}", f"{p_random:.3g}"])  # fmt: skip
+        m, c, f, r, o = (sets[f"{rule}_{name}"][mask].astype(float)
+                         for rule in ("model", "controller", "first", "random", "oracle"))  # fmt: skip
+        out.append([name, *(f"{x.mean():.3f}" for x in (m, c, f, r, o)), f"{_paired_p(name, m, f):.3g}",
+                    f"{_paired_p(name, c, f):.3g}", f"{_paired_p(name, m, r):.3g}"])  # fmt: skip
     return out
 
 
@@ -134,12 +148,16 @@ def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Conf
         "latent_error": {h: float(pred["latent_err"][:, i].mean()) for i, h in enumerate(horizons)},
         "copy_error": {h: float(pred["copy_err"][:, i].mean()) for i, h in enumerate(horizons)},
     }  # fmt: skip
-    header = ["outcome", "scorer", "first", "random", "oracle", "p vs first", "p vs random"]
+    header = HEADER
     rerank_md = "No candidate sets in the test episodes."
     if n_sets:
         all_rows = _compare(sets, np.ones(n_sets, bool))
         summary["rerank_all"] = all_rows
-        rerank_md = f"All {n_sets} sets:\n\n" + markdown_table(header, all_rows)
+        first = {r: float(sets[f"{r}_picks_first"].mean()) for r in ("model", "controller")}
+        summary["picks_first"] = first
+        rerank_md = (f"All {n_sets} sets (the first candidate is chosen in {100 * first['model']:.1f}% of "
+                     f"them by the model's ranking, {100 * first['controller']:.1f}% by the controller's J):"
+                     "\n\n" + markdown_table(header, all_rows))  # fmt: skip
         mixed = sets["mixed"]
         if mixed.sum() >= 2:
             mixed_rows = _compare(sets, mixed)
@@ -163,9 +181,11 @@ next to the copy baseline (z_hat = z_t):
 {markdown_table(["horizon", "predictor", "copy baseline"], lat_rows)}
 
 Offline reranking on recorded candidate sets (realised outcomes from snapshot branching). Columns
-are mean realised outcomes of the candidate each rule selects; random = expectation over the set.
-p-values: exact McNemar (binary outcomes) or Wilcoxon signed-rank (progress) vs the proposer's
-first candidate, Wilcoxon vs random.
+are mean realised outcomes of the candidate each rule selects: "model" = arg-min of J's risk
+terms alone (the world model's own ranking); "controller" = arg-min of the full J the controller
+uses, with the control cost whose deviation-from-nominal term favours the proposer's first
+candidate; random = expectation over the set. p-values (paired over the same sets): exact
+McNemar (binary outcomes) or Wilcoxon signed-rank (progress, and against random's expectation).
 
 {rerank_md}
 """
