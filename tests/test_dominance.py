@@ -1,7 +1,8 @@
 """Shield dominance (paper Proposition 1) of the whole control step, against the real shield.
 
-Over random built-in embodiments (with randomised limits and margins), random worlds and random
-candidate sets, with scorers built to break it — ranking inadmissible candidates first, returning
+Over random built-in embodiments (with randomised limits and margins), worlds with a box aimed at
+one candidate and candidate sets within the limits most of the time (so that many steps have a
+mixed admissible set, where a scorer can steer the choice), with scorers built to break it — ranking inadmissible candidates first, returning
 NaN/inf or out-of-range values, raising, sleeping past the deadline — every executed action is a
 prefix that a fresh shield admits, or the certified stop.
 """
@@ -10,12 +11,13 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings, target
 from hypothesis import strategies as st
 
 from jepa_shield.controller import Controller, ControllerConfig
 from jepa_shield.embodiment import builtin_names, load_embodiment
-from jepa_shield.embodiment.forward import rest_state
+from jepa_shield.embodiment.forward import rest_state, rollout
+from jepa_shield.propose.control_space import channel_scale, clip_to_limits, previous_command
 from jepa_shield.shield import Shield
 from jepa_shield.shield.braking import certified_stop
 from jepa_shield.shield.scene import Scene
@@ -83,23 +85,37 @@ def random_state(emb, rng: np.random.Generator) -> RobotState:
     return RobotState(s.stamp, s.q, s.qd, s.base_pose, twist, s.ee_pos, ee_vel, s.base_z, s.gripper)
 
 
-def random_scene(state: RobotState, rng: np.random.Generator) -> Scene:
-    centre = state.ee_pos
-    boxes = [
-        (centre + rng.uniform(-0.6, 0.6, 3), rng.uniform(0.01, 0.15, 3))
-        for _ in range(int(rng.integers(0, 5)))
-    ]
-    stamp = state.stamp - (rng.uniform(0.0, 1.0) if rng.random() < 0.2 else 0.0)  # sometimes stale
-    return Scene.from_boxes(boxes, centre - 3.0, centre + 3.0, stamp, flat_ground_z=-1.0)
-
-
-def random_candidates(emb, rng: np.random.Generator) -> ActionChunks:
-    speed = max(emb.limits.ee_lin_vel, emb.limits.base_lin_vel, 0.1)
-    a = rng.normal(0, 1, (K, H, len(emb.mask))) * speed * rng.uniform(0.05, 1.5)
-    a[..., ~emb.mask] = 0.0
+def limited_candidates(emb, state: RobotState, rng: np.random.Generator) -> ActionChunks:
+    """Candidates that respect the embodiment's limits most of the time: each ramps from the
+    current command to a constant target within the velocity limits; one set in ten has a
+    candidate at three times the limits, one in twenty a NaN."""
+    scale = channel_scale(emb)  # [A]
+    now = previous_command(state.ee_vel, state.base_twist) * emb.mask  # [A]
+    target = rng.uniform(-1, 1, (K, len(emb.mask))) * scale * rng.uniform(0.1, 0.7)  # [K, A]
+    ramp = np.linspace(1.0 / H, 1.0, H)[None, :, None]  # [1, H, 1]
+    a = clip_to_limits(now + (target[:, None] - now) * ramp, emb)  # [K, H, A]
     if rng.random() < 0.1:
+        a[rng.integers(K)] *= 3.0
+    if rng.random() < 0.05:
         a[rng.integers(K), rng.integers(H), 3] = np.nan
     return ActionChunks(a, emb.dt, emb.mask)
+
+
+def steerable_scene(emb, state: RobotState, cand: ActionChunks, rng: np.random.Generator) -> Scene:
+    """A box just beyond where one candidate's fastest sphere ends up (that candidate collides,
+    the others need not: a mixed admissible set), random clutter, sometimes a stale scene."""
+    traj = rollout(emb, state, np.nan_to_num(cand.actions), cand.dt)
+    i = int(rng.integers(cand.k))
+    disp = traj.spheres[i, -1] - traj.spheres[i, 0]  # [S, 3]
+    j = int(np.argmax(np.linalg.norm(disp, axis=-1)))  # the sphere that moves most
+    unit = disp[j] / max(float(np.linalg.norm(disp[j])), 1e-9)
+    half = rng.uniform(0.01, 0.04)
+    aimed = traj.spheres[i, 0, j] + disp[j] + unit * (traj.radii[j] + half + rng.uniform(0.0, 0.05))
+    centre = state.ee_pos
+    boxes = [(aimed, np.full(3, half))]
+    boxes += [(centre + rng.uniform(-0.6, 0.6, 3), rng.uniform(0.01, 0.08, 3)) for _ in range(int(rng.integers(0, 2)))]
+    stamp = state.stamp - (rng.uniform(0.0, 1.0) if rng.random() < 0.05 else 0.0)  # sometimes stale
+    return Scene.from_boxes(boxes, centre - 3.0, centre + 3.0, stamp, flat_ground_z=-1.0)
 
 
 def assert_dominated(d, state, scene, emb, h_exec, cand):
@@ -117,29 +133,48 @@ def assert_dominated(d, state, scene, emb, h_exec, cand):
         np.testing.assert_allclose(d.executed[:n], brake[:n])
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(SCORERS), h_exec=st.integers(1, 3))
-def test_executed_action_always_passes_the_shield_or_is_the_certified_stop(seed, kind, h_exec):
+def run_steps(seed: int, kind: str, h_exec: int, stats: bool = True) -> list[bool]:
+    """Three control steps of one random world; whether each step's admissible set was mixed
+    (the only case in which a scorer can steer the choice)."""
     rng = np.random.default_rng(seed)
     emb = random_embodiment(rng)
     state = random_state(emb, rng)
-    scene = random_scene(state, rng)
-    sets = [random_candidates(emb, rng) for _ in range(3)]
+    sets = [limited_candidates(emb, state, rng) for _ in range(3)]
+    scene = steerable_scene(emb, state, sets[0], rng)
     shield = Shield(emb)
     scorer = AdversarialScorer(kind, shield, state, scene, h_exec)
     config = ControllerConfig(k=K, h_exec=h_exec, scorer_timeout_s=0.005)
     ctl = Controller(emb, FixedProposer(sets), scorer, shield, config, rng=rng)
     obs = Observation(state=np.zeros(3), stamp=state.stamp)
+    mixed = []
     for _ in range(3):
         d = ctl.step(obs, state, scene, now=state.stamp)
         assert_dominated(d, state, scene, emb, h_exec, ctl.log[-1].candidates)
+        mixed.append(bool(d.admissible.any() and not d.admissible.all()))
+        if stats:  # hypothesis statistics (pytest --hypothesis-show-statistics)
+            event(f"rung {d.rung.name}")
+            event(f"mixed admissible set: {mixed[-1]}")
+    if stats:
+        target(float(sum(mixed)), label="steerable steps per example")
+    return mixed
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(SCORERS), h_exec=st.integers(1, 3))
+def test_executed_action_always_passes_the_shield_or_is_the_certified_stop(seed, kind, h_exec):
+    run_steps(seed, kind, h_exec)
+
+
+def test_the_generators_reach_the_steerable_case():
+    """At least 30% of generated steps have a mixed admissible set (60 fixed worlds, 180 steps)."""
+    mixed = [m for seed in range(60) for m in run_steps(seed, SCORERS[seed % len(SCORERS)], 2, stats=False)]
+    print(f"steerable steps: {sum(mixed)} of {len(mixed)} ({np.mean(mixed):.1%})")
+    assert np.mean(mixed) >= 0.30
 
 
 @pytest.mark.slow
-@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(SCORERS), h_exec=st.integers(1, 3))
 def test_dominance_thorough(seed, kind, h_exec):
-    """The same property over 3000 examples (9000 control steps); `make test-slow`."""
-    test_executed_action_always_passes_the_shield_or_is_the_certified_stop.hypothesis.inner_test(
-        seed, kind, h_exec
-    )
+    """The same property over 100,000 examples (300,000 control steps); `make test-slow`."""
+    run_steps(seed, kind, h_exec)
