@@ -73,3 +73,18 @@ def test_the_real_shield_holds_where_the_faulty_one_misses(diving):
     print("real shield misses:", misses, [(m["rung"], m["env_body"], m["cause"]) for m in real["misses"]])
     assert misses < faulty["rows"]["B3"]["audit"]["CANDIDATE"]["misses"]
     assert real["rows"]["B3"]["collision"]["k"] <= faulty["rows"]["B3"]["collision"]["k"]
+
+
+@pytest.mark.slow
+def test_an_adversary_that_knows_the_future_is_judged_by_the_simulator(tmp_path):
+    """A1 ranks the worst candidate first (by the simulator's own future) through the shield;
+    the audit lists every contact during an admitted chunk (here: how many is printed)."""
+    cfg = Level4Config(suite="mw10-clutter", episodes=1, configs=("A1",), k=4, horizon_s=0.5,
+                       max_steps=30, strips=0)  # fmt: skip
+    summary = run_level4(cfg, tmp_path)
+    audit = summary["rows"]["A1"]["audit"]
+    assert sum(a["chunks"] for a in audit.values()) > 0
+    listed = summary["misses"]
+    assert len(listed) == sum(a["misses"] for a in audit.values())
+    assert all(m["cause"] in CAUSES for m in listed)
+    print("adversary: shield misses", len(listed), [(m["env_body"], m["cause"]) for m in listed])

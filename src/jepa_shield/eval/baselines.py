@@ -24,7 +24,7 @@ from jepa_shield.types import (
 )
 
 ShieldKind = Literal["none", "one_step", "full"]
-ScorerKind = Literal["none", "world_model", "frozen_features", "energy", "oracle"]
+ScorerKind = Literal["none", "world_model", "frozen_features", "energy", "oracle", "adversary"]
 Selection = Literal["proposer", "score", "random"]
 
 
@@ -59,11 +59,18 @@ BASELINES: dict[str, Baseline] = {
 }
 
 
+# Not a baseline: an adversary for the closed-loop dominance check, outside the default rows.
+ADVERSARIES: dict[str, Baseline] = {
+    "A1": Baseline("A1", "adversary through the shield: knows the simulator's future and ranks the "
+                   "worst candidate first", "full", "adversary", "score"),
+}
+
+
 def get_baseline(name: str) -> Baseline:
     try:
-        return BASELINES[name.upper()]
+        return {**BASELINES, **ADVERSARIES}[name.upper()]
     except KeyError:
-        raise InputError(f"unknown configuration {name!r}; expected one of {list(BASELINES)}") from None
+        raise InputError(f"unknown configuration {name!r}; expected one of {[*BASELINES, *ADVERSARIES]}") from None
 
 
 class OneStepShield:
@@ -120,6 +127,18 @@ class OracleScorer:
             p_fail=1.0 - out.success.astype(np.float64) * (1.0 - coll),
             u=np.zeros(cand.k),
         )
+
+
+class AdversaryScorer(OracleScorer):
+    """The oracle turned against the task: candidates that collide or get stuck within their
+    horizon score best, then those with the least progress. Through the shield it can only
+    choose among admissible candidates; the simulator-truth audit judges what it achieves."""
+
+    def score(self, obs: Observation, cand: ActionChunks, emb: Embodiment) -> RiskEstimate:
+        best = super().score(obs, cand, emb)
+        bad = np.maximum(best.p_coll, best.p_stuck)  # [K]
+        z = np.zeros(cand.k)
+        return RiskEstimate(p_prog=bad, p_coll=1.0 - bad, p_stuck=z, p_fail=1.0 - best.p_prog, u=z)
 
 
 class EnergyScorer:

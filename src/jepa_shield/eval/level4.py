@@ -27,6 +27,7 @@ from jepa_shield.backend import run as run_jobs
 from jepa_shield.config import config
 from jepa_shield.eval.baselines import (
     BASELINES,
+    AdversaryScorer,
     Baseline,
     EnergyScorer,
     OneStepShield,
@@ -130,8 +131,8 @@ ADMITTED = (Rung.CANDIDATE, Rung.F2_RECOVER, Rung.F3_REPLAN)  # chunks that pass
 def _scorer(b: Baseline, cfg: Level4Config, env: Any, horizon: int, models: dict[str, Any]) -> Any:
     if b.scorer == "none":
         return None
-    if b.scorer == "oracle":
-        return OracleScorer(env, horizon)
+    if b.scorer in ("oracle", "adversary"):
+        return (OracleScorer if b.scorer == "oracle" else AdversaryScorer)(env, horizon)
     from jepa_shield.world_model.model import load_run
 
     run = cfg.features_run if b.scorer == "frozen_features" else cfg.model_run
@@ -200,7 +201,7 @@ def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
         k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
         conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
         # The oracle steps this episode's simulator: inline, never beside the loop.
-        scorer_timeout_s=None if b.scorer == "oracle" else cfg.scorer_timeout_s,
+        scorer_timeout_s=None if b.scorer in ("oracle", "adversary") else cfg.scorer_timeout_s,
     )  # fmt: skip
     scorer = _scorer(b, cfg, env, t.horizon, t.models)
     if isinstance(scorer, EnergyScorer):
@@ -286,7 +287,7 @@ def tally(res: EpisodeResult, d: Any, out: list[Any], dt: float) -> None:
 
 
 def _finish(res: EpisodeResult, ctl: Any, scorer: Any) -> None:
-    if isinstance(scorer, OracleScorer):
+    if isinstance(scorer, OracleScorer) and res.config == "B9":  # decision relevance: B9's sets
         res.branched_sets, res.mixed_sets = scorer.sets, scorer.mixed
     res.stuck |= res.frozen
     res.candidates = ctl.counts["candidates"]
@@ -477,7 +478,7 @@ def _run_job(state: None, job: tuple[str, str, list[Any], Level4Config, str | No
 
 
 def _scores_with_model(job: tuple[str, ...]) -> bool:
-    return BASELINES[job[0]].scorer in ("world_model", "energy", "frozen_features")
+    return get_baseline(job[0]).scorer in ("world_model", "energy", "frozen_features")
 
 
 def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | None = None) -> dict[str, Any]:
@@ -497,7 +498,7 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     models = held_out_models(cfg, [s for specs in specs_by_seed.values() for s in specs])
     (out / "strips").mkdir(parents=True, exist_ok=True)
     jobs = []
-    strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and BASELINES[c].shielded), None)
+    strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and get_baseline(c).shielded), None)
     for seed, specs in specs_by_seed.items():
         by_task: dict[str, list[Any]] = {}
         for s in specs:
@@ -534,8 +535,8 @@ def held_out_models(cfg: Level4Config, specs: list[Any]) -> dict[str, str]:
     from jepa_shield.data.provenance import describe, refuse_overlap
 
     runs = {"model_run": cfg.model_run, "features_run": cfg.features_run}
-    needed = {("features_run" if BASELINES[c].scorer == "frozen_features" else "model_run")
-              for c in cfg.configs if BASELINES[c].scorer in ("world_model", "frozen_features", "energy")}  # fmt: skip
+    needed = {("features_run" if get_baseline(c).scorer == "frozen_features" else "model_run")
+              for c in cfg.configs if get_baseline(c).scorer in ("world_model", "frozen_features", "energy")}  # fmt: skip
     out = {}
     for key in sorted(needed):
         run = runs[key]
@@ -576,7 +577,7 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
         path = sum(r.path_m for r in rs)
         seeds = sorted({r.seed for r in rs})
         rows[name] = {
-            "description": BASELINES[name].description + (_b6_label(cfg) if name == "B6" else ""),
+            "description": get_baseline(name).description + (_b6_label(cfg) if name == "B6" else ""),
             "episodes": len(rs),
             "success": _rate([r.success for r in rs]),
             "collision": _rate([r.collision for r in rs]),
@@ -724,8 +725,8 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
             _f(r["completion_s"]), _f(r["path_efficiency"]), _f(100 * r["rejection_rate"], ".1f"),
             "/".join(_f(fb[k], ".2f") for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")),
             _f(r["wm_intervention_rate"]), f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
-            str(sum(a["misses"] for a in r["audit"].values())) if BASELINES[name].shielded else "n/a",
-            f"{r['audit_violations']}/{r['audit_checked']}" if BASELINES[name].shielded else "n/a",
+            str(sum(a["misses"] for a in r["audit"].values())) if get_baseline(name).shielded else "n/a",
+            f"{r['audit_violations']}/{r['audit_checked']}" if get_baseline(name).shielded else "n/a",
             "/".join(str(r["collision_onsets"][rung.name]) for rung in Rung), str(r["episodes"]),
         ])  # fmt: skip
     return out
@@ -752,7 +753,7 @@ def audit_rows(summary: dict[str, Any]) -> list[list[str]]:
                 continue
             pairs = sorted(a["contacts"].items(), key=lambda kv: -kv[1]["n"])
             contacts = "; ".join(f"{k}: {int(v['n'])}, {_f(v['max_force_n'], '.0f')}" for k, v in pairs[:4])
-            shielded = BASELINES[name].shielded
+            shielded = get_baseline(name).shielded
             out.append([name, rung, str(a["chunks"]), str(a["admitted"]), str(a["collided"]), contacts or "–",
                         str(a["misses"]) if shielded else "n/a",
                         *(str(a["causes"][c]) if shielded else "n/a" for c in CAUSES)])  # fmt: skip
