@@ -73,7 +73,7 @@ def test_every_cited_file_exists() -> None:
     assert not missing, "cited files that are not in the repository:\n" + "\n".join(missing)
 
 
-def test_the_citation_check_finds_a_missing_file(tmp_path: Path) -> None:
+def test_the_citation_check_finds_a_missing_file() -> None:
     src = PACKAGE / "sim" / "env.py"
     text = "see sim/registry.py and CONTRACTS.md, ../shared/DESIGN.md, docs/architecture.md"
     assert cited_missing([(src, text)]) == [
