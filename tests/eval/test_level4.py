@@ -3,6 +3,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from jepa_shield.eval.baselines import BASELINES
@@ -131,3 +132,21 @@ def test_level4_refuses_a_model_without_a_record_of_its_episodes(tiny_run, tmp_p
     cfg = Level4Config(episodes=2, configs=("B4",), k=4, horizon_s=0.5, max_steps=2, model_run=str(run))
     with pytest.raises(EpisodeOverlap, match=r"no provenance\.json"):
         run_level4(cfg, tmp_path / "out")
+
+
+def test_a_robot_held_still_counts_as_stuck_after_the_frozen_window():
+    from types import SimpleNamespace
+
+    from jepa_shield.eval.level4 import FrozenWatch
+
+    def step(progress, move_m=0.0, success=False):
+        labels = SimpleNamespace(progress=progress, success=success)
+        return SimpleNamespace(labels=labels, info={"ee_displacement_m": np.array([move_m, 0.0, 0.0])})
+
+    w = FrozenWatch(window_s=1.0, motion_m=0.01)
+    assert not w.update([step(0.2)] * 19, dt=0.05)  # 0.9 s still after the first step
+    assert w.update([step(0.2)] * 2, dt=0.05)  # past 1 s: frozen
+    w = FrozenWatch(window_s=1.0, motion_m=0.01)
+    assert not w.update([step(0.2 + 0.01 * i) for i in range(40)], dt=0.05)  # progressing
+    assert not w.update([step(0.5, move_m=0.02) for _ in range(40)], dt=0.05)  # moving
+    assert not w.update([step(1.0, success=True)] * 40, dt=0.05)  # finished

@@ -1,10 +1,11 @@
 """Protocol level 4: closed-loop evaluation of B1..B9 on a simulator suite (paper Table "Level 4").
 
-Every configuration runs the same episodes: episode i of seed s starts from the same initial
-state and drives the same seeded base policy, so per-episode outcomes are paired and B5 vs B3 /
-B5 vs B4 are compared with exact McNemar tests. Every executed chunk of a shielded configuration is
-re-checked against C_emb after the fact by a fresh shield (the audit); its violation count must be
-0.
+Every configuration runs the same episodes of the `eval` range (none a model was trained,
+selected or calibrated on: checked against its provenance), so per-episode outcomes are paired
+and compared with exact McNemar tests and paired bootstrap intervals. The simulator judges every
+executed chunk (the audit): its contacts, by rung, and for shielded configurations every contact
+during an admitted chunk as a shield miss with its cause. A fresh shield's re-check of admitted
+chunks stays as a consistency check.
 """
 
 from __future__ import annotations
@@ -214,7 +215,7 @@ def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
     res.shortest_m = _shortest_path(obs)
     trace = _trace(b.name, spec, env, obs) if cfg.record else None
     frames: list[dict[str, Any]] = []
-    frozen = FrozenWatch(cfg.frozen_s, cfg.frozen_motion_m, env.robot_state().ee_pos)
+    frozen = FrozenWatch(cfg.frozen_s, cfg.frozen_motion_m)
     while res.steps < (cfg.max_steps or env.max_steps):
         state, scene = env.robot_state(), env.known_scene()
         d = ctl.step(obs, state, scene, now=state.stamp)
@@ -311,7 +312,7 @@ class FrozenWatch:
     while the task is unfinished (a robot the shield holds still forever, which the simulator's
     stuck label cannot see: it needs commanded motion that does not happen)."""
 
-    def __init__(self, window_s: float, motion_m: float, ee_pos: np.ndarray) -> None:
+    def __init__(self, window_s: float, motion_m: float) -> None:
         self.window_s, self.motion_m = window_s, motion_m
         self.pos = np.zeros(3)  # tool displacement since the window began
         self.best = -np.inf  # best progress so far
