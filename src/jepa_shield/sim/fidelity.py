@@ -26,7 +26,6 @@ from jepa_shield.types import GRIPPER
 @dataclass(frozen=True)
 class Deviation:
     worst_m: float  # largest distance of a simulated tool point to the predicted path
-    p99_m: float
     median_m: float  # of the per-chunk worst distances
     chunks: int  # chunks measured (tracked by the model, collision-free in the simulator)
     skipped: int  # chunks left out: the simulator saw a collision
@@ -88,5 +87,5 @@ def tool_path_deviation(env: Any, chunks: np.ndarray, use_goal: bool = True,
     finally:
         env.restore(snap)
     w = np.array(worst) if worst else np.full(1, np.nan)
-    return Deviation(float(w.max()), float(np.quantile(w, 0.99)), float(np.median(w)), len(worst), skipped,
+    return Deviation(float(w.max()), float(np.median(w)), len(worst), skipped,
                      untracked)
