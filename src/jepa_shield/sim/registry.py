@@ -13,12 +13,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from jepa_shield.sim.env import Env
-from jepa_shield.sim.suite import ROBOSUITE_SUITE_ROBOT, SUITES, EpisodeSpec
+from jepa_shield.sim.suite import LIBERO_SUITES, ROBOSUITE_SUITE_ROBOT, SUITES, EpisodeSpec
 
 # family name -> the adapter module that builds it
 ADAPTERS: dict[str, str] = {
     "metaworld": "jepa_shield.sim.metaworld_env",
     "robosuite": "jepa_shield.sim.robosuite_env",
+    "libero": "jepa_shield.sim.libero_env",
 }
 
 
@@ -38,9 +39,12 @@ class SimFamily:
 
 
 def family_name(suite: str) -> str:
-    """The simulator family of a suite (`rs-...` robosuite, the other known suites Meta-World)."""
+    """The simulator family of a suite (`rs-...` robosuite, `libero-...` LIBERO, the other known
+    suites Meta-World)."""
     if suite in ROBOSUITE_SUITE_ROBOT:
         return "robosuite"
+    if suite in LIBERO_SUITES:
+        return "libero"
     if suite in SUITES:
         return "metaworld"
     raise KeyError(f"unknown suite {suite!r}; known: {sorted(SUITES)}")

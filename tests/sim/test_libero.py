@@ -1,0 +1,117 @@
+"""libero-10 smoke test (sim/libero_env.py): runs in .venv-libero (`make test-libero`).
+
+Every libero_10 task builds and resets from its first shipped initial state; on one task, 20
+control steps (the tool driven down into the scene, so contacts must appear), exact snapshot /
+branch bit-identity, and one rendered frame with content. Building the ten tasks dominates the
+run time (docs/libero.md).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+VENV = Path(__file__).resolve().parents[2] / ".venv-libero"
+if importlib.util.find_spec("libero") is None:
+    pytest.skip(
+        f"LIBERO is not installed in {sys.executable}; "
+        + ("run `make test-libero` (runs this file in .venv-libero)" if VENV.is_dir()
+           else "`make test-libero` creates .venv-libero and runs this file there"),
+        allow_module_level=True,
+    )
+
+from jepa_shield.sim.env import evaluate_branches  # noqa: E402
+from jepa_shield.sim.registry import simulator_for  # noqa: E402
+from jepa_shield.sim.suite import SUITES, task_episodes  # noqa: E402
+from jepa_shield.types import ACTION_DIM, EE_LINEAR, GRIPPER  # noqa: E402
+
+SUITE = "libero-10"
+TASKS = SUITES[SUITE]
+
+
+def _make(task: str, **sim: object):
+    return simulator_for(SUITE).make_env(task, dict(sim))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_task_builds_and_resets_from_its_initial_state(task: str) -> None:
+    env = _make(task, render=False)
+    try:
+        assert env.init_states.shape[0] == 50
+        obs = env.reset(task_episodes(SUITE, task, 1)[0])
+        # The shipped state is the one set: qpos after reset is the state's qpos block.
+        nq = env.model.nq
+        assert np.array_equal(env.data.qpos, env.init_states[0][1 : 1 + nq])
+        assert obs.state.shape == (18,) and np.all(np.isfinite(obs.state))
+        assert env.instruction
+        assert not env.last_labels.success  # no task starts solved
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = _make(TASKS[0], image_size=64)
+    e.reset(task_episodes(SUITE, TASKS[0], 1)[0])
+    yield e
+    e.close()
+
+
+def _down(n: int) -> np.ndarray:
+    a = np.zeros((n, ACTION_DIM))  # [n, A]
+    a[:, EE_LINEAR] = (0.0, 0.0, -0.25)  # full speed down (0.25 m/s): the hand meets the table
+    a[:, GRIPPER] = 1.0
+    return a
+
+
+def test_steps_then_robot_scene_contacts(env) -> None:
+    robot, z0 = env._robot_body, env.observation().state[2]
+    results = env.execute_chunk(_down(20), render=False)
+    assert len(results) == 20 and not any(r.done for r in results)
+    # 20 steps at 0.25 m/s: 0.25 m down (0.2-0.3 m allows for the OSC's lag and overshoot)
+    assert 0.2 < z0 - results[-1].obs.state[2] < 0.3
+    # The tool starts 0.7 m above the floor: keep going down until the scene stops it.
+    results += env.execute_chunk(_down(40), render=False)
+    contacts = [c for r in results for c in r.info["contacts"]]
+    assert contacts, "the hand was driven 1 m down and touched nothing"
+    for c in contacts:  # each pair is one robot body (root robot0_base) and one scene body
+        assert robot[env.model.body(c.robot_body).id] and not robot[env.model.body(c.env_body).id]
+    assert any(r.labels.collision for r in results)  # pressing on the table at full command
+    assert np.all(np.isfinite(env.data.qpos))
+
+
+def test_branches_are_bit_identical(env) -> None:
+    env.reset(task_episodes(SUITE, TASKS[0], 2)[1])
+    env.execute_chunk(_down(3), render=False)  # mid-motion: velocities and gripper state nonzero
+    chunks = np.zeros((3, 6, ACTION_DIM))  # [K, H, A]
+    chunks[:, :, 3] = np.array([0.2, -0.2, 0.0])[:, None]
+    chunks[:, :, GRIPPER] = np.array([1.0, -1.0, 1.0])[:, None]
+    snap = env.snapshot()
+
+    def run() -> np.ndarray:
+        out = []
+        for k in range(len(chunks)):
+            env.restore(snap)
+            env.execute_chunk(chunks[k], render=False)
+            out.append(np.concatenate([env.data.qpos, env.data.qvel, [env.env.cur_time]]))
+        return np.stack(out)  # [K, nq + nv + 1]
+
+    first, second = run(), run()
+    assert np.array_equal(first, second)
+    assert not np.array_equal(first[0], first[1])  # the chunks lead to different states
+    evaluate_branches(env, chunks)
+    env.restore(snap)
+    qpos = env.data.qpos.copy()
+    out = evaluate_branches(env, chunks)
+    assert np.array_equal(env.data.qpos, qpos)  # evaluate_branches leaves the snapshot's state
+    assert out.steps.tolist() == [6, 6, 6]
+
+
+def test_rendered_frame_has_content(env) -> None:
+    img = env.render("rgb")
+    assert img.shape == (64, 64, 3) and img.dtype == np.uint8
+    assert img.std() > 5.0 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
