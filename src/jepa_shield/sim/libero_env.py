@@ -100,7 +100,7 @@ class Snapshot:
 
 
 def _roots(m: mujoco.MjModel) -> np.ndarray:
-    """[nbody] each body's top-level ancestor (the child of the world on its body_parentid chain)."""
+    """[nbody] each body's top-level ancestor (the world's child on its body_parentid chain)."""
     root = np.arange(m.nbody)
     for b in range(1, m.nbody):
         while m.body_parentid[root[b]] != 0:
@@ -221,12 +221,13 @@ class LiberoEnv:
             mujoco.mj_contactForce(m, d, int(i), f6)
             rb, eb = (body[i, 0], body[i, 1]) if robot[i, 0] else (body[i, 1], body[i, 0])
             x, y, z = (float(v) for v in d.contact.pos[i])
-            out.append(Contact(m.body(rb).name, m.body(eb).name, float(abs(f6[0])), (x, y, z), False))
+            force = float(abs(f6[0]))  # the contact frame's normal component
+            out.append(Contact(m.body(rb).name, m.body(eb).name, force, (x, y, z), False))
         return out
 
     def _collision(self, contacts: list[Contact]) -> bool:
-        m = self.model
-        return any(c.force_n > self.cfg.contact_force_n and not self._intended_body[m.body(c.env_body).id]
+        intended, body = self._intended_body, self.model.body
+        return any(c.force_n > self.cfg.contact_force_n and not intended[body(c.env_body).id]
                    for c in contacts)
 
     def step(self, action: np.ndarray, render: bool | None = None) -> StepResult:
@@ -271,7 +272,7 @@ class LiberoEnv:
 
     # ------------------------------------------------------------------ observation
     def _opening(self) -> float:
-        """Gripper opening in [0 closed, 1 open]: Panda finger joints 1 (0..0.04) and 2 (-0.04..0)."""
+        """Gripper opening in [0 closed, 1 open] (Panda finger joints: 0..0.04 and -0.04..0)."""
         q = self.data.qpos[self._finger_qpos]
         lo, hi = self._finger_range[:, 0], self._finger_range[:, 1]
         frac = (q - lo) / np.maximum(hi - lo, 1e-9)  # [F]
