@@ -26,6 +26,11 @@ def _same(a: dict[int, object], b: dict[int, object]) -> bool:
     return a.keys() == b.keys() and all(a[e].equals(b[e]) for e in a)  # type: ignore[attr-defined]
 
 
+def _files(root: Path) -> dict[str, bytes]:
+    """Every file of a dataset by relative path: equal means bit-identical datasets."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("reference")
@@ -60,8 +65,8 @@ def test_a_killed_worker_loses_its_episode_only(reference: Path, tmp_path: Path,
     assert sorted(report.retried) == [0, 1]  # each episode lost once
     assert len(list(marks.iterdir())) == 2
     assert sorted(report.committed_now) == [0, 1]  # once each
-    ref = _episodes(reference)
-    assert _same({e: ref[e] for e in range(2)}, _episodes(tmp_path / "data"))
+    assert _same(_episodes(reference), _episodes(tmp_path / "data"))
+    assert _files(reference) == _files(tmp_path / "data")  # whatever order they finished in
 
 
 def test_a_job_whose_workers_keep_dying_ends_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

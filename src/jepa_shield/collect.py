@@ -445,11 +445,11 @@ def collect(
             report.branch_steps += timing.branch_steps
             while len(done) + len(pending) in finished:
                 pending.append(finished.pop(len(done) + len(pending)))
-            if len(pending) >= episodes_per_commit:
-                writer.commit(pending)
-                report.committed_now += [e.episode_index for e in pending]
+            while len(pending) >= episodes_per_commit:  # files of one size: the same layout in any order
+                batch, pending = pending[:episodes_per_commit], pending[episodes_per_commit:]
+                writer.commit(batch)
+                report.committed_now += [e.episode_index for e in batch]
                 done = writer.committed
-                pending = []
             advance(ep, timing)
         writer.commit(pending)
         report.committed_now += [e.episode_index for e in pending]

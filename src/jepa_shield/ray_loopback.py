@@ -83,7 +83,7 @@ class LoopbackCluster:
                              "--ports", ",".join(str(_free_port()) for _ in AGENT_PORTS)], _READY)  # fmt: skip
         return len(self.nodes) - 1
 
-    def _spawn(self, command: Callable[[], list[str]], ready: str, attempts: int = 3) -> None:
+    def _spawn(self, command: Callable[[], list[str]], ready: str, attempts: int = 5) -> None:
         """Start a node and wait for it; again (fresh ports) where its raylet gave up waiting
         for its agents (a loaded machine)."""
         for attempt in range(attempts):
@@ -91,16 +91,21 @@ class LoopbackCluster:
             with open(log, "wb") as f:
                 proc = subprocess.Popen(command(), stdout=f, stderr=subprocess.STDOUT, env=self.env,
                                         start_new_session=True)  # fmt: skip
-            deadline = time.monotonic() + self.timeout_s
-            while ready not in log.read_text(errors="replace"):
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    break
-                time.sleep(0.5)
-            else:
-                self.nodes.append(proc)
-                return
-            _killpg(proc, signal.SIGKILL)
-            proc.wait()
+            _set_priority(proc, STARTUP_NICE)
+            try:
+                deadline = time.monotonic() + self.timeout_s
+                while ready not in log.read_text(errors="replace"):
+                    if proc.poll() is not None or time.monotonic() > deadline:
+                        break
+                    time.sleep(0.5)
+                else:
+                    _set_priority(proc, 0)
+                    self.nodes.append(proc)
+                    return
+            finally:
+                if proc not in self.nodes:
+                    _killpg(proc, signal.SIGKILL)
+                    proc.wait()
         fatal = [line for f in self.root.glob("session_*/logs/raylet*.out")
                  for line in f.read_text(errors="replace").splitlines() if "Check failed" in line]  # fmt: skip
         raise RuntimeError(f"Ray node {len(self.nodes)} did not start in {attempts} attempts:\n"
@@ -128,6 +133,25 @@ class LoopbackCluster:
 
     def __exit__(self, *exc: object) -> None:
         self.shutdown()
+
+
+# A node starts at a raised priority, then drops to the normal one: its raylet waits only 15 s
+# for its agents (Python processes importing Ray), and on a loaded machine a new session's
+# scheduling group, which holds every process of the node, misses that.
+STARTUP_NICE = -10
+
+
+def _set_priority(proc: subprocess.Popen[Any], nice: int) -> None:
+    """The nice value of the node's scheduling group (its session's autogroup, where the kernel
+    has them) and of its processes so far."""
+    try:
+        Path(f"/proc/{proc.pid}/autogroup").write_text(str(nice))
+    except OSError:
+        pass
+    try:
+        os.setpriority(os.PRIO_PGRP, proc.pid, nice)
+    except OSError:  # not permitted here: the normal priority
+        pass
 
 
 def _killpg(proc: subprocess.Popen[Any], sig: int) -> None:

@@ -5,7 +5,6 @@ node in the middle of a collection."""
 from __future__ import annotations
 
 import csv
-import json
 import shutil
 import subprocess
 import sys
@@ -38,6 +37,10 @@ def _episodes(root: Path) -> dict[int, object]:
 
 def _same(a: dict[int, object], b: dict[int, object]) -> bool:
     return a.keys() == b.keys() and all(a[e].equals(b[e]) for e in a)  # type: ignore[attr-defined]
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -79,8 +82,7 @@ def test_two_nodes_collect_the_same_dataset_as_the_process_pool(cluster: Loopbac
     report = collect(_cfg(), tmp_path, backend=BackendConfig(kind="ray", workers=0, address=cluster.address), sim=TOY)
     assert report.retried == [] and sorted(report.committed_now) == list(range(6))
     assert _same(_episodes(reference), _episodes(tmp_path))
-    info = lambda root: json.loads((root / "meta" / "info.json").read_text())  # noqa: E731
-    assert info(reference) == info(tmp_path)
+    assert _files(reference) == _files(tmp_path)  # bit-identical, file by file
 
 
 def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, reference: Path, tmp_path: Path,
@@ -90,7 +92,7 @@ def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, r
     monkeypatch.setenv("JEPA_SHIELD_TOY_KILL_ONCE", str(marks))  # forwarded to the cluster's workers
     report = collect(_cfg(), tmp_path / "data", backend=BackendConfig(kind="ray", workers=2, address=cluster.address), sim=TOY)
     assert sorted(report.retried) == list(range(6))
-    assert _same(_episodes(reference), _episodes(tmp_path / "data"))
+    assert _files(reference) == _files(tmp_path / "data")
 
 
 def _committed(root: Path) -> int:
@@ -126,7 +128,7 @@ def test_a_node_killed_during_a_collection(reference: Path, tmp_path: Path) -> N
     ref = _episodes(reference)
     got = _episodes(out)
     assert sorted(got) == list(range(6)) and _same(ref, got)
-    assert sorted(DatasetReader(out).episode_indices) == list(range(6))
+    assert _files(reference) == _files(out)
 
 
 def _rows(path: Path, drop: tuple[str, ...]) -> list[dict[str, str]]:
