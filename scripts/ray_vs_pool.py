@@ -1,7 +1,7 @@
 """Collect and run level 4 twice, on the local process pool and on the Ray cluster at
 $RAY_ADDRESS, and print whether the results are the same (docs/results.md, "Ray backend").
 
-    python -m jepa_shield.ray_loopback --nodes 2 -- python scripts/ray_vs_pool.py OUT
+    python -m jepa_shield.ray_loopback --nodes 2 -- python scripts/ray_vs_pool.py OUT [--collect-only]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def _table(path: Path, drop: str | None = None) -> list[dict[str, str]]:
     return [{k: v for k, v in r.items() if k != drop} for r in csv.DictReader(open(path))]
 
 
-def main(out: Path) -> None:
+def main(out: Path, level4: bool = True) -> None:
     pool, ray = BackendConfig(workers=2), BackendConfig(kind="ray", workers=0)  # ray: $RAY_ADDRESS
     cfg = CollectConfig(suite="mw10", episodes=4, candidate_every=10, k=4, horizon_s=0.5, max_steps=40)
     for name, where in (("pool", pool), ("ray", ray)):
@@ -43,6 +43,8 @@ def main(out: Path) -> None:
     same = all(a.load_episode(e).equals(b.load_episode(e)) for e in a.episode_indices)
     print(f"datasets: episodes equal {same and a.episode_indices == b.episode_indices}; "
           f"file digests {_digest(out / 'data-pool')} (pool) {_digest(out / 'data-ray')} (ray)")
+    if not level4:
+        return
     l4 = Level4Config(suite="mw10", episodes=2, configs=("B1", "B3", "B9"), k=4, horizon_s=0.5, max_steps=20,
                       strips=0, workers=2)  # fmt: skip
     for name, where in (("pool", pool), ("ray", ray)):
@@ -58,4 +60,4 @@ def main(out: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    main(Path(sys.argv[1]), "--collect-only" not in sys.argv)

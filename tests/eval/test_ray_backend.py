@@ -102,11 +102,15 @@ def _committed(root: Path) -> int:
         return 0
 
 
-def test_a_node_killed_during_a_collection(reference: Path, tmp_path: Path) -> None:
+def test_a_node_killed_during_a_collection(tmp_path: Path) -> None:
     """`jepa-shield collect` on two nodes; once one episode is committed, the second node dies
     (every process of it at once). The run completes, each episode committed once, the dataset is
     the process pool's, and the report names the episodes that ran again."""
     out = tmp_path / "data"
+    # What the command below collects, on the process pool.
+    ref_dir = tmp_path / "reference"
+    collect(CollectConfig(suite="toy", episodes=6, candidate_every=5, k=6, horizon_s=0.5, max_steps=20),
+            ref_dir, workers=2, sim=TOY)  # fmt: skip
     with LoopbackCluster(nodes=2, cpus=1, env={"JEPA_SHIELD_TOY_SLEEP_S": "0.003"}) as c:
         cmd = [sys.executable, "-m", "jepa_shield.cli", "collect", "--out", str(out), "--suite", "toy",
                "--episodes", "6", "--candidate-every", "5", "--k", "6", "--horizon-s", "0.5",
@@ -125,10 +129,9 @@ def test_a_node_killed_during_a_collection(reference: Path, tmp_path: Path) -> N
     text = "".join(lines)
     retried = next(line for line in text.splitlines() if "run again after their worker died" in line)
     assert int(retried.split(":")[1].split()[0]) >= 1, text  # the killed node held an episode
-    ref = _episodes(reference)
     got = _episodes(out)
-    assert sorted(got) == list(range(6)) and _same(ref, got)
-    assert _files(reference) == _files(out)
+    assert sorted(got) == list(range(6)) and _same(_episodes(ref_dir), got)
+    assert _files(ref_dir) == _files(out)
 
 
 def _rows(path: Path, drop: tuple[str, ...]) -> list[dict[str, str]]:
@@ -136,13 +139,14 @@ def _rows(path: Path, drop: tuple[str, ...]) -> list[dict[str, str]]:
 
 
 def test_level4_on_two_nodes_matches_the_process_pool(cluster: LoopbackCluster, tiny_run: Path, tmp_path: Path) -> None:
-    """Same tables but for the latency columns. The world-model configuration scores without a
-    deadline (scorer_timeout_s=None): a deadline that fires on a slow worker and not on a fast
-    one would change the decisions, so equal tables hold only where none fires."""
+    """Same tables but for the latency columns. The world-model configuration scores against a
+    deadline that does not fire (600 s; the tiny model scores in milliseconds): a deadline that
+    fires on a slow worker and not on a fast one would change the decisions, so equal tables
+    hold only where none fires (scorer_degraded_rate 0 in both)."""
     from jepa_shield.eval.level4 import Level4Config, run_level4
 
     cfg = Level4Config(episodes=2, configs=("B1", "B3", "B5", "B9"), k=4, horizon_s=0.5, h_exec=2, max_steps=6,
-                       model_run=str(tiny_run), strips=0, workers=2, scorer_timeout_s=None)  # fmt: skip
+                       model_run=str(tiny_run), strips=0, workers=2, scorer_timeout_s=600.0)  # fmt: skip
     pool = run_level4(cfg, tmp_path / "pool")
     on_ray = run_level4(cfg, tmp_path / "ray", BackendConfig(kind="ray", workers=2, address=cluster.address))
     timing = ("latency_ms_p50", "latency_ms_p99")
@@ -150,7 +154,7 @@ def test_level4_on_two_nodes_matches_the_process_pool(cluster: LoopbackCluster, 
         assert {n: {k: v for k, v in r.items() if k not in timing} for n, r in a["rows"].items()} == \
                {n: {k: v for k, v in r.items() if k not in timing} for n, r in b["rows"].items()}
         assert a["tests"] == b["tests"] and a["decision_relevance"] == b["decision_relevance"]
-    assert all(r["scorer_degraded_rate"] == 0 for r in pool["rows"].values())
+    assert all(r["scorer_degraded_rate"] == 0 for s in (pool, on_ray) for r in s["rows"].values())
     assert _rows(tmp_path / "pool" / "episodes.csv", ()) == _rows(tmp_path / "ray" / "episodes.csv", ())
     lat = ("lat p50/p99 ms",)
     assert _rows(tmp_path / "pool" / "table.csv", lat) == _rows(tmp_path / "ray" / "table.csv", lat)
