@@ -5,6 +5,7 @@ node in the middle of a collection."""
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 import subprocess
 import sys
@@ -95,6 +96,19 @@ def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, r
     assert _files(reference) == _files(tmp_path / "data")
 
 
+def _running_an_episode(node_group: int) -> bool:
+    """Whether a process of this node's process group is a Ray worker inside a job."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            pgid = int(stat.read_text().rsplit(")", 1)[1].split()[2])
+            busy = pgid == node_group and b"RayWorker.run" in (stat.parent / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if busy:
+            return True
+    return False
+
+
 def _committed(root: Path) -> int:
     try:
         return len(DatasetReader(root))
@@ -103,34 +117,36 @@ def _committed(root: Path) -> int:
 
 
 def test_a_node_killed_during_a_collection(tmp_path: Path) -> None:
-    """`jepa-shield collect` on two nodes; once one episode is committed, the second node dies
-    (every process of it at once). The run completes, each episode committed once, the dataset is
+    """`jepa-shield collect` on two nodes; while the second node runs an episode, it dies (every
+    process of it at once). The run completes, each episode committed once, the dataset is
     the process pool's, and the report names the episodes that ran again."""
     out = tmp_path / "data"
     # What the command below collects, on the process pool.
     ref_dir = tmp_path / "reference"
-    collect(CollectConfig(suite="toy", episodes=6, candidate_every=5, k=6, horizon_s=0.5, max_steps=20),
+    collect(CollectConfig(suite="toy", episodes=8, candidate_every=5, k=6, horizon_s=0.5, max_steps=20),
             ref_dir, workers=2, sim=TOY)  # fmt: skip
-    with LoopbackCluster(nodes=2, cpus=1, env={"JEPA_SHIELD_TOY_SLEEP_S": "0.003"}) as c:
+    # Slow steps (about 6 s an episode): the second node's worker starts while the first node's
+    # runs, and must be inside an episode when the node dies.
+    with LoopbackCluster(nodes=2, cpus=1, env={"JEPA_SHIELD_TOY_SLEEP_S": "0.03"}) as c:
         cmd = [sys.executable, "-m", "jepa_shield.cli", "collect", "--out", str(out), "--suite", "toy",
-               "--episodes", "6", "--candidate-every", "5", "--k", "6", "--horizon-s", "0.5",
+               "--episodes", "8", "--candidate-every", "5", "--k", "6", "--horizon-s", "0.5",
                "--max-steps", "20", "--backend", "ray", "--workers", "2", "--ray-address", c.address]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=c.env)
         lines: list[str] = []
         reader = threading.Thread(target=lambda: lines.extend(proc.stdout or []), daemon=True)
         reader.start()
         deadline = time.monotonic() + 300
-        while _committed(out) < 1 and proc.poll() is None and time.monotonic() < deadline:
+        while not _running_an_episode(c.nodes[1].pid) and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert proc.poll() is None and _committed(out) < 6, "the collection ended before the node could be killed"
-        c.kill_node(1)
+        assert proc.poll() is None and _committed(out) < 8, "the collection ended before the node could be killed"
+        c.kill_node(1)  # while it runs an episode
         assert proc.wait(timeout=300) == 0, "".join(lines)
         reader.join(timeout=10)
     text = "".join(lines)
     retried = next(line for line in text.splitlines() if "run again after their worker died" in line)
     assert int(retried.split(":")[1].split()[0]) >= 1, text  # the killed node held an episode
     got = _episodes(out)
-    assert sorted(got) == list(range(6)) and _same(_episodes(ref_dir), got)
+    assert sorted(got) == list(range(8)) and _same(_episodes(ref_dir), got)
     assert _files(ref_dir) == _files(out)
 
 
@@ -150,10 +166,12 @@ def test_level4_on_two_nodes_matches_the_process_pool(cluster: LoopbackCluster, 
     pool = run_level4(cfg, tmp_path / "pool")
     on_ray = run_level4(cfg, tmp_path / "ray", BackendConfig(kind="ray", workers=2, address=cluster.address))
     timing = ("latency_ms_p50", "latency_ms_p99")
-    for a, b in ((pool, on_ray),):
-        assert {n: {k: v for k, v in r.items() if k not in timing} for n, r in a["rows"].items()} == \
-               {n: {k: v for k, v in r.items() if k not in timing} for n, r in b["rows"].items()}
-        assert a["tests"] == b["tests"] and a["decision_relevance"] == b["decision_relevance"]
+
+    def untimed(summary: dict) -> str:  # JSON: a NaN equals a NaN
+        rows = {n: {k: v for k, v in r.items() if k not in timing} for n, r in summary["rows"].items()}
+        return json.dumps([rows, summary["tests"], summary["decision_relevance"]], sort_keys=True)
+
+    assert untimed(pool) == untimed(on_ray)
     assert all(r["scorer_degraded_rate"] == 0 for s in (pool, on_ray) for r in s["rows"].values())
     assert _rows(tmp_path / "pool" / "episodes.csv", ()) == _rows(tmp_path / "ray" / "episodes.csv", ())
     lat = ("lat p50/p99 ms",)
