@@ -96,15 +96,21 @@ def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, r
     assert _files(reference) == _files(tmp_path / "data")
 
 
-def _running_an_episode(node_group: int) -> bool:
-    """Whether a process of this node's process group is a Ray worker inside a job."""
+def _running_an_episode(node: int) -> bool:
+    """Whether a descendant of this node's process is a Ray worker inside a job."""
+    parent, busy = {}, []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            pgid = int(stat.read_text().rsplit(")", 1)[1].split()[2])
-            busy = pgid == node_group and b"RayWorker.run" in (stat.parent / "cmdline").read_bytes()
+            pid, ppid = int(stat.parent.name), int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            parent[pid] = ppid
+            if b"RayWorker.run" in (stat.parent / "cmdline").read_bytes():
+                busy.append(pid)
         except (OSError, ValueError, IndexError):
             continue
-        if busy:
+    for pid in busy:
+        while pid > 1 and pid != node:
+            pid = parent.get(pid, 0)
+        if pid == node:
             return True
     return False
 
