@@ -8,8 +8,9 @@ cluster down. The head is `ray start --head --block --node-ip-address=127.0.0.1`
 node starts a Ray worker node the way `ray start --address` does (Ray's own `Node`), in a process
 of its own: the CLI refuses a second node while Ray is confined to loopback, and outside that mode
 rewrites 127.0.0.1 to the machine's external address (and then listens on every interface). Each
-node runs in a process group of its own, so killing one (a node failure) or shutting the cluster
-down touches no other process.
+node runs in a process group of its own (its Ray workers, which lead groups of their own, exit
+with their raylet), so killing one (a node failure) or shutting the cluster down touches no other
+process.
 """
 
 from __future__ import annotations
