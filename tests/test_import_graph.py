@@ -98,3 +98,12 @@ def test_no_private_name_is_imported_across_packages() -> None:
                     crossing += [f"{name}: {node.module}.{a.name}" for a in node.names
                                  if a.name.startswith("_")]
     assert not crossing, crossing
+
+
+def test_the_simulator_registry_loads_no_simulator() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys, jepa_shield.sim.registry; print(sorted({'mujoco', 'metaworld', 'robosuite'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

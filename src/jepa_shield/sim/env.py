@@ -8,12 +8,14 @@ the adapter that runs a suite.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from jepa_shield.sim.labels import StepLabels
 from jepa_shield.types import ACTION_DIM, Observation
+
+if TYPE_CHECKING:  # labels.py imports mujoco; the seam itself must not
+    from jepa_shield.sim.labels import StepLabels
 
 
 class Env(Protocol):
