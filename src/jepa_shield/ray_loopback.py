@@ -176,10 +176,13 @@ def _serve_node(address: str, cpus: int, temp_dir: str, ports: dict[str, int]) -
     from ray._private.node import Node
     from ray._private.parameter import RayParams
 
-    params = RayParams(gcs_address=address, num_cpus=cpus, num_gpus=0, temp_dir=temp_dir,
-                       node_ip_address="127.0.0.1", include_log_monitor=False,  # type: ignore[arg-type]
-                       node_manager_port=0,
-                       object_store_memory=OBJECT_STORE_BYTES, **ports)  # type: ignore[arg-type]
+    # Ray's own annotations of these parameters are narrower than the values it accepts.
+    settings: dict[str, Any] = {
+        "gcs_address": address, "num_cpus": cpus, "num_gpus": 0, "temp_dir": temp_dir,
+        "node_ip_address": "127.0.0.1", "include_log_monitor": False, "node_manager_port": 0,
+        "object_store_memory": OBJECT_STORE_BYTES, **ports,
+    }
+    params = RayParams(**settings)
     Node(params, head=False, shutdown_at_exit=True, spawn_reaper=True)
     print(_READY, flush=True)
     while True:
