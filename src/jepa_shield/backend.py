@@ -28,6 +28,8 @@ from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any, Literal
 
+from jepa_shield.config import config
+
 log = logging.getLogger(__name__)
 _UNSET = object()  # a worker's state before its first job
 
@@ -38,7 +40,7 @@ FORWARDED_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "MUJOCO
 FORWARDED_PREFIX = "JEPA_SHIELD_"
 
 
-@dataclass(frozen=True)
+@config
 class BackendConfig:
     """How jobs are spread; never what they compute."""
 
@@ -50,9 +52,7 @@ class BackendConfig:
     gpus: float = 0.0  # per job that asks for one, where the cluster has GPUs
     retries: int = 3  # runs of a job after the first, each after its worker died
 
-    def __post_init__(self) -> None:
-        if self.kind not in ("process", "ray"):
-            raise ValueError(f"backend: 'process' or 'ray', got {self.kind!r}")
+    def __post_init__(self) -> None:  # the kind's type is checked by pydantic
         if self.workers < 0 or self.cpus <= 0 or self.memory_gb < 0 or self.gpus < 0 or self.retries < 0:
             raise ValueError(f"backend: bad values {self}")
 
