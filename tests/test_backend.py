@@ -7,34 +7,15 @@ from pathlib import Path
 
 import pytest
 
+from _toy_datasets import episodes, files, same, toy_cfg
 from jepa_shield.backend import BackendConfig, RunStats, WorkerLost, run
-from jepa_shield.collect import TOY, CollectConfig, collect
-from jepa_shield.data import DatasetReader
-
-
-def _cfg(episodes: int = 6) -> CollectConfig:
-    return CollectConfig(suite="toy", episodes=episodes, candidate_every=5, k=6, horizon_s=0.5,
-                         sim={"max_steps": 20})  # fmt: skip
-
-
-def _episodes(root: Path) -> dict[int, object]:
-    r = DatasetReader(root)
-    return {e: r.load_episode(e) for e in r.episode_indices}
-
-
-def _same(a: dict[int, object], b: dict[int, object]) -> bool:
-    return a.keys() == b.keys() and all(a[e].equals(b[e]) for e in a)  # type: ignore[attr-defined]
-
-
-def _files(root: Path) -> dict[str, bytes]:
-    """Every file of a dataset by relative path: equal means bit-identical datasets."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+from jepa_shield.collect import TOY, collect
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("reference")
-    collect(_cfg(2), root, workers=1, sim=TOY)
+    collect(toy_cfg(2), root, workers=1, sim=TOY)
     return root
 
 
@@ -61,12 +42,12 @@ def test_a_killed_worker_loses_its_episode_only(reference: Path, tmp_path: Path,
     marks = tmp_path / "marks"
     marks.mkdir()
     monkeypatch.setenv("JEPA_SHIELD_TOY_KILL_ONCE", str(marks))
-    report = collect(_cfg(2), tmp_path / "data", workers=2, sim=TOY)
+    report = collect(toy_cfg(2), tmp_path / "data", workers=2, sim=TOY)
     assert sorted(report.retried) == [0, 1]  # each episode lost once
     assert len(list(marks.iterdir())) == 2
     assert sorted(report.committed_now) == [0, 1]  # once each
-    assert _same(_episodes(reference), _episodes(tmp_path / "data"))
-    assert _files(reference) == _files(tmp_path / "data")  # whatever order they finished in
+    assert same(episodes(reference), episodes(tmp_path / "data"))
+    assert files(reference) == files(tmp_path / "data")  # whatever order they finished in
 
 
 def test_a_job_whose_workers_keep_dying_ends_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -74,7 +55,7 @@ def test_a_job_whose_workers_keep_dying_ends_the_run(tmp_path: Path, monkeypatch
     marks.mkdir()
     monkeypatch.setenv("JEPA_SHIELD_TOY_KILL_ONCE", str(marks))
     with pytest.raises(WorkerLost, match="died 1 times"):
-        collect(_cfg(1), tmp_path / "data", backend=BackendConfig(workers=2, retries=0), sim=TOY)
+        collect(toy_cfg(1), tmp_path / "data", backend=BackendConfig(workers=2, retries=0), sim=TOY)
 
 
 def test_bad_backend_settings_are_refused() -> None:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from _toy_datasets import episodes, files, same, toy_cfg
 from jepa_shield.backend import BackendConfig
 from jepa_shield.collect import TOY, CollectConfig, collect
 from jepa_shield.data import DatasetError, DatasetReader
@@ -24,24 +25,6 @@ from jepa_shield.ray_loopback import LOOPBACK_ENV, LoopbackCluster
 
 pytestmark = pytest.mark.ray
 ray = pytest.importorskip("ray", reason="the Ray tests need the cluster extra: make test-ray")
-
-
-def _cfg(episodes: int = 6) -> CollectConfig:
-    return CollectConfig(suite="toy", episodes=episodes, candidate_every=5, k=6, horizon_s=0.5,
-                         sim={"max_steps": 20})  # fmt: skip
-
-
-def _episodes(root: Path) -> dict[int, object]:
-    r = DatasetReader(root)
-    return {e: r.load_episode(e) for e in r.episode_indices}
-
-
-def _same(a: dict[int, object], b: dict[int, object]) -> bool:
-    return a.keys() == b.keys() and all(a[e].equals(b[e]) for e in a)  # type: ignore[attr-defined]
-
-
-def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -67,7 +50,7 @@ def cluster() -> Iterator[LoopbackCluster]:
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("reference")
-    collect(_cfg(), root, workers=2, sim=TOY)  # the process pool
+    collect(toy_cfg(), root, workers=2, sim=TOY)  # the process pool
     return root
 
 
@@ -80,10 +63,10 @@ def test_two_nodes_collect_the_same_dataset_as_the_process_pool(cluster: Loopbac
     finally:
         ray.shutdown()
     # workers=0: as many episodes at once as the cluster's CPUs hold (one per node here).
-    report = collect(_cfg(), tmp_path, backend=BackendConfig(kind="ray", workers=0, address=cluster.address), sim=TOY)
+    report = collect(toy_cfg(), tmp_path, backend=BackendConfig(kind="ray", workers=0, address=cluster.address), sim=TOY)
     assert report.retried == [] and sorted(report.committed_now) == list(range(6))
-    assert _same(_episodes(reference), _episodes(tmp_path))
-    assert _files(reference) == _files(tmp_path)  # bit-identical, file by file
+    assert same(episodes(reference), episodes(tmp_path))
+    assert files(reference) == files(tmp_path)  # bit-identical, file by file
 
 
 def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, reference: Path, tmp_path: Path,
@@ -91,9 +74,9 @@ def test_killed_ray_workers_lose_their_episodes_only(cluster: LoopbackCluster, r
     marks = tmp_path / "marks"
     marks.mkdir()
     monkeypatch.setenv("JEPA_SHIELD_TOY_KILL_ONCE", str(marks))  # forwarded to the cluster's workers
-    report = collect(_cfg(), tmp_path / "data", backend=BackendConfig(kind="ray", workers=2, address=cluster.address), sim=TOY)
+    report = collect(toy_cfg(), tmp_path / "data", backend=BackendConfig(kind="ray", workers=2, address=cluster.address), sim=TOY)
     assert sorted(report.retried) == list(range(6))
-    assert _files(reference) == _files(tmp_path / "data")
+    assert files(reference) == files(tmp_path / "data")
 
 
 def _running_an_episode(node: int) -> bool:
@@ -151,9 +134,9 @@ def test_a_node_killed_during_a_collection(tmp_path: Path) -> None:
     text = "".join(lines)
     retried = next(line for line in text.splitlines() if "run again after their worker died" in line)
     assert int(retried.split(":")[1].split()[0]) >= 1, text  # the killed node held an episode
-    got = _episodes(out)
-    assert sorted(got) == list(range(8)) and _same(_episodes(ref_dir), got)
-    assert _files(ref_dir) == _files(out)
+    got = episodes(out)
+    assert sorted(got) == list(range(8)) and same(episodes(ref_dir), got)
+    assert files(ref_dir) == files(out)
 
 
 def _rows(path: Path, drop: tuple[str, ...]) -> list[dict[str, str]]:
@@ -196,7 +179,7 @@ def test_a_job_error_on_ray_ends_the_run(cluster: LoopbackCluster) -> None:
 
 
 def test_a_local_ray_instance_collects_the_same_dataset(reference: Path, tmp_path: Path) -> None:
-    report = collect(_cfg(), tmp_path, workers=2, backend="ray", sim=TOY)
+    report = collect(toy_cfg(), tmp_path, workers=2, backend="ray", sim=TOY)
     assert not ray.is_initialized()  # the instance it started is gone
     assert report.retried == []
-    assert _same(_episodes(reference), _episodes(tmp_path))
+    assert same(episodes(reference), episodes(tmp_path))

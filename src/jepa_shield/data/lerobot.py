@@ -603,7 +603,29 @@ def decision_relevance(rows: Sequence[dict[str, Any]]) -> dict[str, float | int]
 # --------------------------------------------------------------------------------------------
 # Reader.
 # --------------------------------------------------------------------------------------------
-class DatasetReader:
+class EpisodeTable:
+    """What every dataset reader exposes from its info and episode index rows."""
+
+    info: dict[str, Any]
+    _rows: dict[int, dict[str, Any]]
+
+    @property
+    def episode_indices(self) -> list[int]:
+        return sorted(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @property
+    def fps(self) -> float:
+        return float(self.info["fps"])
+
+    @property
+    def features(self) -> dict[str, Any]:
+        return dict(self.info["features"])
+
+
+class DatasetReader(EpisodeTable):
     """Read access to the committed episodes of a dataset (orphaned files are never opened)."""
 
     def __init__(self, root: str | Path) -> None:
@@ -623,21 +645,6 @@ class DatasetReader:
                     raise DatasetError(f"{self.root}: episode {e} is committed twice")
                 self._rows[e] = r
         self._cache: tuple[tuple[str, tuple[str, ...]], pa.Table] | None = None
-
-    @property
-    def episode_indices(self) -> list[int]:
-        return sorted(self._rows)
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    @property
-    def fps(self) -> float:
-        return float(self.info["fps"])
-
-    @property
-    def features(self) -> dict[str, Any]:
-        return dict(self.info["features"])
 
     @property
     def total_frames(self) -> int:

@@ -25,6 +25,7 @@ from jepa_shield.data.episode import DatasetError, Episode
 from jepa_shield.data.lerobot import (
     CODEBASE_VERSION,
     DatasetReader,
+    EpisodeTable,
     _read_index_files,
     _read_table,
     column_array,
@@ -49,7 +50,7 @@ def open_dataset(root: str | Path, mapping: str | Path | RobotMapping | None = N
     return LeRobotSource(root, mapping if isinstance(mapping, RobotMapping) else RobotMapping.load(mapping))
 
 
-class LeRobotSource:
+class LeRobotSource(EpisodeTable):
     """Episodes of a LeRobot v3.0 dataset in the shared layouts (the reader `WindowDataset` uses).
 
     `features` lists the one mapped camera as "observation.images.<name>" (the key without its
@@ -95,21 +96,6 @@ class LeRobotSource:
             },
             "source": {"robot_type": self.source_info.get("robot_type"), "camera": self.camera_key},
         }
-
-    @property
-    def episode_indices(self) -> list[int]:
-        return sorted(self._rows)
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    @property
-    def fps(self) -> float:
-        return float(self.info["fps"])
-
-    @property
-    def features(self) -> dict[str, Any]:
-        return dict(self.info["features"])
 
     def meta(self, episode: int) -> dict[str, Any]:
         try:
