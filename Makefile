@@ -7,7 +7,7 @@ export MKL_NUM_THREADS := 1
 export HF_HUB_OFFLINE  := 1
 export TRANSFORMERS_OFFLINE := 1
 
-.PHONY: install test test-slow test-browser test-lerobot libero test-libero lint demo bench clean
+.PHONY: install test test-slow dominance-chunk test-browser test-lerobot libero test-libero lint demo bench clean
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
@@ -28,6 +28,13 @@ test: lint
 
 test-slow: install
 	$(PY) -m pytest -q -m slow
+
+# The slow dominance property in resumable chunks of DOM_N examples at the lowest priority, each
+# appended to the committed ledger, which refuses a chunk it already holds (docs/evaluation.md).
+DOM_N ?= 5000
+dominance-chunk: install
+	nice -n 19 $(PY) -m pytest -q -s -m slow tests/test_dominance.py::test_dominance_chunk \
+		--dominance-chunk next --dominance-examples $(DOM_N) --dominance-ledger tests/dominance_ledger.json
 
 # Ray's own agents must start within 15 s of their raylet (a hard-coded wait): with bytecode
 # compiled once they do on a loaded 2-core machine, compiling on every start they do not.
