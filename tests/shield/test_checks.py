@@ -19,6 +19,10 @@ def _scene(boxes=(), **kw):
     return Scene.from_boxes(list(boxes), BIG_LO, BIG_HI, 0.0, **kw)
 
 
+def _ctx(emb, scene=None, **kw):
+    return checks.CheckContext(emb, _scene() if scene is None else scene, **kw)
+
+
 # ------------------------------------------------------------------------------------------ c1
 @pytest.mark.parametrize("as_points", [None, 0.01])
 def test_c1_catches_thin_obstacle_between_two_states(as_points):
@@ -26,7 +30,7 @@ def test_c1_catches_thin_obstacle_between_two_states(as_points):
     traj = make_traj(line_spheres([-1.0, 0.0, 0.5], [1.0, 0.0, 0.5], 1), [0.05])
     # Neither sampled state is anywhere near the wall: an endpoint-only check would admit it.
     assert np.all(scene.clearance(traj.spheres.reshape(-1, 3)) > 0.5)
-    res = checks.c1_collision(traj, scene, base_emb())
+    res = checks.c1_collision(traj, _ctx(base_emb(), scene))
     assert not res.passed[0] and res.margin[0] < 0 and res.codes[0] == "c1_collision"
 
 
@@ -35,8 +39,8 @@ def test_c1_passes_a_path_that_clears_the_obstacle_and_fails_a_grazing_one():
     scene = _scene([wall])
     clear = make_traj(line_spheres([-1.0, 0.36, 0.5], [1.0, 0.36, 0.5], 1), [0.05])
     graze = make_traj(line_spheres([-1.0, 0.34, 0.5], [1.0, 0.34, 0.5], 1), [0.05])
-    r_clear = checks.c1_collision(clear, scene, base_emb())
-    r_graze = checks.c1_collision(graze, scene, base_emb())
+    r_clear = checks.c1_collision(clear, _ctx(base_emb(), scene))
+    r_graze = checks.c1_collision(graze, _ctx(base_emb(), scene))
     # The margin is a certified lower bound of the true one (0.01 m).
     assert r_clear.passed[0] and 0.0 <= r_clear.margin[0] <= 0.01 + 1e-12
     assert not r_graze.passed[0]
@@ -45,21 +49,21 @@ def test_c1_passes_a_path_that_clears_the_obstacle_and_fails_a_grazing_one():
 def test_c1_sensor_margin_inflates_the_spheres():
     scene = _scene([((1.0, 0.0, 0.5), (0.1, 0.1, 0.1))])  # face at x = 0.9
     traj = make_traj(line_spheres([0.0, 0.0, 0.5], [0.8, 0.0, 0.5], 4), [0.05])  # 0.05 from face
-    assert checks.c1_collision(traj, scene, base_emb(sensor_margin_m=0.0499)).passed[0]
-    assert not checks.c1_collision(traj, scene, base_emb(sensor_margin_m=0.0501)).passed[0]
+    assert checks.c1_collision(traj, _ctx(base_emb(sensor_margin_m=0.0499), scene)).passed[0]
+    assert not checks.c1_collision(traj, _ctx(base_emb(sensor_margin_m=0.0501), scene)).passed[0]
 
 
 def test_c1_unknown_space_outside_bounds_counts_as_occupied():
     scene = Scene.from_boxes([], [-1, -1, 0], [1, 1, 1], 0.0)
     inside = make_traj(line_spheres([0, 0, 0.5], [0.5, 0, 0.5], 2), [0.1])
     leaving = make_traj(line_spheres([0, 0, 0.5], [1.2, 0, 0.5], 2), [0.1])
-    assert checks.c1_collision(inside, scene, base_emb()).passed[0]
-    assert not checks.c1_collision(leaving, scene, base_emb()).passed[0]
+    assert checks.c1_collision(inside, _ctx(base_emb(), scene)).passed[0]
+    assert not checks.c1_collision(leaving, _ctx(base_emb(), scene)).passed[0]
 
 
 def test_c1_fails_closed_without_geometry():
     traj = make_traj(np.zeros((2, 3, 0, 3)), [])
-    res = checks.c1_collision(traj, _scene(), base_emb())
+    res = checks.c1_collision(traj, _ctx(base_emb()))
     assert not res.passed.any() and res.codes == ("c1_no_geometry",) * 2
 
 
@@ -85,8 +89,8 @@ def test_c1_rejection_at_inflation_r_stays_a_rejection_at_larger_r(world, as_poi
     boxes, pts, r, dr = world
     scene = _scene(boxes, as_points_resolution_m=0.05 if as_points else None)
     traj = make_traj(pts[None, :, None], [0.05])
-    lo = checks.c1_collision(traj, scene, base_emb(sensor_margin_m=r))
-    hi = checks.c1_collision(traj, scene, base_emb(sensor_margin_m=r + dr))
+    lo = checks.c1_collision(traj, _ctx(base_emb(sensor_margin_m=r), scene))
+    hi = checks.c1_collision(traj, _ctx(base_emb(sensor_margin_m=r + dr), scene))
     if not lo.passed[0]:
         assert not hi.passed[0]
 
@@ -98,8 +102,8 @@ def test_c1_point_cloud_never_admits_what_exact_boxes_reject(world):
     boxes, pts, r, _ = world
     traj = make_traj(pts[None, :, None], [0.05])
     emb = base_emb(sensor_margin_m=r)
-    exact = checks.c1_collision(traj, _scene(boxes), emb)
-    sampled = checks.c1_collision(traj, _scene(boxes, as_points_resolution_m=0.05), emb)
+    exact = checks.c1_collision(traj, _ctx(emb, _scene(boxes)))
+    sampled = checks.c1_collision(traj, _ctx(emb, _scene(boxes, as_points_resolution_m=0.05)))
     if not exact.passed[0]:
         # A swept path that ends inside a solid can only be admitted by surface samples if it
         # never crosses a surface; our paths start outside the boxes (checked below) or fail.
@@ -120,16 +124,16 @@ def test_c2_value_exactly_on_the_joint_limit_passes_beyond_fails():
     below = q.copy()
     below[0, 1, 0] = np.nextafter(lo[0], -np.inf)
     s = np.zeros((1, 3, 1, 3))
-    r_on = checks.c2_joint_limits(make_traj(s, [0.1], q=on), emb)
+    r_on = checks.c2_joint_limits(make_traj(s, [0.1], q=on), _ctx(emb))
     assert r_on.passed[0] and r_on.margin[0] == 0.0
     for bad in (beyond, below):
-        res = checks.c2_joint_limits(make_traj(s, [0.1], q=bad), emb)
+        res = checks.c2_joint_limits(make_traj(s, [0.1], q=bad), _ctx(emb))
         assert not res.passed[0] and res.codes[0] == "c2_joint_limit"
 
 
 def test_c2_untracked_candidates_fail():
     traj = make_traj(np.zeros((3, 2, 1, 3)), [0.1], tracked=np.array([True, False, True]))
-    res = checks.c2_joint_limits(traj, base_emb())
+    res = checks.c2_joint_limits(traj, _ctx(base_emb()))
     assert res.passed.tolist() == [True, False, True]
     assert res.codes[1] == "c2_untracked" and res.margin[1] < 0
 
@@ -138,8 +142,10 @@ def test_c2_untracked_candidates_fail():
 def _c3(emb, traj, actions=None, init_twist=None, init_qd=None):
     k = traj.k
     a = np.zeros((k, traj.horizon, 10)) if actions is None else actions
-    return checks.c3_vel_acc(traj, emb, a, emb.mask, np.zeros((k, emb.n_joints)) if init_qd is None else init_qd,
-                             np.zeros((k, 3)) if init_twist is None else init_twist, np.zeros((k, 3)))
+    return checks.c3_vel_acc(traj, _ctx(emb, actions=a, live=emb.mask,
+                                        init_qd=np.zeros((k, emb.n_joints)) if init_qd is None else init_qd,
+                                        init_twist=np.zeros((k, 3)) if init_twist is None else init_twist,
+                                        init_ee_vel=np.zeros((k, 3))))
 
 
 def test_c3_velocity_exactly_on_the_limit_passes_beyond_fails():
@@ -201,14 +207,14 @@ def _zmp_traj(twists):
 def test_c4_zmp_inside_at_constant_velocity_outside_under_hard_braking():
     emb = legged_emb()  # support polygon +-0.15 x +-0.1, com 0.3 m, margin 0.02
     scene = _scene()
-    steady = checks.c4_stability(_zmp_traj([[1.0, 0, 0]] * 3), emb, np.array([[1.0, 0, 0]]), scene)
+    steady = checks.c4_stability(_zmp_traj([[1.0, 0, 0]] * 3), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]])))
     assert steady.applicable and steady.passed[0]
     assert steady.margin[0] == pytest.approx(0.1 - 0.02)
     # Stopping from 1 m/s in one 0.0625 s step: a = 16 m/s^2, ZMP shift 0.3/9.81*16 = 0.49 m.
-    hard = checks.c4_stability(_zmp_traj([[0.0, 0, 0]]), emb, np.array([[1.0, 0, 0]]), scene)
+    hard = checks.c4_stability(_zmp_traj([[0.0, 0, 0]]), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]])))
     assert not hard.passed[0] and hard.codes[0] == "c4_zmp"
     # A gentle deceleration (0.25 m/s per step = 4 m/s^2 -> 0.12 m shift) is fine along x (0.15).
-    gentle = checks.c4_stability(_zmp_traj([[0.75, 0, 0]]), emb, np.array([[1.0, 0, 0]]), scene)
+    gentle = checks.c4_stability(_zmp_traj([[0.75, 0, 0]]), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]])))
     assert not gentle.passed[0] or gentle.margin[0] >= 0  # consistent sign
     assert gentle.margin[0] == pytest.approx(min(0.15 - 0.3 / 9.81 * 4.0, 0.1) - 0.02)
 
@@ -216,12 +222,12 @@ def test_c4_zmp_inside_at_constant_velocity_outside_under_hard_braking():
 def test_c4_centripetal_acceleration_counts():
     emb = legged_emb()
     turning = [[1.0, 0, 2.0]] * 2  # a_y = v w = 2 m/s^2 -> 0.061 m sideways; support half-width 0.1
-    res = checks.c4_stability(_zmp_traj(turning), emb, np.array([[1.0, 0, 2.0]]), _scene())
+    res = checks.c4_stability(_zmp_traj(turning), _ctx(emb, init_twist=np.array([[1.0, 0, 2.0]])))
     assert res.margin[0] == pytest.approx(0.1 - 0.3 / 9.81 * 2.0 - 0.02)
 
 
 def test_c4_does_not_apply_to_fixed_arms():
-    res = checks.c4_stability(_zmp_traj([[0, 0, 0]]), load_embodiment("sawyer"), np.zeros((1, 3)), _scene())
+    res = checks.c4_stability(_zmp_traj([[0, 0, 0]]), _ctx(load_embodiment("sawyer"), init_twist=np.zeros((1, 3))))
     assert not res.applicable and res.passed.all()
 
 
@@ -240,9 +246,9 @@ def test_c5_slope_exactly_on_the_limit_passes_beyond_fails():
     pose[0, :, 0] = [0.0, 0.1, 0.2]
     traj = make_traj(np.zeros((1, 3, 1, 3)), [0.1], base_pose=pose)
     scene = _scene(heightmap=hm)
-    on = checks.c5_terrain(traj, base_emb(dynamics={"max_slope_rad": limit, "max_step_m": 1.0}), scene)
+    on = checks.c5_terrain(traj, _ctx(base_emb(dynamics={"max_slope_rad": limit, "max_step_m": 1.0}), scene))
     below = checks.c5_terrain(
-        traj, base_emb(dynamics={"max_slope_rad": float(np.nextafter(limit, 0)), "max_step_m": 1.0}), scene)
+        traj, _ctx(base_emb(dynamics={"max_slope_rad": float(np.nextafter(limit, 0)), "max_step_m": 1.0}), scene))
     assert on.passed[0] and on.margin[0] == 0.0
     assert not below.passed[0] and below.codes[0] == "c5_slope_step"
 
@@ -259,20 +265,20 @@ def test_c5_step_height_and_unknown_terrain():
     pose_step = pose.copy()
     pose_step[0, 1, 0] = 0.3  # crosses the step within one control step
     over = make_traj(np.zeros((1, 2, 1, 3)), [0.1], base_pose=pose_step)
-    assert checks.c5_terrain(flat, emb, scene).passed[0]
-    assert not checks.c5_terrain(over, emb, scene).passed[0]
+    assert checks.c5_terrain(flat, _ctx(emb, scene)).passed[0]
+    assert not checks.c5_terrain(over, _ctx(emb, scene)).passed[0]
     pose_out = pose.copy()
     pose_out[0, 1, 0] = 2.0  # off the map
-    off = checks.c5_terrain(make_traj(np.zeros((1, 2, 1, 3)), [0.1], base_pose=pose_out), emb, scene)
+    off = checks.c5_terrain(make_traj(np.zeros((1, 2, 1, 3)), [0.1], base_pose=pose_out), _ctx(emb, scene))
     assert not off.passed[0] and off.codes[0] == "c5_terrain_unknown"
     no_terrain = Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, flat_ground_z=None)
-    res = checks.c5_terrain(flat, emb, no_terrain)
+    res = checks.c5_terrain(flat, _ctx(emb, no_terrain))
     assert not res.passed[0] and res.codes[0] == "c5_terrain_unknown"
 
 
 def test_c5_does_not_apply_to_arms():
-    res = checks.c5_terrain(make_traj(np.zeros((1, 2, 1, 3)), [0.1]), load_embodiment("sawyer"),
-                            Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, flat_ground_z=None))
+    res = checks.c5_terrain(make_traj(np.zeros((1, 2, 1, 3)), [0.1]),
+                            _ctx(load_embodiment("sawyer"), Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, flat_ground_z=None)))
     assert not res.applicable and res.passed[0]
 
 
@@ -286,13 +292,13 @@ def test_c7_non_adjacent_spheres_crossing_between_states_collide():
     traj = make_traj(sph, [0.05, 0.05], links=links)
     pairs = checks.self_collision_pairs(emb, links)
     assert pairs.tolist() == [[0, 1]]
-    res = checks.c7_self_collision(traj, pairs)
+    res = checks.c7_self_collision(traj, _ctx(emb, pairs=pairs))
     assert not res.passed[0] and res.codes[0] == "c7_self_collision"
     # Adjacent links (and the ignore list) are not checked.
     assert checks.self_collision_pairs(emb, ("right_j1", "right_j2")).shape == (0, 2)
     apart = sph.copy()
     apart[0, 1] = apart[0, 0]
-    ok = checks.c7_self_collision(make_traj(apart, [0.05, 0.05], links=links), pairs)
+    ok = checks.c7_self_collision(make_traj(apart, [0.05, 0.05], links=links), _ctx(emb, pairs=pairs))
     assert ok.passed[0] and ok.margin[0] == pytest.approx(0.9)
 
 
@@ -302,15 +308,15 @@ def test_c8_geofence_and_forbidden_boxes_are_swept():
     emb = base_emb(geofence=fence)
     inside = make_traj(line_spheres([-0.5, 0, 0.5], [0.5, 0, 0.5], 1), [0.2])
     out = make_traj(line_spheres([-0.5, 0, 0.5], [0.9, 0, 0.5], 1), [0.2])
-    assert checks.c8_geofence(inside, emb, _scene()).passed[0]
-    r = checks.c8_geofence(out, emb, _scene())
+    assert checks.c8_geofence(inside, _ctx(emb)).passed[0]
+    r = checks.c8_geofence(out, _ctx(emb))
     assert not r.passed[0] and r.margin[0] <= -0.1 + 1e-12  # a bound: at most the end state's
     # A thin site-level forbidden box between two states.
     site = Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, forbidden=[((-0.01, -2, -1), (0.01, 2, 3))])
-    res = checks.c8_geofence(inside, base_emb(), site)
+    res = checks.c8_geofence(inside, _ctx(base_emb(), site))
     assert res.applicable and not res.passed[0]
     # No fence, no forbidden region, no height band: not applicable.
-    assert not checks.c8_geofence(inside, base_emb(), _scene()).applicable
+    assert not checks.c8_geofence(inside, _ctx(base_emb())).applicable
 
 
 def test_c8_non_convex_site_geofence():
@@ -319,8 +325,8 @@ def test_c8_non_convex_site_geofence():
     # The straight path from (1.5, 0.5) to (0.5, 1.5) cuts the notch corner at (1, 1).
     cut = make_traj(line_spheres([1.5, 0.5, 0.5], [0.5, 1.5, 0.5], 1), [0.05])
     around = make_traj(np.array([[[[1.5, 0.5, 0.5]], [[0.5, 0.5, 0.5]], [[0.5, 1.5, 0.5]]]]), [0.05])
-    assert not checks.c8_geofence(cut, base_emb(), scene).passed[0]
-    assert checks.c8_geofence(around, base_emb(), scene).passed[0]
+    assert not checks.c8_geofence(cut, _ctx(base_emb(), scene)).passed[0]
+    assert checks.c8_geofence(around, _ctx(base_emb(), scene)).passed[0]
 
 
 # ------------------------------------------------------------------------------------------ c6
@@ -330,11 +336,11 @@ def test_c6_braking_path_into_a_wall_fails_clear_path_passes():
     short = make_traj(line_spheres([0.0, 0, 0.2], [0.3, 0, 0.2], 3), [0.2])  # stops at 0.5
     long = make_traj(line_spheres([0.0, 0, 0.2], [0.4, 0, 0.2], 3), [0.2])  # reaches 0.6
     v = np.zeros((1, 3))
-    assert checks.c6_stopping(short, emb, wall, v).passed[0]
-    res = checks.c6_stopping(long, emb, wall, v)
+    assert checks.c6_stopping(short, _ctx(emb, wall, init_twist=v)).passed[0]
+    res = checks.c6_stopping(long, _ctx(emb, wall, init_twist=v))
     assert not res.passed[0] and res.codes[0] == "c6_stop_collision"
     untracked = make_traj(short.spheres, [0.2], tracked=np.array([False]))
-    res = checks.c6_stopping(untracked, emb, wall, v)
+    res = checks.c6_stopping(untracked, _ctx(emb, wall, init_twist=v))
     assert not res.passed[0] and res.codes[0] == "c6_stop_untracked"
 
 
@@ -353,9 +359,9 @@ def test_c1_adding_points_never_turns_a_rejection_into_a_pass(world, extra_centr
     boxes, pts, r, _ = world
     traj = make_traj(pts[None, :, None], [0.05])
     emb = base_emb(sensor_margin_m=r)
-    few = checks.c1_collision(traj, _scene(boxes, as_points_resolution_m=0.08), emb)
+    few = checks.c1_collision(traj, _ctx(emb, _scene(boxes, as_points_resolution_m=0.08)))
     more = checks.c1_collision(
-        traj, _scene([*boxes, (extra_centre, (0.1, 0.1, 0.1))], as_points_resolution_m=0.08), emb)
+        traj, _ctx(emb, _scene([*boxes, (extra_centre, (0.1, 0.1, 0.1))], as_points_resolution_m=0.08)))
     assert not (more.passed[0] and not few.passed[0])
 
 

@@ -264,20 +264,16 @@ def test_admissible_implies_every_check_recomputed_passes(problem):
     traj = forward.rollout(emb, state, a[ok], emb.dt, terrain=scene.terrain)
     n = int(ok.sum())
     z3 = np.zeros((n, 3))
-    results = [
-        checks.c1_collision(traj, scene, emb),
-        checks.c2_joint_limits(traj, emb),
-        checks.c3_vel_acc(traj, emb, a[ok], emb.mask, np.zeros((n, 0)), z3, z3),
-        checks.c4_stability(traj, emb, z3, scene),
-        checks.c5_terrain(traj, emb, scene),
-        checks.c7_self_collision(traj, checks.self_collision_pairs(emb, traj.sphere_link)),
-        checks.c8_geofence(traj, emb, scene),
-    ]
+    ctx = checks.CheckContext(emb, scene, actions=a[ok], live=emb.mask, init_qd=np.zeros((n, 0)),
+                              init_twist=z3, init_ee_vel=z3)
+    results = [check(traj, ctx) for check in (checks.c1_collision, checks.c2_joint_limits, checks.c3_vel_acc,
+                                              checks.c4_stability, checks.c5_terrain, checks.c7_self_collision,
+                                              checks.c8_geofence)]
     tw = traj.base_twist[:, h_exec - 1]
     brake = forward.continue_rollout(emb, traj, h_exec,
                                      braking_actions(emb, tw, traj.ee_vel[:, h_exec - 1], emb.dt),
                                      terrain=scene.terrain)
-    results.append(checks.c6_stopping(brake, emb, scene, tw))
+    results.append(checks.c6_stopping(brake, checks.CheckContext(emb, scene, init_twist=tw)))
     for r in results:
         assert r.passed.all()
 
@@ -384,9 +380,8 @@ def test_two_tier_allowance_gives_exactly_the_tight_allowance_verdict(seed):
     traj = forward.rollout(emb, state, a, emb.dt)
     tight = sh._tight_allowance(traj)
     assert np.all(tight <= checks.path_allowance(traj) + 1e-15)
-    direct = [checks.c1_collision(traj, table, emb, allowance=tight),
-              checks.c7_self_collision(traj, sh._pairs, allowance=tight),
-              checks.c8_geofence(traj, emb, table, allowance=tight)]
+    ctx = checks.CheckContext(emb, table, allowance=tight, pairs=sh._pairs)
+    direct = [checks.c1_collision(traj, ctx), checks.c7_self_collision(traj, ctx), checks.c8_geofence(traj, ctx)]
     for col, r in zip((0, 6, 7), direct, strict=True):
         assert v.passed[:, col].tolist() == r.passed.tolist()
 

@@ -1,8 +1,11 @@
 """The eight checks c1..c8 of C_emb (paper Eq. "shield"), each a pure function over K candidates.
 
-Each check reads a forward-model `Trajectory` (K candidates, states 0..T), the embodiment spec
-and the scene, and returns a `CheckResult`: passed [K], margin [K], per-candidate reason codes
-and whether the check applies to this embodiment (checks that do not apply pass trivially).
+Every check has one signature, `check(traj, ctx) -> CheckResult`: it certifies a forward-model
+`Trajectory` (K candidates, states 0..T) against the `CheckContext` of one shield call (the
+embodiment spec, the scene, the sweep settings and what the Shield derived from them once) and
+returns passed [K], margin [K], per-candidate reason codes and whether the check applies to this
+embodiment (checks that do not apply pass trivially). `CHECKS` lists them in order, each with
+the trajectory it certifies, so `Shield` runs them in one loop.
 
 Boundary rule (all checks): a candidate passes a check iff its margin is >= 0, where the margin
 is "limit minus value" (or clearance minus required clearance). A value exactly ON a limit passes;
@@ -27,7 +30,8 @@ c7 and the curvature bound always run compiled. Tests hold each kernel to its Nu
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
 
@@ -102,6 +106,46 @@ class CheckResult:
     def trivial(k: int) -> CheckResult:
         """A check that does not apply: passes with infinite margin."""
         return CheckResult(np.ones(k, dtype=bool), np.full(k, np.inf), ("",) * k, False)
+
+
+@dataclass(frozen=True)
+class CheckContext:
+    """What the checks read beside the trajectory they certify: one per shield call.
+
+    Fields left None are derived by the check that reads them (the Shield derives each once);
+    c3's commanded actions and every initial velocity have no default and must be given. The
+    per-candidate fields ([K, ...]) follow the trajectory's candidates (`select`).
+    """
+
+    emb: Embodiment
+    scene: Scene
+    sweep: SweepConfig = SweepConfig()
+    allowance: np.ndarray | None = None  # [K, T] chord allowance (c1, c6, c7, c8); None: path_allowance
+    escape: Escape | None = None  # the escape rule's requirement (c1, c6); None: the full one
+    region: FenceRegion | None = None  # c8's region; None: FenceRegion.of(emb, scene)
+    support: np.ndarray | None = None  # c4's CCW support polygon; None: support_polygon(emb)
+    pairs: np.ndarray | None = None  # c7's sphere pairs [P, 2]; None: self_collision_pairs
+    groups: np.ndarray | None = None  # c7's sphere groups [S]; None: every sphere its own group
+    actions: np.ndarray | None = None  # [K, T, A] commanded actions (c3)
+    live: np.ndarray | None = None  # [A] live channels (c3); None: the embodiment's mask
+    init_qd: np.ndarray | None = None  # [K, n] joint velocities at the first state (c3)
+    init_twist: np.ndarray | None = None  # [K, 3] base twist at the first state (c3, c4, c6)
+    init_ee_vel: np.ndarray | None = None  # [K, 3] tool velocity at the first state (c3)
+
+    def select(self, idx: np.ndarray, allowance: np.ndarray) -> CheckContext:
+        """The context of candidates idx [M] with their allowance [M, T]."""
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[idx]
+
+        return replace(self, allowance=allowance, actions=pick(self.actions), init_qd=pick(self.init_qd),
+                       init_twist=pick(self.init_twist), init_ee_vel=pick(self.init_ee_vel))
+
+
+def _given(value: np.ndarray | None, name: str) -> np.ndarray:
+    """A context field a check cannot derive (fail closed: the Shield rejects on any error)."""
+    if value is None:
+        raise ValueError(f"CheckContext.{name} is required by this check")
+    return value
 
 
 # ------------------------------------------------------------------------------------------------
@@ -259,8 +303,10 @@ def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                                 int(cfg.max_depth), int(cfg.max_refine))
 
 
-def _allowance(traj: Trajectory, cfg: SweepConfig) -> np.ndarray:
-    if cfg.curvature_allowance:
+def _allowance(traj: Trajectory, ctx: CheckContext) -> np.ndarray:
+    if ctx.allowance is not None:
+        return ctx.allowance
+    if ctx.sweep.curvature_allowance:
         return path_allowance(traj)
     return np.zeros((traj.k, traj.horizon))
 
@@ -272,9 +318,9 @@ class Escape:
     req: np.ndarray  # [S] required clearance of each sphere centre along the sweep
     inside: np.ndarray  # [S] bool: spheres that start inside their margin (lowered requirement)
     start: np.ndarray  # [S] certified clearance of each sphere centre at the start state
+    gain_m: float  # how much further out the braked rest state must leave them
 
-    def progress(self, spheres_end: np.ndarray, scene: Scene, full: np.ndarray,
-                 gain_m: float) -> np.ndarray:
+    def progress(self, spheres_end: np.ndarray, scene: Scene, full: np.ndarray) -> np.ndarray:
         """[K] margin of "heads out": every sphere that started inside its margin ends
         (spheres_end [K, S, 3], the braked rest state) at least gain_m further out, or clear of
         its full requirement full [S]."""
@@ -283,12 +329,12 @@ class Escape:
             return np.full(k, np.inf)
         idx = np.flatnonzero(self.inside)
         end = scene.clearance(spheres_end[:, idx].reshape(-1, 3)).reshape(k, idx.size)  # [K, V]
-        need = np.minimum(full[idx], self.start[idx] + gain_m)  # [V]
+        need = np.minimum(full[idx], self.start[idx] + self.gain_m)  # [V]
         return np.min(end - need, axis=1)
 
 
 def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float, scene: Scene,
-                       slack_m: float) -> Escape:
+                       slack_m: float, gain_m: float) -> Escape:
     """The escape rule: spheres (centres0 [S, 3] at the current state, radii [S]) already inside
     their margin (certified clearance c0 < radius + margin) must keep a clearance of
     c0 - min(slack_m, max(0, c0 - radius)) along the sweep, instead of radius + margin: never
@@ -306,22 +352,22 @@ def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float,
     inside = ((c0 >= 0) | signed) & np.isfinite(c0) & (c0 < full)
     dip = np.minimum(slack_m, np.maximum(0.0, c0 - radii))
     req = np.where(inside, c0 - dip - 1e-9, full)
-    return Escape(req, inside, c0)
+    return Escape(req, inside, c0, gain_m)
 
 
-def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
-                 cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None,
-                 req: np.ndarray | None = None) -> CheckResult:
+def c1_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     """c1: swept spheres, inflated by the sensor margin, stay clear of occupied/unknown space.
 
-    `allowance` [K, T]: the trajectory's `path_allowance` if already computed. `req` [S]: each
-    sphere centre's required clearance, default radius + sensor margin (the escape rule lowers
-    it for spheres already inside their margin: `escape_requirement`)."""
+    Each sphere centre's required clearance is radius + sensor margin; the escape rule
+    (`ctx.escape`) lowers it for spheres already inside their margin (`escape_requirement`)."""
     if traj.spheres.shape[2] == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c1_no_geometry")
-    if req is None:
-        req = np.asarray(traj.radii, dtype=np.float64) + emb.sensor_margin_m  # [S]
-    allow = _allowance(traj, cfg) if allowance is None else allowance
+    scene, cfg = ctx.scene, ctx.sweep
+    if ctx.escape is not None:
+        req = ctx.escape.req
+    else:
+        req = np.asarray(traj.radii, dtype=np.float64) + ctx.emb.sensor_margin_m  # [S]
+    allow = _allowance(traj, ctx)
     prim = scene_primitive_field(scene) if cfg.compiled else None
     if prim is None:
         return CheckResult.of(swept_margin(traj.spheres, req, allow, scene.clearance, cfg), "c1_collision")
@@ -332,9 +378,10 @@ def c1_collision(traj: Trajectory, scene: Scene, emb: Embodiment,
 # ------------------------------------------------------------------------------------------------
 # c2, c3: kinematic limits
 # ------------------------------------------------------------------------------------------------
-def c2_joint_limits(traj: Trajectory, emb: Embodiment) -> CheckResult:
+def c2_joint_limits(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     """c2: lower <= q <= upper at every state (q is linear between states, so this is exact),
     and the forward model tracked the commanded motion (`tracked`, e.g. IK converged)."""
+    emb = ctx.emb
     untracked = ~np.asarray(traj.tracked, dtype=bool)
     if emb.kinematics.joints:
         lo, hi = emb.joint_range
@@ -344,17 +391,22 @@ def c2_joint_limits(traj: Trajectory, emb: Embodiment) -> CheckResult:
     return CheckResult.of(margin, "c2_joint_limit", True, untracked, "c2_untracked")
 
 
-def c3_vel_acc(traj: Trajectory, emb: Embodiment, actions: np.ndarray, live: np.ndarray,
-               init_qd: np.ndarray, init_twist: np.ndarray, init_ee_vel: np.ndarray) -> CheckResult:
+def c3_vel_acc(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     """c3: joint, end-effector and base velocity and acceleration limits.
 
-    Velocities are checked both as commanded (actions [K, T, A], live channels `live` [A]) and
-    as executed by the forward model; accelerations are finite differences of the executed
-    velocities, starting from the initial state's velocities (init_* [K, D]). The tool's angular
-    rate and the gripper are commanded only (no executed counterpart, no acceleration limit).
-    Every group of channels goes through one pass of kernels.rate_margin.
+    Velocities are checked both as commanded (`ctx.actions` [K, T, A] on the live channels
+    `ctx.live` [A]) and as executed by the forward model; accelerations are finite differences
+    of the executed velocities, starting from the initial state's velocities (`ctx.init_*`
+    [K, D]). The tool's angular rate and the gripper are commanded only (no executed
+    counterpart, no acceleration limit). Every group of channels goes through one pass of
+    kernels.rate_margin.
     """
+    emb = ctx.emb
     lim, k = emb.limits, traj.k
+    actions = _given(ctx.actions, "actions")
+    live = emb.mask if ctx.live is None else ctx.live
+    init_qd, init_twist = _given(ctx.init_qd, "init_qd"), _given(ctx.init_twist, "init_twist")
+    init_ee_vel = _given(ctx.init_ee_vel, "init_ee_vel")
     vel: list[np.ndarray] = []  # channel blocks [K, T, d]
     cmd: list[np.ndarray] = []  # [K, T, d]
     init: list[np.ndarray] = []  # [K, d]
@@ -414,15 +466,15 @@ def support_polygon(emb: Embodiment) -> np.ndarray | None:
     return convex_ccw(np.asarray(poly, dtype=np.float64)) if poly else None
 
 
-def c4_stability(traj: Trajectory, emb: Embodiment, init_twist: np.ndarray,
-                 scene: Scene, support_ccw: np.ndarray | None = None) -> CheckResult:
+def c4_stability(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     """c4: the cart-table ZMP (kernels.zmp_margin) stays inside the support polygon by
-    `stability_margin_m` at every step.
-
-    `support_ccw`: `support_polygon(emb)` if already computed."""
+    `stability_margin_m` at every step, from the base twist `ctx.init_twist` [K, 3] at the first
+    state."""
+    emb, scene = ctx.emb, ctx.scene
     if not stability_applies(emb):
         return CheckResult.trivial(traj.k)
-    poly = support_polygon(emb) if support_ccw is None else support_ccw
+    init_twist = _given(ctx.init_twist, "init_twist")
+    poly = support_polygon(emb) if ctx.support is None else ctx.support
     if poly is None:
         return CheckResult.of(np.full(traj.k, -np.inf), "c4_no_support_polygon")
     if traj.horizon == 0:
@@ -461,12 +513,13 @@ def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> n
     return pose[..., None, :2] + np.einsum("knij,fj->knfi", rot, pts)
 
 
-def c5_terrain(traj: Trajectory, emb: Embodiment, scene: Scene) -> CheckResult:
+def c5_terrain(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     """c5: slope and step height under the base centre and footprint along the (sub-sampled) path.
 
     Terrain outside the heightmap is unknown and fails; a scene without a heightmap passes only
     if it declares a known flat floor.
     """
+    emb, scene = ctx.emb, ctx.scene
     if not emb.moves_base:
         return CheckResult.trivial(traj.k)
     dyn = emb.dynamics
@@ -548,9 +601,8 @@ def _bends(traj: Trajectory, on_base: np.ndarray) -> np.ndarray:
     return np.where(on_base & still, 0.0, 1.0)
 
 
-def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = SweepConfig(),
-                      allowance: np.ndarray | None = None, groups: np.ndarray | None = None) -> CheckResult:
-    """c7: non-adjacent link spheres never overlap, along the whole motion.
+def c7_self_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
+    """c7: non-adjacent link spheres (`ctx.pairs`) never overlap, along the whole motion.
 
     Distances between spheres do not depend on the frame, so any frame the robot moves
     rigidly in will do; for a moving base the Shield passes `base_frame(traj)`.
@@ -559,12 +611,14 @@ def c7_self_collision(traj: Trajectory, pairs: np.ndarray, cfg: SweepConfig = Sw
     distance over the step is exact (point-to-segment); each moving sphere's path may stray
     from its chord by the curvature allowance (`_bends`), so each pair must clear by up to twice
     the allowance more. Bounding balls of each link's and each sphere's motion certify the pairs
-    that stay far apart (kernels.self_collision_margin). `groups` [S]: `sphere_groups`
+    that stay far apart (kernels.self_collision_margin). `ctx.groups` [S]: `sphere_groups`
     (default: every sphere its own group; the same verdict, slower).
     """
+    pairs = self_collision_pairs(ctx.emb, traj.sphere_link) if ctx.pairs is None else ctx.pairs
     if pairs.shape[0] == 0:
         return CheckResult.trivial(traj.k)
-    allow = _allowance(traj, cfg) if allowance is None else allowance  # [K, T]
+    allow = _allowance(traj, ctx)  # [K, T]
+    groups = ctx.groups
     if groups is None:
         group, on_base = np.arange(traj.spheres.shape[2]), np.array([link == "base" for link in traj.sphere_link])
     else:
@@ -635,18 +689,16 @@ def _fence_primitive(convex: tuple[np.ndarray | None, ...], lower: np.ndarray, u
             np.array(lower), np.array(upper), np.concatenate(planes) if planes else np.zeros((0, 3)))
 
 
-def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
-                cfg: SweepConfig = SweepConfig(), allowance: np.ndarray | None = None,
-                region: FenceRegion | None = None) -> CheckResult:
-    """c8: every swept sphere stays inside the geofences and height band, outside forbidden boxes.
-
-    `region`: `FenceRegion.of(emb, scene)` if already built."""
-    region = FenceRegion.of(emb, scene) if region is None else region
+def c8_geofence(traj: Trajectory, ctx: CheckContext) -> CheckResult:
+    """c8: every swept sphere stays inside the geofences and height band, outside forbidden boxes
+    (the region `ctx.region`)."""
+    region = FenceRegion.of(ctx.emb, ctx.scene) if ctx.region is None else ctx.region
     if not region.applies:
         return CheckResult.trivial(traj.k)
     if traj.spheres.shape[2] == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c8_no_geometry")
-    allow = _allowance(traj, cfg) if allowance is None else allowance
+    cfg = ctx.sweep
+    allow = _allowance(traj, ctx)
     req = np.asarray(traj.radii, dtype=np.float64)
     prim = region.primitive if cfg.compiled else None
     if prim is None:
@@ -658,22 +710,20 @@ def c8_geofence(traj: Trajectory, emb: Embodiment, scene: Scene,
 # ------------------------------------------------------------------------------------------------
 # c6: recursive feasibility of the certified stop
 # ------------------------------------------------------------------------------------------------
-def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np.ndarray,
-                cfg: SweepConfig = SweepConfig(), support_ccw: np.ndarray | None = None,
-                allowance: np.ndarray | None = None, region: FenceRegion | None = None,
-                req: np.ndarray | None = None) -> CheckResult:
+def c6_stopping(brake: Trajectory, ctx: CheckContext) -> CheckResult:
     """c6: the certified braking manoeuvre from the end of the executed prefix passes c1, c4, c5
-    and c8 (and the forward model tracks it).
+    and c8 (and the forward model tracks it); under the escape rule its rest state also lies
+    further out (`Escape.progress`).
 
-    `brake` is the braking trajectory (state 0 = the state at h_exec); init_twist [K, 3] the base
-    twist at that state, for the deceleration the ZMP sees.
+    `brake` is the braking trajectory (state 0 = the state at h_exec); `ctx.init_twist` [K, 3]
+    the base twist at that state, for the deceleration the ZMP sees.
     """
-    allow = _allowance(brake, cfg) if allowance is None else allowance
+    ctx = replace(ctx, allowance=_allowance(brake, ctx))
     subs = (
-        (c1_collision(brake, scene, emb, cfg, allow, req), "c6_stop_collision"),
-        (c4_stability(brake, emb, init_twist, scene, support_ccw), "c6_stop_stability"),
-        (c5_terrain(brake, emb, scene), "c6_stop_terrain"),
-        (c8_geofence(brake, emb, scene, cfg, allow, region), "c6_stop_geofence"),
+        (c1_collision(brake, ctx), "c6_stop_collision"),
+        (c4_stability(brake, ctx), "c6_stop_stability"),
+        (c5_terrain(brake, ctx), "c6_stop_terrain"),
+        (c8_geofence(brake, ctx), "c6_stop_geofence"),
     )
     margin = np.min(np.stack([r.margin for r, _ in subs]), axis=0)
     passed = np.all(np.stack([r.passed for r, _ in subs]), axis=0)
@@ -691,4 +741,52 @@ def c6_stopping(brake: Trajectory, emb: Embodiment, scene: Scene, init_twist: np
     for r in (c1, c8):
         if r.settled is not None:
             settled = settled | (r.settled & ~r.passed)
-    return CheckResult(ok, margin, codes, True, settled & ~ok)
+    result = CheckResult(ok, margin, codes, True, settled & ~ok)
+    return result if ctx.escape is None else _escape_progress(result, brake, ctx)
+
+
+def _escape_progress(result: CheckResult, brake: Trajectory, ctx: CheckContext) -> CheckResult:
+    """c6 under the escape rule: a stop that passes but leaves a sphere that started inside its
+    margin no further out fails ("c6_escape_no_progress"; the rest state does not depend on the
+    allowance, so the failure is settled)."""
+    assert ctx.escape is not None
+    full = np.asarray(brake.radii, dtype=np.float64) + ctx.emb.sensor_margin_m  # [S]
+    gain = ctx.escape.progress(brake.spheres[:, -1], ctx.scene, full)  # [K]
+    stuck = (gain < 0) & result.passed
+    if not stuck.any():
+        return result
+    codes = tuple("c6_escape_no_progress" if b else c for b, c in zip(stuck, result.codes, strict=True))
+    settled = stuck if result.settled is None else result.settled | stuck
+    return CheckResult(result.passed & ~stuck, np.where(stuck, gain, result.margin), codes, True, settled)
+
+
+# ------------------------------------------------------------------------------------------------
+# C_emb: the checks in order, each with the trajectory it certifies
+# ------------------------------------------------------------------------------------------------
+View = Literal["rollout", "commanded", "body", "brake"]
+
+
+@dataclass(frozen=True)
+class Check:
+    """One check of C_emb as the Shield runs it.
+
+    `view`: the trajectory it certifies: "rollout" the candidates' predicted motion, "commanded"
+    the motion they command (c3: without a committed goal's catch-up), "body" the rollout seen
+    from the base (c7), "brake" the certified stop from the end of the executed prefix (c6).
+    `swept`: it reads `ctx.allowance`, so the Shield's two-tier allowance applies to it."""
+
+    run: Callable[[Trajectory, CheckContext], CheckResult]
+    view: View = "rollout"
+    swept: bool = False
+
+
+CHECKS: tuple[Check, ...] = (
+    Check(c1_collision, swept=True),
+    Check(c2_joint_limits),
+    Check(c3_vel_acc, "commanded"),
+    Check(c4_stability),
+    Check(c5_terrain),
+    Check(c6_stopping, "brake", swept=True),
+    Check(c7_self_collision, "body", swept=True),
+    Check(c8_geofence, swept=True),
+)

@@ -66,7 +66,8 @@ class ShieldConfig:
         return preset(presets, name, "shield")
 
 
-SweptRun = Callable[[Trajectory, np.ndarray, np.ndarray], checks.CheckResult]  # (traj, allowance, indices)
+SweptRun = Callable[[Trajectory, checks.CheckContext], checks.CheckResult]
+C6 = 5  # c6's column
 
 
 class _Reject(Exception):
@@ -173,61 +174,60 @@ class Shield:
         if pre_codes is not None:
             traj = _sanitised(traj, pre_bad)
 
-        sweep = self.config.sweep
-        init_twist = np.repeat(np.asarray(state.base_twist, dtype=np.float64)[None], k, 0)
-        init_qd = np.repeat(np.asarray(state.qd, dtype=np.float64)[None], k, 0)
-        init_ee = np.repeat(np.asarray(state.ee_vel, dtype=np.float64)[None], k, 0)
         if traj.sphere_link == self._links:
             pairs, groups = self._pairs, self._groups
         else:
             pairs, groups = (checks.self_collision_pairs(emb, traj.sphere_link),
                              checks.sphere_groups(emb, traj.sphere_link))
-        region = checks.FenceRegion.of(emb, scene)
-        escape = self._escape(traj, pre_bad, scene)
-        req = escape.req if escape is not None else None
-
-        def c1(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
-            return checks.c1_collision(t, scene, emb, sweep, allow, req)
-
-        def c8(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
-            return checks.c8_geofence(t, emb, scene, sweep, allow, region)
-
-        def c7(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
-            return checks.c7_self_collision(t, pairs, sweep, allow, groups)
-
-        if emb.moves_base and pairs.shape[0]:
-            # In the base frame the base's arc drops out of c7's allowance (checks.base_frame).
-            r1, r8 = self._two_tier(traj, [c1, c8])
-            (r7,) = self._two_tier(checks.base_frame(traj), [c7])
-        else:  # a fixed base: the world frame is the base frame, so share one tight allowance
-            r1, r8, r7 = self._two_tier(traj, [c1, c8, c7])
-        results = [
-            r1,
-            checks.c2_joint_limits(traj, emb),
-            checks.c3_vel_acc(self._commanded(traj, state, clean, scene), emb, clean, live, init_qd,
-                              init_twist, init_ee),
-            checks.c4_stability(traj, emb, init_twist, scene, self._support),
-            checks.c5_terrain(traj, emb, scene),
-            self._c6(traj, clean, scene, h_exec, region, escape),
-            r7,
-            r8,
-        ]
+        ctx = checks.CheckContext(
+            emb, scene, self.config.sweep, escape=self._escape(traj, pre_bad, scene),
+            region=checks.FenceRegion.of(emb, scene), support=self._support, pairs=pairs, groups=groups,
+            actions=clean, live=live, init_qd=_per_candidate(state.qd, k),
+            init_twist=_per_candidate(state.base_twist, k), init_ee_vel=_per_candidate(state.ee_vel, k))
+        brake, brake_ctx, brake_bad = self._brake(traj, clean, h_exec, ctx)
+        # In the base frame the base's arc drops out of c7's allowance (checks.base_frame); a
+        # fixed base's world frame is its base frame, so c7 shares the rollout's allowance.
+        body = checks.base_frame(traj) if emb.moves_base and pairs.shape[0] else traj
+        views = {"rollout": (traj, ctx), "commanded": (self._commanded(traj, state, clean, scene), ctx),
+                 "body": (body, ctx), "brake": (brake, brake_ctx)}
+        results = self._run(views)
+        if brake_bad.any():
+            results[C6] = _brake_nonfinite(results[C6], brake_bad)
         return _assemble(results, pre_codes)
 
-    def _two_tier(self, traj: Trajectory, runs: list[SweptRun]) -> list[checks.CheckResult]:
+    def _run(self, views: dict[str, tuple[Trajectory, checks.CheckContext]]) -> list[checks.CheckResult]:
+        """Every check of `checks.CHECKS` on its view; the swept checks of one trajectory run
+        together through `_two_tier`, so they share one tight allowance."""
+        results: dict[int, checks.CheckResult] = {}
+        swept: dict[int, list[int]] = {}  # id(trajectory) -> the swept checks that certify it
+        for n, check in enumerate(checks.CHECKS):
+            traj, ctx = views[check.view]
+            if check.swept:
+                swept.setdefault(id(traj), []).append(n)
+            else:
+                results[n] = check.run(traj, ctx)
+        for members in swept.values():
+            traj, ctx = views[checks.CHECKS[members[0]].view]
+            for n, r in zip(members, self._two_tier(traj, ctx, [checks.CHECKS[n].run for n in members]),
+                            strict=True):
+                results[n] = r
+        return [results[n] for n in range(len(checks.CHECKS))]
+
+    def _two_tier(self, traj: Trajectory, ctx: checks.CheckContext,
+                  runs: list[SweptRun]) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
         candidates it failed with the tighter midpoint-FK allowance. The tight bound is never
         larger, so a pass under the cheap one is a pass under the tight one, and a settled
         failure (`CheckResult.settled`) fails under any allowance: pass/fail is exactly the
         tight-allowance verdict, paying for forward kinematics only where it can matter.
 
-        Each run gets a trajectory, its allowance [M, T] and the candidates' indices [M]."""
+        Each run gets a trajectory and its context with the allowance [M, T] of its candidates."""
         sweep = self.config.sweep
-        every = np.arange(traj.k)
         if not sweep.curvature_allowance:
-            return [run(traj, np.zeros((traj.k, traj.horizon)), every) for run in runs]
+            zero = replace(ctx, allowance=np.zeros((traj.k, traj.horizon)))
+            return [run(traj, zero) for run in runs]
         cheap = checks.path_allowance(traj)
-        first = [run(traj, cheap, every) for run in runs]
+        first = [run(traj, replace(ctx, allowance=cheap)) for run in runs]
         failed = np.stack([_unsettled_failures(r) for r in first])  # [checks, K]
         if not (sweep.midpoint_fk and failed.any() and traj.horizon and traj.spheres.shape[2]):
             return first  # (settled failures fail under any allowance: nothing to re-check)
@@ -240,7 +240,8 @@ class Shield:
             if pick.size == 0:
                 out.append(res)
             else:
-                out.append(_merge(res, run(_select(sub, pick), tight[pick], idx[pick]), idx[pick]))
+                part = run(_select(sub, pick), ctx.select(idx[pick], tight[pick]))
+                out.append(_merge(res, part, idx[pick]))
         return out
 
     def _commanded(self, traj: Trajectory, state: RobotState, actions: np.ndarray,
@@ -287,47 +288,27 @@ class Shield:
             return None
         row = int(np.argmax(~pre_bad))  # every candidate starts at the same state
         esc = checks.escape_requirement(traj.spheres[row, 0], traj.radii, self.emb.sensor_margin_m, scene,
-                                        cfg.escape_slack_m)
+                                        cfg.escape_slack_m, cfg.escape_gain_m)
         return esc if esc.inside.any() else None
 
-    def _c6(self, traj: Trajectory, actions: np.ndarray, scene: Scene, h_exec: int,
-            region: checks.FenceRegion, escape: checks.Escape | None = None) -> checks.CheckResult:
-        """Brake from the state at h_exec with the velocity of the last executed step; under
-        the escape rule the braked rest state must also lie further out (`Escape.progress`)."""
+    def _brake(self, traj: Trajectory, actions: np.ndarray, h_exec: int, ctx: checks.CheckContext
+               ) -> tuple[Trajectory, checks.CheckContext, np.ndarray]:
+        """c6's view: the certified stop from the state at h_exec with the velocity of the last
+        executed step, its context (that velocity is its initial twist) and its non-finite
+        candidates [K] (zeroed in the returned trajectory)."""
         emb = self.emb
         twist = traj.base_twist[:, h_exec - 1]  # [K, 3]
         ee_vel = traj.ee_vel[:, h_exec - 1]  # [K, 3]
         brake_cmd = braking_actions(emb, twist, ee_vel, emb.dt, gripper=actions[:, h_exec - 1, GRIPPER])
         try:
-            brake = forward.continue_rollout(emb, traj, h_exec, brake_cmd, terrain=scene.terrain)
+            brake = forward.continue_rollout(emb, traj, h_exec, brake_cmd, terrain=ctx.scene.terrain)
         except Exception:
             logger.exception("shield: braking rollout failed")
             raise _Reject("forward_model_error") from None
         bad = _trajectory_faults(brake, traj.k, brake_cmd.shape[1])
         if np.any(bad):
             brake = _sanitised(brake, bad)
-        cfg = self.config.sweep
-
-        req = escape.req if escape is not None else None
-
-        def stop(t: Trajectory, allow: np.ndarray, idx: np.ndarray) -> checks.CheckResult:
-            return checks.c6_stopping(t, emb, scene, twist[idx], cfg, self._support, allow, region, req)
-
-        (result,) = self._two_tier(brake, [stop])
-        if escape is not None:
-            full = np.asarray(brake.radii, dtype=np.float64) + emb.sensor_margin_m
-            gain = escape.progress(brake.spheres[:, -1], scene, full, self.config.escape_gain_m)  # [K]
-            stuck = (gain < 0) & result.passed
-            if stuck.any():
-                codes = tuple("c6_escape_no_progress" if b else c for b, c in zip(stuck, result.codes, strict=True))
-                result = checks.CheckResult(result.passed & ~stuck, np.where(stuck, gain, result.margin),
-                                            codes, True, result.settled)
-        if np.any(bad):
-            codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
-            result = checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin),
-                                        codes, True)
-        return result
-
+        return brake, replace(ctx, init_twist=twist), bad
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -338,6 +319,11 @@ def _guess_k(cand: object) -> int:
         return int(shape[0]) if len(shape) >= 1 else 0
     except Exception:
         return 0
+
+
+def _per_candidate(v: np.ndarray, k: int) -> np.ndarray:
+    """One state's vector [D] for each of K candidates -> [K, D]."""
+    return np.repeat(np.asarray(v, dtype=np.float64)[None], k, 0)
 
 
 def _scene_ok(scene: Scene) -> bool:
@@ -418,6 +404,12 @@ def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) 
     for n, kk in enumerate(idx):
         codes[kk] = part.codes[n]
     return checks.CheckResult(passed, margin, tuple(codes), full.applicable)
+
+
+def _brake_nonfinite(result: checks.CheckResult, bad: np.ndarray) -> checks.CheckResult:
+    """c6 fails the candidates whose braking rollout is not finite (bad [K])."""
+    codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
+    return checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin), codes, True)
 
 
 def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray | None) -> ShieldVerdict:
