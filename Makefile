@@ -34,7 +34,7 @@ test-slow: install
 DOM_N ?= 5000
 dominance-chunk: install
 	nice -n 19 $(PY) -m pytest -q -s -m slow tests/test_dominance.py::test_dominance_chunk \
-		--dominance-chunk next --dominance-examples $(DOM_N) --dominance-ledger tests/dominance_ledger.json
+		--dominance-chunk next --dominance-examples $(DOM_N) --dominance-ledger=tests/dominance_ledger.json
 
 # Ray's own agents must start within 15 s of their raylet (a hard-coded wait): with bytecode
 # compiled once they do on a loaded 2-core machine, compiling on every start they do not.

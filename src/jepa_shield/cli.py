@@ -89,6 +89,25 @@ def train(
         typer.echo(f"heads untrained: {', '.join(summary['untrained_heads'])} (no labels in the data)")
 
 
+@app.command("train-b7")
+def train_b7(
+    config: str = typer.Option("configs/cpu-small.yaml", help="B5's run configuration."),
+    data: list[str] = typer.Option(..., help="Collected dataset directory; repeat to pool."),
+    out: str = typer.Option(..., help="Run directory (resumed if it holds a checkpoint)."),
+    encoder: str | None = typer.Option(None, help="Encoder weights: jepa-vit .pt or HF dir."),
+    epochs: int | None = typer.Option(None, help="Override train.epochs."),
+    device: str | None = typer.Option(None, help="Override the device (cpu, cuda)."),
+) -> None:
+    """Train B7's V-JEPA 2-AC-style predictor (no e_rob, goal input or risk heads) and goal bank."""
+    from jepa_shield.train.goal_energy import train_goal_energy
+    from jepa_shield.train.trainer import run_config_with
+
+    cfg = run_config_with(config, encoder, (), epochs, device)
+    summary = train_goal_energy(cfg, data[0] if len(data) == 1 else data, out)
+    typer.echo(f"B7: trained {summary['step']} steps -> {out}/model.pt; goal bank: "
+               f"{summary['goals']} success frames over {len(summary['goal_tasks'])} tasks")
+
+
 @app.command("warm-up")
 def warm_up() -> None:
     """Compile the shield's kernels now (cached for later processes), not on a robot's first step."""
@@ -217,7 +236,8 @@ def eval_level4(
     episodes: int = typer.Option(20, help="Episodes per seed and configuration."),
     seeds: list[int] = typer.Option([0], help="Evaluation seeds."),
     configs: list[str] = typer.Option(["B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9"], help="Configurations."),
-    model: str | None = typer.Option(None, help="World-model run for B4, B5, B7."),
+    model: str | None = typer.Option(None, help="World-model run for B4, B5."),
+    b7_model: str | None = typer.Option(None, help="B7's run (`train-b7`); without it, no B7."),
     features_model: str | None = typer.Option(None, help="B6: run over a frozen-feature encoder."),
     features_label: str = typer.Option("", help="A note beside B6's encoder (read from its run)."),
     split: str = typer.Option("eval", help="Episode range: eval | tune (sim/suite.py EPISODE_RANGES)."),
@@ -243,6 +263,7 @@ def eval_level4(
     cfg = Level4Config(
         suite=suite, episodes=episodes, seeds=tuple(seeds), split=split, configs=tuple(c.upper() for c in configs),
         k=k, horizon_s=horizon_s, h_exec=h_exec, model_run=model, features_run=features_model,
+        b7_run=b7_model,
         features_label=features_label, workers=workers, conformal_threshold=conformal,
         record=tuple(record), max_steps=max_steps,
     )  # fmt: skip

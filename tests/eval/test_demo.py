@@ -58,6 +58,7 @@ def test_level4_runs_on_held_out_episodes_and_says_which(report):
     assert "Episodes: range `eval`, per-task indices 300000..300000" in text
     assert "none of these episodes is one it saw (checked)" in text
     assert "DINOv2 architecture, untrained" in text
+    assert "Model (b7_run)" in text and "B7's goal images" in text  # its own run, its goals' source
     rec = json.loads((out / "runs" / "full" / "provenance.json").read_text())
     assert set(rec) >= {"trained", "selected", "calibrated", "j_weights", "checksum"}
     seen = {e["index"] for role in ("trained", "selected", "calibrated") for eps in rec[role].values() for e in eps}

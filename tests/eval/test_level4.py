@@ -11,12 +11,12 @@ from jepa_shield.eval.level4 import Level4Config, run_level4
 
 
 @pytest.fixture(scope="module")
-def report(tiny_run, tmp_path_factory):
+def report(tiny_run, tiny_b7_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("level4")
     cfg = Level4Config(
         episodes=2, configs=tuple(BASELINES), k=4, horizon_s=0.5, h_exec=2, max_steps=6,
         model_run=str(tiny_run), features_run=str(tiny_run), features_label="tiny test model",
-        strips=1,
+        b7_run=str(tiny_b7_run), strips=1,
     )  # fmt: skip
     return out, run_level4(cfg, out)
 
@@ -119,6 +119,37 @@ def test_level4_refuses_the_training_episodes_of_its_model(tiny_run, tmp_path):
     with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
         run_level4(cfg, tmp_path)
     assert not (tmp_path / "README.md").exists()
+
+
+def test_b7_plans_with_its_own_model_towards_a_training_range_goal(report, tiny_b7_run):
+    out, summary = report
+    assert summary["models"]["b7_run"].startswith(f"`{tiny_b7_run}`") and not summary["skipped"]
+    rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] == "B7"]
+    train = json.loads((tiny_b7_run / "goals.json").read_text())["goals"]
+    named = {f"{g['task']} episode seed {g['seed']} (index {g['index']}) step {g['step']}"
+             for g in train}
+    assert len(rows) == 2 and all(r["goal_source"] in named for r in rows)
+    others = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] != "B7"]
+    assert others and all(r["goal_source"] == "" for r in others)
+    text = (out / "README.md").read_text()
+    assert "B7's goal images, success frames of training-range episodes" in text
+    assert summary["rows"]["B7"]["scorer_degraded_rate"] == 0.0  # the energy scored every step
+
+
+def test_b7_is_skipped_and_says_why_without_its_own_model(tmp_path):
+    cfg = Level4Config(episodes=1, configs=("B1", "B7"), k=4, horizon_s=0.5, max_steps=2, strips=0)
+    summary = run_level4(cfg, tmp_path)
+    assert list(summary["rows"]) == ["B1"] and "--b7-model" in summary["skipped"]["B7"]
+    assert "B7 not run: no B7 model given" in (tmp_path / "README.md").read_text()
+
+
+def test_level4_refuses_the_training_episodes_of_b7s_model(tiny_b7_run, tmp_path):
+    from jepa_shield.data.provenance import EpisodeOverlap
+
+    cfg = Level4Config(episodes=2, configs=("B7",), split="train", k=4, horizon_s=0.5, max_steps=2,
+                       b7_run=str(tiny_b7_run))  # fmt: skip
+    with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
+        run_level4(cfg, tmp_path)
 
 
 def test_level4_refuses_a_model_without_a_record_of_its_episodes(tiny_run, tmp_path):

@@ -7,7 +7,7 @@ shield filters the candidates and which scorer orders them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from jepa_shield.types import (
     ShieldVerdict,
     decision_relevant,
 )
+
+if TYPE_CHECKING:
+    from jepa_shield.data.goals import GoalBank
 
 ShieldKind = Literal["none", "one_step", "full"]
 ScorerKind = Literal["none", "world_model", "frozen_features", "energy", "oracle", "adversary"]
@@ -50,8 +53,9 @@ BASELINES: dict[str, Baseline] = {
         Baseline("B4", "+ JEPA reranking, no shield", "none", "world_model", "score"),
         Baseline("B5", "full framework (shield + JEPA reranking)", "full", "world_model", "score"),
         Baseline("B6", "full, frozen-feature encoder predictor", "full", "frozen_features", "score"),
-        Baseline("B7", "V-JEPA-2-AC-style goal-latent energy (B5's predictor, risk heads unused; "
-                 "goal image: the unperturbed scripted expert's last frame from the episode's start)",
+        Baseline("B7", "V-JEPA-2-AC-style goal-latent energy with its own predictor (no e_rob, "
+                 "goal vector or risk heads; goal image: the success frame of the training-range "
+                 "episode of the task whose initial state is nearest)",
                  "full", "energy", "score"),
         Baseline("B8", "random candidate selection through the shield", "full", "none", "random"),
         Baseline("B9", "oracle selection by each candidate's realised outcome over its full horizon (ceiling)", "full", "oracle", "score"),
@@ -142,12 +146,23 @@ class AdversaryScorer(OracleScorer):
 
 
 class EnergyScorer:
-    """B7: rank by the goal-latent distance energy of the world model's predictor (the objective
-    V-JEPA 2-AC plans with), without risk heads: lower energy reads as more progress."""
+    """B7: rank by the goal-latent distance energy of B7's own predictor (the objective V-JEPA
+    2-AC plans with), without risk heads: lower energy reads as more progress."""
 
-    def __init__(self, model: Any, goal_obs: Observation | None = None) -> None:
+    def __init__(self, model: Any, goals: GoalBank) -> None:
         self.model = model
-        self.goal_obs = goal_obs  # the goal observation, set per episode
+        self.goals = goals
+        self.goal_obs: Observation | None = None  # the goal observation, set per episode
+
+    def set_goal(self, task: str, initial_state: np.ndarray) -> str:
+        """This episode's goal from the bank; where it came from (or why there is none: the
+        scorer then fails every step and the controller keeps the proposer's order)."""
+        goal = self.goals.goal_for(task, initial_state)
+        self.goal_obs = None if goal is None else goal.obs
+        if goal is None:
+            return f"none: no training episode of {task} succeeded"
+        src = goal.source
+        return f"{src['task']} episode seed {src['seed']} (index {src['index']}) step {src['step']}"
 
     def score(self, obs: Observation, cand: ActionChunks, emb: Embodiment) -> RiskEstimate:
         if self.goal_obs is None:

@@ -1,7 +1,8 @@
 """`make demo` / `jepa-shield demo`: the whole pipeline into one report directory.
 
 collect (mw10, with candidate sets) -> pretrain the jepa-vit encoder -> train the world model
-(and B6's frozen-feature model) -> calibrate (temperatures, conformal threshold) -> level 2 ->
+(and B6's frozen-feature model, B7's goal-energy predictor) ->
+calibrate (temperatures, conformal threshold) -> level 2 ->
 level 3 -> level 4 -> README.md index. Every stage's output stays in the report directory, so a
 rerun resumes what is already there.
 """
@@ -138,6 +139,14 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
         return _jsonable(train_from_dir(cfg.model_copy(update={"model": model}), data, out / "runs" / "b6"))
 
     _stage("train-b6", marks / "train_b6.json", train_b6, timings)
+
+    def train_b7() -> dict[str, Any]:
+        from jepa_shield.train.goal_energy import train_goal_energy
+
+        cfg = cfg_with(enc, p.train_epochs)
+        return _jsonable(train_goal_energy(cfg, data, out / "runs" / "b7"))
+
+    _stage("train-b7", marks / "train_b7.json", train_b7, timings)
     cal = _stage("calibrate", marks / "calibrate.json", lambda: calibrate_run(full, str(data)), timings)
     for run in ("b6",):
         _stage(f"calibrate-{run}", marks / f"calibrate_{run}.json", lambda r=run: calibrate_run(out / "runs" / r, str(data)), timings)
@@ -150,6 +159,7 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
     l4 = Level4Config(
         episodes=p.level4_episodes, seeds=p.level4_seeds, configs=p.level4_configs, k=p.k,
         horizon_s=p.horizon_s, model_run=str(full), features_run=str(out / "runs" / "b6"),
+        b7_run=str(out / "runs" / "b7"),
         workers=workers, max_steps=p.max_steps, record=("collision", "f4"),
     )  # fmt: skip
     _stage("level4", marks / "level4.json", lambda: _jsonable(run_level4(l4, out / "level4")), timings)

@@ -58,8 +58,9 @@ class Level4Config:
     frozen_motion_m: float = 0.01
     tau: float = 0.1  # proposer temperature (fraction of each channel's velocity limit)
     perturbation: str = "default"  # base-policy perturbation preset
-    model_run: str | None = None  # world-model run for B4/B5/B7
+    model_run: str | None = None  # world-model run for B4/B5
     features_run: str | None = None  # B6: world model over a frozen-feature encoder
+    b7_run: str | None = None  # B7's own model and goal bank (`jepa-shield train-b7`)
     features_label: str = ""  # a note beside B6's encoder label (which is read from its run)
     conformal_threshold: float | None = None
     workers: int = 1
@@ -113,6 +114,7 @@ class EpisodeResult:
     strip: str | None = None
     recording: str | None = None  # rerun recording of this episode (Level4Config.record)
     initial: str = ""  # hash of the initial observation: equal across configurations (pairing)
+    goal_source: str = ""  # B7 only: the training episode whose success frame is the goal
     branched_sets: int = 0  # B9 only: candidate sets whose realised outcomes were branched
     mixed_sets: int = 0  # ... of which mixed (decision relevance)
 
@@ -136,14 +138,22 @@ def _scorer(b: Baseline, cfg: Level4Config, env: Any, horizon: int, models: dict
         return (OracleScorer if b.scorer == "oracle" else AdversaryScorer)(env, horizon)
     from jepa_shield.world_model.model import load_run
 
-    run = cfg.features_run if b.scorer == "frozen_features" else cfg.model_run
+    key = RUN_KEYS[b.scorer]
+    run = getattr(cfg, key)
     if run is None:
-        raise ValueError(f"{b.name} needs a world-model run ({'features_run' if b.scorer == 'frozen_features' else 'model_run'})")
+        raise ValueError(f"{b.name} needs a world-model run ({key})")
     if run not in models:
         models[run] = load_run(run, device=job_device())  # a GPU where the backend gave one
         models[run].allow_unseen_embodiments = cfg.allow_unseen_embodiments
     model = models[run]
-    return EnergyScorer(model) if b.scorer == "energy" else model
+    if b.scorer != "energy":
+        return model
+    from jepa_shield.data.goals import GoalBank
+
+    return EnergyScorer(model, GoalBank.load(run))
+
+
+RUN_KEYS = {"world_model": "model_run", "frozen_features": "features_run", "energy": "b7_run"}
 
 
 def make_shield(kind: str, emb: Any) -> Any:
@@ -205,12 +215,12 @@ def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
         scorer_timeout_s=None if b.scorer in ("oracle", "adversary") else cfg.scorer_timeout_s,
     )  # fmt: skip
     scorer = _scorer(b, cfg, env, t.horizon, t.models)
+    res = EpisodeResult(b.name, spec.task, spec.index, spec.seed)
     if isinstance(scorer, EnergyScorer):
-        scorer.goal_obs = goal_observation(env)
+        res.goal_source = scorer.set_goal(spec.task, obs.state)
     ctl = Controller(env.embodiment, make_proposer(t.sim, env, spec, cfg, t.horizon), scorer,
                      make_shield(b.shield, env.embodiment), ctl_cfg,
                      rng=np.random.default_rng([spec.seed, spec.index, 1]))  # fmt: skip
-    res = EpisodeResult(b.name, spec.task, spec.index, spec.seed)
     res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
     res.shortest_m = _shortest_path(obs)
     trace = _trace(b.name, spec, env, obs) if cfg.record else None
@@ -425,22 +435,6 @@ def _perturbation(preset: str) -> dict[str, Any]:
     return {} if preset == "default" else asdict(PerturbationConfig.preset(preset))
 
 
-def goal_observation(env: Any) -> Any:
-    """B7's goal: the last observation of the unperturbed scripted expert from this episode's
-    initial state (the goal image V-JEPA 2-AC plans towards); the simulator is restored after."""
-    snap = env.snapshot()
-    try:
-        obs = env.observation()
-        for _ in range(env.max_steps):
-            res = env.step(env.expert_action())
-            obs = res.obs
-            if res.done or res.labels.success:
-                break
-    finally:
-        env.restore(snap)
-    return obs
-
-
 def _shortest_path(obs: Any) -> float:
     """Straight-line lower bound on the hand's path: hand -> object -> goal (Meta-World's state
     layout: hand xyz at [0:3], object xyz at [4:7])."""
@@ -492,6 +486,7 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     out = Path(out_dir)
     for name in cfg.configs:
         get_baseline(name)
+    cfg, skipped = without_missing_b7(cfg)
     check_selectors(cfg.record)
     if cfg.record and cfg.record_dir is None:
         cfg = replace(cfg, record_dir=str(out / "recordings"))
@@ -527,20 +522,31 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index))
     summary = summarise(results, cfg)
     summary["models"] = models
+    summary["skipped"] = skipped
     write_report(results, summary, cfg, out)
     return summary
+
+
+def without_missing_b7(cfg: Level4Config) -> tuple[Level4Config, dict[str, str]]:
+    """B7 runs only with its own model (`b7_run`): without one it is left out, and the report
+    says why, rather than standing in B5's predictor for it."""
+    if "B7" not in cfg.configs or cfg.b7_run is not None:
+        return cfg, {}
+    why = ("no B7 model given (`--b7-model RUN`, trained with `jepa-shield train-b7`): B7 plans "
+           "with its own V-JEPA 2-AC-style predictor, not B5's")  # fmt: skip
+    log.warning("level 4: B7 skipped: %s", why)
+    return replace(cfg, configs=tuple(c for c in cfg.configs if c != "B7")), {"B7": why}
 
 
 def held_out_models(cfg: Level4Config, specs: list[Any]) -> dict[str, str]:
     """Refuse to run when an episode is one a configuration's model saw; the models' records."""
     from jepa_shield.data.provenance import describe, refuse_overlap
 
-    runs = {"model_run": cfg.model_run, "features_run": cfg.features_run}
-    needed = {("features_run" if get_baseline(c).scorer == "frozen_features" else "model_run")
-              for c in cfg.configs if get_baseline(c).scorer in ("world_model", "frozen_features", "energy")}  # fmt: skip
+    scorers = {get_baseline(c).scorer for c in cfg.configs}
+    needed = {RUN_KEYS[s] for s in scorers if s in RUN_KEYS}
     out = {}
     for key in sorted(needed):
-        run = runs[key]
+        run = getattr(cfg, key)
         if run is None:
             continue  # the configuration fails with its own error when it starts
         refuse_overlap(run, [(s.task, s.seed) for s in specs], f"level 4 on range {cfg.split!r} of {cfg.suite}")
@@ -780,6 +786,12 @@ def _provenance(results: list[EpisodeResult], summary: dict[str, Any], cfg: Leve
              f"of `{cfg.suite}`, suite seeds {list(cfg.seeds)}."]  # fmt: skip
     lines += [f"Model ({k}): {v}; none of these episodes is one it saw (checked)."
               for k, v in summary.get("models", {}).items()]  # fmt: skip
+    lines += [f"{k} not run: {why}." for k, why in summary.get("skipped", {}).items()]
+    b7 = sorted({r.goal_source for r in results if r.config == "B7"})
+    if b7:
+        more = f" and {len(b7) - 4} more (episodes.csv, goal_source)" if len(b7) > 4 else ""
+        lines.append("B7's goal images, success frames of training-range episodes: "
+                     f"{'; '.join(b7[:4])}{more}.")
     lines.append(f"J weights: {asdict(ScoreWeights())}.")
     return "\n".join(lines)
 

@@ -173,11 +173,12 @@ def data_embodiments(data_dir: DataDirs, mapping: str | None = None) -> tuple[st
 
 
 def infer_dims(cfg: RunConfig, ds: Dataset) -> RunConfig:
-    """The run configuration with d_s, d_g and the embedding size taken from the data."""
+    """The run configuration with d_s, d_g and the embedding size taken from the data (a
+    model configured without a goal input, goal_dim 0, keeps none)."""
     item = ds[0]
     dims = {
         "state_dim": int(item["state"].shape[-1]),
-        "goal_dim": int(item["goal"].shape[-1]),
+        "goal_dim": int(item["goal"].shape[-1]) if cfg.model.goal_dim else 0,
         "emb_dim": int(item["emb"].shape[-1]),
     }
     changed = {k: v for k, v in dims.items() if getattr(cfg.model, k) != v}
