@@ -331,7 +331,7 @@ def view(
     task: str = typer.Option("reach-wall", help="Level 4 task."),
     index: int = typer.Option(300_000, help="Level 4 episode index within the task, as in its episodes.csv (the eval range starts at 300000)."),
     seed: int = typer.Option(0, help="Level 4 evaluation seed."),
-    model: str | None = typer.Option(None, help="World-model run (B4, B5, B7)."),
+    model: str | None = typer.Option(None, help="World-model run (B4, B5; B7: its train-b7 run)."),
     k: int = typer.Option(16, help="Candidates per step."),
     horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
     max_steps: int | None = typer.Option(None, help="Control steps (default: the task's limit)."),
@@ -349,7 +349,8 @@ def view(
         from jepa_shield.eval.level4 import Level4Config
 
         cfg = Level4Config(suite=suite, seeds=(seed,), configs=(config.upper(),), k=k,
-                           horizon_s=horizon_s, model_run=model, max_steps=max_steps)  # fmt: skip
+                           horizon_s=horizon_s, model_run=model, b7_run=model,
+                           max_steps=max_steps)  # fmt: skip
         path = viewer.level4_recording(config.upper(), task, index, cfg, out)
     typer.echo(f"recording -> {path}")
     why = viewer.open_viewer(path) if open_viewer else None
