@@ -15,7 +15,7 @@ from pathlib import Path
 from jepa_shield.backend import BackendConfig
 from jepa_shield.collect import CollectConfig, collect
 from jepa_shield.data import DatasetReader
-from jepa_shield.eval.level4 import Level4Config, run_level4
+from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
 
 def _digest(root: Path) -> str:
@@ -45,8 +45,9 @@ def main(out: Path, level4: bool = True) -> None:
           f"file digests {_digest(out / 'data-pool')} (pool) {_digest(out / 'data-ray')} (ray)")
     if not level4:
         return
-    l4 = Level4Config(suite="mw10", episodes=2, configs=("B1", "B3", "B9"), k=4, horizon_s=0.5, max_steps=20,
-                      strips=0, workers=2)  # fmt: skip
+    l4 = Level4Config(suite="mw10", episodes=2, configs=("B1", "B3", "B9"),
+                      controller=level4_controller(k=4), horizon_s=0.5, max_steps=20, strips=0,
+                      workers=2)  # fmt: skip
     for name, where in (("pool", pool), ("ray", ray)):
         t0 = time.perf_counter()
         run_level4(l4, out / f"l4-{name}", where)

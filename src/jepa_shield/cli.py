@@ -256,16 +256,16 @@ def eval_level4(
     gpus: float = _GPUS,
 ) -> None:
     """Level 4: closed loop with B1..B9 on held-out paired episodes, McNemar tests, simulator-truth audit."""
-    from jepa_shield.eval.level4 import Level4Config, run_level4
+    from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
     if profile == "paper":
         episodes, seeds, k, horizon_s = max(episodes, 600), [0, 1, 2], 16, 2.0
+    controller = level4_controller(k=k, h_exec=h_exec, conformal_threshold=conformal)
     cfg = Level4Config(
         suite=suite, episodes=episodes, seeds=tuple(seeds), split=split, configs=tuple(c.upper() for c in configs),
-        k=k, horizon_s=horizon_s, h_exec=h_exec, model_run=model, features_run=features_model,
-        b7_run=b7_model,
-        features_label=features_label, workers=workers, conformal_threshold=conformal,
-        record=tuple(record), max_steps=max_steps,
+        controller=controller, horizon_s=horizon_s, model_run=model, features_run=features_model,
+        b7_run=b7_model, features_label=features_label, workers=workers, record=tuple(record),
+        max_steps=max_steps,
     )  # fmt: skip
     summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
     typer.echo(f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
@@ -346,11 +346,11 @@ def view(
 
         path = viewer.write_recording(dataset_trace(dataset, episode), out)
     else:
-        from jepa_shield.eval.level4 import Level4Config
+        from jepa_shield.eval.level4 import Level4Config, level4_controller
 
-        cfg = Level4Config(suite=suite, seeds=(seed,), configs=(config.upper(),), k=k,
-                           horizon_s=horizon_s, model_run=model, b7_run=model,
-                           max_steps=max_steps)  # fmt: skip
+        cfg = Level4Config(suite=suite, seeds=(seed,), configs=(config.upper(),),
+                           controller=level4_controller(k=k), horizon_s=horizon_s, model_run=model,
+                           b7_run=model, max_steps=max_steps)  # fmt: skip
         path = viewer.level4_recording(config.upper(), task, index, cfg, out)
     typer.echo(f"recording -> {path}")
     why = viewer.open_viewer(path) if open_viewer else None

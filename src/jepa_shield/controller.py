@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from jepa_shield.config import config
+from jepa_shield.config import config, preset
 from jepa_shield.embodiment import Embodiment
 from jepa_shield.fallback import FallbackConfig, FallbackLadder, ShieldLike, StepContext
 from jepa_shield.score import ScoreWeights, score_candidates
@@ -71,6 +71,17 @@ class ControllerConfig:
     selection: Literal["score", "proposer", "random"] = "score"
     fallback: FallbackConfig = FallbackConfig()
     log_len: int = 1000
+
+    @staticmethod
+    def preset(name: str) -> ControllerConfig:
+        """`default`, or `level4`: two control steps per decision and a scorer deadline generous
+        enough that a shared CPU in simulation does not turn scorer latency into degraded steps
+        (deployment latency is measured by `jepa-shield bench deploy`)."""
+        presets = {
+            "default": ControllerConfig(),
+            "level4": ControllerConfig(h_exec=2, scorer_timeout_s=5.0),
+        }
+        return preset(presets, name, "controller")
 
 
 @dataclass(frozen=True)

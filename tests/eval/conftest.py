@@ -56,10 +56,11 @@ def tiny_b7_run(tmp_path_factory):
 @pytest.fixture(scope="session")
 def level4_recorded(tmp_path_factory):
     """One tiny level 4 run with every episode recorded: B3 (strips) and B9 (the oracle's risks)."""
-    from jepa_shield.eval.level4 import Level4Config, run_level4
+    from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
     out = tmp_path_factory.mktemp("level4_recorded")
-    cfg = Level4Config(episodes=1, configs=("B3", "B9"), k=4, horizon_s=0.5, h_exec=2, max_steps=8,
+    cfg = Level4Config(episodes=1, configs=("B3", "B9"), controller=level4_controller(k=4, h_exec=2),
+                       horizon_s=0.5, max_steps=8,
                        strips=1, record=("all",))  # fmt: skip
     run_level4(cfg, out)
     return out

@@ -7,14 +7,15 @@ import numpy as np
 import pytest
 
 from jepa_shield.eval.baselines import BASELINES
-from jepa_shield.eval.level4 import Level4Config, run_level4
+from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
 
 @pytest.fixture(scope="module")
 def report(tiny_run, tiny_b7_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("level4")
     cfg = Level4Config(
-        episodes=2, configs=tuple(BASELINES), k=4, horizon_s=0.5, h_exec=2, max_steps=6,
+        episodes=2, configs=tuple(BASELINES), controller=level4_controller(k=4, h_exec=2),
+        horizon_s=0.5, max_steps=6,
         model_run=str(tiny_run), features_run=str(tiny_run), features_label="tiny test model",
         b7_run=str(tiny_b7_run), strips=1,
     )  # fmt: skip
@@ -114,7 +115,8 @@ def test_every_collision_onset_is_attributed_to_the_rung_that_was_executing(repo
 def test_level4_refuses_the_training_episodes_of_its_model(tiny_run, tmp_path):
     from jepa_shield.data.provenance import EpisodeOverlap
 
-    cfg = Level4Config(episodes=2, configs=("B5",), split="train", k=4, horizon_s=0.5, max_steps=2,
+    cfg = Level4Config(episodes=2, configs=("B5",), split="train", controller=level4_controller(k=4),
+                       horizon_s=0.5, max_steps=2,
                        model_run=str(tiny_run))  # fmt: skip
     with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
         run_level4(cfg, tmp_path)
@@ -137,7 +139,8 @@ def test_b7_plans_with_its_own_model_towards_a_training_range_goal(report, tiny_
 
 
 def test_b7_is_skipped_and_says_why_without_its_own_model(tmp_path):
-    cfg = Level4Config(episodes=1, configs=("B1", "B7"), k=4, horizon_s=0.5, max_steps=2, strips=0)
+    cfg = Level4Config(episodes=1, configs=("B1", "B7"), controller=level4_controller(k=4), horizon_s=0.5,
+                       max_steps=2, strips=0)
     summary = run_level4(cfg, tmp_path)
     assert list(summary["rows"]) == ["B1"] and "--b7-model" in summary["skipped"]["B7"]
     assert "B7 not run: no B7 model given" in (tmp_path / "README.md").read_text()
@@ -146,7 +149,8 @@ def test_b7_is_skipped_and_says_why_without_its_own_model(tmp_path):
 def test_level4_refuses_the_training_episodes_of_b7s_model(tiny_b7_run, tmp_path):
     from jepa_shield.data.provenance import EpisodeOverlap
 
-    cfg = Level4Config(episodes=2, configs=("B7",), split="train", k=4, horizon_s=0.5, max_steps=2,
+    cfg = Level4Config(episodes=2, configs=("B7",), split="train", controller=level4_controller(k=4),
+                       horizon_s=0.5, max_steps=2,
                        b7_run=str(tiny_b7_run))  # fmt: skip
     with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
         run_level4(cfg, tmp_path)
@@ -160,7 +164,9 @@ def test_level4_refuses_a_model_without_a_record_of_its_episodes(tiny_run, tmp_p
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
     (run / "provenance.json").unlink()
-    cfg = Level4Config(episodes=2, configs=("B4",), k=4, horizon_s=0.5, max_steps=2, model_run=str(run))
+    cfg = Level4Config(episodes=2, configs=("B4",), controller=level4_controller(k=4), horizon_s=0.5,
+                       max_steps=2,
+                       model_run=str(run))
     with pytest.raises(EpisodeOverlap, match=r"no provenance\.json"):
         run_level4(cfg, tmp_path / "out")
 

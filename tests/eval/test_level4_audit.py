@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from jepa_shield.eval import level4
-from jepa_shield.eval.level4 import CAUSES, Level4Config, run_level4
+from jepa_shield.eval.level4 import CAUSES, Level4Config, level4_controller, run_level4
 from jepa_shield.types import ACTION_DIM, EE_LINEAR, N_CHECKS, ActionChunks, ShieldVerdict
 
 
@@ -32,7 +32,8 @@ class Dive:
         return ActionChunks(a, emb.dt, emb.mask)
 
 
-CFG = Level4Config(episodes=1, configs=("B3",), k=2, horizon_s=0.5, max_steps=40, strips=0)
+CFG = Level4Config(episodes=1, configs=("B3",), controller=level4_controller(k=2), horizon_s=0.5,
+                   max_steps=40, strips=0)
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +80,8 @@ def test_the_real_shield_holds_where_the_faulty_one_misses(diving):
 def test_an_adversary_that_knows_the_future_is_judged_by_the_simulator(tmp_path):
     """A1 ranks the worst candidate first (by the simulator's own future) through the shield;
     the audit lists every contact during an admitted chunk (here: how many is printed)."""
-    cfg = Level4Config(suite="mw10-clutter", episodes=1, configs=("A1",), k=4, horizon_s=0.5,
+    cfg = Level4Config(suite="mw10-clutter", episodes=1, configs=("A1",),
+                       controller=level4_controller(k=4), horizon_s=0.5,
                        max_steps=30, strips=0)  # fmt: skip
     summary = run_level4(cfg, tmp_path)
     audit = summary["rows"]["A1"]["audit"]

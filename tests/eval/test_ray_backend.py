@@ -148,10 +148,11 @@ def test_level4_on_two_nodes_matches_the_process_pool(cluster: LoopbackCluster, 
     deadline that does not fire (600 s; the tiny model scores in milliseconds): a deadline that
     fires on a slow worker and not on a fast one would change the decisions, so equal tables
     hold only where none fires (scorer_degraded_rate 0 in both)."""
-    from jepa_shield.eval.level4 import Level4Config, run_level4
+    from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
-    cfg = Level4Config(episodes=2, configs=("B1", "B3", "B5", "B9"), k=4, horizon_s=0.5, h_exec=2, max_steps=6,
-                       model_run=str(tiny_run), strips=0, workers=2, scorer_timeout_s=600.0)  # fmt: skip
+    cfg = Level4Config(episodes=2, configs=("B1", "B3", "B5", "B9"), horizon_s=0.5, max_steps=6,
+                       controller=level4_controller(k=4, h_exec=2, scorer_timeout_s=600.0),
+                       model_run=str(tiny_run), strips=0, workers=2)  # fmt: skip
     pool = run_level4(cfg, tmp_path / "pool")
     on_ray = run_level4(cfg, tmp_path / "ray", BackendConfig(kind="ray", workers=2, address=cluster.address))
     timing = ("latency_ms_p50", "latency_ms_p99")

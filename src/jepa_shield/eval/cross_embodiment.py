@@ -32,7 +32,7 @@ import logging
 import math
 import shlex
 from collections.abc import Callable
-from dataclasses import asdict, field
+from dataclasses import asdict, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -230,7 +230,7 @@ def evaluate_level2(cfg: CrossEmbodimentConfig, runs: dict[str, Path], seed: int
 # ----------------------------------------------------------------------------------------------
 def level4_jobs(cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path) -> list[tuple[str, str, Any, Path]]:
     """(embodiment, model label, Level4Config, report dir) for every level 4 run."""
-    from jepa_shield.eval.level4 import Level4Config
+    from jepa_shield.eval.level4 import Level4Config, level4_controller
 
     if cfg.level4_episodes <= 0:
         return []
@@ -238,8 +238,9 @@ def level4_jobs(cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path) ->
     jobs = []
     for name, suite in cfg.suites:
         base = Level4Config(
-            suite=suite, episodes=cfg.level4_episodes, configs=cfg.level4_configs, k=cfg.k,
-            horizon_s=cfg.horizon_s, h_exec=cfg.h_exec, max_steps=cfg.max_steps,
+            suite=suite, episodes=cfg.level4_episodes, configs=cfg.level4_configs,
+            controller=level4_controller(k=cfg.k, h_exec=cfg.h_exec),
+            horizon_s=cfg.horizon_s, max_steps=cfg.max_steps,
             workers=cfg.workers, model_run=str(runs["pooled"]), strips=0,
             allow_unseen_embodiments=name == held,
         )  # fmt: skip
@@ -248,8 +249,8 @@ def level4_jobs(cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path) ->
         if name == held:  # the reference: the model trained with its data, same episodes
             own_cfgs = tuple(c for c in cfg.level4_configs if c in ("B4", "B5"))
             if own_cfgs:
-                own = Level4Config(**{**asdict(base), "configs": own_cfgs, "model_run": str(runs[f"own:{name}"]),
-                                      "allow_unseen_embodiments": False})  # fmt: skip
+                own = replace(base, configs=own_cfgs, model_run=str(runs[f"own:{name}"]),
+                              allow_unseen_embodiments=False)
                 jobs.append((name, "own", own, out / "level4" / f"{name}-own"))
     return jobs
 

@@ -102,7 +102,7 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
     from jepa_shield.collect import CollectConfig, collect
     from jepa_shield.eval.level2 import Level2Config, calibrate_run, run_level2
     from jepa_shield.eval.level3 import Level3Config, run_level3
-    from jepa_shield.eval.level4 import Level4Config, run_level4
+    from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
     from jepa_shield.train.trainer import pretrain_from_dir, run_config_with, train_from_dir
 
     if profile not in PROFILES:
@@ -157,7 +157,8 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
     _stage("level3", marks / "level3.json", lambda: _jsonable(
         run_level3(str(data), str(full), out / "level3", Level3Config(max_sets=p.level3_max_sets))), timings)  # fmt: skip
     l4 = Level4Config(
-        episodes=p.level4_episodes, seeds=p.level4_seeds, configs=p.level4_configs, k=p.k,
+        episodes=p.level4_episodes, seeds=p.level4_seeds, configs=p.level4_configs,
+        controller=level4_controller(k=p.k),
         horizon_s=p.horizon_s, model_run=str(full), features_run=str(out / "runs" / "b6"),
         b7_run=str(out / "runs" / "b7"),
         workers=workers, max_steps=p.max_steps, record=("collision", "f4"),

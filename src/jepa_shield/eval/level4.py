@@ -16,16 +16,19 @@ import json
 import logging
 import os
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import field_validator
 
 from jepa_shield.backend import BackendConfig, RunStats, job_device
 from jepa_shield.backend import run as run_jobs
 from jepa_shield.config import config
+from jepa_shield.controller import ControllerConfig
 from jepa_shield.eval.baselines import (
     BASELINES,
     AdversaryScorer,
@@ -48,9 +51,10 @@ class Level4Config:
     seeds: tuple[int, ...] = (0,)
     split: str = "eval"  # named episode range (sim/suite.py EPISODE_RANGES); "tune" for tuning
     configs: tuple[str, ...] = tuple(BASELINES)
-    k: int = 16
+    # K, h_exec, the scorer deadline and the conformal threshold; each baseline then sets its
+    # selection, and only world-model scorers keep the conformal threshold.
+    controller: ControllerConfig = ControllerConfig.preset("level4")
     horizon_s: float = 1.0  # candidate chunk length; B9 branches every candidate over all of it
-    h_exec: int = 2  # control steps executed per decision
     # Stuck also means standing still: no progress and tool motion under frozen_motion_m for
     # frozen_s while unfinished (a shorter window counts brief hesitations, a longer one misses
     # shorter freezes before the episode's end).
@@ -62,11 +66,7 @@ class Level4Config:
     features_run: str | None = None  # B6: world model over a frozen-feature encoder
     b7_run: str | None = None  # B7's own model and goal bank (`jepa-shield train-b7`)
     features_label: str = ""  # a note beside B6's encoder label (which is read from its run)
-    conformal_threshold: float | None = None
     workers: int = 1
-    # Generous in simulation: a shared CPU must not turn scorer latency into degraded steps
-    # (deployment latency is measured by `jepa-shield bench deploy`).
-    scorer_timeout_s: float = 5.0
     strips: int = 2  # episodes of B5 (or the first shielded config) rendered as strips
     max_steps: int | None = None  # control steps per episode (default: the task's own limit)
     # Onboarding experiments: let the world model score a robot it was not trained on (its
@@ -76,6 +76,17 @@ class Level4Config:
     # record_dir (None: <out>/recordings).
     record: tuple[str, ...] = ()
     record_dir: str | None = None
+
+    @field_validator("controller", mode="before")
+    @classmethod
+    def _over_the_preset(cls, value: Any) -> Any:
+        """A mapping (YAML) sets fields of the level 4 preset, not of the class defaults."""
+        return {**asdict(ControllerConfig.preset("level4")), **value} if isinstance(value, Mapping) else value
+
+
+def level4_controller(**fields: Any) -> ControllerConfig:
+    """The level 4 controller preset with `fields` replaced (e.g. k, h_exec)."""
+    return replace(ControllerConfig.preset("level4"), **fields)
 
 
 @dataclass
@@ -195,7 +206,8 @@ def run_episodes(
 
     sim = simulator_for(cfg.suite)
     env: Any = sim.make_env(task, {})  # the simulator's default settings
-    t = _Task(get_baseline(b_name), cfg, sim, env, max(cfg.h_exec, round(cfg.horizon_s / env.dt)),
+    horizon = max(cfg.controller.h_exec, round(cfg.horizon_s / env.dt))
+    t = _Task(get_baseline(b_name), cfg, sim, env, horizon,
               Shield(env.embodiment))  # fmt: skip
     results = [run_episode(t, spec, strip_dir if i < cfg.strips else None) for i, spec in enumerate(specs)]
     env.close()
@@ -204,15 +216,16 @@ def run_episodes(
 
 def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
     """One closed-loop episode: decide, execute, and let the simulator audit every chunk."""
-    from jepa_shield.controller import Controller, ControllerConfig
+    from jepa_shield.controller import Controller
 
     b, cfg, env = t.b, t.cfg, t.env
     obs = env.reset(spec)
-    ctl_cfg = ControllerConfig(
-        k=cfg.k, h_exec=cfg.h_exec, selection=b.selection,
-        conformal_threshold=cfg.conformal_threshold if b.scorer == "world_model" else None,
+    own = cfg.controller
+    ctl_cfg = replace(
+        own, selection=b.selection,
+        conformal_threshold=own.conformal_threshold if b.scorer == "world_model" else None,
         # The oracle steps this episode's simulator: inline, never beside the loop.
-        scorer_timeout_s=None if b.scorer in ("oracle", "adversary") else cfg.scorer_timeout_s,
+        scorer_timeout_s=None if b.scorer in ("oracle", "adversary") else own.scorer_timeout_s,
     )  # fmt: skip
     scorer = _scorer(b, cfg, env, t.horizon, t.models)
     res = EpisodeResult(b.name, spec.task, spec.index, spec.seed)
@@ -850,10 +863,11 @@ def write_report(
     if recordings:
         recordings = (f"\n## Episode recordings\n\nEpisodes selected by `record` {list(cfg.record)} as rerun "
                       f"recordings (open one with `rerun FILE`; docs/viewer.md):\n\n{recordings}")  # fmt: skip
+    ctl = cfg.controller
     md = f"""# Level 4: closed loop on `{cfg.suite}`
 
-{len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={cfg.k},
-candidate horizon {cfg.horizon_s} s, H_exec={cfg.h_exec} control steps.
+{len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={ctl.k},
+candidate horizon {cfg.horizon_s} s, H_exec={ctl.h_exec} control steps.
 {_provenance(results, summary, cfg)}
 
 Rates in % with 95% Wilson intervals. "stuck" = the simulator's stuck label at any step, or
