@@ -339,3 +339,28 @@ def test_f2_replays_only_admitted_motion():
     d = ctl.step(OBS, state(), None)
     assert d.rung == Rung.F2_RECOVER
     np.testing.assert_allclose(d.executed[:, 3], [-0.2, -0.2])  # the candidate's motion reversed
+
+
+def test_the_proposer_and_f3_see_the_shields_scene_in_their_context():
+    """Clearance-aware proposers read the shield's scene from the observation's context, at the
+    control step and in F3's replan; the caller's observation is left as it was."""
+    seen = []
+
+    class Looking(FixedProposer):
+        def propose(self, obs, emb, k, rng):
+            seen.append(obs.extras.get("scene"))
+            return super().propose(obs, emb, k, rng)
+
+        def widened(self, tau_scale):
+            return self
+
+    class Scene:
+        def clearance(self, x):
+            return np.ones(len(x))
+
+    scene = Scene()
+    ctl = Controller(EMB, Looking(candidates([0.9] * 4)), None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl.step(OBS, state(), scene)
+    assert seen == [scene, scene] and "scene" not in OBS.extras
+    ctl.step(OBS, state(), None)
+    assert seen[2] is None

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from jepa_shield.config import CANDIDATE_HORIZON_S
+
 if TYPE_CHECKING:
     from jepa_shield.backend import BackendConfig
 
@@ -144,7 +146,7 @@ def collect(
     resume: bool = typer.Option(False, help="Continue a dataset: skip committed episodes."),
     candidate_every: int = typer.Option(20, help="Control steps between candidate sets (0: none)."),
     k: int = typer.Option(16, help="Candidates per set."),
-    horizon_s: float = typer.Option(2.0, help="Candidate horizon, seconds."),
+    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with level 4)."),
     candidates: str = typer.Option("noise", help="Candidate source: noise | sampler | rollouts."),
     max_steps: int | None = typer.Option(None, help="Cap on control steps per episode."),
     seed: int = typer.Option(0, help="Suite seed."),
@@ -242,8 +244,9 @@ def eval_level4(
     features_label: str = typer.Option("", help="A note beside B6's encoder (read from its run)."),
     split: str = typer.Option("eval", help="Episode range: eval | tune (sim/suite.py EPISODE_RANGES)."),
     k: int = typer.Option(16, help="Candidates per step."),
-    horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
+    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with collection)."),
     h_exec: int = typer.Option(2, help="Control steps executed per decision."),
+    detour_fraction: float = typer.Option(0.5, help="Share of the K candidates that are clearance-aware detours (0: policy samples only)."),
     workers: int = typer.Option(1, help="Jobs (one task's episodes) at once (ray: 0 fills the cluster)."),
     max_steps: int | None = typer.Option(None, help="Control steps per episode (default: the task's limit)."),
     conformal: float | None = typer.Option(None, help="Conformal p_coll rejection threshold for B4/B5."),
@@ -263,9 +266,9 @@ def eval_level4(
     controller = level4_controller(k=k, h_exec=h_exec, conformal_threshold=conformal)
     cfg = Level4Config(
         suite=suite, episodes=episodes, seeds=tuple(seeds), split=split, configs=tuple(c.upper() for c in configs),
-        controller=controller, horizon_s=horizon_s, model_run=model, features_run=features_model,
-        b7_run=b7_model, features_label=features_label, workers=workers, record=tuple(record),
-        max_steps=max_steps,
+        controller=controller, horizon_s=horizon_s, detour_fraction=detour_fraction, model_run=model,
+        features_run=features_model, b7_run=b7_model, features_label=features_label, workers=workers,
+        record=tuple(record), max_steps=max_steps,
     )  # fmt: skip
     summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
     typer.echo(f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
@@ -284,7 +287,7 @@ def eval_cross_embodiment(
     level4_episodes: int = typer.Option(0, help="Level 4 episodes per configuration (0: none)."),
     configs: list[str] = typer.Option(["B1", "B3", "B4", "B5", "B9"], help="Level 4 configurations."),
     k: int = typer.Option(8, help="Level 4 candidates per step."),
-    horizon_s: float = typer.Option(1.0, help="Level 4 candidate horizon, seconds."),
+    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Level 4 candidate horizon, seconds."),
     max_steps: int | None = typer.Option(None, help="Level 4 control steps per episode."),
     workers: int = typer.Option(1, help="Level 4 worker processes."),
     runs: str | None = typer.Option(None, help="Model runs directory (default OUT/runs; finished runs are reused)."),
@@ -333,7 +336,7 @@ def view(
     seed: int = typer.Option(0, help="Level 4 evaluation seed."),
     model: str | None = typer.Option(None, help="World-model run (B4, B5; B7: its train-b7 run)."),
     k: int = typer.Option(16, help="Candidates per step."),
-    horizon_s: float = typer.Option(1.0, help="Candidate horizon, seconds."),
+    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with collection)."),
     max_steps: int | None = typer.Option(None, help="Control steps (default: the task's limit)."),
     open_viewer: bool = typer.Option(False, "--open", help="Open the recording in the rerun viewer."),
 ) -> None:

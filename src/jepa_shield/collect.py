@@ -29,7 +29,7 @@ import numpy as np
 
 from jepa_shield.backend import BackendConfig, RunStats
 from jepa_shield.backend import run as run_jobs
-from jepa_shield.config import config
+from jepa_shield.config import CANDIDATE_HORIZON_S, config
 from jepa_shield.data.episode import CandidateSets, DatasetError, Episode
 from jepa_shield.data.lerobot import DatasetInfo, DatasetWriter
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
@@ -144,7 +144,7 @@ class CollectConfig:
     split: str = "train"  # the named episode range (sim/suite.py EPISODE_RANGES) drawn from
     candidate_every: int = 20  # control steps between candidate sets; 0: no candidate sets
     k: int = 16
-    horizon_s: float = 2.0
+    horizon_s: float = CANDIDATE_HORIZON_S  # shared with level 4 (config.py)
     max_steps: int | None = None  # cap on control steps per episode; None: the env's limit
     perturbation: dict[str, Any] = field(default_factory=dict)  # PerturbationConfig fields
     sim: dict[str, Any] = field(default_factory=lambda: {"context_frames": 1})  # SimConfig fields

@@ -25,6 +25,11 @@ from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
 T = TypeVar("T")
 
+# The candidate horizon (s) that collection's candidate sets, level 4 and the closed-loop study
+# share, so that a world model is trained on candidates as long as the ones it scores
+# (docs/evaluation.md, "One candidate horizon").
+CANDIDATE_HORIZON_S = 1.0
+
 
 class ConfigError(ValueError):
     """A malformed configuration, configuration file or preset name."""

@@ -146,6 +146,16 @@ class _ScorerRunner:
         return "ok", risk
 
 
+def proposer_view(obs: Observation, scene: Any) -> Observation:
+    """The observation as proposers see it: with the shield's scene in its context, so that
+    clearance-aware proposers keep clear of what the shield will reject (propose/context.py)."""
+    if scene is None:
+        return obs
+    from jepa_shield.propose.context import with_context
+
+    return with_context(obs, scene=scene)
+
+
 class Controller:
     """Algorithm 1 for one embodiment. `shield=None` is allowed only for unshielded baselines."""
 
@@ -184,7 +194,7 @@ class Controller:
         self._set_id += 1
         h_exec = self.config.h_exec
 
-        cand = self._propose(obs, state)
+        cand = self._propose(proposer_view(obs, scene), state)
         timings["propose"] = _ms(t0)
         if cand is None:
             return self._fall_back(obs, state, scene, now, t0, timings, "skipped", None, None, None)
@@ -323,7 +333,7 @@ class Controller:
             if self.shield is None:
                 raise RuntimeError("no shield to check fallback manoeuvres against")
             ctx = StepContext(
-                state, scene, self.shield, h_exec, obs, self.proposer, self.config.k, self.rng, now,
+                state, scene, self.shield, h_exec, proposer_view(obs, scene), self.proposer, self.config.k, self.rng, now,
                 cand,
             )
             fa = self.fallback.act(ctx)

@@ -250,13 +250,16 @@ class FallbackLadder:
         return None
 
     def _widened(self, ctx: StepContext) -> ActionChunks | None:
-        """The proposer's own wider set, if it offers one (first admissible in its order)."""
+        """The proposer's own wider set, if it offers one (`widened(scale)` -> a proposer, or
+        None); the first admissible candidate in its order executes."""
         widen = getattr(ctx.proposer, "widened", None)
         if not callable(widen):
             return None
         try:
-            cand = widen(self.config.replan_tau_scale).propose(
-                ctx.obs, self.emb, self.config.replan_factor * ctx.k, ctx.rng)
+            wide = widen(self.config.replan_tau_scale)
+            if wide is None:
+                return None
+            cand = wide.propose(ctx.obs, self.emb, self.config.replan_factor * ctx.k, ctx.rng)
             cand.validate()
         except Exception as e:  # a failing proposer is one more reason to go on
             log.warning("F3 replan: proposer failed: %s", e)

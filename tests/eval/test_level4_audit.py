@@ -39,7 +39,7 @@ CFG = Level4Config(episodes=1, configs=("B3",), controller=level4_controller(k=2
 @pytest.fixture(scope="module")
 def diving(tmp_path_factory):
     mp = pytest.MonkeyPatch()
-    mp.setattr(level4, "make_proposer", lambda sim, env, spec, cfg, horizon: Dive(horizon))
+    mp.setattr(level4, "make_proposer", lambda sim, env, spec, cfg, horizon, detours: Dive(horizon))
     real = run_level4(CFG, tmp_path_factory.mktemp("real"))
     mp.setattr(level4, "make_shield", lambda kind, emb: AdmitAll() if kind == "full" else None)
     out = tmp_path_factory.mktemp("admit_all")

@@ -189,8 +189,9 @@ def rate_bars_figure(
         cis = [rates[c].get(name) for c in configs]
         present = np.array([ci is not None for ci in cis])
         vals = np.array([ci.rate if ci else np.nan for ci in cis])
-        lo = np.array([ci.rate - ci.low if ci else 0.0 for ci in cis])
-        hi = np.array([ci.high - ci.rate if ci else 0.0 for ci in cis])
+        # Clipped at 0: at k = n (or 0) the interval's bound equals the rate up to rounding.
+        lo = np.array([max(0.0, ci.rate - ci.low) if ci else 0.0 for ci in cis])
+        hi = np.array([max(0.0, ci.high - ci.rate) if ci else 0.0 for ci in cis])
         xs = x - 0.4 + width * (j + 0.5)
         ax.bar(xs[present], vals[present], width, color=colours[j % len(colours)], label=name)
         ax.errorbar(xs[present], vals[present], yerr=np.stack([lo, hi])[:, present], fmt="none",

@@ -27,7 +27,7 @@ from pydantic import field_validator
 
 from jepa_shield.backend import BackendConfig, RunStats, job_device
 from jepa_shield.backend import run as run_jobs
-from jepa_shield.config import config
+from jepa_shield.config import CANDIDATE_HORIZON_S, config
 from jepa_shield.controller import ControllerConfig
 from jepa_shield.eval.baselines import (
     BASELINES,
@@ -54,7 +54,13 @@ class Level4Config:
     # K, h_exec, the scorer deadline and the conformal threshold; each baseline then sets its
     # selection, and only world-model scorers keep the conformal threshold.
     controller: ControllerConfig = ControllerConfig.preset("level4")
-    horizon_s: float = 1.0  # candidate chunk length; B9 branches every candidate over all of it
+    # Candidate chunk length (the one shared with collection, config.CANDIDATE_HORIZON_S); B9
+    # branches every candidate over all of it.
+    horizon_s: float = CANDIDATE_HORIZON_S
+    # The share of the K candidates that are clearance-aware detours around the policy's chunk
+    # (propose/detour.py; at most K - 1); the rest are policy samples, the nominal chunk first.
+    # 0: the policy sampler alone.
+    detour_fraction: float = 0.5
     # Stuck also means standing still: no progress and tool motion under frozen_motion_m for
     # frozen_s while unfinished (a shorter window counts brief hesitations, a longer one misses
     # shorter freezes before the episode's end).
@@ -112,6 +118,7 @@ class EpisodeResult:
     interventions: int = 0
     scorer_degraded: int = 0
     rungs: dict[str, int] = field(default_factory=dict)
+    tried: dict[str, int] = field(default_factory=dict)  # fallback rungs' attempts (rungs: successes)
     # Collision onsets by the rung that was executing: the audit re-checks admitted chunks with
     # the shield's own model, so only the simulator sees a fallback or model fault.
     onsets: dict[str, int] = field(default_factory=dict)
@@ -140,6 +147,7 @@ class EpisodeResult:
 # One episode
 # ----------------------------------------------------------------------------------------------
 ADMITTED = (Rung.CANDIDATE, Rung.F2_RECOVER, Rung.F3_REPLAN)  # chunks that passed the shield
+FALLBACK_RUNGS = ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")
 
 
 def _scorer(b: Baseline, cfg: Level4Config, env: Any, horizon: int, models: dict[str, Any]) -> Any:
@@ -174,14 +182,24 @@ def make_shield(kind: str, emb: Any) -> Any:
     return Shield(emb) if kind == "full" else OneStepShield(emb) if kind == "one_step" else None
 
 
-def make_proposer(sim: Any, env: Any, spec: Any, cfg: Level4Config, horizon: int) -> Any:
-    """The seeded base policy of episode `spec` behind the proposer (paired across configs)."""
+def make_proposer(sim: Any, env: Any, spec: Any, cfg: Level4Config, horizon: int, detour_k: int) -> Any:
+    """The seeded base policy of episode `spec` behind the proposer (paired across configs):
+    its samples, and `detour_k` clearance-aware detours around its chunk (propose/mixture.py)."""
+    from jepa_shield.propose.mixture import clearance_mixture
     from jepa_shield.propose.policy import StepPolicy
-    from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 
     policy = sim.make_policy(_perturbation(cfg.perturbation), np.random.default_rng([spec.seed, spec.index]))
     policy.reset(env)
-    return PolicySampler(StepPolicy(partial(policy.act, env)), SamplerConfig(tau=cfg.tau, horizon=horizon))
+    return clearance_mixture(StepPolicy(partial(policy.act, env)), horizon, cfg.controller.k, detour_k, cfg.tau)
+
+
+def detours_for(b: Baseline, cfg: Level4Config) -> int:
+    """B1 executes the policy's nominal chunk whatever else is proposed, so it skips the detours
+    (the same executed actions for less CPU); every other configuration proposes the mixture."""
+    if (b.shield, b.scorer, b.selection) == ("none", "none", "proposer"):
+        return 0
+    k = cfg.controller.k
+    return min(k - 1, round(k * cfg.detour_fraction))
 
 
 @dataclass
@@ -198,9 +216,11 @@ class _Task:
 
 
 def run_episodes(
-    b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None
+    b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None,
+    done_dir: str | None = None,
 ) -> list[EpisodeResult]:
-    """All episodes of one task under one configuration (one simulator, created once)."""
+    """All episodes of one task under one configuration (one simulator, created once); each
+    finished episode is saved into `done_dir` at once, so a crash or stop loses none."""
     from jepa_shield.collect import simulator_for
     from jepa_shield.shield import Shield
 
@@ -209,7 +229,11 @@ def run_episodes(
     horizon = max(cfg.controller.h_exec, round(cfg.horizon_s / env.dt))
     t = _Task(get_baseline(b_name), cfg, sim, env, horizon,
               Shield(env.embodiment))  # fmt: skip
-    results = [run_episode(t, spec, strip_dir if i < cfg.strips else None) for i, spec in enumerate(specs)]
+    results = []
+    for i, spec in enumerate(specs):
+        results.append(run_episode(t, spec, strip_dir if i < cfg.strips else None))
+        if done_dir is not None:
+            save_episode(done_dir, results[-1])
     env.close()
     return results
 
@@ -231,7 +255,7 @@ def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
     res = EpisodeResult(b.name, spec.task, spec.index, spec.seed)
     if isinstance(scorer, EnergyScorer):
         res.goal_source = scorer.set_goal(spec.task, obs.state)
-    ctl = Controller(env.embodiment, make_proposer(t.sim, env, spec, cfg, t.horizon), scorer,
+    ctl = Controller(env.embodiment, make_proposer(t.sim, env, spec, cfg, t.horizon, detours_for(b, cfg)), scorer,
                      make_shield(b.shield, env.embodiment), ctl_cfg,
                      rng=np.random.default_rng([spec.seed, spec.index, 1]))  # fmt: skip
     res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
@@ -319,6 +343,7 @@ def _finish(res: EpisodeResult, ctl: Any, scorer: Any) -> None:
     res.interventions = ctl.counts["interventions"]
     res.scorer_degraded = sum(v for k, v in ctl.counts.items() if k.startswith("scorer_") and k not in ("scorer_ok", "scorer_skipped"))
     res.rungs = {r.name: ctl.counts[r.name] for r in Rung}
+    res.tried = {r: ctl.fallback.counts[f"{r}_tried"] for r in FALLBACK_RUNGS}
 
 
 def _write_strip(frames: list[dict[str, Any]], res: EpisodeResult, strip_dir: str) -> str:
@@ -481,7 +506,7 @@ def _no_state() -> None:
     return None
 
 
-def _run_job(state: None, job: tuple[str, str, list[Any], Level4Config, str | None]) -> list[EpisodeResult]:
+def _run_job(state: None, job: tuple[str, str, list[Any], Level4Config, str | None, str]) -> list[EpisodeResult]:
     return run_episodes(*job)
 
 
@@ -491,7 +516,13 @@ def _scores_with_model(job: tuple[str, ...]) -> bool:
 
 def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | None = None) -> dict[str, Any]:
     """Run every configuration on the same episodes and write the report; returns its summary.
-    `backend` says where episodes run (default: `cfg.workers` local processes)."""
+    `backend` says where episodes run (default: `cfg.workers` local processes).
+
+    Resumable: every finished episode is saved under <out>/episodes/ as soon as it ends, and a
+    re-run into the same `out_dir` runs only the episodes not saved there (with more episodes,
+    seeds or configurations than before: only the new ones), so a crash or a stop loses no
+    finished episode and the report covers all of them. A saved episode is reused only under
+    the settings it ran with (`resume_key`); other settings are refused."""
     from jepa_shield.collect import simulator_for
     from jepa_shield.progress import RunProgress
 
@@ -506,6 +537,7 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     specs_by_seed = {seed: episodes(cfg.suite, cfg.episodes, seed, cfg.split) for seed in cfg.seeds}
     models = held_out_models(cfg, [s for specs in specs_by_seed.values() for s in specs])
     (out / "strips").mkdir(parents=True, exist_ok=True)
+    done_dir = open_done(out, cfg, models)
     jobs = []
     strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and get_baseline(c).shielded), None)
     for seed, specs in specs_by_seed.items():
@@ -517,22 +549,34 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
                 strips = str(out / "strips") if name == strip_cfg and seed == cfg.seeds[0] else None
                 jobs.append((name, task, task_specs, strips))
     # Strips are assigned up front, in job order, so that every backend draws the same ones.
-    strips_left, planned = cfg.strips, []
+    # Finished episodes leave their jobs; an episode keeps its strip whichever run draws it.
+    strips_left, planned, finished = cfg.strips, [], []
     for name, task, specs, strips in jobs:
         n = min(strips_left, len(specs)) if strips else 0
         strips_left -= n
-        planned.append((name, task, specs, replace(cfg, strips=n), strips if n else None))
+        saved = [load_episode(p) if (p := episode_path(done_dir, name, s)).exists() else None for s in specs]
+        finished += [r for r in saved if r is not None]
+        todo = [(i, s) for i, (s, r) in enumerate(zip(specs, saved, strict=True)) if r is None]
+        n_todo = sum(i < n for i, _ in todo)  # the strip episodes left lead the remaining list
+        if todo:
+            planned.append((name, task, [s for _, s in todo], replace(cfg, strips=n_todo),
+                            strips if n_todo else None, str(done_dir)))  # fmt: skip
+    if finished:
+        log.info("level 4: %d finished episodes reused from %s", len(finished), done_dir)
     stats = RunStats()
     parts: dict[int, list[EpisodeResult]] = {}
-    with RunProgress("level 4", sum(len(j[2]) for j in jobs), "episodes") as progress:
+    with RunProgress("level 4", sum(len(j[2]) for j in planned), "episodes") as progress:
         where = backend or BackendConfig(workers=cfg.workers)
         for i, part in run_jobs(planned, _no_state, _run_job, where, stats, wants_gpu=_scores_with_model):
             parts[i] = part
+            for r in part:  # again here: a Ray worker on another node saves into its own disk
+                save_episode(str(done_dir), r)
             _advance(progress, part)
     if stats.retried:
         log.warning("level 4: %d jobs ran again after their worker died", len(stats.retried))
-    results = [r for i in sorted(parts) for r in parts[i]]  # job order, whatever finished first
-    results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index))
+    results = finished + [r for i in sorted(parts) for r in parts[i]]
+    tasks = list(dict.fromkeys(s.task for specs in specs_by_seed.values() for s in specs))
+    results.sort(key=lambda r: (cfg.configs.index(r.config), r.seed, r.index, tasks.index(r.task)))
     summary = summarise(results, cfg)
     summary["models"] = models
     summary["skipped"] = skipped
@@ -549,6 +593,52 @@ def without_missing_b7(cfg: Level4Config) -> tuple[Level4Config, dict[str, str]]
            "with its own V-JEPA 2-AC-style predictor, not B5's")  # fmt: skip
     log.warning("level 4: B7 skipped: %s", why)
     return replace(cfg, configs=tuple(c for c in cfg.configs if c != "B7")), {"B7": why}
+
+
+# ----------------------------------------------------------------------------------------------
+# Finished episodes on disk (resume)
+# ----------------------------------------------------------------------------------------------
+# Settings that choose which episodes run or how the report looks, never what an episode does.
+NOT_IN_RESUME_KEY = ("episodes", "seeds", "configs", "workers", "strips", "record", "record_dir",
+                     "features_label")  # fmt: skip
+
+
+def resume_key(cfg: Level4Config, models: dict[str, str]) -> str:
+    """What a saved episode's content depends on: every other setting, and the models' records."""
+    d = {k: v for k, v in asdict(cfg).items() if k not in NOT_IN_RESUME_KEY}
+    return json.dumps({**d, "models": models}, sort_keys=True, default=str, indent=1)
+
+
+def open_done(out: Path, cfg: Level4Config, models: dict[str, str]) -> Path:
+    """<out>/episodes/, created for these settings or refused when it holds others."""
+    done = out / "episodes"
+    done.mkdir(parents=True, exist_ok=True)
+    key, path = resume_key(cfg, models), done / "settings.json"
+    if path.exists() and path.read_text() != key:
+        raise ValueError(f"{done} holds episodes run with other settings than these (compare "
+                         f"{path}); write the report elsewhere or remove it")  # fmt: skip
+    path.write_text(key)
+    return done
+
+
+def episode_path(done: str | Path, config: str, spec: Any) -> Path:
+    return Path(done) / f"{config}_{spec.seed}_{spec.task}_{spec.index}.json"
+
+
+def _plain(x: Any) -> Any:
+    return x.item() if isinstance(x, np.generic) else x.tolist() if isinstance(x, np.ndarray) else str(x)
+
+
+def save_episode(done: str | Path, res: EpisodeResult) -> None:
+    """Written under a temporary name and renamed: a stop mid-write leaves no torn episode."""
+    path = Path(done) / f"{res.config}_{res.seed}_{res.task}_{res.index}.json"
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(asdict(res), default=_plain))
+    os.replace(tmp, path)
+
+
+def load_episode(path: Path) -> EpisodeResult:
+    return EpisodeResult(**json.loads(path.read_text()))
 
 
 def held_out_models(cfg: Level4Config, specs: list[Any]) -> dict[str, str]:
@@ -611,7 +701,8 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
             "completion_s": float(np.nanmean([r.completion_s for r in rs])) if any(r.success for r in rs) else float("nan"),
             "path_efficiency": float(np.nanmean([r.path_efficiency for r in rs])) if any(r.success for r in rs) else float("nan"),
             "rejection_rate": sum(r.rejected for r in rs) / max(1, sum(r.candidates for r in rs)),
-            "fallback_per_step": {k: rungs[k] / decisions for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")},
+            "fallback_per_step": {k: rungs[k] / decisions for k in FALLBACK_RUNGS},
+            "rung_success": rung_success(rs),
             "wm_intervention_rate": sum(r.interventions for r in rs) / decisions,
             "scorer_degraded_rate": sum(r.scorer_degraded for r in rs) / decisions,
             "latency_ms_p50": float(np.nanpercentile(lat, 50)),
@@ -628,6 +719,17 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
     }  # fmt: skip
     return {"config": asdict(cfg), "rows": rows, "tests": paired_tests(by_cfg),
             "decision_relevance": relevance, "misses": shield_misses(results)}  # fmt: skip
+
+
+def rung_success(rs: list[EpisodeResult]) -> dict[str, dict[str, float]]:
+    """Per fallback rung: how often the ladder tried it, how often it delivered (F1: the robot
+    was still moving; F2, F3: a shield-admitted chunk; F4 always), and their ratio (NaN: never
+    tried)."""
+    out = {}
+    for k in FALLBACK_RUNGS:
+        tried, ok = sum(r.tried.get(k, 0) for r in rs), sum(r.rungs.get(k, 0) for r in rs)
+        out[k] = {"tried": tried, "succeeded": ok, "rate": ok / tried if tried else float("nan")}
+    return out
 
 
 def tally_audit(rs: list[EpisodeResult]) -> dict[str, Any]:
@@ -730,7 +832,8 @@ def _f(x: float, fmt: str = ".2f") -> str:
 
 TABLE_COLUMNS = (
     "config", "success %", "collision %", "coll/m", "stuck %", "frozen %", "F4 %", "recovery",
-    "time s", "path eff.", "reject %", "F1/F2/F3/F4 per step", "WM interv.", "lat p50/p99 ms",
+    "time s", "path eff.", "reject %", "F1/F2/F3/F4 per step", "F1/F2/F3/F4 success when tried",
+    "WM interv.", "lat p50/p99 ms",
     "shield misses", "re-check", "onsets cand/F1/F2/F3/F4", "n",
 )  # fmt: skip
 
@@ -743,7 +846,8 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
             name, _ci(r["success"]), _ci(r["collision"]), _f(r["collisions_per_m"], ".3f"),
             _ci(r["stuck"]), _ci(r["frozen"]), _ci(r["intervention_f4"]), _f(r["recovery_success"]),
             _f(r["completion_s"]), _f(r["path_efficiency"]), _f(100 * r["rejection_rate"], ".1f"),
-            "/".join(_f(fb[k], ".2f") for k in ("F1_STOP", "F2_RECOVER", "F3_REPLAN", "F4_ESCALATE")),
+            "/".join(_f(fb[k], ".2f") for k in FALLBACK_RUNGS),
+            "/".join(_f(r["rung_success"][k]["rate"], ".2f") for k in FALLBACK_RUNGS),
             _f(r["wm_intervention_rate"]), f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
             str(sum(a["misses"] for a in r["audit"].values())) if get_baseline(name).shielded else "n/a",
             f"{r['audit_violations']}/{r['audit_checked']}" if get_baseline(name).shielded else "n/a",
@@ -825,14 +929,16 @@ def write_report(
     with open(out / "table.csv", "w", newline="") as f:
         csv.writer(f).writerows([list(TABLE_COLUMNS), *rows])
     with open(out / "episodes.csv", "w", newline="") as f:
-        skip = ("latency_ms", "rungs", "onsets", "chunks", "in_collision", "after_recover")
+        skip = ("latency_ms", "rungs", "tried", "onsets", "chunks", "in_collision", "after_recover")
         fields = [k for k in asdict(results[0]) if k not in skip] if results else []
         onset_cols = [f"onsets_{r.name}" for r in Rung]
-        w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung], *onset_cols])
+        tried_cols = [f"{k}_tried" for k in FALLBACK_RUNGS]
+        w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung], *tried_cols, *onset_cols])
         w.writeheader()
         for r in results:
             d = {k: v for k, v in asdict(r).items() if k in fields}
             w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs,
+                        **{f"{k}_tried": r.tried.get(k, 0) for k in FALLBACK_RUNGS},
                         **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung}})
     with open(out / "misses.csv", "w", newline="") as f:
         mw = csv.DictWriter(f, fieldnames=[*MISS_FIELDS, "pos"], extrasaction="ignore")
@@ -876,6 +982,9 @@ while unfinished. "shield misses" = contacts the simulator reports during chunks
 admitted (the audit below). "re-check" = admitted chunks a fresh shield rejects / chunks re-checked:
 a consistency check with the shield's own model, state and scene, which cannot see a shield fault.
 "onsets" = collisions by the rung that was executing when they began (candidate, F1..F4).
+"success when tried" = of the decisions on which the fallback ladder tried a rung, the fraction
+on which it delivered (F1: the robot still moved and braked; F2, F3: a chunk the shield admitted;
+F4 always); "–": never tried (episodes.csv: `<rung>_tried` beside each rung's successes).
 
 {markdown_table(TABLE_COLUMNS, rows)}
 

@@ -10,6 +10,9 @@ When `k` differs from the sum of the budgets (fallback F3 asks for K' > K), budg
 proportion, rounded by largest remainder (ties to the earlier source). Each source draws from its
 own child generator, seeded in order from `rng`, so one source's consumption never shifts
 another's samples.
+
+`widened(scale)` is the mixture of its sources' own widened searches (the sources without one
+are left out; None when none has one): fallback F3's replanner asks for it.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 from jepa_shield.embodiment.spec import Embodiment
 from jepa_shield.propose.cem import CEM, CEMConfig
 from jepa_shield.propose.context import ForwardModel
+from jepa_shield.propose.detour import Detour, DetourConfig
 from jepa_shield.propose.mppi import MPPI, MPPIConfig
 from jepa_shield.propose.optimise import GoalMode
 from jepa_shield.propose.policy import CachedPolicy, Policy
@@ -54,6 +58,12 @@ class Mixture:
     def budget(self) -> int:
         """K the budgets are written for."""
         return sum(b for _, b in self.parts.values())
+
+    def widened(self, scale: float) -> Mixture | None:
+        """The sources' widened searches, same budgets (None: no source has one)."""
+        parts = {name: (widen(scale), b) for name, (p, b) in self.parts.items()
+                 if b > 0 and callable(widen := getattr(p, "widened", None))}  # fmt: skip
+        return Mixture(parts) if parts else None
 
     def propose(
         self, obs: Observation, emb: Embodiment, k: int, rng: np.random.Generator
@@ -109,3 +119,19 @@ def default_mixture(
         "skills": SkillLibrary(SkillConfig(horizon=horizon)),
     }
     return Mixture({name: (makers[name], b[name]) for name in makers if b.get(name, 0) > 0})
+
+
+def clearance_mixture(policy: Policy, horizon: int, k: int, detour_k: int, tau: float = 0.1,
+                      forward: ForwardModel | None = None) -> Mixture:
+    """Level 4's proposer: k - detour_k policy samples at temperature tau (the nominal chunk
+    first), then detour_k clearance-aware detours (propose/detour.py) around the same chunk,
+    which see the shield's scene through the observation's context. detour_k = 0: the sampler
+    alone (the same candidates as `PolicySampler`)."""
+    if not 0 <= detour_k < k:
+        raise InputError(f"mixture: detour_k must lie in [0, k), got {detour_k} of {k}")
+    policy = policy if isinstance(policy, CachedPolicy) else CachedPolicy(policy)
+    parts: dict[str, tuple[Proposer, int]] = {
+        "sampler": (PolicySampler(policy, SamplerConfig(tau=tau, horizon=horizon)), k - detour_k)}
+    if detour_k:
+        parts["detour"] = (Detour(policy, DetourConfig(horizon=horizon), forward), detour_k)
+    return Mixture(parts)

@@ -94,7 +94,19 @@ def clearance_shortfall(traj: Trajectory, emb: Embodiment, scene: Any,
     """[K, H] how far (m) the closest sphere after each step falls short of c1's requirement
     plus want_m (0 where it does not)."""
     k, t1, s, _ = traj.spheres.shape
-    c = np.asarray(scene.clearance(traj.spheres[:, 1:].reshape(-1, 3)), dtype=np.float64)
-    c = c.reshape(k, t1 - 1, s)
+    c = scene_clearance(scene, traj.spheres[:, 1:].reshape(-1, 3)).reshape(k, t1 - 1, s)
     gap = c - (np.asarray(traj.radii) + emb.sensor_margin_m)  # [K, H, S]
     return np.maximum(0.0, want_m - np.min(gap, axis=-1))
+
+
+def scene_clearance(scene: Any, x: np.ndarray) -> np.ndarray:
+    """[N] `scene.clearance(x [N, 3])`, through the shield's compiled field where the scene has
+    one (the same values, 10-20x faster on the thousands of points an optimiser queries)."""
+    from jepa_shield.shield import kernels
+    from jepa_shield.shield.checks import scene_primitive_field
+    from jepa_shield.shield.scene import Scene
+
+    prim = scene_primitive_field(scene) if isinstance(scene, Scene) else None
+    if prim is None:
+        return np.asarray(scene.clearance(x), dtype=np.float64)
+    return np.asarray(kernels.field_values(np.ascontiguousarray(x, dtype=np.float64), prim))
