@@ -17,6 +17,7 @@ from jepa_shield.calibrate.metrics import (
     PredictionMetrics,
     ReliabilityData,
     UndefinedMetricWarning,
+    WithinSetAUROC,
     auprc,
     auroc,
     bin_edges,
@@ -32,6 +33,7 @@ from jepa_shield.calibrate.metrics import (
     reliability_data,
     threshold_at_recall,
     uncertainty_error_correlation,
+    within_set_auroc,
 )
 from jepa_shield.calibrate.temperature import (
     TemperatureConfig,
@@ -50,6 +52,7 @@ __all__ = [
     "ReliabilityData",
     "TemperatureConfig",
     "UndefinedMetricWarning",
+    "WithinSetAUROC",
     "apply_temperature",
     "auprc",
     "auroc",
@@ -74,4 +77,5 @@ __all__ = [
     "scaled_nll",
     "threshold_at_recall",
     "uncertainty_error_correlation",
+    "within_set_auroc",
 ]

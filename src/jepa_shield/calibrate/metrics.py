@@ -347,3 +347,32 @@ def prediction_metrics(
         n_test=int(y_.size),
         n_test_pos=int(y_.sum()),
     )
+
+
+@dataclass(frozen=True)
+class WithinSetAUROC:
+    """How well scores order the candidates of each set (the quantity reranking needs)."""
+
+    mean: float  # mean over mixed sets of each set's AUROC (nan without a mixed set)
+    pooled: float  # AUROC over all candidates of all sets pooled (nan with one class)
+    mixed_sets: int  # sets holding both outcomes, the only ones a ranking can matter in
+    sets: int
+
+
+def within_set_auroc(y: np.ndarray, p: np.ndarray) -> WithinSetAUROC:
+    """y [S, K] binary outcomes and p [S, K] scores of S candidate sets of K candidates.
+
+    A set whose candidates all share one outcome has no AUROC and is left out of the mean; the
+    pooled AUROC also rewards telling sets apart (the state), which reranking cannot use.
+    """
+    y, p = np.asarray(y, float), np.asarray(p, float)
+    if y.ndim != 2 or y.shape != p.shape:
+        raise ValueError(f"within_set_auroc: y, p must share one shape [S, K]: {y.shape}, {p.shape}")
+    yb, pf = check_binary(y.ravel(), p.ravel())
+    yb, pf = yb.reshape(y.shape), pf.reshape(y.shape)
+    mixed = yb.min(axis=1) != yb.max(axis=1)
+    per_set = [float(roc_auc_score(yb[i], pf[i])) for i in np.flatnonzero(mixed)]
+    mean = float(np.mean(per_set)) if per_set else _undefined("within-set AUROC", "no mixed set")
+    pooled = float(roc_auc_score(yb.ravel(), pf.ravel())) if yb.min() != yb.max() else _undefined(
+        "pooled AUROC", "one class only")
+    return WithinSetAUROC(mean, pooled, int(mixed.sum()), int(y.shape[0]))

@@ -148,7 +148,7 @@ def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
     from jepa_shield.calibrate.temperature import ensemble_probability, fit_ensemble_temperature
     from jepa_shield.data.provenance import dataset_episodes, record
     from jepa_shield.train.trainer import load_run_config
-    from jepa_shield.world_model.config import HEADS
+    from jepa_shield.world_model.config import HEADS, RISK_HEADS
     from jepa_shield.world_model.model import load_run
 
     run = Path(run_dir)
@@ -156,9 +156,8 @@ def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
     model.set_temperatures(dict.fromkeys(HEADS, 1.0))
     pred = predict(model, _split(run, data_dir, "calib"), batch_size)
     temps = {}
-    for h in HEADS:
+    for h in RISK_HEADS:  # binary heads only: progress is a regression head, never scaled
         y = pred[f"y_{h}"]
-        y = (y > 0.5).astype(float) if h == "prog" else y  # progress: a soft label, fitted as >0.5
         temps[h] = fit_ensemble_temperature(pred[f"l_{h}"], y) if 0 < y.mean() < 1 else 1.0
     (run / "temperatures.json").write_text(json.dumps(temps, indent=2))
     p_coll = ensemble_probability(pred["l_coll"], temps["coll"])

@@ -9,12 +9,15 @@ lets a critic discriminate the small differences that matter).
 
 Item ("CandidateBatch", batched by the DataLoader):
   "frames" [T_c, 3, S, S], "state" [d_s], "goal" [d_g], "emb" [E] as in TrainBatch;
-  "cand_actions" [K, H, A]; "cand_coll", "cand_stuck", "cand_success" [K] float; "cand_prog" [K].
+  "cand_actions" [K, H, A]; "cand_coll", "cand_stuck", "cand_success" [K] float; "cand_prog" [K]
+  (progress at the branch's end), "cand_prog0" (progress at t), "cand_steps" [K] int (steps the
+  branch ran, < H where the episode ended), "episode".
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -63,6 +66,9 @@ class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
             "cand_stuck": torch.from_numpy(c.stuck[m].astype(np.float32)),
             "cand_success": torch.from_numpy(c.success[m].astype(np.float32)),
             "cand_prog": torch.from_numpy(c.progress[m].astype(np.float32)),
+            "cand_prog0": torch.tensor(float(ep.progress[t])),
+            "cand_steps": torch.from_numpy(c.steps[m].astype(np.int64)),
+            "episode": torch.tensor(e, dtype=torch.int64),
         }
 
 
@@ -72,3 +78,39 @@ def candidate_outranks(batch: dict[str, torch.Tensor], weights: tuple[float, ...
     cost = realised_cost(batch["cand_coll"], batch["cand_prog"], batch["cand_stuck"], 0.0,
                          ScoreWeights(*weights))  # [B, K]
     return cost[..., :, None] < cost[..., None, :] - 1e-6
+
+
+@torch.no_grad()
+def predict_sets(model: Any, ds: Dataset, batch_size: int = 16) -> dict[str, np.ndarray]:
+    """Per-candidate predictions of every set of `ds`: "p_<head>" [S, K] (ensemble mean,
+    temperature-scaled) next to the realised "cand_<outcome>" [S, K] and "episode" [S]."""
+    from torch.utils.data import DataLoader
+
+    from jepa_shield.world_model.config import HEADS
+
+    was_training = model.training
+    model.eval()
+    out: dict[str, list[np.ndarray]] = {}
+    for batch in DataLoader(ds, batch_size=batch_size, shuffle=False):
+        batch = {k: v.to(model.device) for k, v in batch.items()}
+        probs = model.heads.probabilities(model.forward_candidates(batch)).mean(dim=0)  # [B, K, 4]
+        for i, h in enumerate(HEADS):
+            out.setdefault(f"p_{h}", []).append(probs[..., i].cpu().numpy())
+        for key in ("cand_coll", "cand_stuck", "cand_prog", "cand_prog0", "episode"):
+            out.setdefault(key, []).append(batch[key].cpu().numpy())
+    model.train(was_training)
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def candidate_metrics(model: Any, ds: Dataset, batch_size: int = 16) -> dict[str, float]:
+    """Within-set (mean over mixed sets) and pooled AUROC of p_coll on recorded sets."""
+    import warnings
+
+    from jepa_shield.calibrate.metrics import within_set_auroc
+
+    pred = predict_sets(model, ds, batch_size)
+    with warnings.catch_warnings():  # a split without a mixed set reports nan, as it should
+        warnings.simplefilter("ignore")
+        w = within_set_auroc(pred["cand_coll"], pred["p_coll"])
+    return {"cand_auroc_coll": w.mean, "cand_auroc_pooled": w.pooled,
+            "cand_mixed_sets": float(w.mixed_sets)}  # fmt: skip

@@ -16,6 +16,15 @@
   with r = max(p, 1 - p) the confidence and c = 1[(p > 1/2) == y] the correctness. Switched
   off entirely by `calibration: none` (the "no calibration loss" ablation).
 - L_rank (Eq. "rank"): sum over pairs (i outranks j) of max(0, delta - (J_j - J_i)), optional.
+
+Beyond the paper's window losses, the recorded candidate sets (every candidate's real outcome by
+snapshot branching) are direct targets of the same heads, per candidate:
+
+    L_cand = l_cc BCE_focal(coll_k) + l_cs BCE_focal(stuck_k) + l_cp (dprog_hat_k - dprog_k)^2
+
+with dprog the progress change over the branch (the set's start progress is shared by its K
+candidates, so the change orders them as the end progress does). These are the only targets in
+which the action varies while the state does not: what makes the model read the action.
 """
 
 from __future__ import annotations
@@ -42,6 +51,9 @@ class LossConfig(Strict):
     fail: float = Field(default=1.0, ge=0)
     cal: float = Field(default=0.5, ge=0)
     rank: float = Field(default=0.0, ge=0)
+    cand_coll: float = Field(default=0.0, ge=0)  # per-candidate outcome terms (L_cand)
+    cand_stuck: float = Field(default=0.0, ge=0)
+    cand_prog: float = Field(default=0.0, ge=0)
     calibration: Literal["mmce", "none"] = "mmce"
     mmce_width: float = Field(default=0.4, gt=0)
     focal_gamma: float = Field(default=2.0, ge=0)
@@ -151,6 +163,38 @@ def candidate_rank_loss(
     """L_rank over recorded candidate sets: logits [M, B, K, 4], better [B, K, K]."""
     j = predicted_cost(torch.sigmoid(logits).mean(dim=0), cfg.rank_cost)  # [B, K]
     return rank_loss(j, better, cfg.rank_margin)
+
+
+def candidate_outcome_loss(
+    logits: torch.Tensor, batch: dict[str, torch.Tensor], cfg: LossConfig
+) -> dict[str, torch.Tensor]:
+    """L_cand's terms over recorded candidate sets: logits [M, B, K, 4], labels [B, K]."""
+    col = {h: logits[..., i] for i, h in enumerate(HEADS)}  # [M, B, K] each
+    terms = {
+        f"cand_{h}": focal_bce(col[h], batch[f"cand_{h}"].expand_as(col[h]), cfg.focal_gamma,
+                               cfg.focal_alpha)
+        for h in ("coll", "stuck")
+    }  # fmt: skip
+    start = batch["cand_prog0"][:, None]  # [B, 1] progress when the set was proposed
+    change = torch.sigmoid(col["prog"]).mean(dim=0) - start  # [B, K]
+    terms["cand_prog"] = (change - (batch["cand_prog"] - start)).pow(2).mean()
+    return terms
+
+
+def candidate_loss(
+    logits: torch.Tensor, batch: dict[str, torch.Tensor], better: torch.Tensor, cfg: LossConfig
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The weighted candidate-set terms (L_cand and, with `rank` > 0, L_rank) and each term."""
+    terms = candidate_outcome_loss(logits, batch, cfg)
+    if cfg.rank > 0:
+        terms["rank"] = candidate_rank_loss(logits, better, cfg)
+    lam = {"cand_coll": cfg.cand_coll, "cand_stuck": cfg.cand_stuck, "cand_prog": cfg.cand_prog,
+           "rank": cfg.rank}  # fmt: skip
+    return sum((lam[k] * v for k, v in terms.items()), logits.new_zeros(())), terms
+
+
+def uses_candidates(cfg: LossConfig) -> bool:
+    return max(cfg.rank, cfg.cand_coll, cfg.cand_stuck, cfg.cand_prog) > 0
 
 
 def window_cost(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:

@@ -97,3 +97,46 @@ class SyntheticWindows(Dataset[dict[str, torch.Tensor]]):
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         return self.items[i]
+
+
+class SyntheticCandidateSets(Dataset[dict[str, torch.Tensor]]):
+    """`n` recorded candidate sets (CandidateSetDataset items) whose collision outcome depends
+    on the action only: candidate k collides when its commanded x velocity exceeds
+    `coll_speed`, wherever the point starts. Within a set only the actions differ, so a model
+    that ignores them cannot order its candidates (within-set AUROC 0.5)."""
+
+    def __init__(self, n: int, cfg: WorldModelConfig, k: int = 8, seed: int = 0,
+                 image_size: int = 16, coll_speed: float = 0.1) -> None:  # fmt: skip
+        rng = np.random.default_rng(seed)
+        h = max(cfg.horizon_steps(cfg.dt))
+        pos = rng.uniform(-0.6, 0.4, size=(n, 2))  # [n, 2]
+        goal = rng.uniform(-0.5, 0.5, size=(n, 2))
+        vel = rng.uniform(-0.3, 0.3, size=(n, k, 2))  # [n, K, 2] m/s, constant over the chunk
+        end = pos[:, None] + vel * h * cfg.dt  # [n, K, 2]
+        d0 = np.linalg.norm(goal - pos, axis=1)[:, None]  # [n, 1]
+        prog = np.clip((d0 - np.linalg.norm(goal[:, None] - end, axis=2)) / d0, 0, 1)
+        actions = np.zeros((n, k, h, cfg.action_dim), np.float32)
+        actions[..., EE_LINEAR.start : EE_LINEAR.start + 2] = vel[:, :, None]
+        state = np.zeros((n, cfg.state_dim), np.float32)
+        state[:, :2] = pos
+        ctx = np.repeat(pos[:, None], cfg.context_frames, axis=1)  # [n, T_c, 2] at rest
+        self.items = [{
+            "frames": torch.from_numpy(blob(ctx[i], image_size)),
+            "state": torch.from_numpy(state[i]),
+            "goal": torch.from_numpy(np.resize(goal[i], cfg.goal_dim).astype(np.float32)),
+            "emb": torch.full((cfg.emb_dim,), 0.1),
+            "cand_actions": torch.from_numpy(actions[i]),
+            "cand_coll": torch.from_numpy((vel[i, :, 0] > coll_speed).astype(np.float32)),
+            "cand_stuck": torch.from_numpy((np.hypot(*vel[i].T) < 0.05).astype(np.float32)),
+            "cand_success": torch.zeros(k),
+            "cand_prog": torch.from_numpy(prog[i].astype(np.float32)),
+            "cand_prog0": torch.tensor(0.0),
+            "cand_steps": torch.full((k,), h, dtype=torch.int64),
+            "episode": torch.tensor(i, dtype=torch.int64),
+        } for i in range(n)]  # fmt: skip
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return self.items[i]

@@ -32,8 +32,8 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from torch.utils.data._utils.collate import default_collate
 
 from jepa_shield.config import ConfigError, Strict, load
-from jepa_shield.train.candidates import candidate_outranks
-from jepa_shield.train.losses import LossConfig, candidate_rank_loss, total_loss
+from jepa_shield.train.candidates import candidate_metrics, candidate_outranks
+from jepa_shield.train.losses import LossConfig, candidate_loss, total_loss, uses_candidates
 from jepa_shield.train.pretrain import PretrainConfig
 from jepa_shield.world_model.config import WorldModelConfig, read_yaml
 from jepa_shield.world_model.encoders import FeatureCache
@@ -43,8 +43,11 @@ log = logging.getLogger(__name__)
 
 METRIC_FIELDS = (
     "step", "epoch", "split", "lr", "teacher_forcing", "loss", "pred", "prog", "coll", "stuck",
-    "fail", "cal", "rank", "auroc_coll", "auroc_stuck", "auroc_fail", "brier_coll", "n",
+    "fail", "cal", "rank", "cand_coll", "cand_stuck", "cand_prog", "auroc_coll", "auroc_stuck",
+    "auroc_fail", "brier_coll", "cand_auroc_coll", "cand_auroc_pooled", "n",
 )  # fmt: skip
+# Validation metrics where higher is better (model selection maximises them).
+HIGHER_IS_BETTER = ("auroc_coll", "auroc_stuck", "auroc_fail", "cand_auroc_coll", "cand_auroc_pooled")
 
 
 class TrainConfig(Strict):
@@ -73,12 +76,13 @@ class TrainConfig(Strict):
     split_seed: int = 0
     window: dict[str, Any] = Field(default_factory=dict)  # extra WindowConfig fields for the data helper
     stop_after_steps: int | None = Field(default=None, gt=0)  # simulated interruption (tests)
-    rank_sets_per_step: int = Field(default=4, gt=0)  # recorded candidate sets per step (L_rank)
+    rank_sets_per_step: int = Field(default=4, gt=0)  # recorded candidate sets per step (L_cand, L_rank)
     # Model selection on the validation split (evaluated after every epoch): keep the epoch
     # with the lowest `select_on` as model_best.pt, and stop after `patience` epochs without
     # improvement (None: run every epoch). model.pt is always the last epoch's weights.
     keep_best: bool = False
-    select_on: str = "loss"  # a key of `evaluate` (loss, pred, coll, ...) or "risk"
+    # a key of `evaluate` (loss, pred, coll, ..., cand_auroc_coll with candidate sets) or "risk"
+    select_on: str = "loss"
     patience: int | None = Field(default=None, gt=0)
 
 
@@ -358,11 +362,14 @@ def fit(
     out_dir: str | Path,
     resume: bool = True,
     cand_ds: Dataset | None = None,
+    val_cand_ds: Dataset | None = None,
 ) -> tuple[WorldModel, dict[str, Any]]:
     """`train`, also returning this process's model (every DDP rank holds a replica).
 
-    With `cand_ds` (recorded candidate sets, `train.candidates.CandidateSetDataset`) and
-    `losses.rank > 0`, L_rank is computed over those sets instead of across windows.
+    With `cand_ds` (recorded candidate sets, `train.candidates.CandidateSetDataset`) and a
+    candidate loss weight > 0 (`losses.cand_*`, `losses.rank`), every step adds the
+    per-candidate outcome terms and L_rank over those sets (L_rank then replaces its
+    across-windows form). `val_cand_ds` adds within-set AUROC to every validation.
 
     Writes to `out_dir`: config.yaml, metrics.csv, ckpt_last.pt (resume point), model.pt
     (final `WorldModel.save`), summary.json; with `keep_best`, model_best.pt (the epoch with
@@ -413,7 +420,7 @@ def fit(
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
     metrics = MetricsCSV(out / "metrics.csv", enabled=rank == 0)
-    use_sets = cand_ds is not None and tc.losses.rank > 0 and len(cand_ds) > 0  # type: ignore[arg-type]
+    use_sets = cand_ds is not None and uses_candidates(tc.losses) and len(cand_ds) > 0  # type: ignore[arg-type]
     window_losses = tc.losses.model_copy(update={"rank": 0.0}) if use_sets else tc.losses
 
     model.train()
@@ -439,10 +446,10 @@ def fit(
                     assert cand_ds is not None
                     cb = _candidate_batch(cand_ds, step, tc)
                     better = candidate_outranks(cb, tc.losses.rank_cost)
-                    terms["rank"] = candidate_rank_loss(
-                        model.forward_candidates(cb), better, tc.losses
+                    c_loss, c_terms = candidate_loss(
+                        model.forward_candidates(cb), cb, better, tc.losses
                     )
-                    loss = loss + tc.losses.rank * terms["rank"]
+                    loss, terms = loss + c_loss, {**terms, **c_terms}
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, tc.grad_clip)
@@ -477,6 +484,8 @@ def fit(
             if val_ds is not None and (step % spe == 0 or step == total):
                 if rank == 0:
                     last_val = evaluate(model, val_ds, cfg)
+                    if val_cand_ds is not None and len(val_cand_ds) > 0:  # type: ignore[arg-type]
+                        last_val |= candidate_metrics(model, val_cand_ds, tc.batch_size)
                     metrics.write({"step": step, "epoch": epoch, "split": "val", **last_val})
                     log.info("epoch %d val: %s", epoch, {k: round(v, 4) for k, v in last_val.items()})
                     if tc.keep_best or tc.patience is not None:
@@ -511,18 +520,19 @@ def _select(
     model: WorldModel,
     out: Path,
 ) -> dict[str, Any]:
-    """The best epoch so far by validation `select_on`; saves model_best.pt when it improves.
+    """The best epoch so far by validation `select_on` (lowest, or highest for an AUROC);
+    saves model_best.pt when it improves. `value` is stored negated for an AUROC.
 
     "risk" is the sum of the collision, stuck and failure losses: the heads can start to
     overfit while L_pred, which dominates the total, still improves."""
     if tc.select_on == "risk":
         value = float(sum(val[h] for h in ("coll", "stuck", "fail")))
     elif tc.select_on in val:
-        value = float(val[tc.select_on])
+        value = float(val[tc.select_on]) * (-1 if tc.select_on in HIGHER_IS_BETTER else 1)
     else:
         raise ConfigError(f"train.select_on={tc.select_on!r}: expected risk or one of {sorted(val)}")
-    if best and not value < best["value"]:
-        return best
+    if not math.isfinite(value) or (best and not value < best["value"]):
+        return best  # nan (e.g. no mixed validation set) never counts as an improvement
     if tc.keep_best:
         model.save(out / "model_best.pt")
     return {"epoch": epoch, "step": step, "value": value, "metric": tc.select_on, "val": val}
@@ -536,12 +546,21 @@ def _early_stop(best: dict[str, Any], epoch: int, patience: int, world: int) -> 
     return bool(stop)
 
 
-ABLATIONS: dict[str, tuple[str, str, Any]] = {
-    "no_action_cond": ("model", "action_conditioning", False),
-    "no_emb_cond": ("model", "embodiment_conditioning", False),
-    "single_frame": ("model", "single_frame", True),
-    "no_cal_loss": ("losses", "calibration", "none"),
-    "no_failure_data": ("train", "no_failure_data", True),
+# Ablation name -> the (section, field path, value) settings it changes.
+ABLATIONS: dict[str, tuple[tuple[str, str, Any], ...]] = {
+    "no_action_cond": (("model", "action_conditioning", False),),
+    "no_emb_cond": (("model", "embodiment_conditioning", False),),
+    "single_frame": (("model", "single_frame", True),),
+    "no_cal_loss": (("losses", "calibration", "none"),),
+    "no_failure_data": (("train", "no_failure_data", True),),
+    # the world-model extensions, each one switched back to the paper's form
+    "no_cand_heads": tuple(("losses", f"cand_{h}", 0.0) for h in ("coll", "stuck", "prog")),
+    "no_rank": (("losses", "rank", 0.0),),
+    "no_window_heads": tuple(("losses", h, 0.0) for h in ("prog", "coll", "stuck", "fail")),
+    "no_residual": (("model", "predictor.residual", False),),
+    "no_action_validity": (("model", "predictor.action_validity", False),),
+    "mean_pool": (("model", "heads.pool", "mean"),),
+    "pooled_tokens": (("model", "encoder.pool_grid", 2),),
 }
 
 
@@ -561,9 +580,12 @@ def run_config_with(
     for name in ablations:
         if name not in ABLATIONS:
             raise ConfigError(f"unknown ablation {name!r}; expected one of {sorted(ABLATIONS)}")
-        section, field, value = ABLATIONS[name]
-        target = train_s.setdefault("losses", {}) if section == "losses" else data[section]
-        target[field] = value
+        for section, path, value in ABLATIONS[name]:
+            target = train_s.setdefault("losses", {}) if section == "losses" else data[section]
+            *parents, field = path.split(".")
+            for key in parents:
+                target = target.setdefault(key, {})
+            target[field] = value
     if epochs is not None:
         train_s["epochs"] = epochs
     if device is not None:
@@ -597,17 +619,11 @@ def train_from_dir(
     if untrained:
         log.warning("no training window has a label for the %s head(s): they stay untrained "
                     "(their loss terms are masked out); only their other terms train", ", ".join(untrained))  # fmt: skip
-    cand_ds: Dataset | None = None
-    if cfg.train.losses.rank > 0:
-        from torch.utils.data import ConcatDataset
-
-        from jepa_shield.train.candidates import CandidateSetDataset
-
-        wc = window_config(cfg)
-        parts = [CandidateSetDataset(d, "train", wc) for d in data_dirs(data_dir)]
-        cand_ds = parts[0] if len(parts) == 1 else ConcatDataset(parts)
-        log.info("L_rank over %d recorded candidate sets", len(cand_ds))
-    summary = fit(cfg, train_ds, val_ds, out_dir, resume=resume, cand_ds=cand_ds)[1]
+    cand_ds = val_cand_ds = None
+    if uses_candidates(cfg.train.losses):
+        cand_ds, val_cand_ds = (candidate_sets(data_dir, cfg, s) for s in ("train", "val"))
+        log.info("candidate losses over %d recorded sets (%d for validation)", len(cand_ds), len(val_cand_ds))  # type: ignore[arg-type]
+    summary = fit(cfg, train_ds, val_ds, out_dir, resume, cand_ds, val_cand_ds)[1]
     summary["untrained_heads"] = list(untrained)
     path = Path(out_dir) / "summary.json"
     if path.exists():
@@ -615,6 +631,17 @@ def train_from_dir(
     if _dist_info()[0] == 0:
         record_episodes(out_dir, data_dir, cfg.train.split_seed)
     return summary
+
+
+def candidate_sets(data_dir: DataDirs, cfg: RunConfig, split: str) -> Dataset:
+    """The recorded candidate sets of one split of the datasets (pooled over several)."""
+    from torch.utils.data import ConcatDataset
+
+    from jepa_shield.train.candidates import CandidateSetDataset
+
+    wc = window_config(cfg)
+    parts = [CandidateSetDataset(d, split, wc) for d in data_dirs(data_dir)]
+    return parts[0] if len(parts) == 1 else ConcatDataset(parts)
 
 
 def record_episodes(out_dir: str | Path, data_dir: DataDirs, split_seed: int) -> None:

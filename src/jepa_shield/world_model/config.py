@@ -21,7 +21,7 @@ from jepa_shield.types import ACTION_DIM
 
 EncoderKind = Literal["state", "jepa-vit", "vjepa2", "dinov2"]
 HEADS: tuple[str, ...] = ("prog", "coll", "stuck", "fail")
-RISK_HEADS: tuple[str, ...] = ("coll", "stuck", "fail")
+RISK_HEADS: tuple[str, ...] = ("coll", "stuck", "fail")  # binary: temperature-scaled
 
 CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs"
 
@@ -65,6 +65,12 @@ class PredictorConfig(Strict):
     cond_dim: int = Field(default=64, gt=0)
     dropout: float = Field(default=0.1, ge=0, lt=1)
     max_blocks: int = Field(default=16, gt=0)  # context + rollout blocks the positions cover
+    # Predict the change from the previous block's latent and state (output layer initialised
+    # at zero, so the untrained predictor is the copy baseline) instead of the latent itself.
+    residual: bool = False
+    # Append each control step's validity (1 = a real command, 0 = padding past the chunk's
+    # end) to the action input, so zero-padded steps are not mistaken for "hold still".
+    action_validity: bool = False
 
     @model_validator(mode="after")
     def _heads_divide(self) -> PredictorConfig:
@@ -80,6 +86,9 @@ class HeadConfig(Strict):
     ensemble: int = Field(default=4, ge=1)  # head ensemble members M
     mc_samples: int = Field(default=2, ge=1)  # MC-dropout rollouts at score time
     alpha_latent: float = Field(default=1.0, ge=0)  # alpha in u = Var + alpha * disagreement
+    # How the heads read a block's visual tokens: their mean, or attention pooling (a learned
+    # query, so a small obstacle's token is not averaged away among the others).
+    pool: Literal["mean", "attention"] = "mean"
 
 
 class WorldModelConfig(Strict):

@@ -4,7 +4,8 @@ R reads the rollout features at every horizon and e_rob: a shared trunk, a per-e
 adapter (FiLM from e_rob, so that an embodiment is a point in embedding space rather than a
 lookup-table entry), and an ensemble of M small output heads. Each emits four logits
 (prog, coll, stuck, fail). Temperatures are buffers, default 1, set by post-hoc calibration
-(temperature scaling, Guo et al. 2017) and applied only when probabilities are formed.
+(temperature scaling, Guo et al. 2017) of the binary heads only (progress is a regression head)
+and applied only when probabilities are formed.
 
     u = mean_{risk heads} Var_m[p_m] + alpha * mean_m ||z_hat_m(t+h1) - mean_m z_hat(t+h1)||^2
 
@@ -81,6 +82,10 @@ class RiskHeads(nn.Module):
                 raise KeyError(f"unknown head {name!r}; expected one of {HEADS}")
             if not t > 0:
                 raise ValueError(f"temperature of {name!r} must be > 0, got {t}")
+            if name not in RISK_HEADS and t != 1.0:
+                # Temperature scaling calibrates a probability; progress is a regression
+                # target, and scaling its logit only distorts the predicted value.
+                raise ValueError(f"head {name!r} is a regression head: no temperature (got {t})")
             self.temperature[HEADS.index(name)] = float(t)
 
     def temperatures(self) -> dict[str, float]:

@@ -6,8 +6,9 @@ MC sample, shared by the K candidates) and returns the `RiskEstimate`
 (p_prog, p_coll, p_stuck, p_fail, u) per candidate. `forward(batch, teacher_forcing)` is the
 training path over a `TrainBatch` dict (`data/windows.py`) and returns what the losses need.
 
-Candidate chunks shorter than the longest horizon are continued with zero commands (the robot
-holds still), longer ones are cut at it: the model predicts the horizons {h1, h2, h3} only.
+Candidate chunks shorter than the longest horizon are continued with zero commands, marked as
+padding when the predictor reads action validity (`predictor.action_validity`); longer ones are
+cut at it: the model predicts the horizons {h1, h2, h3} only.
 """
 
 from __future__ import annotations
@@ -68,8 +69,9 @@ class WorldModel(nn.Module):
             enc_dim=self.encoder.dim,
             state_dim=cfg.state_dim,
             goal_dim=cfg.goal_dim,
-            action_in=cfg.stride * cfg.action_dim,
+            action_in=cfg.stride * (cfg.action_dim + int(cfg.predictor.action_validity)),
             emb_dim=cfg.emb_dim,
+            pool=cfg.heads.pool,
         )
         self.heads = RiskHeads(
             cfg.heads,
@@ -114,9 +116,19 @@ class WorldModel(nn.Module):
         rep = state[:, None].expand(-1, x.shape[1], -1).flatten(0, 1)
         return self.encode(x.flatten(0, 1), rep).unflatten(0, (b, x.shape[1]))
 
-    def chunk_actions(self, actions: torch.Tensor, n_blocks: int) -> torch.Tensor:
-        """[B, H, A] -> [B, R, stride * A]: zero-padded (hold still) or cut to R * stride steps."""
+    def chunk_actions(
+        self, actions: torch.Tensor, n_blocks: int, valid: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """[B, H, A] -> [B, R, stride * A']: zero-padded or cut to R * stride steps.
+
+        With `predictor.action_validity` every step carries a validity flag (A' = A + 1): 1 for
+        a step of the chunk (`valid` [B, H], default all), 0 for padding, so a chunk shorter
+        than the horizons reads as "no command known" rather than "hold still".
+        """
         steps = n_blocks * self.cfg.stride
+        if self.cfg.predictor.action_validity:
+            flag = actions.new_ones(actions.shape[:2]) if valid is None else valid.to(actions)
+            actions = torch.cat([actions * flag[..., None], flag[..., None]], dim=-1)
         b, h, a = actions.shape
         if h < steps:
             actions = torch.cat([actions, actions.new_zeros(b, steps - h, a)], dim=1)
@@ -130,13 +142,14 @@ class WorldModel(nn.Module):
         actions: torch.Tensor,
         emb: torch.Tensor,
         readout: tuple[int, ...],
+        valid: torch.Tensor | None = None,
         **kw: Any,
     ) -> Rollout:
         return self.predictor.rollout(
             ctx_z,
             state,
             goal,
-            self.chunk_actions(actions, max(readout)),
+            self.chunk_actions(actions, max(readout), valid),
             emb,
             readout,
             use_action=self.cfg.action_conditioning,
@@ -174,6 +187,7 @@ class WorldModel(nn.Module):
             batch["actions"],
             batch["emb"],
             readout,
+            batch.get("action_mask"),
             targets=targets,
             teacher_forcing=teacher_forcing,
             drop=Drop(active=self.training),
@@ -196,7 +210,10 @@ class WorldModel(nn.Module):
         state = batch["state"]
         frames = batch.get("frames") if self.encoder.uses_pixels else None
         ctx_z = self.encode_context(frames, state)  # [B, C, N, d]
-        b, k = batch["cand_actions"].shape[:2]
+        b, k, h = batch["cand_actions"].shape[:3]
+        valid = None
+        if "cand_steps" in batch:  # a branch cut short by the episode's end
+            valid = torch.arange(h, device=state.device) < batch["cand_steps"][..., None]
 
         def rep(x: torch.Tensor) -> torch.Tensor:  # [B, ...] -> [B*K, ...], set-major
             return x.repeat_interleave(k, dim=0)
@@ -208,6 +225,7 @@ class WorldModel(nn.Module):
             batch["cand_actions"].flatten(0, 1),
             rep(batch["emb"]),
             self.readout_blocks(self.cfg.dt),
+            None if valid is None else valid.flatten(0, 1),
             drop=Drop(active=self.training),
         )
         logits = self.heads(

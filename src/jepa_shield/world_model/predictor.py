@@ -140,6 +140,21 @@ class AdaLNBlock(nn.Module):
         return dropout(x, self.p, drop.active, drop.gen, drop.samples)
 
 
+class AttentionPool(nn.Module):
+    """Tokens [B, N, D] -> [B, D]: one learned query attends over the tokens."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.query = nn.Parameter(torch.zeros(dim))  # zero: starts as the mean
+        self.key = nn.Linear(dim, dim)
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        k = self.key(self.norm(x))  # [B, N, D]
+        w = torch.softmax(k @ self.query / k.shape[-1] ** 0.5, dim=1)  # [B, N]
+        return (w[..., None] * x).sum(dim=1)
+
+
 @dataclass
 class Rollout:
     """Predictions at the readout blocks (the horizons)."""
@@ -161,6 +176,7 @@ class Predictor(nn.Module):
         goal_dim: int,
         action_in: int,
         emb_dim: int,
+        pool: str = "mean",
     ) -> None:
         super().__init__()
         self.cfg = cfg
@@ -186,6 +202,11 @@ class Predictor(nn.Module):
         self.norm = nn.LayerNorm(d)
         self.z_out = nn.Linear(d, enc_dim)
         self.state_out = nn.Linear(d, state_dim)
+        if cfg.residual:  # the untrained residual predictor copies z_t: a baseline to improve on
+            for out in (self.z_out, self.state_out):
+                nn.init.zeros_(out.weight)
+                nn.init.zeros_(out.bias)
+        self.pool = AttentionPool(d) if pool == "attention" else None
 
     # -- tokens and conditions ------------------------------------------------------------
     def tokens(
@@ -270,14 +291,14 @@ class Predictor(nn.Module):
         return self.norm(x)
 
     def readout_features(self, h: torch.Tensor) -> torch.Tensor:
-        """Output block [B, N, D] -> [B, 3D]: mean visual token, proprio token, goal token.
+        """Output block [B, N, D] -> [B, 3D]: pooled visual tokens, proprio token, goal token.
 
         The proprio and goal tokens are kept apart rather than averaged into the visual ones,
         so the heads read the predicted robot state directly.
         """
-        return torch.cat(
-            [h[:, : self.n_vis].mean(dim=1), h[:, self.n_vis], h[:, self.n_vis + 1]], -1
-        )
+        vis = h[:, : self.n_vis]  # [B, N_vis, D]
+        pooled = vis.mean(dim=1) if self.pool is None else self.pool(vis)
+        return torch.cat([pooled, h[:, self.n_vis], h[:, self.n_vis + 1]], -1)
 
     def _context(
         self,
@@ -358,10 +379,13 @@ class Predictor(nn.Module):
         ]
         h = self._context(blocks, k, mods, masks, drop, caches)  # [B, N, D]
         goal_tok = repeat_groups(goal_tok, k)
+        z_prev, s_prev = repeat_groups(ctx_z[:, -1], k), repeat_groups(state, k)
         zs, ss, fs = {}, {}, {}
         for r in range(1, n_roll + 1):
             z_hat = self.z_out(h[:, : self.n_vis])  # [B, N_vis, d_enc]
             s_hat = self.state_out(h[:, self.n_vis])  # [B, d_s]
+            if self.cfg.residual:  # the change from the previous block
+                z_hat, s_hat = z_prev + z_hat, s_prev + s_hat
             if r in readout:
                 zs[r], ss[r], fs[r] = z_hat, s_hat, self.readout_features(h)
             if r == n_roll:
@@ -372,6 +396,7 @@ class Predictor(nn.Module):
                 z_star, s_star = targets[r]
                 z_next = torch.where(use_gt[:, None, None], z_star, z_hat)
                 s_next = torch.where(use_gt[:, None], s_star, s_hat)
+            z_prev, s_prev = z_next, s_next
             j = n_ctx - 1 + r  # position of the new block
             new = self.tokens(z_next, s_next, goal_tok)[:, None]  # [B, 1, N, D]
             step_masks = None if masks is None else masks[..., j : j + 1, :, :]
