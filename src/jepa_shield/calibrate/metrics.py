@@ -367,7 +367,7 @@ def within_set_auroc(y: np.ndarray, p: np.ndarray) -> WithinSetAUROC:
     """
     y, p = np.asarray(y, float), np.asarray(p, float)
     if y.ndim != 2 or y.shape != p.shape:
-        raise ValueError(f"within_set_auroc: y, p must share one shape [S, K]: {y.shape}, {p.shape}")
+        raise ValueError(f"within_set_auroc: y, p must be one shape [S, K]: {y.shape}, {p.shape}")
     yb, pf = check_binary(y.ravel(), p.ravel())
     yb, pf = yb.reshape(y.shape), pf.reshape(y.shape)
     mixed = yb.min(axis=1) != yb.max(axis=1)
