@@ -375,6 +375,19 @@ def demo(
     typer.echo(f"report -> {index}")
 
 
+@app.command()
+def reference(
+    out: str = typer.Option("reports/reference", help="Report directory (a rerun resumes)."),
+    profile: str = typer.Option("reference", help="reference (<= 4 h on 2 cores) | pilot | toy."),
+    workers: int = typer.Option(2, help="Worker processes for collection."),
+) -> None:
+    """The world model's reference run on mw10-clutter: collect, pretrain, train, calibrate,
+    levels 2 and 3, one report with provenance; finished stages are skipped."""
+    from jepa_shield.eval.reference import run_reference
+
+    typer.echo(f"report -> {run_reference(out, profile, workers)}")
+
+
 @bench_app.command("base-policy")
 def bench_base_policy(
     suite: str = typer.Option("mw10", help="Task suite."),

@@ -280,3 +280,17 @@ def test_prediction_metrics_without_validation_positives_has_no_operating_point(
         m = prediction_metrics(np.zeros(3), np.array([0.1, 0.2, 0.3]), y_test, p_test)
     assert np.isnan(m.threshold) and np.isnan(m.f1) and np.isnan(m.fnr)
     assert m.auroc == 1.0 and any("no positives" in str(x.message) for x in w)
+
+
+def test_within_set_auroc_averages_mixed_sets_only() -> None:
+    from jepa_shield.calibrate.metrics import within_set_auroc
+
+    y = np.array([[1, 0, 0], [0, 0, 0], [0, 1, 1]])
+    p = np.array([[0.9, 0.1, 0.2], [0.5, 0.5, 0.5], [0.3, 0.2, 0.4]])
+    w = within_set_auroc(y, p)
+    assert w.mixed_sets == 2 and w.sets == 3
+    assert w.mean == pytest.approx((1.0 + 0.5) / 2)  # set 3: one pair of two ordered
+    same = within_set_auroc(y, np.tile(p.mean(axis=1, keepdims=True), 3))  # blind to the action
+    assert same.mean == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        within_set_auroc(y, p[:, :2])

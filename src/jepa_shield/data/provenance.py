@@ -22,7 +22,7 @@ from jepa_shield.data.episode import DatasetError
 
 ROLES = ("trained", "selected", "calibrated")
 FILE = "provenance.json"
-WEIGHT_FILES = ("model.pt", "temperatures.json", "conformal.json")
+WEIGHT_FILES = ("model.pt", "temperatures.json", "conformal.json", "j_weights.json")
 
 
 class EpisodeOverlap(DatasetError):

@@ -70,15 +70,15 @@ PROFILES: dict[str, DemoProfile] = {
 def _stage(name: str, done: Path, fn: Any, timings: dict[str, float]) -> Any:
     """Run a stage unless its marker file exists; record its wall time."""
     if done.exists():
-        log.info("demo: %s already done (%s)", name, done)
+        log.info("stage %s already done (%s)", name, done)
         return json.loads(done.read_text())
-    log.info("demo: %s ...", name)
+    log.info("stage %s ...", name)
     t0 = time.perf_counter()
     result = fn()
     timings[name] = time.perf_counter() - t0
     done.parent.mkdir(parents=True, exist_ok=True)
     done.write_text(json.dumps(result, default=str))
-    log.info("demo: %s done in %.0f s", name, timings[name])
+    log.info("stage %s done in %.0f s", name, timings[name])
     return result
 
 

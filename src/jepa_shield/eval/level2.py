@@ -106,8 +106,36 @@ def predict(model: Any, ds: Any, batch_size: int) -> dict[str, np.ndarray]:
             ).flatten(1)  # [B, N*d]
             copy_err = (z0[:, None] - zs).norm(dim=-1) / zs.norm(dim=-1).clamp_min(1e-8)
             out.setdefault("copy_err", []).append(copy_err.numpy())
+            # Unnormalised: the predictor's error and the change ||z* - z_t|| (the copy error).
+            out.setdefault("abs_err", []).append((res["z_hat"].flatten(2) - zs).norm(dim=-1).numpy())
+            out.setdefault("change", []).append((zs - z0[:, None]).norm(dim=-1).numpy())
+            fm = batch.get("future_mask", torch.ones(zs.shape[:2], dtype=torch.bool))
+            out.setdefault("future_mask", []).append(fm.float().numpy())
             out.setdefault("episode", []).append(batch["episode"].numpy())
     return {k: np.concatenate(v) for k, v in out.items()}
+
+
+class ShuffledActions:
+    """A window dataset whose action chunks (and their masks) are those of other windows, in a
+    seeded permutation: a model that reads the actions predicts worse on it."""
+
+    def __init__(self, ds: Any, seed: int) -> None:
+        self.ds = ds
+        self.perm = np.random.default_rng(seed).permutation(len(ds))
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        other = self.ds[int(self.perm[i])]
+        return {**self.ds[i], "actions": other["actions"], "action_mask": other["action_mask"]}
+
+
+def _raw_auroc(pred: dict[str, np.ndarray]) -> float:
+    from jepa_shield.calibrate.metrics import auroc
+
+    y = pred["y_coll"]
+    return auroc(y, pred["p_coll"]) if 0 < y.mean() < 1 else float("nan")
 
 
 def rule_based(ds: Any) -> np.ndarray:
@@ -184,7 +212,8 @@ def evaluate_row(
     from jepa_shield.calibrate.metrics import prediction_metrics
     from jepa_shield.data.provenance import check_disjoint_splits
     from jepa_shield.data.windows import WindowDataset
-    from jepa_shield.train.trainer import build_datasets, train, window_config
+    from jepa_shield.train.losses import uses_candidates
+    from jepa_shield.train.trainer import build_datasets, candidate_sets, fit, window_config
     from jepa_shield.world_model.model import load_run
 
     base = run_config(cfg, over or {}, seed)
@@ -203,9 +232,14 @@ def evaluate_row(
     else:
         run_dir = out_dir / "runs" / f"{name}-seed{seed}"
         train_ds, val_ds = build_datasets(data_dir, base)
-        train(base, train_ds, val_ds, run_dir)
+        sets: tuple[Any, Any] = (None, None)
+        if uses_candidates(base.train.losses):  # the row trains on the candidate sets too
+            sets = (candidate_sets(data_dir, base, "train"), candidate_sets(data_dir, base, "val"))
+        fit(base, train_ds, val_ds, run_dir, True, *sets)
         model = load_run(run_dir)
         preds = {s: predict(model, ds, cfg.batch_size) for s, ds in splits.items()}
+        if name == "full":  # action conditioning: the same windows with each other's actions
+            preds["shuffled"] = predict(model, ShuffledActions(splits["test"], seed), cfg.batch_size)
     cal, t = _calibrate(preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["test"]["l_coll"])
     val_cal, _ = _calibrate(preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["val"]["l_coll"])
     preds["test"]["p_coll_cal"] = cal
@@ -218,7 +252,13 @@ def evaluate_row(
     pm = prediction_metrics(
         preds[op_split]["y_coll"], op_p, preds["test"]["y_coll"], cal, cfg.target_recall
     )
+    if "shuffled" in preds:
+        from jepa_shield.calibrate.metrics import auroc
+
+        y = preds["shuffled"]["y_coll"]
+        shuffled = auroc(y, preds["shuffled"]["p_coll"]) if 0 < y.mean() < 1 else float("nan")
     row = {"row": name, "seed": seed, "temperature": t, **{k: getattr(pm, k) for k in METRICS},
+           "auroc_raw": _raw_auroc(preds["test"]), "auroc_shuffled": shuffled if "shuffled" in preds else None,
            "threshold": pm.threshold, "threshold_split": op_split,
            "n_test": int(preds["test"]["y_coll"].size),
            "pos_rate_test": float(preds["test"]["y_coll"].mean())}  # fmt: skip
@@ -286,6 +326,11 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
     if full is not None:
         extra = (f"\nUncertainty (ensemble variance of p_coll) vs realised error |p - y|, Spearman "
                  f"rho = {full['u_error_spearman']:.3f} (full model, seed {cfg.seeds[0]}).\n")  # fmt: skip
+    shuffle = [(r["auroc_raw"], r["auroc_shuffled"]) for r in results if r["row"] == "full"]
+    if shuffle:
+        extra += ("\nAction shuffle (full model, test windows given each other's action chunks): "
+                  "collision AUROC " + "; ".join(f"{a:.3f} with its own actions, {b:.3f} shuffled"
+                                                 for a, b in shuffle) + " (per seed).\n")  # fmt: skip
     pos = np.mean([r["pos_rate_test"] for r in results])
     test_eps = dataset_episodes(data_dir, "test", run_config(cfg, {}, cfg.seeds[0]).train.split_seed)
     md = f"""# Level 2: frozen-encoder risk prediction (collision head)

@@ -9,7 +9,11 @@ applied to the full clip, with a stop-gradient on the target branch:
     L = || P(E_online(x_visible), pos_masked) - sg(LN(E_target(x)))_masked ||_1
     theta_target <- m theta_target + (1 - m) theta_online,   m ramped ema_start -> ema_end
 
-The EMA target (not the online encoder) is saved: it is what the world model freezes.
+With `ema_halflife` the momentum is set relative to the run's length instead: the target's
+memory of its random initial weights halves every `ema_halflife` x (steps of the run), so a
+short pretraining still ends with a trained target (a fixed 0.996 -> 1 ramp over a few hundred
+steps keeps most of the random weights). `world_model_encoder` says which encoder the world
+model freezes: the EMA target (I-JEPA's choice) or the online encoder.
 Clips are the "frames" of TrainBatch items; half the batches use single frames so that the
 encoder also sees the one-frame clips the world model feeds it.
 """
@@ -19,8 +23,9 @@ from __future__ import annotations
 import copy
 import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -50,6 +55,8 @@ class PretrainConfig(Strict):
     predictor_heads: int = Field(default=4, gt=0)
     ema_start: float = Field(default=0.996, ge=0, le=1)
     ema_end: float = Field(default=1.0, ge=0, le=1)
+    ema_halflife: float | None = Field(default=None, gt=0, le=1)  # fraction of the run's steps
+    world_model_encoder: Literal["target", "online"] = "target"
     single_frame_share: float = Field(default=0.5, ge=0, le=1)
     # VICReg variance hinge (Bardes, Ponce, LeCun, ICLR 2022) on the online encoder's pooled
     # features: keeps every channel's spread across the batch >= 1 against collapse; 0 = off.
@@ -67,6 +74,18 @@ def ema_update(target: nn.Module, online: nn.Module, momentum: float) -> None:
 
 def ema_momentum(step: int, total: int, start: float, end: float) -> float:
     return start + (end - start) * min(1.0, step / max(1, total))
+
+
+def relative_momentum(total: int, halflife: float) -> float:
+    """m with m^(halflife * total) = 1/2: the target's memory halves every that many steps."""
+    return float(0.5 ** (1.0 / max(1.0, halflife * total)))
+
+
+def momentum_schedule(total: int, cfg: PretrainConfig) -> Callable[[int], float]:
+    if cfg.ema_halflife is not None:
+        m = relative_momentum(total, cfg.ema_halflife)
+        return lambda step: m
+    return lambda step: ema_momentum(step, total, cfg.ema_start, cfg.ema_end)
 
 
 def tube_mask(
@@ -176,6 +195,7 @@ def pretrain_encoder(
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(1.0, s / max(1, total))))
     )
+    momentum = momentum_schedule(total, cfg)
     history: list[float] = []
     spread = float("nan")
     step = 0
@@ -193,7 +213,7 @@ def pretrain_encoder(
                 torch.nn.utils.clip_grad_norm_(params, 1.0)
                 opt.step()
                 sched.step()
-                ema_update(target, online, ema_momentum(step, total, cfg.ema_start, cfg.ema_end))
+                ema_update(target, online, momentum(step))
                 history.append(float(loss.detach()))
                 spread = feature_spread(target, clips) if step % 20 == 0 else spread
                 step += 1
@@ -208,6 +228,7 @@ def pretrain_encoder(
         "pretrain_config": cfg.model_dump(mode="json"),
         "target_encoder": target.state_dict(),
         "online_encoder": online.state_dict(),
+        "world_model_encoder": cfg.world_model_encoder,
         "loss_history": history,
         "feature_spread": spread,
     }

@@ -561,6 +561,7 @@ ABLATIONS: dict[str, tuple[tuple[str, str, Any], ...]] = {
     "no_action_validity": (("model", "predictor.action_validity", False),),
     "mean_pool": (("model", "heads.pool", "mean"),),
     "pooled_tokens": (("model", "encoder.pool_grid", 2),),
+    "all_patch_tokens": (("model", "encoder.pool_grid", 8),),
 }
 
 

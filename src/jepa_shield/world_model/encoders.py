@@ -190,7 +190,7 @@ def load_jepa_vit(cfg: EncoderConfig) -> VideoViT:
     ckpt = torch.load(cfg.path, map_location="cpu", weights_only=False)
     vit_cfg = EncoderConfig.model_validate({**ckpt["encoder_config"], "path": cfg.path})
     vit = VideoViT(vit_cfg)
-    vit.load_state_dict(ckpt["target_encoder"])
+    vit.load_state_dict(ckpt[f"{ckpt.get('world_model_encoder', 'target')}_encoder"])
     return vit
 
 
