@@ -3,6 +3,7 @@ training, calibration and levels 2, 3 and 4 into one report."""
 
 import csv
 import json
+import math
 
 import pytest
 
@@ -40,7 +41,9 @@ def test_level3_reports_latent_error_per_horizon(report):
     out, _ = report
     summary = json.loads((out / "level3" / "summary.json").read_text())
     assert set(summary["latent_error"]) == {"0.5 s", "1 s", "2 s"}
-    assert all(v >= 0 for v in summary["latent_error"].values())
+    # nan where no test window's horizon lies inside its (12-step) episode
+    assert summary["latent_error"]["0.5 s"] >= 0
+    assert all(v >= 0 or math.isnan(v) for v in summary["latent_error"].values())
 
 
 def test_level4_audit_is_clean_and_a_rerun_resumes(report):

@@ -3,6 +3,8 @@ action-validity flag for padded steps, attention pooling, no temperature on prog
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -34,7 +36,7 @@ def test_residual_predictor_learns_a_change_from_a_zero_start() -> None:
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert float(loss.detach()) < 0.2 * first  # the zero-initialised output layer still receives gradient
+    assert float(loss.detach()) < 0.2 * first  # zero-initialised output, still trained
 
 
 def _score(model, obs, cand):  # type: ignore[no-untyped-def]
@@ -82,3 +84,33 @@ def test_progress_is_a_regression_head_without_temperature() -> None:
     assert model.temperatures()["coll"] == 2.0
     with pytest.raises(ValueError, match="regression head"):
         model.set_temperatures({"prog": 3.0})
+
+
+def test_depth_channel_is_read_and_required_when_switched_on() -> None:
+    from jepa_shield.types import InputError
+
+    rng = np.random.default_rng(5)
+    vit = {"kind": "jepa-vit", "image_size": 16, "vit_patch": 4, "vit_dim": 16, "vit_depth": 1,
+           "vit_heads": 2, "depth": True}  # fmt: skip
+    model = make_model(tiny_config(encoder=vit))
+    obs, cand = observation(model.cfg, rng), candidates(3, 40, rng)
+    near = replace(obs, depth=np.full((2, 16, 16), 0.5, np.float32))
+    far = replace(obs, depth=np.full((2, 16, 16), 2.5, np.float32))
+    assert not np.allclose(_score(model, near, cand), _score(model, far, cand))
+    with pytest.raises(InputError, match="depth"):
+        model.score(obs, cand, sawyer_like())  # no depth in the observation
+    with pytest.raises(ValueError, match="jepa-vit"):
+        tiny_config(encoder={"kind": "state", "depth": True})
+
+
+def test_windows_serve_depth_as_a_fourth_channel(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from jepa_shield.collect import CollectConfig, collect
+    from jepa_shield.data.windows import WindowConfig, WindowDataset
+
+    collect(CollectConfig(suite="toy", episodes=4, candidate_every=0, max_steps=12), tmp_path)
+    cfg = WindowConfig(horizon_steps=10, horizons=(5, 10))
+    rgb = WindowDataset(tmp_path, "train", cfg)[0]
+    rgbd = WindowDataset(tmp_path, "train", replace(cfg, depth=True))[0]
+    assert rgb["frames"].shape[1] == 3 and rgbd["frames"].shape[1] == 4
+    torch.testing.assert_close(rgbd["frames"][:, :3], rgb["frames"])
+    assert 0.0 <= float(rgbd["frames"][:, 3].min()) and float(rgbd["frames"][:, 3].max()) <= 1.0

@@ -76,6 +76,7 @@ class WindowConfig:
     end_policy: Literal["pad", "drop"] = "pad"
     split_seed: int = 0
     mapping: str | None = None  # robot mapping file of LeRobot datasets not written by jepa-shield
+    depth: bool = False  # frames carry depth as a 4th channel (`depth_channel`)
 
     def validate(self) -> None:
         if self.context_frames < 1 or self.horizon_steps < 1 or self.stride < 1:
@@ -127,7 +128,9 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
             positions = split_episodes(len(committed), self.cfg.split_seed)[split]
             episodes = [committed[p] for p in positions]
         self.episodes = list(episodes)
-        self._eps: dict[int, Episode] = {e: self.reader.load_episode(e, candidates=False, depth=False) for e in self.episodes}
+        self._eps: dict[int, Episode] = {e: self.reader.load_episode(e, candidates=False, depth=self.cfg.depth) for e in self.episodes}
+        if self.cfg.depth and any(ep.depth is None for ep in self._eps.values()):
+            raise DatasetError(f"{root}: WindowConfig.depth is set, but the dataset records no depth")
         cams = [k.removeprefix("observation.images.") for k in self.reader.features if k.startswith("observation.images.")]
         if not cams:
             raise DatasetError(f"{root}: no camera images in the dataset")
@@ -150,12 +153,16 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return int(self.index.shape[0])
 
+    def frames(self, ep: Episode, rows: np.ndarray) -> torch.Tensor:
+        """The camera's frames at `rows`, [n, 3 (+1 depth), S, S] in [0, 1]."""
+        depth = ep.depth[rows] if self.cfg.depth and ep.depth is not None else None
+        return frames_tensor(ep.images[self.camera][rows], depth)
+
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         e, t = (int(x) for x in self.index[i])
         ep = self._eps[e]
         cfg, n = self.cfg, ep.length
         h = cfg.horizon_steps
-        img = ep.images[self.camera]  # [T, S, S, 3] uint8
         ctx = np.clip(np.arange(t - cfg.context_frames + 1, t + 1), 0, n - 1)  # [T_c], oldest first
         fut_t = np.asarray([t + k for k in cfg.horizons])  # [n_h]
         fut = np.minimum(fut_t, n - 1)
@@ -165,12 +172,12 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
         goal = ep.goal[t] if ep.goal is not None else np.zeros(0, np.float32)
         end = t + valid  # labels of rows t..end-1 are outcomes within (t, t+H]
         return {
-            "frames": frames_tensor(img[ctx]),
+            "frames": self.frames(ep, ctx),
             "state": torch.from_numpy(ep.state[t].astype(np.float32)),
             "goal": torch.from_numpy(np.asarray(goal, np.float32)),
             "actions": torch.from_numpy(actions),
             "action_mask": torch.from_numpy(np.arange(h) < valid),
-            "future_frames": frames_tensor(img[fut]),
+            "future_frames": self.frames(ep, fut),
             "future_state": torch.from_numpy(ep.state[fut].astype(np.float32)),
             "future_mask": torch.from_numpy(fut_t <= n - 1),
             "emb": torch.from_numpy(self.emb),
@@ -193,9 +200,20 @@ def label_mask(ep: Episode) -> torch.Tensor:
     return torch.tensor([float(name not in ep.unlabelled) for name in _HEAD_LABELS])
 
 
-def frames_tensor(rgb: np.ndarray) -> torch.Tensor:
-    """[N, S, S, 3] uint8 -> [N, 3, S, S] float32 in [0, 1]."""
-    return torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))).float().div_(255.0)
+# Depth as an input channel: metres / DEPTH_RANGE_M clipped to [0, 1] (the simulators clip the
+# background at 3 m).
+DEPTH_RANGE_M = 3.0
+
+
+def depth_channel(depth: np.ndarray) -> np.ndarray:
+    """[N, S, S] metres -> [N, 1, S, S] float32 in [0, 1]."""
+    return np.clip(np.nan_to_num(depth, nan=DEPTH_RANGE_M) / DEPTH_RANGE_M, 0.0, 1.0)[:, None].astype(np.float32)
+
+
+def frames_tensor(rgb: np.ndarray, depth: np.ndarray | None = None) -> torch.Tensor:
+    """[N, S, S, 3] uint8 (and depth [N, S, S] m) -> [N, 3 (+1), S, S] float32 in [0, 1]."""
+    x = torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))).float().div_(255.0)
+    return x if depth is None else torch.cat([x, torch.from_numpy(depth_channel(depth))], dim=1)
 
 
 class PooledWindows(Dataset[dict[str, torch.Tensor]]):

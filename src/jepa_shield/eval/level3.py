@@ -66,7 +66,7 @@ def scored_sets(model: Any, data_dir: str, episodes: list[int], max_sets: int | 
     t_c = model.cfg.context_frames
     out: list[tuple[Any, Any, Any, int, int]] = []
     for e in episodes:
-        ep = reader.load_episode(e, depth=False)
+        ep = reader.load_episode(e, depth=model.cfg.encoder.depth)
         cs = ep.candidates
         if cs is None:
             continue
@@ -79,6 +79,7 @@ def scored_sets(model: Any, data_dir: str, episodes: list[int], max_sets: int | 
             obs = Observation(
                 state=ep.state[t].astype(np.float64),
                 rgb=img[ctx] if img is not None else None,
+                depth=ep.depth[ctx] if ep.depth is not None else None,
                 goal=ep.goal[t].astype(np.float64) if ep.goal is not None else None,
                 stamp=t * emb.dt,
             )

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from jepa_shield.data.windows import WindowConfig, WindowDataset, frames_tensor
+from jepa_shield.data.windows import WindowConfig, WindowDataset
 from jepa_shield.score import ScoreWeights, realised_cost
 
 
@@ -57,7 +57,7 @@ class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
         ctx = np.clip(np.arange(t - self.cfg.context_frames + 1, t + 1), 0, n - 1)
         goal = ep.goal[t] if ep.goal is not None else np.zeros(0, np.float32)
         return {
-            "frames": frames_tensor(ep.images[self.windows.camera][ctx]),
+            "frames": self.windows.frames(ep, ctx),
             "state": torch.from_numpy(ep.state[t].astype(np.float32)),
             "goal": torch.from_numpy(np.asarray(goal, np.float32)),
             "emb": torch.from_numpy(self.windows.emb),

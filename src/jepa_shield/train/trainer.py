@@ -139,6 +139,7 @@ def window_config(cfg: RunConfig) -> Any:
         "horizon_steps": max(horizons),
         "horizons": horizons,
         "split_seed": cfg.train.split_seed,
+        "depth": m.encoder.depth,
         **cfg.train.window,
     }
     return WindowConfig(**wfields)
@@ -562,6 +563,7 @@ ABLATIONS: dict[str, tuple[tuple[str, str, Any], ...]] = {
     "mean_pool": (("model", "heads.pool", "mean"),),
     "pooled_tokens": (("model", "encoder.pool_grid", 2),),
     "all_patch_tokens": (("model", "encoder.pool_grid", 8),),
+    "with_depth": (("model", "encoder.depth", True),),  # an input added, not removed
 }
 
 
@@ -683,6 +685,7 @@ def pretrain_from_dir(cfg: RunConfig, data_dir: str | Path, out_dir: str | Path)
         horizons=(1,),
         split_seed=cfg.train.split_seed,
         stride=int(cfg.train.window.get("stride", 1)),
+        depth=enc.depth,
     )
     ds = WindowDataset(data_dir, "train", wc)
     log.info("pretraining on %d clips", len(ds))

@@ -53,6 +53,14 @@ class EncoderConfig(Strict):
     vit_heads: int = Field(default=4, gt=0)
     vit_max_frames: int = Field(default=4, gt=0)
     cache_dir: str | None = None  # disk cache of frozen features (training only)
+    # Depth as a 4th input channel of every frame (jepa-vit only: the HF encoders are RGB).
+    depth: bool = False
+
+    @model_validator(mode="after")
+    def _depth_needs_jepa_vit(self) -> EncoderConfig:
+        if self.depth and self.kind != "jepa-vit":
+            raise ValueError(f"encoder.depth needs kind jepa-vit, got {self.kind!r}")
+        return self
 
 
 class PredictorConfig(Strict):

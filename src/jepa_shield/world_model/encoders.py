@@ -90,12 +90,12 @@ class StateEncoder(Encoder):
 # jepa-vit: a small video ViT of our own
 # ---------------------------------------------------------------------------------------------
 class PatchEmbed(nn.Module):
-    """Non-overlapping p x p patches, flattened and projected: [B, T, 3, S, S] -> [B, T, P, d]."""
+    """Non-overlapping p x p patches, flattened and projected: [B, T, C, S, S] -> [B, T, P, d]."""
 
-    def __init__(self, patch: int, dim: int) -> None:
+    def __init__(self, patch: int, dim: int, channels: int = 3) -> None:
         super().__init__()
         self.patch = patch
-        self.proj = nn.Linear(3 * patch * patch, dim)
+        self.proj = nn.Linear(channels * patch * patch, dim)
 
     def forward(self, clips: torch.Tensor) -> torch.Tensor:
         b, t, c, s, _ = clips.shape
@@ -139,7 +139,7 @@ class VideoViT(nn.Module):
     def __init__(self, cfg: EncoderConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.patch_embed = PatchEmbed(cfg.vit_patch, cfg.vit_dim)
+        self.patch_embed = PatchEmbed(cfg.vit_patch, cfg.vit_dim, 3 + int(cfg.depth))
         self.n_patches = (cfg.image_size // cfg.vit_patch) ** 2
         self.pos_space = nn.Parameter(torch.randn(1, 1, self.n_patches, cfg.vit_dim) * 0.02)
         self.pos_time = nn.Parameter(torch.randn(1, cfg.vit_max_frames, 1, cfg.vit_dim) * 0.02)

@@ -290,12 +290,13 @@ class WorldModel(nn.Module):
             goal = np.zeros(0, dtype=np.float32)
         frames = None
         if self.encoder.uses_pixels:
-            frames = self._frames(obs.rgb)
+            frames = self._frames(obs.rgb, obs.depth)
         dev = self.device
         st = torch.as_tensor(state, device=dev)[None]
         return frames, st, torch.as_tensor(goal, device=dev)[None]
 
-    def _frames(self, rgb: np.ndarray | None) -> torch.Tensor:
+    def _frames(self, rgb: np.ndarray | None, depth: np.ndarray | None = None) -> torch.Tensor:
+        """[1, C, 3 (+1 depth), S, S] in [0, 1] from the observation's last C frames."""
         c = self.cfg.context_blocks
         if rgb is None:
             raise InputError("observation.rgb: the model's encoder needs camera frames")
@@ -308,7 +309,14 @@ class WorldModel(nn.Module):
             x = x / 255.0
         elif x.min() < 0 or x.max() > 1:
             raise InputError("observation.rgb: float frames must lie in [0, 1]")
-        return torch.as_tensor(x, device=self.device).permute(0, 3, 1, 2)[None]
+        x = x.transpose(0, 3, 1, 2)
+        if self.cfg.encoder.depth:
+            from jepa_shield.data.windows import depth_channel
+
+            if depth is None or depth.shape[0] < c or depth.shape[1:] != rgb.shape[1:3]:
+                raise InputError(f"observation.depth: the model reads depth: [>= {c}, H, W] needed")
+            x = np.concatenate([x, depth_channel(depth[-c:])], axis=1)
+        return torch.as_tensor(np.ascontiguousarray(x), device=self.device)[None]
 
     def _candidates(self, cand: ActionChunks, emb: Any) -> torch.Tensor:
         if not isinstance(cand, ActionChunks):
