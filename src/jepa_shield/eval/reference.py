@@ -20,9 +20,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from jepa_shield.config import CANDIDATE_HORIZON_S  # shared with collection and level 4
+
 PILOT = "This is a PILOT: a bounded look at whether the method moves, not the reference result."
-# The candidate horizon, s, of the recorded sets (the deployment horizon of level 4's proposer).
-CANDIDATE_HORIZON_S = 1.0
 
 
 @dataclass(frozen=True)
