@@ -168,6 +168,43 @@ def test_conformal_rule_only_removes_candidates():
     assert d.chosen == 1 and "conformal_p_coll" in d.reasons[0]
 
 
+@pytest.mark.parametrize("on_empty", ["ladder", "stop"])
+def test_an_empty_set_runs_the_ladder_unless_the_configuration_stops(on_empty):
+    """Unshielded baselines: a pass-through shield admits everything, the conformal rule empties
+    the set, and `on_empty="stop"` executes the certified stop without consulting the ladder
+    (whose manoeuvres the pass-through could not check)."""
+    from jepa_shield.eval.baselines import PassThroughShield
+
+    shield = PassThroughShield()
+    ctl = make([0.1, 0.2, 0.3, 0.4], TableScorer(risk([0.6] * 4)), shield=shield,
+               conformal_threshold=0.5, on_empty=on_empty)
+    ladder, act = [], ctl.fallback.act
+
+    def asked(ctx):
+        ladder.append(ctx)
+        return act(ctx)
+
+    ctl.fallback.act = asked
+    d = ctl.step(OBS, state(ee_vel=(0.4, 0.0, 0.0)), None)
+    assert not d.admissible.any() and ctl.counts["rejected"] == 4
+    if on_empty == "stop":
+        assert d.rung == Rung.F1_STOP and not ladder
+        np.testing.assert_array_equal(d.executed, ctl.fallback.stop(state(ee_vel=(0.4, 0.0, 0.0)), 2))
+        assert np.any(d.executed != 0)  # a deceleration from 0.4 m/s, not a zero command
+    else:
+        assert len(ladder) == 1
+
+
+def test_the_pass_through_shield_admits_every_candidate_and_applies_no_check():
+    from jepa_shield.eval.baselines import PassThroughShield
+
+    cand = ActionChunks(candidates([0.1, 5.0]), EMB.dt, EMB.mask)
+    v = PassThroughShield().check(state(), cand, None, 2)
+    assert v.admissible.all() and not v.applicable.any() and v.reasons == ((), ())
+    d = make([0.1, 5.0], shield=PassThroughShield()).step(OBS, state(), None)
+    assert d.rung == Rung.CANDIDATE and d.chosen == 0  # the proposer's first: B1
+
+
 def test_gate_leaves_confident_clear_decisions_to_the_proposer():
     est = risk([0.5, 0.0, 0.9, 0.9], u=[0.0, 0.0, 0.0, 0.0])
     gate = GateConfig(enabled=True, u_threshold=0.1, margin=0.01)

@@ -69,6 +69,9 @@ class ControllerConfig:
     conformal_threshold: float | None = None
     # "score": arg-min J_k; "proposer": proposer order (B3); "random": random order (B8).
     selection: Literal["score", "proposer", "random"] = "score"
+    # An empty admissible set runs the fallback ladder; "stop" executes the certified stop at
+    # once (unshielded baselines: a pass-through shield cannot check a fallback manoeuvre).
+    on_empty: Literal["ladder", "stop"] = "ladder"
     fallback: FallbackConfig = FallbackConfig()
     log_len: int = 1000
 
@@ -157,14 +160,14 @@ def proposer_view(obs: Observation, scene: Any) -> Observation:
 
 
 class Controller:
-    """Algorithm 1 for one embodiment. `shield=None` is allowed only for unshielded baselines."""
+    """Algorithm 1 for one embodiment; unshielded baselines pass a shield that admits all."""
 
     def __init__(
         self,
         emb: Embodiment,
         proposer: Proposer,
         scorer: Scorer | None,
-        shield: ShieldLike | None,
+        shield: ShieldLike,
         config: ControllerConfig = ControllerConfig(),
         rng: np.random.Generator | None = None,
         prefilter: Prefilter | None = None,
@@ -181,8 +184,6 @@ class Controller:
         self.counts: Counter[str] = Counter()
         self.log: deque[StepRecord] = deque(maxlen=config.log_len)
         self._set_id = 0
-        if shield is None:
-            log.info("controller without a shield: for unshielded baselines only")
 
     # ------------------------------------------------------------------------------------------
     def step(
@@ -206,8 +207,8 @@ class Controller:
 
         t2 = time.perf_counter()
         verdict = self._check(state, cand, scene, h_exec, now)
-        admissible = verdict.admissible.copy() if verdict is not None else np.ones(cand.k, bool)
-        reasons = verdict.reasons if verdict is not None else tuple(() for _ in range(cand.k))
+        admissible = verdict.admissible.copy()
+        reasons = verdict.reasons
         if risk is not None and self.config.conformal_threshold is not None:
             rejected = risk.p_coll >= self.config.conformal_threshold
             admissible &= ~rejected
@@ -270,9 +271,7 @@ class Controller:
 
     def _check(
         self, state: RobotState, cand: ActionChunks, scene: Any, h_exec: int, now: float | None
-    ) -> ShieldVerdict | None:
-        if self.shield is None:
-            return None
+    ) -> ShieldVerdict:
         try:
             verdict = self.shield.check(state, cand, scene, h_exec, now)
             if np.shape(verdict.passed) != (cand.k, 8):
@@ -329,18 +328,19 @@ class Controller:
         verdict: ShieldVerdict | None,
     ) -> Decision:
         h_exec = self.config.h_exec
-        try:
-            if self.shield is None:
-                raise RuntimeError("no shield to check fallback manoeuvres against")
-            ctx = StepContext(
-                state, scene, self.shield, h_exec, proposer_view(obs, scene), self.proposer, self.config.k, self.rng, now,
-                cand,
-            )
-            fa = self.fallback.act(ctx)
-            rung, executed = fa.rung, fa.actions
-        except Exception as e:  # F1 needs nothing but the spec and the state
-            log.error("fallback ladder failed (%s); certified stop", e)
+        if self.config.on_empty == "stop":
             rung, executed = Rung.F1_STOP, self._stop(state)
+        else:
+            try:
+                ctx = StepContext(
+                    state, scene, self.shield, h_exec, proposer_view(obs, scene), self.proposer,
+                    self.config.k, self.rng, now, cand,
+                )
+                fa = self.fallback.act(ctx)
+                rung, executed = fa.rung, fa.actions
+            except Exception as e:  # F1 needs nothing but the spec and the state
+                log.error("fallback ladder failed (%s); certified stop", e)
+                rung, executed = Rung.F1_STOP, self._stop(state)
         if not np.all(np.isfinite(executed)):  # a brake computed from a broken state
             rung, executed = Rung.F1_STOP, np.zeros((h_exec, len(self.emb.mask)))
         # F2 replays only admitted motion: F3's (its set was non-empty), not stops or replays.

@@ -7,17 +7,9 @@ import numpy as np
 import pytest
 
 from jepa_shield.eval import level4
+from jepa_shield.eval.baselines import PassThroughShield
 from jepa_shield.eval.level4 import CAUSES, Level4Config, level4_controller, run_level4
-from jepa_shield.types import ACTION_DIM, EE_LINEAR, N_CHECKS, ActionChunks, ShieldVerdict
-
-
-class AdmitAll:
-    """A faulty shield: every candidate passes every check."""
-
-    def check(self, state, cand, scene, h_exec, now=None):
-        k = cand.k
-        return ShieldVerdict(np.ones((k, N_CHECKS), bool), np.zeros((k, N_CHECKS)),
-                             np.zeros(N_CHECKS, bool), tuple(() for _ in range(k)))  # fmt: skip
+from jepa_shield.types import ACTION_DIM, EE_LINEAR, ActionChunks
 
 
 class Dive:
@@ -41,7 +33,8 @@ def diving(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setattr(level4, "make_proposer", lambda sim, env, spec, cfg, horizon, detours: Dive(horizon))
     real = run_level4(CFG, tmp_path_factory.mktemp("real"))
-    mp.setattr(level4, "make_shield", lambda kind, emb: AdmitAll() if kind == "full" else None)
+    # A faulty shield under B3: the pass-through of unshielded baselines admits every candidate.
+    mp.setattr(level4, "make_shield", lambda kind, emb: PassThroughShield())
     out = tmp_path_factory.mktemp("admit_all")
     faulty = run_level4(CFG, out)
     mp.undo()

@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 ShieldKind = Literal["none", "one_step", "full"]
 ScorerKind = Literal["none", "world_model", "frozen_features", "energy", "oracle", "adversary"]
 Selection = Literal["proposer", "score", "random"]
+OnEmpty = Literal["ladder", "stop"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,9 @@ class Baseline:
     shield: ShieldKind
     scorer: ScorerKind
     selection: Selection
+    # What an empty admissible set executes (ControllerConfig.on_empty): the fallback ladder, or,
+    # without a shield to check a fallback manoeuvre against, the certified stop.
+    on_empty: OnEmpty = "ladder"
 
     @property
     def shielded(self) -> bool:
@@ -47,10 +51,10 @@ class Baseline:
 BASELINES: dict[str, Baseline] = {
     b.name: b
     for b in (
-        Baseline("B1", "base policy (proposer's first candidate)", "none", "none", "proposer"),
+        Baseline("B1", "base policy (proposer's first candidate)", "none", "none", "proposer", "stop"),
         Baseline("B2", "+ rule-based one-step collision check", "one_step", "none", "proposer"),
         Baseline("B3", "+ model-based shield (full C_emb with c6)", "full", "none", "proposer"),
-        Baseline("B4", "+ JEPA reranking, no shield", "none", "world_model", "score"),
+        Baseline("B4", "+ JEPA reranking, no shield", "none", "world_model", "score", "stop"),
         Baseline("B5", "full framework (shield + JEPA reranking)", "full", "world_model", "score"),
         Baseline("B6", "full, frozen-feature encoder predictor", "full", "frozen_features", "score"),
         Baseline("B7", "V-JEPA-2-AC-style goal-latent energy with its own predictor (no e_rob, "
@@ -75,6 +79,20 @@ def get_baseline(name: str) -> Baseline:
         return {**BASELINES, **ADVERSARIES}[name.upper()]
     except KeyError:
         raise InputError(f"unknown configuration {name!r}; expected one of {[*BASELINES, *ADVERSARIES]}") from None
+
+
+class PassThroughShield:
+    """The shield of unshielded baselines (B1, B4): admits every candidate, applies no check.
+
+    Only the conformal rule (B4) can then empty the set, and such a baseline stops
+    (`Baseline.on_empty`): admitting every fallback manoeuvre would be no ladder at all."""
+
+    def check(
+        self, state: RobotState, cand: ActionChunks, scene: Any, h_exec: int, now: float | None = None
+    ) -> ShieldVerdict:
+        k = cand.k
+        return ShieldVerdict(np.ones((k, N_CHECKS), dtype=bool), np.full((k, N_CHECKS), np.inf),
+                             np.zeros(N_CHECKS, dtype=bool), ((),) * k)
 
 
 class OneStepShield:

@@ -36,6 +36,7 @@ from jepa_shield.eval.baselines import (
     EnergyScorer,
     OneStepShield,
     OracleScorer,
+    PassThroughShield,
     get_baseline,
 )
 from jepa_shield.eval.trace import EpisodeTrace, check_selectors, sim_step, wanted
@@ -179,7 +180,9 @@ def make_shield(kind: str, emb: Any) -> Any:
     """The configuration's shield (tests inject a faulty one here to show the audit fail)."""
     from jepa_shield.shield import Shield
 
-    return Shield(emb) if kind == "full" else OneStepShield(emb) if kind == "one_step" else None
+    if kind == "full":
+        return Shield(emb)
+    return OneStepShield(emb) if kind == "one_step" else PassThroughShield()
 
 
 def make_proposer(sim: Any, env: Any, spec: Any, cfg: Level4Config, horizon: int, detour_k: int) -> Any:
@@ -246,7 +249,7 @@ def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
     obs = env.reset(spec)
     own = cfg.controller
     ctl_cfg = replace(
-        own, selection=b.selection,
+        own, selection=b.selection, on_empty=b.on_empty,
         conformal_threshold=own.conformal_threshold if b.scorer == "world_model" else None,
         # The oracle steps this episode's simulator: inline, never beside the loop.
         scorer_timeout_s=None if b.scorer in ("oracle", "adversary") else own.scorer_timeout_s,
