@@ -107,3 +107,11 @@ def test_per_rung_success_rates_are_reported(whole):
     assert "success when tried" in (out / "README.md").read_text()
     b1 = json.loads((out / "summary.json").read_text())["rows"]["B1"]["rung_success"]
     assert b1["F3_REPLAN"]["tried"] == 0  # unshielded: the ladder never runs
+
+
+def test_saved_episodes_are_not_reused_under_other_code(whole, tmp_path, monkeypatch):
+    out, _ = whole
+    shutil.copytree(out / "episodes", tmp_path / "episodes")
+    monkeypatch.setattr(level4, "code_digest", lambda: "another tree")
+    with pytest.raises(ValueError, match="other settings"):
+        run_level4(CFG, tmp_path)

@@ -607,9 +607,21 @@ NOT_IN_RESUME_KEY = ("episodes", "seeds", "configs", "workers", "strips", "recor
 
 
 def resume_key(cfg: Level4Config, models: dict[str, str]) -> str:
-    """What a saved episode's content depends on: every other setting, and the models' records."""
+    """What a saved episode's content depends on: every other setting, the models' records and
+    the package's code (a digest of its Python sources: episodes of other code are not reused)."""
     d = {k: v for k, v in asdict(cfg).items() if k not in NOT_IN_RESUME_KEY}
-    return json.dumps({**d, "models": models}, sort_keys=True, default=str, indent=1)
+    return json.dumps({**d, "models": models, "code": code_digest()}, sort_keys=True, default=str,
+                      indent=1)  # fmt: skip
+
+
+def code_digest() -> str:
+    """sha1 over the package's Python sources, in path order."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
 
 
 def open_done(out: Path, cfg: Level4Config, models: dict[str, str]) -> Path:
@@ -618,7 +630,7 @@ def open_done(out: Path, cfg: Level4Config, models: dict[str, str]) -> Path:
     done.mkdir(parents=True, exist_ok=True)
     key, path = resume_key(cfg, models), done / "settings.json"
     if path.exists() and path.read_text() != key:
-        raise ValueError(f"{done} holds episodes run with other settings than these (compare "
+        raise ValueError(f"{done} holds episodes run with other settings or code than these (compare "
                          f"{path}); write the report elsewhere or remove it")  # fmt: skip
     path.write_text(key)
     return done
