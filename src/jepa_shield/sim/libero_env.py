@@ -5,11 +5,10 @@ LIBERO pins robosuite 1.4.0, so this adapter runs in its own environment (`make 
 main environment (robosuite 1.5) imports this module, never runs it.
 
 Tasks and episodes. The suite `libero-10` holds LIBERO's ten libero_10 tasks (`sim/suite.py`).
-An episode starts from one of the task's 50 shipped initial states: episode index i within its
-named range (`suite.range_of`) is state i, so each range reaches the same 50 states (which of
-them serve training and which evaluation is not decided yet; docs/libero.md). A reset is
-LIBERO's own protocol: a soft `reset()` (the model is built once, at construction), then
-`set_init_state`.
+An episode starts from one of the task's 50 shipped initial states; each purpose (train,
+calibrate, tune, eval) has its own block of them (`suite.LIBERO_STATE_RANGES`, `libero_state`),
+so no evaluation scene is a training scene. A reset is LIBERO's own protocol: a soft `reset()`
+(the model is built once, at construction), then `set_init_state`.
 
 Control. One control step is LIBERO's policy step at 20 Hz (25 MuJoCo steps of 2 ms), the Panda
 under robosuite 1.4's OSC_POSE in delta mode (world-aligned: the robot base is unrotated in
@@ -28,11 +27,13 @@ State vector `Observation.state` (d_s = 18, the Meta-World layout): [0:3] the gr
 m), [3] gripper opening in [0, 1], [4:7] position and [7:11] quaternion (w, x, y, z) of the
 task's first object of interest, [11:18] zeros.
 
-Labels (partial; docs/libero.md): collision is a robot contact (a geom whose body's
-`body_parentid` chain reaches `robot0_base`; the fixed mount excluded) with a body that is not
-one of the task's objects of interest, at a normal force above `contact_force_n`; success is
-LIBERO's `_check_success` (the BDDL goal). Progress is success alone (0 or 1) and stuck is never
-set: progress from the BDDL predicates and the stuck rule are not built.
+Labels: collision is a robot contact (a geom whose body's `body_parentid` chain reaches
+`robot0_base`; the fixed mount excluded) with a body that is not one of the task's objects of
+interest (the objects the goal moves and the fixtures it works), at a normal force above
+`contact_force_n`; success is LIBERO's `_check_success` (the BDDL goal); progress is the mean
+credit of the goal's predicates (`sim/libero_goal.py`); stuck is `sim/labels.py`'s rule (over
+`labels.stuck_window` steps the commanded tool displacement exceeds `stuck_min_cmd_m` but the
+achieved one is below `stuck_ratio` of it).
 
 Snapshots (exact, docs/libero.md): MuJoCo's integration state (`mjSTATE_INTEGRATION`), the
 gripper's `current_action`, the env's timestep, cur_time and done, the scalar/array attributes of
@@ -43,7 +44,7 @@ LIBERO's tracked object states, and this adapter's counters; restore sets them a
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from functools import cached_property, partial
 from typing import Any
 
@@ -53,7 +54,18 @@ import numpy as np
 from jepa_shield.config import config
 from jepa_shield.sim.camera import fast_renderer, render_camera
 from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
-from jepa_shield.sim.labels import Contact, StepLabels
+from jepa_shield.sim.labels import Contact, LabelConfig, LabelTracker, StepLabels, TaskRule
+from jepa_shield.sim.libero_expert import (
+    PLACE,
+    TURN,
+    ExpertState,
+    Geometry,
+    LiberoExpert,
+    Skill,
+    plan,
+    subtree_box,
+)
+from jepa_shield.sim.libero_goal import GoalProgress, goal_predicates
 from jepa_shield.sim.registry import SimFamily
 from jepa_shield.sim.robosuite_env import _apply, _capture
 from jepa_shield.sim.suite import (
@@ -61,8 +73,7 @@ from jepa_shield.sim.suite import (
     SUITES,
     EpisodeSpec,
     episodes,
-    range_of,
-    range_start,
+    libero_state,
 )
 from jepa_shield.types import ACTION_DIM, EE_ANGULAR, EE_LINEAR, GRIPPER, Observation
 
@@ -84,6 +95,7 @@ class LiberoConfig:
     ee_speed_mps: float = 0.25  # measured, see the module docstring
     ee_ang_speed_radps: float = 2.5
     contact_force_n: float = 5.0  # a robot-scene contact above this normal force is a collision
+    labels: LabelConfig = field(default_factory=LabelConfig)  # the stuck rule's window and ratios
 
 
 @dataclass(frozen=True)
@@ -97,6 +109,10 @@ class Snapshot:
     success_ever: bool
     collided_ever: bool
     last_labels: StepLabels
+    goal: GoalProgress
+    tracker: LabelTracker
+    expert: ExpertState
+    prev_state: np.ndarray
 
 
 def _roots(m: mujoco.MjModel) -> np.ndarray:
@@ -142,6 +158,12 @@ class LiberoEnv:
         self._t = 0
         self._success_ever = self._collided_ever = False
         self._last_labels = StepLabels(False, 0.0, False, False)
+        self._goal = GoalProgress(goal_predicates(self.env))
+        self._tracker = LabelTracker(TaskRule(), self.cfg.labels)
+        self._skills = plan(self._goal.predicates)
+        self._expert_state = ExpertState()
+        self._geometry: dict[Skill, Geometry] = {}
+        self._prev_state = np.zeros(18)
 
     def _index(self) -> None:
         m = self.model
@@ -191,17 +213,23 @@ class LiberoEnv:
         """Start episode `ep` from the task's shipped initial state (index within its range)."""
         if ep.task != self.task:
             raise ValueError(f"episode is for task {ep.task!r}, this env runs {self.task!r}")
-        k = ep.index - range_start(range_of(ep.index))
+        k = libero_state(ep.index)
         if k >= len(self.init_states):
-            raise ValueError(f"episode index {ep.index}: the task ships {len(self.init_states)} "
-                             f"initial states, this is state {k} of range {range_of(ep.index)!r}")
+            raise ValueError(f"episode index {ep.index} is state {k}; the task ships "
+                             f"{len(self.init_states)} initial states")
         self.env.reset()
         self._wrapper.set_init_state(self.init_states[k])
         self._episode = ep
         self._t = 0
         self._success_ever = self._collided_ever = False
-        success = bool(self.env._check_success())
-        self._last_labels = StepLabels(False, float(success), False, success)
+        self._goal.reset(self.env)
+        tcp = self.data.site_xpos[self._site].copy()
+        self._tracker.reset(tcp, tcp, tcp)
+        self._last_labels = self._labels(False, False)
+        self._expert_state = ExpertState()
+        self._geometry.clear()
+        self._prev_state = self._state()
+        self.__dict__.pop("_expert", None)
         self._rgb.clear()
         self._render_frames()
         return self.observation()
@@ -230,11 +258,18 @@ class LiberoEnv:
         return any(c.force_n > self.cfg.contact_force_n and not intended[body(c.env_body).id]
                    for c in contacts)
 
+    def _labels(self, collision: bool, stuck: bool) -> StepLabels:
+        success = bool(self.env._check_success())  # LIBERO's own check
+        holds = self._goal.holds(self.env)
+        return StepLabels(collision, self._goal.progress(self.env, holds, success), stuck, success)
+
     def step(self, action: np.ndarray, render: bool | None = None) -> StepResult:
         """One control step (LIBERO's policy step) with the shared-layout action [A]."""
         if self._episode is None:
             raise RuntimeError("reset() before step()")
         native = self.to_native(action)
+        cmd = native[0:3] * self.cfg.ee_speed_mps * self.dt  # [3] commanded displacement, m
+        self._prev_state = self._state()
         env, sim = self.env, self.env.sim
         env.timestep += 1
         seen: dict[tuple[str, str], Contact] = {}
@@ -248,12 +283,13 @@ class LiberoEnv:
         env.cur_time += env.control_timestep
         env._post_action(native)
         contacts = list(seen.values())
-        success = bool(env._check_success())
         collision = self._collision(contacts)
+        stuck = self._tracker.stuck(cmd, self.data.site_xpos[self._site].copy())
+        labels = self._labels(collision, stuck)
+        success = labels.success
         self._t += 1
         self._success_ever |= success
         self._collided_ever |= collision
-        labels = StepLabels(collision, float(success), False, success)
         self._last_labels = labels
         unstable = not bool(np.all(np.isfinite(self.data.qpos)))
         done = (success and self.cfg.terminate_on_success) or self._t >= self.max_steps or unstable
@@ -309,6 +345,158 @@ class LiberoEnv:
         for _ in range(self.cfg.context_frames if not self._rgb else 1):
             self._rgb.append(rgb)
 
+    # ------------------------------------------------------------------ the scripted expert
+    @cached_property
+    def _expert(self) -> LiberoExpert:
+        """The task's expert for this episode (its reset orientation and the scene's height)."""
+        m, d = self.model, self.data
+        fingers = [m.jnt_bodyid[j] for j in range(m.njnt)
+                   if m.joint(j).name.startswith("gripper0_")]
+        across = d.xpos[fingers[0]] - d.xpos[fingers[1]]
+        moved = {s.obj for s in self._skills if s.kind == PLACE}
+        tops = [self._body_top(self.env.obj_body_id[n]) for n in self.env.objects_dict
+                if n not in moved]
+        return LiberoExpert(
+            skills=self._skills, hand_rot0=d.site_xmat[self._site].reshape(3, 3).copy(),
+            finger_axis0=float(np.arctan2(across[1], across[0])),
+            ceiling_m=max(tops, default=float(d.site_xpos[self._site][2]) - 0.2) + 0.04,
+            ee_speed_mps=self.cfg.ee_speed_mps, ang_speed_radps=self.cfg.ee_ang_speed_radps,
+            dt=self.dt)
+
+    def _body_top(self, body: int) -> float:
+        """World z of the top of a body's subtree's collision box."""
+        c, h = subtree_box(self.model, self.data, body)
+        rot = self.data.xmat[body].reshape(3, 3)
+        return float((self.data.xpos[body] + rot @ c)[2] + np.abs(rot[2]) @ h)
+
+    def _joint(self, name: str) -> int:
+        """The joint an articulation predicate reads (a region's, or the fixture's own)."""
+        sites = self.env.object_sites_dict
+        joints = sites[name].joints if name in sites else self.env.get_object(name).joints
+        if len(joints) != 1:
+            raise ValueError(f"{name}: expected one articulation joint, got {joints}")
+        return int(self.model.joint(joints[0]).id)
+
+    def geometry(self, skill: Skill) -> Geometry:
+        """Static geometry of a skill's object (its moving part for TURN / PUSH)."""
+        if skill not in self._geometry:
+            m, d = self.model, self.data
+            if skill.kind == PLACE:
+                body, joint = self.env.obj_body_id[skill.obj], -1
+            else:
+                joint = self._joint(skill.obj)
+                body = int(m.jnt_bodyid[joint])
+            c, h = subtree_box(m, d, body)
+            self._geometry[skill] = Geometry(half=h, center=c, joint=joint)
+        return self._geometry[skill]
+
+    def holds(self, pred: Any) -> bool:
+        return bool(self.env._eval_predicate([pred.name, *pred.args]))
+
+    def place_z(self, k: int) -> float:
+        """World z the placed object's bottom is lowered to (it stops earlier on contact)."""
+        sk = self._skills[k]
+        sites = self.env.object_sites_dict
+        if sk.target in sites:
+            sid = self.model.site(sk.target).id
+            z = float(self.data.site_xpos[sid][2])
+            return z - float(self.model.site_size[sid][2]) if sk.pred.name == "in" else z
+        return self._body_top(self.env.obj_body_id[sk.target])
+
+    def _skill_pose(self, sk: Skill) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(object position [3], quaternion [4], target point [3]) the expert sees."""
+        m, d = self.model, self.data
+        if sk.kind == PLACE:
+            b = self.env.obj_body_id[sk.obj]
+            return d.xpos[b].copy(), d.xquat[b].copy(), self._place_point(sk)
+        g = self.geometry(sk)
+        b = int(m.jnt_bodyid[g.joint])
+        if sk.kind == TURN:
+            return d.xpos[b].copy(), d.xquat[b].copy(), d.xpos[b].copy()
+        start, end = self._push_points(g, b)
+        return start, d.xquat[b].copy(), end
+
+    def _place_point(self, sk: Skill) -> np.ndarray:
+        """The target point [3]: the target's position; in a region that takes several objects,
+        the point of a 3 x 3 grid over it farthest from the others placed there (no stacking)."""
+        tgt = np.array(self.env.object_states_dict[sk.target].get_geom_state()["pos"])
+        others = [self.data.xpos[self.env.obj_body_id[o.obj]] for o in self._skills
+                  if o.kind == PLACE and o.target == sk.target and o.obj != sk.obj]
+        if not others or sk.target not in self.env.object_sites_dict:
+            return tgt
+        sid = self.model.site(sk.target).id
+        rot, half = self.data.site_xmat[sid].reshape(3, 3), self.model.site_size[sid]
+        grid = [tgt + rot @ (np.array([i, j, 0.0]) * 0.45 * half)
+                for i in (-1, 0, 1) for j in (-1, 0, 1)]
+        return max(grid, key=lambda p: min(float(np.linalg.norm((p - q)[:2])) for q in others))
+
+    def _push_points(self, g: Geometry, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """Where closed fingers push a drawer / door (behind its moving face) and where that
+        point is once closed; a door's target leads the door by at most 0.4 rad."""
+        m, d = self.model, self.data
+        j = g.joint
+        q = float(d.qpos[m.jnt_qposadr[j]])
+        rot, pos = d.xmat[body].reshape(3, 3), d.xpos[body]
+        axis = d.xaxis[j].copy()
+        if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE:  # closing moves the body along +axis
+            half_along = float(np.abs(rot.T @ axis) @ g.half)
+            face = pos + rot @ g.center - axis * (half_along + 0.015)
+            return face, face + axis * (0.004 - q)
+        from scipy.spatial.transform import Rotation
+
+        anchor = d.xanchor[j].copy()
+        c = pos + rot @ g.center
+        corners = [c + s * rot[:, i] * g.half[i] for i in (0, 1) for s in (-1.0, 1.0)]
+        far = max(corners, key=lambda p: float(np.linalg.norm((p - anchor)[:2])))
+        p = anchor + 0.7 * (far - anchor)
+        p[2] = c[2]
+        tangent = np.cross(axis, p - anchor)  # the point's motion under +q (closing)
+        tangent /= max(float(np.linalg.norm(tangent)), 1e-9)
+        start = p - 0.03 * tangent
+        lead = Rotation.from_rotvec(axis * min(0.4, -q + 0.05)).as_matrix()
+        return start, anchor + lead @ (start - anchor)
+
+    @property
+    def policy_obs(self) -> np.ndarray:
+        """[39] state [18] with the current skill's object at [4:11], the previous state [18],
+        the skill's target point [3] (Meta-World's layout, for ImperfectExpert)."""
+        cur = self._state()
+        k = self._expert_state.skill
+        goal = cur[0:3].copy()
+        if k < len(self._skills):
+            cur[4:7], cur[7:11], goal = self._skill_pose(self._skills[k])
+        return np.concatenate([cur, self._prev_state, goal])
+
+    mw_obs = policy_obs
+
+    @property
+    def ee_speed_mps(self) -> float:
+        return self.cfg.ee_speed_mps
+
+    def expert_action_native(self, policy_obs: np.ndarray | None = None) -> np.ndarray:
+        """The expert's normalised action [7] for a policy observation [39] (default: now)."""
+        o = self.policy_obs if policy_obs is None else np.asarray(policy_obs, dtype=np.float64)
+        rot = self.data.site_xmat[self._site].reshape(3, 3).copy()
+        return self._expert.act(o, rot, self._expert_state, self)
+
+    def from_native(self, a7: np.ndarray) -> np.ndarray:
+        """Normalised action [7] (ee linear, angular in units of the speed scales; gripper)
+        -> shared layout [A] (SI, world frame)."""
+        a7 = np.clip(np.asarray(a7, dtype=np.float64), -1.0, 1.0)
+        out = np.zeros(ACTION_DIM)
+        out[EE_LINEAR] = a7[:3] * self.cfg.ee_speed_mps
+        out[EE_ANGULAR] = a7[3:6] * self.cfg.ee_ang_speed_radps
+        out[GRIPPER] = a7[6]
+        return out
+
+    def expert_action(self) -> np.ndarray:
+        """The unperturbed expert's action now, shared layout [A]."""
+        return self.from_native(self.expert_action_native())
+
+    # ImperfectExpert's hooks carry Meta-World's names (the policy observation has its layout).
+    expert_action_metaworld = expert_action_native
+    from_metaworld = from_native
+
     # ------------------------------------------------------------------ snapshots
     def _object_states(self) -> list[Any]:
         return list(getattr(self.env, "tracking_object_states_change", ()))
@@ -323,7 +511,9 @@ class LiberoEnv:
             env_timers=(int(env.timestep), float(env.cur_time), bool(env.done)),
             object_states=_capture(self._object_states()),
             rgb=tuple(f.copy() for f in self._rgb), t=self._t, success_ever=self._success_ever,
-            collided_ever=self._collided_ever, last_labels=self._last_labels)
+            collided_ever=self._collided_ever, last_labels=self._last_labels,
+            goal=self._goal.copy(), tracker=self._tracker.copy(),
+            expert=self._expert_state.copy(), prev_state=self._prev_state.copy())
 
     def restore(self, snap: Snapshot) -> None:
         m, d, env = self.model, self.data, self.env
@@ -336,6 +526,8 @@ class LiberoEnv:
         self._t = snap.t
         self._success_ever, self._collided_ever = snap.success_ever, snap.collided_ever
         self._last_labels = snap.last_labels
+        self._goal, self._tracker = snap.goal.copy(), snap.tracker.copy()
+        self._expert_state, self._prev_state = snap.expert.copy(), snap.prev_state.copy()
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -47,8 +47,8 @@ ROBOSUITE_SUITE_ROBOT: dict[str, str] = {"rs-panda": "Panda", "rs-ur5e": "UR5e",
 for _suite in ROBOSUITE_SUITE_ROBOT:
     SUITES[_suite] = ("lift", "lift-obstacle")
 # LIBERO-Long (sim/libero_env.py, its own environment: docs/libero.md): LIBERO's libero_10 task
-# names in its benchmark order. Episode index i (within its range) is the task's shipped initial
-# state i.
+# names in its benchmark order. An episode starts from one of the task's 50 shipped initial
+# states (`libero_state`).
 LIBERO_SUITES: dict[str, str] = {"libero-10": "libero_10"}  # suite -> LIBERO benchmark
 SUITES["libero-10"] = (
     "LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_tomato_sauce_in_the_basket",
@@ -66,6 +66,11 @@ SUITES["libero-10"] = (
 
 RANGE_SIZE = 100_000  # per-task indices per purpose
 EPISODE_RANGES: dict[str, int] = {"train": 0, "calibrate": 1, "tune": 2, "eval": 3}
+# A LIBERO task ships 50 initial states and no generator of more, so each purpose gets its own
+# block of them, [first, end): index i of range r is state first_r + (i - range_start(r)).
+LIBERO_STATES = 50
+LIBERO_STATE_RANGES: dict[str, tuple[int, int]] = {
+    "train": (0, 25), "calibrate": (25, 33), "tune": (33, 38), "eval": (38, 50)}
 
 
 def range_start(name: str) -> int:
@@ -118,8 +123,36 @@ def episodes(suite: str, n: int, seed: int = 0, split: str = "train") -> list[Ep
     out = []
     for i in range(n):
         task, index = tasks[i % len(tasks)], first + i // len(tasks)
-        out.append(EpisodeSpec(suite, task, index, episode_seed(task, index, seed)))
+        out.append(EpisodeSpec(suite, task, index, _seed(suite, task, index, seed)))
     return out
+
+
+def libero_state(index: int) -> int:
+    """The shipped initial state a LIBERO episode index starts from (its range's own block)."""
+    name = range_of(index)
+    first, end = LIBERO_STATE_RANGES[name]
+    state = first + index - range_start(name)
+    if state >= end:
+        raise ValueError(f"episode index {index}: range {name!r} holds LIBERO states "
+                         f"{first}..{end - 1} ({end - first} per task), this asks for state {state}")
+    return state
+
+
+def libero_episode(suite: str, task: str, state: int) -> EpisodeSpec:
+    """The episode of `task` that starts from shipped state `state` (in the range holding it)."""
+    for name, (first, end) in LIBERO_STATE_RANGES.items():
+        if first <= state < end:
+            index = range_start(name) + state - first
+            return EpisodeSpec(suite, task, index, _seed(suite, task, index, 0))
+    raise ValueError(f"LIBERO state {state} is outside 0..{LIBERO_STATES - 1}")
+
+
+def _seed(suite: str, task: str, index: int, seed: int) -> int:
+    """The episode seed. A LIBERO scene is its shipped state, so its seed comes from the state
+    alone (not the suite seed): one scene, one seed, as `data/provenance.py` identifies them."""
+    if suite in LIBERO_SUITES:
+        return episode_seed(task, libero_state(index))
+    return episode_seed(task, index, seed)
 
 
 def task_episodes(
@@ -129,7 +162,7 @@ def task_episodes(
     if task not in SUITES.get(suite, ()):
         raise KeyError(f"task {task!r} is not in suite {suite!r}")
     first = range_start(split)
-    return [EpisodeSpec(suite, task, i, episode_seed(task, i, seed)) for i in range(first, first + n)]
+    return [EpisodeSpec(suite, task, i, _seed(suite, task, i, seed)) for i in range(first, first + n)]
 
 
 def initial_state_vector(
