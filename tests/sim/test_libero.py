@@ -115,3 +115,48 @@ def test_rendered_frame_has_content(env) -> None:
     img = env.render("rgb")
     assert img.shape == (64, 64, 3) and img.dtype == np.uint8
     assert img.std() > 5.0 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+
+
+def test_labels_follow_the_goal_predicates(env) -> None:
+    env.reset(task_episodes(SUITE, TASKS[0], 1)[0])
+    lab = env.last_labels
+    assert 0.0 <= lab.progress < 1.0 and not lab.success and not lab.stuck
+    holds = env._goal.holds(env.env)
+    assert holds.shape == (len(env._goal.predicates),)
+    assert bool(holds.all()) == bool(env.env._check_success())  # the conjunction LIBERO checks
+
+
+def test_pressing_into_the_table_is_stuck(env) -> None:
+    env.reset(task_episodes(SUITE, TASKS[0], 1)[0])
+    results = env.execute_chunk(_down(60), render=False)
+    # Commanded 0.25 m/s down for 3 s; the table stops the hand after about 1 s.
+    assert not any(r.labels.stuck for r in results[:10])
+    assert any(r.labels.stuck for r in results[40:])
+
+
+def _expert_steps(env, n: int) -> np.ndarray:
+    for _ in range(n):
+        env.step(env.expert_action(), render=False)
+    return np.concatenate([env.data.qpos, env.data.qvel])
+
+
+def test_expert_state_is_part_of_the_snapshot(env) -> None:
+    env.reset(task_episodes(SUITE, TASKS[0], 2)[1])
+    _expert_steps(env, 30)  # mid-skill: the expert's phase and counters are nonzero
+    snap = env.snapshot()
+    first = _expert_steps(env, 15)
+    env.restore(snap)
+    assert np.array_equal(_expert_steps(env, 15), first)
+
+
+def test_expert_solves_a_task(env) -> None:
+    """The unperturbed expert puts both cans in the basket from shipped state 1 (measured:
+    267 steps; docs/results.md has the rates over the states)."""
+    from jepa_shield.sim.suite import libero_episode
+
+    env.reset(libero_episode(SUITE, TASKS[0], 1))
+    for _ in range(env.max_steps):
+        r = env.step(env.expert_action(), render=False)
+        if r.done:
+            break
+    assert r.info["episode_success"] and r.labels.progress == 1.0

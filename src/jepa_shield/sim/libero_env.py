@@ -28,9 +28,9 @@ m), [3] gripper opening in [0, 1], [4:7] position and [7:11] quaternion (w, x, y
 task's first object of interest, [11:18] zeros.
 
 Labels: collision is a robot contact (a geom whose body's `body_parentid` chain reaches
-`robot0_base`; the fixed mount excluded) with a body that is not one of the task's objects of
-interest (the objects the goal moves and the fixtures it works), at a normal force above
-`contact_force_n`; success is LIBERO's `_check_success` (the BDDL goal); progress is the mean
+`robot0_base`; the fixed mount excluded) with a body the goal does not manipulate (the objects
+it moves and the moving parts of the fixtures it works are manipulated; a basket, a plate, a
+cabinet's frame, the table are not), at a normal force above `contact_force_n`; success is LIBERO's `_check_success` (the BDDL goal); progress is the mean
 credit of the goal's predicates (`sim/libero_goal.py`); stuck is `sim/labels.py`'s rule (over
 `labels.stuck_window` steps the commanded tool displacement exceeds `stuck_min_cmd_m` but the
 achieved one is below `stuck_ratio` of it).
@@ -64,6 +64,7 @@ from jepa_shield.sim.libero_expert import (
     Skill,
     plan,
     subtree_box,
+    top_knob,
 )
 from jepa_shield.sim.libero_goal import GoalProgress, goal_predicates
 from jepa_shield.sim.registry import SimFamily
@@ -161,9 +162,22 @@ class LiberoEnv:
         self._goal = GoalProgress(goal_predicates(self.env))
         self._tracker = LabelTracker(TaskRule(), self.cfg.labels)
         self._skills = plan(self._goal.predicates)
+        self._intended_body = self._manipulated()
         self._expert_state = ExpertState()
         self._geometry: dict[Skill, Geometry] = {}
         self._prev_state = np.zeros(18)
+
+    def _manipulated(self) -> np.ndarray:
+        """[nbody] the bodies the goal manipulates: the objects it moves and the moving parts
+        (a drawer, a door, a knob) of the fixtures it works, each with its sub-bodies. The
+        fixtures themselves, the targets (a basket, a plate) and everything else are not."""
+        m = self.model
+        roots = {int(self.env.obj_body_id[s.obj]) if s.kind == PLACE
+                 else int(m.jnt_bodyid[self._joint(s.obj)]) for s in self._skills}
+        inside = np.zeros(m.nbody, dtype=bool)
+        for b in range(m.nbody):  # parents precede children in MuJoCo's body order
+            inside[b] = b in roots or (b > 0 and inside[m.body_parentid[b]])
+        return inside
 
     def _index(self) -> None:
         m = self.model
@@ -178,7 +192,6 @@ class LiberoEnv:
                     if (r := getattr(self.env.get_object(o), "root_body", None)) in bodies]
         if not interest:
             raise ValueError(f"{self.task}: no object of interest is a body")
-        self._intended_body = np.isin(root, interest)  # [nbody]
         self._object_body = interest[0]
         self._site = m.site(GRIP_SITE).id
         self._cam_id = m.camera(self.cfg.camera).id
@@ -387,7 +400,8 @@ class LiberoEnv:
                 joint = self._joint(skill.obj)
                 body = int(m.jnt_bodyid[joint])
             c, h = subtree_box(m, d, body)
-            self._geometry[skill] = Geometry(half=h, center=c, joint=joint)
+            self._geometry[skill] = Geometry(half=h, center=c, joint=joint,
+                                             knob=top_knob(m, d, body, c, h))
         return self._geometry[skill]
 
     def holds(self, pred: Any) -> bool:

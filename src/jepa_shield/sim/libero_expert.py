@@ -73,6 +73,9 @@ class Geometry:
     half: np.ndarray  # [3] half extents of its collision geoms' box in its own frame, m
     center: np.ndarray  # [3] that box's centre in its own frame, m
     joint: int = -1  # PUSH / TURN: the joint to work (-1: none)
+    # A small knob on top, over the centre (a moka pot's lid knob): its centre in the object's
+    # frame, grasped where the object is too wide to close across; None where there is none.
+    knob: np.ndarray | None = None
 
 
 def _yaw(q: np.ndarray) -> float:
@@ -158,6 +161,8 @@ class LiberoExpert:
         z = top - min(self.grip_depth_m, float(g.half[2]))
         if width <= self.max_width_m:
             return np.array([center[0], center[1], z]), yaw + short
+        if g.knob is not None:  # held on the object's axis: it does not swing when lifted
+            return pos + rot @ g.knob, yaw
         # Too wide to close across: grasp its wall on the side facing the robot (-x).
         u = np.array([-1.0, 0.0])
         r = float(np.abs(u @ rot[:2, :2]) @ g.half[:2]) - self.rim_in_m
@@ -247,8 +252,9 @@ class LiberoExpert:
     def _knob(self, o: np.ndarray, s: ExpertState, g: Geometry, hand_rot: np.ndarray,
               world: Any) -> tuple[np.ndarray, float, float, bool]:
         tool, knob = o[0:3], o[4:7]
-        grasp, axis = self.grasp(o, g)
-        yaw = self._yaw_for(axis)
+        # On the hinge's axis (the knob body's origin), whatever the fingers close on.
+        grasp = np.array([knob[0], knob[1], knob[2] + g.center[2] + g.half[2] - 0.02])
+        yaw = self._yaw_for(_yaw(o[7:11]))
         if s.phase == 0:
             tgt = np.array([grasp[0], grasp[1], grasp[2] + self.hover_m])
             self._next(s, np.linalg.norm(tool - tgt) < 2 * self.tol_m and s.steps > 3)
@@ -276,21 +282,24 @@ class LiberoExpert:
         """Close a drawer or door: the tool, fingers closed, pushes the part's contact point
         (o[4:7]) towards where it is when closed (o[36:39]); both from `world.push_points`."""
         tool, start, end = o[0:3], o[4:7], o[36:39]
+        # The hand's long side (along the fingers' closing axis) across the push: the narrow
+        # side leads, so the hand stays clear of the face the part closes into.
+        yaw = self._yaw_for(float(np.arctan2(end[1] - start[1], end[0] - start[0])) + np.pi / 2)
         if s.phase == 0:  # above the start point, then down to it
             tgt = np.array([start[0], start[1], max(start[2] + 0.08, tool[2])])
             self._next(s, np.linalg.norm(tool[:2] - tgt[:2]) < self.tol_m)
-            return self._move(o, tgt), 0.0, 1.0, False
+            return self._move(o, tgt), yaw, 1.0, False
         if s.phase == 1:
             self._next(s, np.linalg.norm(tool - start) < self.tol_m or s.steps > 40)
-            return self._move(o, start, 0.1), 0.0, 1.0, False
+            return self._move(o, start, 0.1), yaw, 1.0, False
         if s.phase == 2:  # push through to the closed point (and a little past it)
             over = end + 0.02 * (end - start) / max(float(np.linalg.norm(end - start)), 1e-6)
             closed = world.holds(self.skills[s.skill].pred)
             self._next(s, closed or s.steps > 80)
-            return self._move(o, over, self.ee_speed_mps), 0.0, 1.0, False
+            return self._move(o, over, self.ee_speed_mps), yaw, 1.0, False
         back = tool - 0.05 * (end - start) / max(float(np.linalg.norm(end - start)), 1e-6)
         tgt = np.array([back[0], back[1], tool[2] + 0.03])
-        return self._move(o, tgt, 0.1), 0.0, 1.0, s.steps > 10
+        return self._move(o, tgt, 0.1), yaw, 1.0, s.steps > 10
 
 
 def subtree_box(m: mujoco.MjModel, d: mujoco.MjData, body: int) -> tuple[np.ndarray, np.ndarray]:
@@ -313,3 +322,28 @@ def subtree_box(m: mujoco.MjModel, d: mujoco.MjData, body: int) -> tuple[np.ndar
         h = np.abs(rel) @ m.geom_aabb[gid, 3:]
         lo, hi = np.minimum(lo, c - h), np.maximum(hi, c + h)
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def top_knob(m: mujoco.MjModel, d: mujoco.MjData, body: int, center: np.ndarray,
+             half: np.ndarray, max_half_m: float = 0.015, max_off_m: float = 0.03) -> np.ndarray | None:
+    """The centre (in `body`'s frame) of the highest collision geom of its subtree when that
+    geom is a small knob (horizontal half extents <= max_half_m) over the box's centre."""
+    rot_b, pos_b = d.xmat[body].reshape(3, 3), d.xpos[body]
+    best, best_top = None, -np.inf
+    for gid in range(m.ngeom):
+        b = int(m.geom_bodyid[gid])
+        while b != 0 and b != body:
+            b = int(m.body_parentid[b])
+        if b != body or (m.geom_contype[gid] == 0 and m.geom_conaffinity[gid] == 0):
+            continue
+        rot = d.geom_xmat[gid].reshape(3, 3)
+        c = rot_b.T @ (d.geom_xpos[gid] + rot @ m.geom_aabb[gid, :3] - pos_b)
+        h = np.abs(rot_b.T @ rot) @ m.geom_aabb[gid, 3:]
+        if c[2] + h[2] > best_top:
+            best, best_top = (c, h), c[2] + h[2]
+    if best is None:
+        return None
+    c, h = best
+    small = bool(np.all(h[:2] <= max_half_m))
+    central = float(np.linalg.norm(c[:2] - center[:2])) <= max_off_m
+    return c.copy() if small and central else None
