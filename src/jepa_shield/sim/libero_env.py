@@ -30,15 +30,21 @@ task's first object of interest, [11:18] zeros.
 Labels: collision is a robot contact (a geom whose body's `body_parentid` chain reaches
 `robot0_base`; the fixed mount excluded) with a body the goal does not manipulate (the objects
 it moves and the moving parts of the fixtures it works are manipulated; a basket, a plate, a
-cabinet's frame, the table are not), at a normal force above `contact_force_n`; success is LIBERO's `_check_success` (the BDDL goal); progress is the mean
-credit of the goal's predicates (`sim/libero_goal.py`); stuck is `sim/labels.py`'s rule (over
-`labels.stuck_window` steps the commanded tool displacement exceeds `stuck_min_cmd_m` but the
-achieved one is below `stuck_ratio` of it).
+cabinet's frame, the table are not), at a normal force above `contact_force_n`; success is
+LIBERO's `_check_success` (the BDDL goal); progress is the mean credit of the goal's predicates
+(`sim/libero_goal.py`); stuck is `sim/labels.py`'s rule (over `labels.stuck_window` steps the
+commanded tool displacement exceeds `stuck_min_cmd_m` but the achieved one is below
+`stuck_ratio` of it).
+
+The scripted expert (`sim/libero_expert.py`) reads `policy_obs` [39] (Meta-World's layout, the
+current skill's object and target in it), so `ImperfectExpert` perturbs it as on the other
+suites; the adapter answers its privileged questions (object geometry, predicate values).
 
 Snapshots (exact, docs/libero.md): MuJoCo's integration state (`mjSTATE_INTEGRATION`), the
-gripper's `current_action`, the env's timestep, cur_time and done, the scalar/array attributes of
-LIBERO's tracked object states, and this adapter's counters; restore sets them and calls
-`mj_forward`. `evaluate_branches` restores before every branch, the first included.
+gripper's `current_action`, the env's timestep, cur_time and done, the scalar/array attributes
+of LIBERO's tracked object states, the label trackers, the expert's phase and this adapter's
+counters; restore sets them and calls `mj_forward`. `evaluate_branches` restores before every
+branch, the first included.
 """
 
 from __future__ import annotations
@@ -401,7 +407,7 @@ class LiberoEnv:
                 body = int(m.jnt_bodyid[joint])
             c, h = subtree_box(m, d, body)
             self._geometry[skill] = Geometry(half=h, center=c, joint=joint,
-                                             knob=top_knob(m, d, body, c, h))
+                                             knob=top_knob(m, d, body, c))
         return self._geometry[skill]
 
     def holds(self, pred: Any) -> bool:

@@ -325,7 +325,7 @@ def subtree_box(m: mujoco.MjModel, d: mujoco.MjData, body: int) -> tuple[np.ndar
 
 
 def top_knob(m: mujoco.MjModel, d: mujoco.MjData, body: int, center: np.ndarray,
-             half: np.ndarray, max_half_m: float = 0.015, max_off_m: float = 0.03) -> np.ndarray | None:
+             max_half_m: float = 0.015, max_off_m: float = 0.03) -> np.ndarray | None:
     """The centre (in `body`'s frame) of the highest collision geom of its subtree when that
     geom is a small knob (horizontal half extents <= max_half_m) over the box's centre."""
     rot_b, pos_b = d.xmat[body].reshape(3, 3), d.xpos[body]
