@@ -17,7 +17,7 @@ from jepa_shield.embodiment.spec import (
     parse_embodiment,
 )
 
-BUILTINS = ["diffdrive", "go2", "mobile_manipulator", "panda", "robosuite_panda",
+BUILTINS = ["diffdrive", "go2", "libero_panda", "mobile_manipulator", "panda", "robosuite_panda",
             "robosuite_panda_omron", "robosuite_ur5e", "sawyer"]
 
 

@@ -160,3 +160,88 @@ def test_expert_solves_a_task(env) -> None:
         if r.done:
             break
     assert r.info["episode_success"] and r.labels.progress == 1.0
+
+
+def _posed(env, q: np.ndarray):
+    """A copy of the env's state with the arm at q (kinematics only)."""
+    import mujoco
+
+    d = mujoco.MjData(env.model)
+    d.qpos[:] = env.data.qpos
+    d.qpos[env._arm_qpos] = q
+    mujoco.mj_kinematics(env.model, d)
+    return d
+
+
+def test_spec_matches_the_composed_model(env) -> None:
+    """libero_panda's FK lands on the simulated grip site and its spheres hold every collision
+    mesh vertex of the arm and gripper, at random q."""
+    import mujoco
+
+    from jepa_shield.embodiment.forward import ee_position, link_spheres
+
+    emb, m = env.embodiment, env.model
+    assert emb.name == "libero_panda"
+    st = env.robot_state()
+    lo = np.array([j.lower for j in emb.kinematics.joints])
+    hi = np.array([j.upper for j in emb.kinematics.joints])
+    radii = np.array([s.radius for s in emb.geometry.spheres])
+    geoms = [g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+             and (m.geom_contype[g] or m.geom_conaffinity[g])
+             and env._robot_body[m.geom_bodyid[g]]]
+    assert len(geoms) >= 9
+    rng = np.random.default_rng(0)
+    for q in [st.q, *rng.uniform(lo, hi, (3, len(lo)))]:
+        d = _posed(env, q)
+        args = (q[None], st.base_pose[None], np.array([st.base_z]))
+        assert np.linalg.norm(ee_position(emb, *args)[0] - d.site_xpos[env._site]) < 1e-3
+        centres = link_spheres(emb, *args)[0]  # [S, 3]
+        for g in geoms:
+            mid = int(m.geom_dataid[g])
+            a, n = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+            pts = d.geom_xpos[g] + m.mesh_vert[a:a + n] @ d.geom_xmat[g].reshape(3, 3).T
+            gap = np.linalg.norm(pts[:, None] - centres[None], axis=-1) - radii  # [P, S]
+            assert np.all(gap.min(axis=1) <= 1e-6), m.geom(g).name
+
+
+def test_known_scene_covers_the_scene(env) -> None:
+    """Every collision geom that is neither robot nor manipulated lies inside a scene box, but
+    for the table's top, lowered by graze_drop_m; at rest the robot is admissible in it."""
+    import mujoco
+
+    from jepa_shield.shield.shield import Shield
+    from jepa_shield.types import ActionChunks
+
+    env.reset(task_episodes(SUITE, TASKS[0], 1)[0])
+    m = env.model
+    boxes = env.known_boxes()
+    lo = np.array([c - h for c, h in boxes])  # [B, 3]
+    hi = np.array([c + h for c, h in boxes])
+    body = m.geom_bodyid
+    scene = [g for g in range(m.ngeom) if (m.geom_contype[g] or m.geom_conaffinity[g])
+             and not (env._robot_body[body[g]] or env._mount_body[body[g]]
+                      or env._intended_body[body[g]])
+             and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
+    drop = env.cfg.graze_drop_m
+    lowered = 0
+    for g in scene:
+        glo, ghi = env._geom_box(g)
+        inside = np.all((lo <= glo + 1e-9) & (ghi <= hi + 1e-9), axis=1)
+        if not inside.any():  # only the table top, by at most graze_drop_m
+            top = ghi.copy()
+            top[2] -= drop + 1e-9
+            assert np.any(np.all((lo <= glo + 1e-9) & (top <= hi + 1e-9), axis=1)), m.geom(g).name
+            root = int(body[g])
+            while m.body_parentid[root] != 0:
+                root = int(m.body_parentid[root])
+            assert m.body(root).name.endswith("_table"), m.geom(g).name
+            lowered += 1
+    assert 0 < lowered <= 6  # the table's top geoms
+    # The manipulated objects are not obstacles: no box holds the first can's centre.
+    can = env.data.xpos[env.env.obj_body_id[env._skills[0].obj]]
+    assert not np.any(np.all((lo <= can) & (can <= hi), axis=1))
+    emb = env.embodiment
+    rest = np.zeros((1, 10, len(emb.mask)))
+    v = Shield(emb).check(env.robot_state(), ActionChunks(rest, env.dt, emb.mask),
+                          env.known_scene(), h_exec=10)
+    assert v.admissible[0], v.reasons

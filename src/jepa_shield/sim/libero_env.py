@@ -82,12 +82,13 @@ from jepa_shield.sim.suite import (
     episodes,
     libero_state,
 )
-from jepa_shield.types import ACTION_DIM, EE_ANGULAR, EE_LINEAR, GRIPPER, Observation
+from jepa_shield.types import ACTION_DIM, EE_ANGULAR, EE_LINEAR, GRIPPER, Observation, RobotState
 
 ROBOT_ROOT = "robot0_base"
 MOUNT_PREFIX = "mount0_"
 GRIP_SITE = "gripper0_grip_site"
-ROBOT_TYPE = "robosuite_panda"  # robosuite's Panda spec; the LIBERO mount is not in it yet
+ROBOT_TYPE = "libero_panda"  # embodiment/library/libero_panda.yaml (scripts/libero_spec.py)
+ARM_JOINTS = tuple(f"robot0_joint{i}" for i in range(1, 8))
 
 
 @config
@@ -103,6 +104,18 @@ class LiberoConfig:
     ee_ang_speed_radps: float = 2.5
     contact_force_n: float = 5.0  # a robot-scene contact above this normal force is a collision
     labels: LabelConfig = field(default_factory=LabelConfig)  # the stuck rule's window and ratios
+    # The shield's known region around the robot base (outside counts as occupied), m, in the
+    # world's axes; its floor is the real floor (z = 0).
+    scene_reach_lower: tuple[float, float] = (-0.6, -1.2)  # x, y from the base
+    scene_reach_upper: tuple[float, float, float] = (1.4, 1.2, 1.8)  # x, y, z from the base
+    # Fingertips reach the table top to grasp low objects (a 1.8 cm butter box): the table's top
+    # geoms enter the shield's scene with their top face lowered by graze_drop_m (as robosuite's
+    # table; c1 is that much weaker against the table top, for every link).
+    graze_drop_m: float = 0.04
+    # An object smaller than this (largest horizontal half extent) enters the scene as one box
+    # over all its geoms; a larger one (a basket, a table, a cabinet) geom by geom, so that its
+    # inside stays free.
+    one_box_half_m: float = 0.06
 
 
 @dataclass(frozen=True)
@@ -204,6 +217,9 @@ class LiberoEnv:
         fingers = [j for j in range(m.njnt) if m.joint(j).name.startswith("gripper0_")]
         self._finger_qpos = np.array([m.jnt_qposadr[j] for j in fingers])
         self._finger_range = m.jnt_range[fingers]  # [F, 2]
+        arm = [m.joint(n).id for n in ARM_JOINTS]
+        self._arm_qpos, self._arm_dof = m.jnt_qposadr[arm], m.jnt_dofadr[arm]
+        self._base_body = m.body(ROBOT_ROOT).id
 
     # ------------------------------------------------------------------ actions
     def to_native(self, action: np.ndarray) -> np.ndarray:
@@ -363,6 +379,73 @@ class LiberoEnv:
         rgb = self.render("rgb")
         for _ in range(self.cfg.context_frames if not self._rgb else 1):
             self._rgb.append(rgb)
+
+    # ------------------------------------------------------------------ the shield's view
+    def robot_state(self) -> RobotState:
+        """The robot's state for the shield, in its spec's joints and base frame (robot0_base,
+        axes aligned with the world in libero_10)."""
+        d = self.data
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
+        base = d.xpos[self._base_body]
+        rot = d.xmat[self._base_body].reshape(3, 3)
+        return RobotState(
+            stamp=self._t * self.dt, q=d.qpos[self._arm_qpos].copy(),
+            qd=d.qvel[self._arm_dof].copy(),
+            base_pose=np.array([base[0], base[1], np.arctan2(rot[1, 0], rot[0, 0])]),
+            base_twist=np.zeros(3), ee_pos=d.site_xpos[self._site].copy(),
+            ee_vel=vel[3:].copy(), base_z=float(base[2]), gripper=1.0 - 2.0 * self._opening())
+
+    def _geom_box(self, g: int) -> tuple[np.ndarray, np.ndarray]:
+        """(lo [3], hi [3]) world-axis box over geom g's own bounding box."""
+        rot = self.data.geom_xmat[g].reshape(3, 3)
+        c = self.data.geom_xpos[g] + rot @ self.model.geom_aabb[g, :3]
+        h = np.abs(rot) @ self.model.geom_aabb[g, 3:]
+        return c - h, c + h
+
+    def known_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """World-axis boxes (center [3], half extents [3]) over the scene's collision geoms:
+        every body that is neither the robot nor manipulated by the goal (the floor plane is
+        the region's floor). Small objects are one box each, large ones (tables, baskets,
+        cabinets) one box per geom (their insides stay free); the table's top geoms with their
+        top face lowered by `graze_drop_m`."""
+        m = self.model
+        root = _roots(m)
+        colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        body = m.geom_bodyid
+        keep = (colliding & ~self._robot_body[body] & ~self._mount_body[body]
+                & ~self._intended_body[body] & (m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE))
+        groups: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for g in np.flatnonzero(keep):
+            groups.setdefault(int(root[m.geom_bodyid[g]]), []).append(self._geom_box(int(g)))
+        boxes = []
+        for r, parts in groups.items():
+            lo = np.min([p[0] for p in parts], axis=0)
+            hi = np.max([p[1] for p in parts], axis=0)
+            if float(np.max(hi[:2] - lo[:2])) / 2 <= self.cfg.one_box_half_m:
+                parts = [(lo, hi)]
+            table = m.body(r).name.endswith("_table")
+            for plo, phi in parts:
+                phi = phi.copy()
+                if table and phi[2] >= hi[2] - 1e-6:  # a top geom of the table
+                    phi[2] = max(phi[2] - self.cfg.graze_drop_m, plo[2])
+                boxes.append((0.5 * (plo + phi), 0.5 * (phi - plo)))
+        return boxes
+
+    def scene_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        base = self.data.xpos[self._base_body]
+        lx, ly = self.cfg.scene_reach_lower
+        ux, uy, uz = self.cfg.scene_reach_upper
+        return (np.array([base[0] + lx, base[1] + ly, 0.0]),
+                np.array([base[0] + ux, base[1] + uy, base[2] + uz]))
+
+    def known_scene(self) -> Any:
+        """The shield's scene from the known geometry (`known_boxes`)."""
+        from jepa_shield.shield.scene import Scene
+
+        boxes = [(c.tolist(), h.tolist()) for c, h in self.known_boxes()]
+        lo, hi = self.scene_bounds()
+        return Scene.from_boxes(boxes, lo, hi, stamp=self._t * self.dt)
 
     # ------------------------------------------------------------------ the scripted expert
     @cached_property
