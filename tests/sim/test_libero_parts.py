@@ -117,7 +117,7 @@ def test_plan_orders_knobs_placements_then_closing() -> None:
 
 
 def _expert() -> LiberoExpert:
-    return LiberoExpert(skills=(), hand_rot0=np.eye(3), finger_axis0=0.0, ceiling_m=1.0,
+    return LiberoExpert(skills=(), hand_rot0=np.eye(3), finger_axis0=0.0,
                         ee_speed_mps=0.25, ang_speed_radps=2.5, dt=0.05)
 
 
@@ -172,3 +172,13 @@ def test_subtree_box_covers_every_geom_corner() -> None:
     assert np.all(rel <= half + 1e-9)
     # Over-approximation of the rotated box: at most its own diagonal half-extents per axis.
     assert np.all(half <= 0.08)
+
+
+def test_a_held_object_turns_its_long_side_onto_a_slot() -> None:
+    book = Geometry(half=np.array([0.014, 0.055, 0.067]), center=np.zeros(3))  # long side: own y
+    o = _obs([0.0, 0.0, 0.5], yaw=2.27)
+    # A slot along world y (yaw pi/2): the book's long side is at 2.27 + pi/2; turn by -2.27 mod pi.
+    turn = LiberoExpert._align(o, book, np.pi / 2)
+    assert abs(turn) <= np.pi / 2
+    assert np.cos(2 * (2.27 + np.pi / 2 + turn - np.pi / 2)) == pytest.approx(1.0)
+    assert LiberoExpert._align(o, book, None) == 0.0

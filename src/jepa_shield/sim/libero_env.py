@@ -455,13 +455,9 @@ class LiberoEnv:
         fingers = [m.jnt_bodyid[j] for j in range(m.njnt)
                    if m.joint(j).name.startswith("gripper0_")]
         across = d.xpos[fingers[0]] - d.xpos[fingers[1]]
-        moved = {s.obj for s in self._skills if s.kind == PLACE}
-        tops = [self._body_top(self.env.obj_body_id[n]) for n in self.env.objects_dict
-                if n not in moved]
         return LiberoExpert(
             skills=self._skills, hand_rot0=d.site_xmat[self._site].reshape(3, 3).copy(),
             finger_axis0=float(np.arctan2(across[1], across[0])),
-            ceiling_m=max(tops, default=float(d.site_xpos[self._site][2]) - 0.2) + 0.04,
             ee_speed_mps=self.cfg.ee_speed_mps, ang_speed_radps=self.cfg.ee_ang_speed_radps,
             dt=self.dt)
 
@@ -492,6 +488,33 @@ class LiberoEnv:
             self._geometry[skill] = Geometry(half=h, center=c, joint=joint,
                                              knob=top_knob(m, d, body, c))
         return self._geometry[skill]
+
+    def _target_body(self, sk: Skill) -> int:
+        """The body a PLACE target belongs to (a region's parent object, or the target)."""
+        sites = self.env.object_sites_dict
+        name = sites[sk.target].parent_name if sk.target in sites else sk.target
+        return int(self.env.obj_body_id[name])
+
+    def ceiling(self, k: int) -> float:
+        """World z a carried object's bottom clears: 4 cm over every movable object but itself
+        and over its target's body (a basket's rim, a caddy's walls)."""
+        sk = self._skills[k]
+        tops = [self._body_top(self.env.obj_body_id[n]) for n in self.env.objects_dict
+                if n != sk.obj]
+        return max([*tops, self._body_top(self._target_body(sk))]) + 0.04
+
+    def target_axis(self, k: int) -> float | None:
+        """Yaw of the long side of an elongated target region (a caddy's slot), else None."""
+        sk = self._skills[k]
+        if sk.target not in self.env.object_sites_dict:
+            return None
+        sid = self.model.site(sk.target).id
+        hx, hy = (float(v) for v in self.model.site_size[sid][:2])
+        if max(hx, hy) < 1.5 * min(hx, hy):
+            return None
+        rot = self.data.site_xmat[sid].reshape(3, 3)
+        side = rot[:, 0] if hx >= hy else rot[:, 1]
+        return float(np.arctan2(side[1], side[0]))
 
     def holds(self, pred: Any) -> bool:
         return bool(self.env._eval_predicate([pred.name, *pred.args]))

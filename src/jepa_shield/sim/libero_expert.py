@@ -60,7 +60,8 @@ class ExpertState:
     steps: int = 0  # control steps in the current phase
     attempts: int = 0
     held: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [3] object - tool when grasped
-    yaw0: float = 0.0  # TURN: the tool's yaw when the knob was grasped
+    yaw0: float = 0.0  # the tool's yaw when it grasped
+    turn: float = 0.0  # PLACE: the turn about the vertical that aligns the object with its target
 
     def copy(self) -> ExpertState:
         return replace(self, held=self.held.copy())
@@ -100,7 +101,6 @@ class LiberoExpert:
     skills: tuple[Skill, ...]
     hand_rot0: np.ndarray  # [3, 3] the tool's orientation at reset
     finger_axis0: float  # yaw of the fingers' closing axis at reset, rad
-    ceiling_m: float  # world z the held object's bottom clears when carried
     ee_speed_mps: float
     ang_speed_radps: float
     dt: float
@@ -204,7 +204,9 @@ class LiberoExpert:
         grasp, axis = self.grasp(o, g)
         yaw = self._yaw_for(axis)
         bottom = obj[2] + (g.center[2] - g.half[2])  # upright: the box's bottom in world z
-        carry = self.ceiling_m + (tool[2] - bottom) if s.phase >= 3 else 0.0
+        carry = world.ceiling(s.skill) + (tool[2] - bottom) if s.phase >= 3 else 0.0
+        if s.phase >= 3:  # holding it: turn it to the target's axis on the way
+            yaw = s.yaw0 + s.turn
         if s.phase == 0:  # above the grasp point, open
             # Far from it: stay at least as high as now (rise first, never sweep low).
             far = np.linalg.norm(tool[:2] - grasp[:2]) > 0.03
@@ -218,6 +220,7 @@ class LiberoExpert:
         if s.phase == 2:  # close
             if s.steps >= self.close_steps:
                 s.held = obj - tool
+                s.yaw0, s.turn = yaw, self._align(o, g, world.target_axis(s.skill))
                 s.phase, s.steps = 3, 0
             return self._move(o, tool, 0.0), yaw, 1.0, False
         if s.phase == 3:  # lift straight up
@@ -245,9 +248,18 @@ class LiberoExpert:
         if s.phase == 6:  # release
             self._next(s, s.steps >= self.release_steps)
             return self._move(o, tool, 0.0), yaw, -1.0, False
-        # retreat upwards, then this skill is over
+        # retreat upwards (as far as the arm reaches), then this skill is over
         tgt = np.array([tool[0], tool[1], max(carry, bottom + 0.15)])
-        return self._move(o, tgt), yaw, -1.0, tool[2] > tgt[2] - 2 * self.tol_m
+        return self._move(o, tgt), yaw, -1.0, tool[2] > tgt[2] - 2 * self.tol_m or s.steps > 40
+
+    @staticmethod
+    def _align(o: np.ndarray, g: Geometry, axis: float | None) -> float:
+        """The turn [-pi/2, pi/2) that puts the object's long horizontal side along `axis`
+        (a slot's long side; None: no turn)."""
+        if axis is None:
+            return 0.0
+        long = _yaw(o[7:11]) + (0.0 if g.half[0] >= g.half[1] else np.pi / 2)
+        return _wrap(axis - long, np.pi)
 
     def _knob(self, o: np.ndarray, s: ExpertState, g: Geometry, hand_rot: np.ndarray,
               world: Any) -> tuple[np.ndarray, float, float, bool]:
@@ -275,7 +287,8 @@ class LiberoExpert:
             self._next(s, s.steps >= self.release_steps)
             return self._move(o, tool, 0.0), s.yaw0 + 1.2, -1.0, False
         tgt = np.array([tool[0], tool[1], grasp[2] + 0.12])
-        return self._move(o, tgt), s.yaw0 + 1.2, -1.0, tool[2] > tgt[2] - 2 * self.tol_m
+        up = tool[2] > tgt[2] - 2 * self.tol_m or s.steps > 40
+        return self._move(o, tgt), s.yaw0 + 1.2, -1.0, up
 
     def _push(self, o: np.ndarray, s: ExpertState, g: Geometry,
               world: Any) -> tuple[np.ndarray, float, float, bool]:
