@@ -144,6 +144,7 @@ def test_expert_state_is_part_of_the_snapshot(env) -> None:
     env.reset(task_episodes(SUITE, TASKS[0], 2)[1])
     _expert_steps(env, 30)  # mid-skill: the expert's phase and counters are nonzero
     snap = env.snapshot()
+    env.restore(snap)  # restore before every branch, the first included (docs/libero.md)
     first = _expert_steps(env, 15)
     env.restore(snap)
     assert np.array_equal(_expert_steps(env, 15), first)
@@ -205,8 +206,9 @@ def test_spec_matches_the_composed_model(env) -> None:
 
 
 def test_known_scene_covers_the_scene(env) -> None:
-    """Every collision geom that is neither robot nor manipulated lies inside a scene box, but
-    for the table's top, lowered by graze_drop_m; at rest the robot is admissible in it."""
+    """Every collision geom that is neither robot nor manipulated lies inside the scene's boxes,
+    but for the table's top, lowered by graze_drop_m, and the column over the robot's base; at
+    rest the robot is admissible in it."""
     import mujoco
 
     from jepa_shield.shield.shield import Shield
@@ -223,14 +225,22 @@ def test_known_scene_covers_the_scene(env) -> None:
                       or env._intended_body[body[g]])
              and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
     drop = env.cfg.graze_drop_m
+    base, c = env.data.xpos[env._base_body], env.cfg.base_clear_m
+    column = (np.r_[base[:2] - c, -np.inf], np.r_[base[:2] + c, base[2] + env.cfg.base_clear_up_m])
+    rng = np.random.default_rng(0)
     lowered = 0
+
+    def covered(p: np.ndarray) -> np.ndarray:  # [P] any box holds the point
+        return np.any(np.all((lo[None] <= p[:, None] + 1e-9) & (p[:, None] <= hi[None] + 1e-9),
+                             axis=-1), axis=1)
+
     for g in scene:
         glo, ghi = env._geom_box(g)
-        inside = np.all((lo <= glo + 1e-9) & (ghi <= hi + 1e-9), axis=1)
-        if not inside.any():  # only the table top, by at most graze_drop_m
-            top = ghi.copy()
-            top[2] -= drop + 1e-9
-            assert np.any(np.all((lo <= glo + 1e-9) & (top <= hi + 1e-9), axis=1)), m.geom(g).name
+        pts = rng.uniform(glo, ghi, (200, 3))  # [200, 3] points of the geom's box
+        in_column = np.all((column[0] <= pts) & (pts <= column[1]), axis=1)
+        miss = ~covered(pts) & ~in_column
+        if miss.any():  # only the table top, and there at most graze_drop_m under its top
+            assert np.all(pts[miss, 2] >= ghi[2] - drop - 1e-9), m.geom(g).name
             root = int(body[g])
             while m.body_parentid[root] != 0:
                 root = int(m.body_parentid[root])

@@ -116,6 +116,11 @@ class LiberoConfig:
     # over all its geoms; a larger one (a basket, a table, a cabinet) geom by geom, so that its
     # inside stays free.
     one_box_half_m: float = 0.06
+    # LIBERO mounts the Panda into its table (the base sits 1.7 cm under the living-room table's
+    # top): the scene leaves out the column over the base's footprint, this half width around
+    # the base's origin (its spheres reach 0.15 m), from the floor to this height above it.
+    base_clear_m: float = 0.2
+    base_clear_up_m: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -408,7 +413,8 @@ class LiberoEnv:
         every body that is neither the robot nor manipulated by the goal (the floor plane is
         the region's floor). Small objects are one box each, large ones (tables, baskets,
         cabinets) one box per geom (their insides stay free); the table's top geoms with their
-        top face lowered by `graze_drop_m`."""
+        top face lowered by `graze_drop_m`; the column over the robot's base left out
+        (`base_clear_m`: LIBERO mounts the robot into its table)."""
         m = self.model
         root = _roots(m)
         colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
@@ -429,8 +435,31 @@ class LiberoEnv:
                 phi = phi.copy()
                 if table and phi[2] >= hi[2] - 1e-6:  # a top geom of the table
                     phi[2] = max(phi[2] - self.cfg.graze_drop_m, plo[2])
-                boxes.append((0.5 * (plo + phi), 0.5 * (phi - plo)))
+                boxes += [(0.5 * (a + b), 0.5 * (b - a)) for a, b in self._outside_base(plo, phi)]
         return boxes
+
+    def _outside_base(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Box (lo, hi) less the column over the robot base's footprint: up to four boxes that
+        cover exactly the rest of it (in front, behind, either side)."""
+        base, c = self.data.xpos[self._base_body], self.cfg.base_clear_m
+        clo = np.array([base[0] - c, base[1] - c, -np.inf])
+        chi = np.array([base[0] + c, base[1] + c, base[2] + self.cfg.base_clear_up_m])
+        if np.any(hi <= clo) or np.any(lo >= chi):
+            return [(lo, hi)]
+        out = []
+        if lo[0] < clo[0]:
+            out.append((lo.copy(), np.array([clo[0], hi[1], hi[2]])))
+        if hi[0] > chi[0]:
+            out.append((np.array([chi[0], lo[1], lo[2]]), hi.copy()))
+        x0, x1 = max(lo[0], clo[0]), min(hi[0], chi[0])
+        if lo[1] < clo[1]:
+            out.append((np.array([x0, lo[1], lo[2]]), np.array([x1, clo[1], hi[2]])))
+        if hi[1] > chi[1]:
+            out.append((np.array([x0, chi[1], lo[2]]), np.array([x1, hi[1], hi[2]])))
+        if hi[2] > chi[2]:  # above the column
+            out.append((np.array([x0, max(lo[1], clo[1]), chi[2]]),
+                        np.array([x1, min(hi[1], chi[1]), hi[2]])))
+        return out
 
     def scene_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         base = self.data.xpos[self._base_body]
