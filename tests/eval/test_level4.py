@@ -136,6 +136,7 @@ def test_b7_plans_with_its_own_model_towards_a_training_range_goal(report, tiny_
     text = (out / "README.md").read_text()
     assert "B7's goal images, success frames of training-range episodes" in text
     assert summary["rows"]["B7"]["scorer_degraded_rate"] == 0.0  # the energy scored every step
+    assert summary["tests"]["B5_vs_B7_success"]["pairs"] == 2
 
 
 def test_b7_is_skipped_and_says_why_without_its_own_model(tmp_path):

@@ -784,7 +784,8 @@ def shield_misses(results: list[EpisodeResult]) -> list[dict[str, Any]]:
     return out
 
 
-PAIRS = (("B5", "B3"), ("B5", "B4"), ("B3", "B1"), ("B5", "B1"))
+# B5 vs B7: the paper's additions (e_rob, risk heads, J) against a V-JEPA 2-AC-style planner.
+PAIRS = (("B5", "B3"), ("B5", "B4"), ("B3", "B1"), ("B5", "B1"), ("B5", "B7"))
 
 
 def paired_tests(by_cfg: dict[str, list[EpisodeResult]]) -> dict[str, Any]:
@@ -1029,7 +1030,7 @@ Exact McNemar on the discordant pairs; the difference of rates (A - B, points of
 paired bootstrap interval (pairs resampled together, 10,000 resamples).
 
 {markdown_table(["comparison", "pairs", "A only", "B only", "A %", "B %", "A - B [95% CI]", "exact McNemar p"], test_rows)
- if test_rows else "None: the paired tests compare B5 with B3, B4, B1 and B3 with B1."}
+ if test_rows else "None: the paired tests compare B5 with B3, B4, B1, B7 and B3 with B1."}
 
 ![success and collision](success_collision.png)
 
