@@ -115,3 +115,20 @@ def test_saved_episodes_are_not_reused_under_other_code(whole, tmp_path, monkeyp
     monkeypatch.setattr(level4, "code_digest", lambda: "another tree")
     with pytest.raises(ValueError, match="other settings"):
         run_level4(CFG, tmp_path)
+
+
+def test_the_b1_vs_b3_summary_counts_what_episodes_csv_holds(whole, capsys, monkeypatch):
+    """scripts/b1_vs_b3.py: B1's collision-free successes are its successes without contact."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    out, _ = whole
+    monkeypatch.setattr(sys, "argv", ["b1_vs_b3.py", str(out)])
+    runpy.run_path(str(Path(__file__).parents[2] / "scripts" / "b1_vs_b3.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] == "B1"]
+    free = sum(r["success"] == "True" and r["collision"] == "False" for r in rows)
+    assert f"paired episodes: {CFG.episodes}" in printed
+    assert f"B1 collision-free success: {100 * free / len(rows):.1f}%" in printed
+    assert "exact McNemar p =" in printed and "B3 rung success when tried: F1_STOP" in printed
