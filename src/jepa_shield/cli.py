@@ -183,14 +183,22 @@ def calibrate(
     data: str = typer.Option(..., help="The dataset it was trained on (its calibration split)."),
     alpha: float = typer.Option(0.1, help="Conformal miscoverage: FNR of p_coll rejection <= alpha."),
     delta: float | None = typer.Option(None, help="PAC confidence 1-delta over calibration draws."),
+    j_weights: bool = typer.Option(True, help="Also choose J's weights on the validation split's candidate sets."),
 ) -> None:
-    """Fit head temperatures and the conformal p_coll threshold on the calibration split."""
+    """Fit head temperatures and the conformal p_coll threshold on the calibration split (and J's
+    weights on the validation split's candidate sets)."""
     from jepa_shield.eval.level2 import calibrate_run
+    from jepa_shield.eval.level3 import choose_j_weights
 
     res = calibrate_run(model, data, alpha, delta)
     typer.echo(f"temperatures {res['temperatures']}; conformal threshold "
                f"{res['conformal']['threshold']} ({res['n_pos']} positives of {res['n_calib']}) "
                f"-> {model}/temperatures.json, {model}/conformal.json")  # fmt: skip
+    if j_weights:
+        rec = choose_j_weights(model, data)
+        typer.echo(f"J weights {rec['weights']} (realised cost {rec['objective']} vs "
+                   f"{rec['default_objective']} with the defaults, {rec['sets']} validation sets) "
+                   f"-> {model}/j_weights.json")  # fmt: skip
 
 
 @eval_app.command("level2")
