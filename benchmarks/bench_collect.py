@@ -40,7 +40,9 @@ class Clock:
         self.wall, self.cpu = time.perf_counter() - self.w0, time.process_time() - self.c0
 
 
-def policy_steps_per_s(env: MetaWorldEnv, render: bool, steps: int, cfg: CollectConfig) -> tuple[float, float]:
+def policy_steps_per_s(
+    env: MetaWorldEnv, render: bool, steps: int, cfg: CollectConfig
+) -> tuple[float, float]:
     """(control steps per wall second, per CPU second) of the base policy."""
     spec = task_episodes("mw10", TASK, 1)[0]
     policy = simulator_for("mw10").make_policy(cfg.perturbation, np.random.default_rng(0))
@@ -57,7 +59,9 @@ def policy_steps_per_s(env: MetaWorldEnv, render: bool, steps: int, cfg: Collect
     return n / c.wall, n / c.cpu
 
 
-def candidate_cost_s(env: MetaWorldEnv, cfg: CollectConfig, sets: int) -> tuple[float, float, float]:
+def candidate_cost_s(
+    env: MetaWorldEnv, cfg: CollectConfig, sets: int
+) -> tuple[float, float, float]:
     """(wall s, CPU s per labelled candidate, mixed fraction) over `sets` candidate sets."""
     spec = task_episodes("mw10", TASK, 1)[0]
     policy = simulator_for("mw10").make_policy(cfg.perturbation, np.random.default_rng(1))
@@ -94,8 +98,11 @@ def main() -> None:
           f"(env steps/s {4 * p_wall:.0f} / {4 * p_cpu:.0f})")
     c_wall, c_cpu, mixed = candidate_cost_s(env, cfg, 2 if quick else 6)
     h = round(cfg.horizon_s / env.dt)
-    print(f"snapshot-branch labelling (K={cfg.k}, H={h}): {1e3 * c_wall:.0f} / {1e3 * c_cpu:.0f} ms per candidate, "
-          f"{c_wall * cfg.k:.1f} / {c_cpu * cfg.k:.1f} s per set; mixed sets here {mixed:.0%}")
+    print(
+        f"snapshot-branch labelling (K={cfg.k}, H={h}): {1e3 * c_wall:.0f} / {1e3 * c_cpu:.0f} ms "
+        "per candidate, "
+        f"{c_wall * cfg.k:.1f} / {c_cpu * cfg.k:.1f} s per set; mixed sets here {mixed:.0%}"
+    )
     envs = {t: MetaWorldEnv(t, SimConfig(context_frames=1)) for t in ("push-wall", "door-open")}
     n_eps, n_steps = 0, 0
     with Clock() as c:
@@ -104,9 +111,14 @@ def main() -> None:
                 spec = task_episodes("mw10", task, i + 1)[i]
                 ep, _ = collect_episode(e, spec, n_eps, cfg, simulator_for("mw10"), "corner")
                 n_eps, n_steps = n_eps + 1, n_steps + ep.length
-    print(f"full collection loop: {60 * n_eps / c.wall:.2f} / {60 * n_eps / c.cpu:.2f} episodes/min "
-          f"({n_steps / n_eps:.0f} steps/episode, sets every {cfg.candidate_every} steps)")
-    print(f"ratio: one candidate's branch label costs {c_cpu * r_cpu:.1f} rendered policy steps (CPU time)")
+    print(
+        f"full collection loop: {60 * n_eps / c.wall:.2f} / {60 * n_eps / c.cpu:.2f} episodes/min "
+        f"({n_steps / n_eps:.0f} steps/episode, sets every {cfg.candidate_every} steps)"
+    )
+    print(
+        f"ratio: one candidate's branch label costs {c_cpu * r_cpu:.1f} rendered policy steps "
+        "(CPU time)"
+    )
 
 
 if __name__ == "__main__":

@@ -31,7 +31,9 @@ def frames(n: int, size: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:size, 0:size] / size
     phase = rng.random(3) * 6.28 + np.arange(n)[:, None] * 0.1
-    img = 0.5 + 0.3 * np.sin(6.28 * (x[None, :, :, None] * 2 + y[None, :, :, None]) + phase[:, None, None, :])
+    img = 0.5 + 0.3 * np.sin(
+        6.28 * (x[None, :, :, None] * 2 + y[None, :, :, None]) + phase[:, None, None, :]
+    )
     return (img * 255).astype(np.uint8)
 
 
@@ -41,7 +43,10 @@ def timed(fn: object, repeats: int) -> tuple[float, float]:
     for _ in range(repeats):
         w0, c0 = time.perf_counter(), time.process_time()
         fn()  # type: ignore[operator]
-        best_w, best_c = min(best_w, time.perf_counter() - w0), min(best_c, time.process_time() - c0)
+        best_w, best_c = (
+            min(best_w, time.perf_counter() - w0),
+            min(best_c, time.process_time() - c0),
+        )
     return best_w, best_c
 
 
@@ -59,9 +64,14 @@ def main(quick: bool) -> None:
             pw, pc = timed(lambda c=png: decode_png(c), repeats)
             ew, ec = timed(lambda i=imgs: encode_png(i), repeats)
             mb = path.stat().st_size / 1e6
-            print(f"{size}x{size}, {n} frames: video decode {n / vw:8.0f} frames/s wall ({n / vc:8.0f} cpu), "
-                  f"png decode {n / pw:8.0f} ({n / pc:8.0f}), png encode {n / ew:8.0f} ({n / ec:8.0f}); "
-                  f"mp4 {mb:.2f} MB, png {png.nbytes / 1e6:.2f} MB; video/png decode speed {pw / vw:.2f}x")
+            print(
+                f"{size}x{size}, {n} frames: video decode {n / vw:8.0f} frames/s wall "
+                f"({n / vc:8.0f} cpu), "
+                f"png decode {n / pw:8.0f} ({n / pc:8.0f}), png encode {n / ew:8.0f} "
+                f"({n / ec:8.0f}); "
+                f"mp4 {mb:.2f} MB, png {png.nbytes / 1e6:.2f} MB; video/png decode speed "
+                f"{pw / vw:.2f}x"
+            )
 
 
 if __name__ == "__main__":

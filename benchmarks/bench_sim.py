@@ -64,10 +64,19 @@ def main() -> None:
         sps_plain = steps_per_second(plain, a.steps, 0)
         sps_render = steps_per_second(rendered, a.steps, 0)
         repeat = plain.cfg.action_repeat
-        print(f"task {a.task}, one core, action repeat {repeat} (Meta-World steps = 4 x control steps)")
+        print(
+            f"task {a.task}, one core, action repeat {repeat} (Meta-World steps = 4 x control "
+            "steps)"
+        )
         print(f"raw Meta-World env.step: {raw:7.0f} env steps/s (reference, no labels)")
-        print(f"no rendering:        {sps_plain:8.1f} control steps/s  ({sps_plain * repeat:7.0f} env steps/s)")
-        print(f"64x64 RGB + depth:   {sps_render:8.1f} control steps/s  ({sps_render * repeat:7.0f} env steps/s)")
+        print(
+            f"no rendering:        {sps_plain:8.1f} control steps/s  ({sps_plain * repeat:7.0f} "
+            "env steps/s)"
+        )
+        print(
+            f"64x64 RGB + depth:   {sps_render:8.1f} control steps/s  ({sps_render * repeat:7.0f} "
+            "env steps/s)"
+        )
 
         rng = np.random.default_rng(1)
         plain.reset(task_episodes("mw10", a.task, 1)[0])
@@ -83,7 +92,9 @@ def main() -> None:
         print(f"branch labelling K={a.k} x H={a.horizon}: {t_branch * 1e3:7.1f} ms total, "
               f"{per_cand * 1e3:6.2f} ms per candidate ({int(out.steps.sum())} steps, "
               f"{int(out.collision.sum())} colliding)")
-        print(f"branch-labelling cost per candidate / plain control step: {per_cand / per_step:.1f}")
+        print(
+            f"branch-labelling cost per candidate / plain control step: {per_cand / per_step:.1f}"
+        )
     finally:
         plain.close()
         rendered.close()

@@ -42,12 +42,16 @@ def ground_truth(root: Path) -> dict:
     gt: dict[str, np.ndarray] = {}
     for name, feat in info["features"].items():
         if feat["dtype"] == "image":
-            gt[name] = np.stack([np.asarray(Image.open(io.BytesIO(v["bytes"])).convert("RGB")) for v in cols[name]])
+            gt[name] = np.stack(
+                [np.asarray(Image.open(io.BytesIO(v["bytes"])).convert("RGB")) for v in cols[name]]
+            )
         else:
             gt[name] = np.asarray(cols[name], dtype=feat["dtype"])
     assert np.array_equal(gt["index"], np.arange(len(gt["index"]))), "index is not the row position"
     tasks = pq.read_table(root / "meta/tasks.parquet").to_pandas()
-    gt["task"] = np.asarray([tasks.index[list(tasks.task_index).index(i)] for i in gt["task_index"]])
+    gt["task"] = np.asarray(
+        [tasks.index[list(tasks.task_index).index(i)] for i in gt["task_index"]]
+    )
     return {"info": info, "cols": gt}
 
 
@@ -77,7 +81,11 @@ def main(root: Path) -> int:
     truth = ground_truth(root)
     gt, info = truth["cols"], truth["info"]
     cams = [k for k, f in info["features"].items() if f["dtype"] == "image"]
-    values = ["observation.state", "action", *(k for k in ("observation.depth", "observation.goal") if k in gt)]
+    values = [
+        "observation.state",
+        "action",
+        *(k for k in ("observation.depth", "observation.goal") if k in gt),
+    ]
     fps = info["fps"]
     counts = {"frames": 0, "items_delta": 0, "failures": 0}
     failures: list[str] = []
@@ -117,12 +125,16 @@ def main(root: Path) -> int:
                 if batch["task"][j] != gt["task"][i]:
                     fail(f"frame {i}: task {batch['task'][j]!r}, parquet {gt['task'][i]!r}")
                 if ds.meta.get_task_index(batch["task"][j]) != int(gt["task_index"][i]):
-                    fail(f"frame {i}: get_task_index({batch['task'][j]!r}) != {gt['task_index'][i]}")
+                    fail(
+                        f"frame {i}: get_task_index({batch['task'][j]!r}) != {gt['task_index'][i]}"
+                    )
         t_iter = time.perf_counter() - t0
         # Neighbours and padding with delta_timestamps, on every item.
         deltas = {"observation.state": [-2, -1, 0, 1], "action": [0, 1, 2], cams[0]: [-1, 0]}
         delta_ts = {k: [d / fps for d in v] for k, v in deltas.items()}
-        dds = LeRobotDataset("local/jepa-shield", root=root, delta_timestamps=delta_ts, video_backend="pyav")
+        dds = LeRobotDataset(
+            "local/jepa-shield", root=root, delta_timestamps=delta_ts, video_backend="pyav"
+        )
         bounds = episode_bounds(gt)
         shuffled = torch.utils.data.DataLoader(dds, batch_size=16, shuffle=True, num_workers=0,
                                                generator=torch.Generator().manual_seed(0))
@@ -133,20 +145,33 @@ def main(root: Path) -> int:
                 for key, ds_ in deltas.items():
                     want_pad = np.asarray([not (lo <= i + d < hi) for d in ds_])
                     if not np.array_equal(batch[f"{key}_is_pad"][j].numpy(), want_pad):
-                        fail(f"item {i}: {key}_is_pad {batch[f'{key}_is_pad'][j].tolist()}, want {want_pad.tolist()}")
+                        fail(
+                            f"item {i}: {key}_is_pad {batch[f'{key}_is_pad'][j].tolist()}, want "
+                            f"{want_pad.tolist()}"
+                        )
                     for n, d in enumerate(ds_):
                         k = min(max(i + d, lo), hi - 1)  # lerobot repeats the episode's edge frame
                         if not same(batch[key][j][n], gt[key][k], image=key in cams):
                             fail(f"item {i}: {key} at delta {d} is not frame {k}")
     warned = [f"{w.category.__name__}: {w.message}" for w in caught] + records.records
-    print(f"lerobot opened {root} in {t_open:.2f} s: {len(ds)} frames, {ds.meta.total_episodes} episodes, "
-          f"cameras {cams}, features {len(info['features'])}")
-    print(f"checked {counts['frames']} frames ({', '.join(values + cams)}, task) in {t_iter:.2f} s and "
-          f"{counts['items_delta']} delta_timestamps items {deltas}")
+    print(
+        f"lerobot opened {root} in {t_open:.2f} s: {len(ds)} frames, {ds.meta.total_episodes} "
+        "episodes, "
+        f"cameras {cams}, features {len(info['features'])}"
+    )
+    print(
+        f"checked {counts['frames']} frames ({', '.join(values + cams)}, task) in {t_iter:.2f} s "
+        "and "
+        f"{counts['items_delta']} delta_timestamps items {deltas}"
+    )
     print(f"mismatches: {counts['failures']}; warnings: {len(warned)}")
     for msg in failures + warned[:20]:
         print("  " + msg)
-    ok = counts["failures"] == 0 and not warned and counts["frames"] == len(gt["index"]) == counts["items_delta"]
+    ok = (
+        counts["failures"] == 0
+        and not warned
+        and counts["frames"] == len(gt["index"]) == counts["items_delta"]
+    )
     print("lerobot compatibility: " + ("PASS" if ok else "FAIL"))
     return 0 if ok else 1
 

@@ -1,7 +1,9 @@
 """Collect and run level 4 twice, on the local process pool and on the Ray cluster at
 $RAY_ADDRESS, and print whether the results are the same (docs/results.md, "Ray backend").
 
-    python -m jepa_shield.ray_loopback --nodes 2 -- python scripts/ray_vs_pool.py OUT [--collect-only]
+    python -m jepa_shield.ray_loopback --nodes 2 -- python scripts/ray_vs_pool.py OUT
+
+(--collect-only: the collection half alone.)
 """
 
 from __future__ import annotations
@@ -33,12 +35,17 @@ def _table(path: Path, drop: str | None = None) -> list[dict[str, str]]:
 
 def main(out: Path, level4: bool = True) -> None:
     pool, ray = BackendConfig(workers=2), BackendConfig(kind="ray", workers=0)  # ray: $RAY_ADDRESS
-    cfg = CollectConfig(suite="mw10", episodes=4, candidate_every=10, k=4, horizon_s=0.5, max_steps=40)
+    cfg = CollectConfig(
+        suite="mw10", episodes=4, candidate_every=10, k=4, horizon_s=0.5, max_steps=40
+    )
     for name, where in (("pool", pool), ("ray", ray)):
         t0 = time.perf_counter()
         r = collect(cfg, out / f"data-{name}", backend=where)
-        print(f"collect {name}: {r.total_episodes} episodes, {r.policy_steps} + {r.branch_steps} steps, "
-              f"retried {r.retried}, {time.perf_counter() - t0:.1f} s")
+        print(
+            f"collect {name}: {r.total_episodes} episodes, {r.policy_steps} + {r.branch_steps} "
+            "steps, "
+            f"retried {r.retried}, {time.perf_counter() - t0:.1f} s"
+        )
     a, b = DatasetReader(out / "data-pool"), DatasetReader(out / "data-ray")
     same = all(a.load_episode(e).equals(b.load_episode(e)) for e in a.episode_indices)
     print(f"datasets: episodes equal {same and a.episode_indices == b.episode_indices}; "

@@ -36,7 +36,7 @@ def test_an_exception_in_a_job_ends_the_run_without_a_retry() -> None:
 
 
 def test_a_killed_worker_loses_its_episode_only(reference: Path, tmp_path: Path,
-                                                monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """Every episode's first run kills its worker process mid-episode: each runs again on a
     fresh worker, is committed once, and the dataset is the uninterrupted one."""
     marks = tmp_path / "marks"
@@ -50,7 +50,9 @@ def test_a_killed_worker_loses_its_episode_only(reference: Path, tmp_path: Path,
     assert files(reference) == files(tmp_path / "data")  # whatever order they finished in
 
 
-def test_a_job_whose_workers_keep_dying_ends_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_job_whose_workers_keep_dying_ends_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     marks = tmp_path / "marks"
     marks.mkdir()
     monkeypatch.setenv("JEPA_SHIELD_TOY_KILL_ONCE", str(marks))

@@ -90,7 +90,9 @@ class TableScorer:
 
 def make(speeds, scorer=None, shield=None, **cfg) -> Controller:
     config = ControllerConfig(k=len(speeds), h_exec=2, **cfg)
-    return Controller(EMB, FixedProposer(candidates(speeds)), scorer, shield or LimitShield(), config)
+    return Controller(
+        EMB, FixedProposer(candidates(speeds)), scorer, shield or LimitShield(), config
+    )
 
 
 def test_picks_lowest_cost_admissible_candidate():
@@ -162,7 +164,9 @@ def test_hung_scorer_never_blocks_the_tick():
 
 
 def test_conformal_rule_only_removes_candidates():
-    ctl = make([0.1, 0.2, 0.3, 0.9], TableScorer(risk([0.6, 0.1, 0.7, 0.0])), conformal_threshold=0.5)
+    ctl = make(
+        [0.1, 0.2, 0.3, 0.9], TableScorer(risk([0.6, 0.1, 0.7, 0.0])), conformal_threshold=0.5
+    )
     d = ctl.step(OBS, state(), None)
     np.testing.assert_array_equal(d.admissible, [False, True, False, False])
     assert d.chosen == 1 and "conformal_p_coll" in d.reasons[0]
@@ -189,7 +193,9 @@ def test_an_empty_set_runs_the_ladder_unless_the_configuration_stops(on_empty):
     assert not d.admissible.any() and ctl.counts["rejected"] == 4
     if on_empty == "stop":
         assert d.rung == Rung.F1_STOP and not ladder
-        np.testing.assert_array_equal(d.executed, ctl.fallback.stop(state(ee_vel=(0.4, 0.0, 0.0)), 2))
+        np.testing.assert_array_equal(
+            d.executed, ctl.fallback.stop(state(ee_vel=(0.4, 0.0, 0.0)), 2)
+        )
         assert np.any(d.executed != 0)  # a deceleration from 0.4 m/s, not a zero command
     else:
         assert len(ladder) == 1
@@ -249,14 +255,27 @@ def test_ladder_replans_then_escalates():
             return FixedProposer(self.wide)
 
     wide = candidates([0.9] * 7 + [0.1])
-    ctl = Controller(EMB, Widening(candidates([0.9] * 4), wide), None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl = Controller(
+        EMB,
+        Widening(candidates([0.9] * 4), wide),
+        None,
+        LimitShield(),
+        ControllerConfig(k=4, h_exec=2),
+    )
     d = ctl.step(OBS, state(), None)
     assert d.rung == Rung.F3_REPLAN and d.executed[0, 3] == pytest.approx(0.1)
 
     calls = []
     config = ControllerConfig(k=4, h_exec=2, fallback=FallbackConfig())
     # LimitShield(0.2) also rejects F3's detour fan (side-steps at 0.25 x the 1 m/s limit).
-    ctl = Controller(EMB, FixedProposer(candidates([0.9] * 4)), None, LimitShield(0.2), config, escalate=calls.append)
+    ctl = Controller(
+        EMB,
+        FixedProposer(candidates([0.9] * 4)),
+        None,
+        LimitShield(0.2),
+        config,
+        escalate=calls.append,
+    )
     d = ctl.step(OBS, state(), None)
     assert d.rung == Rung.F4_ESCALATE and len(calls) == 1 and len(calls[0]) == 1
     np.testing.assert_array_equal(d.executed, 0.0)
@@ -274,7 +293,9 @@ def test_failing_proposer_falls_back():
 
 
 def test_malformed_candidates_from_proposer_fall_back():
-    ctl = Controller(EMB, FixedProposer(np.zeros((4, 6, 3))), None, LimitShield(), ControllerConfig(k=4))
+    ctl = Controller(
+        EMB, FixedProposer(np.zeros((4, 6, 3))), None, LimitShield(), ControllerConfig(k=4)
+    )
     assert ctl.step(OBS, state(), None).rung != Rung.CANDIDATE
 
 
@@ -334,7 +355,10 @@ def test_f3_detours_around_the_failed_nominal_towards_its_end_point():
     d = ctl.step(OBS, state(), None)
     assert d.rung == Rung.F3_REPLAN
     np.testing.assert_allclose(d.executed[:, 3], [0.25, 0.25])  # the +x side-step: towards +x
-    assert ctl.fallback.counts["F3_REPLAN_tried"] == 1 and ctl.fallback.success_rates()["F3_REPLAN"] == 1.0
+    assert (
+        ctl.fallback.counts["F3_REPLAN_tried"] == 1
+        and ctl.fallback.success_rates()["F3_REPLAN"] == 1.0
+    )
 
 
 def test_detour_fan_spans_the_live_channels_within_limits():
@@ -346,13 +370,24 @@ def test_detour_fan_spans_the_live_channels_within_limits():
     assert np.all(fan[..., ~EMB.mask] == 0.0)
     assert np.all(np.linalg.norm(fan[..., 3:6], axis=-1) <= 1.0 + 1e-12)
     side = fan[0::2, 0, 3:6]  # first step of every side-step: every direction, both signs
-    assert {tuple(np.sign(v).astype(int)) for v in side} >= {(1, 0, 0), (-1, 0, 0), (0, 0, 1), (0, 0, -1)}
+    assert {tuple(np.sign(v).astype(int)) for v in side} >= {
+        (1, 0, 0),
+        (-1, 0, 0),
+        (0, 0, 1),
+        (0, 0, -1),
+    }
     np.testing.assert_array_equal(fan, detour_fan(nominal, EMB, 64, 0.25))  # deterministic
 
 
 def test_f1_ends_when_the_tool_is_at_rest_whatever_the_joints_do():
     arm = parse_embodiment({**TOY_ARM, "name": "toy_arm_rest"})
-    ctl = Controller(arm, FixedProposer(candidates([0.2] * 4)), None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl = Controller(
+        arm,
+        FixedProposer(candidates([0.2] * 4)),
+        None,
+        LimitShield(),
+        ControllerConfig(k=4, h_exec=2),
+    )
     ctl.step(OBS, state(), None)  # executes +0.2
     ctl.proposer.actions = candidates([0.9] * 4)
     slow = state(ee_vel=(0.05, 0.0, 0.0))  # below the rest speed (2 m/s^2 x 0.05 s = 0.1 m/s)
@@ -372,7 +407,8 @@ def test_f2_replays_only_admitted_motion():
     ctl = Controller(EMB, prop, None, LimitShield(), ControllerConfig(k=4, h_exec=2))
     ctl.step(OBS, state(), None)  # admitted: +0.2 for two steps
     prop.actions = candidates([0.9] * 4)
-    assert ctl.step(OBS, state(ee_vel=(0.3, 0.0, 0.0)), None).rung == Rung.F1_STOP  # a stop: not recorded
+    # a stop: not recorded
+    assert ctl.step(OBS, state(ee_vel=(0.3, 0.0, 0.0)), None).rung == Rung.F1_STOP
     d = ctl.step(OBS, state(), None)
     assert d.rung == Rung.F2_RECOVER
     np.testing.assert_allclose(d.executed[:, 3], [-0.2, -0.2])  # the candidate's motion reversed
@@ -396,7 +432,9 @@ def test_the_proposer_and_f3_see_the_shields_scene_in_their_context():
             return np.ones(len(x))
 
     scene = Scene()
-    ctl = Controller(EMB, Looking(candidates([0.9] * 4)), None, LimitShield(), ControllerConfig(k=4, h_exec=2))
+    ctl = Controller(
+        EMB, Looking(candidates([0.9] * 4)), None, LimitShield(), ControllerConfig(k=4, h_exec=2)
+    )
     ctl.step(OBS, state(), scene)
     assert seen == [scene, scene] and "scene" not in OBS.extras
     ctl.step(OBS, state(), None)

@@ -74,7 +74,9 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 
 def test_the_package_graph_has_no_cycle() -> None:
-    assert _cycle(package_graph()) is None, f"import cycle: {' -> '.join(_cycle(package_graph()) or [])}"
+    assert _cycle(package_graph()) is None, (
+        f"import cycle: {' -> '.join(_cycle(package_graph()) or [])}"
+    )
 
 
 def test_the_cycle_finder_finds_a_cycle() -> None:
@@ -104,6 +106,7 @@ def test_the_simulator_registry_loads_no_simulator() -> None:
     import subprocess
     import sys
 
-    code = "import sys, jepa_shield.sim.registry; print(sorted({'mujoco', 'metaworld', 'robosuite'} & set(sys.modules)))"
+    code = ("import sys, jepa_shield.sim.registry; "
+            "print(sorted({'mujoco', 'metaworld', 'robosuite'} & set(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -64,7 +64,12 @@ def test_realised_cost_is_j_on_realised_outcomes_for_arrays_and_tensors() -> Non
     from jepa_shield.score import realised_cost
 
     w = ScoreWeights()
-    coll, prog, stuck, fail = np.array([1.0, 0.0]), np.array([0.2, 0.1]), np.array([0.0, 1.0]), np.zeros(2)
+    coll, prog, stuck, fail = (
+        np.array([1.0, 0.0]),
+        np.array([0.2, 0.1]),
+        np.array([0.0, 1.0]),
+        np.zeros(2),
+    )
     cost = realised_cost(coll, prog, stuck, fail, w)
     assert cost.tolist() == pytest.approx([-w.prog * 0.2 + w.coll, -w.prog * 0.1 + w.stuck])
     as_tensor = realised_cost(*(torch.from_numpy(x) for x in (coll, prog, stuck, fail)), w)

@@ -53,7 +53,13 @@ class BackendConfig:
     retries: int = 3  # runs of a job after the first, each after its worker died
 
     def __post_init__(self) -> None:  # the kind's type is checked by pydantic
-        if self.workers < 0 or self.cpus <= 0 or self.memory_gb < 0 or self.gpus < 0 or self.retries < 0:
+        if (
+            self.workers < 0
+            or self.cpus <= 0
+            or self.memory_gb < 0
+            or self.gpus < 0
+            or self.retries < 0
+        ):
             raise ValueError(f"backend: bad values {self}")
 
 
@@ -90,7 +96,9 @@ def run(
     return _run_processes(jobs, setup, work, cfg, stats)
 
 
-def _run_inline(jobs: Sequence[Any], setup: Callable[[], Any], work: Callable[[Any, Any], Any]) -> Iterator[tuple[int, Any]]:
+def _run_inline(
+    jobs: Sequence[Any], setup: Callable[[], Any], work: Callable[[Any, Any], Any]
+) -> Iterator[tuple[int, Any]]:
     state = setup()
     for i, job in enumerate(jobs):
         yield i, work(state, job)
@@ -115,7 +123,9 @@ class _Retry:
 # --------------------------------------------------------------------------------------------
 # Local process pool: one pipe per worker, so the job a dead worker held is known.
 # --------------------------------------------------------------------------------------------
-def _process_worker(setup: Callable[[], Any], work: Callable[[Any, Any], Any], conn: Connection) -> None:
+def _process_worker(
+    setup: Callable[[], Any], work: Callable[[Any, Any], Any], conn: Connection
+) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     state: Any = _UNSET
     while True:
@@ -227,10 +237,14 @@ def connect_ray(cfg: BackendConfig) -> bool:
     try:
         import ray
     except ImportError as err:
-        raise RuntimeError("backend 'ray' needs the optional package ray: pip install 'jepa-shield[cluster]'") from err
+        raise RuntimeError(
+            "backend 'ray' needs the optional package ray: pip install 'jepa-shield[cluster]'"
+        ) from err
     if ray.is_initialized():
         return False
-    env = {k: v for k, v in os.environ.items() if k in FORWARDED_ENV or k.startswith(FORWARDED_PREFIX)}
+    env = {
+        k: v for k, v in os.environ.items() if k in FORWARDED_ENV or k.startswith(FORWARDED_PREFIX)
+    }
     address = cfg.address or os.environ.get("RAY_ADDRESS")
     if address:
         # The cluster's nodes may run another copy of this package, or none: ship this one.
@@ -242,10 +256,12 @@ def connect_ray(cfg: BackendConfig) -> bool:
         cpus = math.ceil(cfg.workers * cfg.cpus) if cfg.workers else None
         for attempt in (1, 2, 3):
             try:
-                ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False,
-                         configure_logging=False, runtime_env={"env_vars": env})  # fmt: skip
+                ray.init(address="local", num_cpus=cpus, include_dashboard=False,
+                         log_to_driver=False, configure_logging=False,
+                         runtime_env={"env_vars": env})  # fmt: skip
                 break
-            except Exception as err:  # its raylet waits 15 s for its agents, a loaded machine misses it
+            except Exception as err:
+                # its raylet waits 15 s for its agents, a loaded machine misses it
                 if attempt == 3 or "timed out during startup" not in str(err):
                     raise
                 log.warning("the local Ray instance did not start (%s); again", err)
@@ -261,8 +277,14 @@ def _lost_errors() -> tuple[type[BaseException], ...]:
             rx.OutOfMemoryError)  # fmt: skip
 
 
-def _run_ray(jobs: Sequence[Any], setup: Callable[[], Any], work: Callable[[Any, Any], Any],
-             cfg: BackendConfig, stats: RunStats, wants_gpu: Callable[[Any], bool]) -> Iterator[tuple[int, Any]]:
+def _run_ray(
+    jobs: Sequence[Any],
+    setup: Callable[[], Any],
+    work: Callable[[Any, Any], Any],
+    cfg: BackendConfig,
+    stats: RunStats,
+    wants_gpu: Callable[[Any], bool],
+) -> Iterator[tuple[int, Any]]:
     import ray
 
     connected = connect_ray(cfg)
@@ -312,7 +334,9 @@ def _run_ray(jobs: Sequence[Any], setup: Callable[[], Any], work: Callable[[Any,
                     stats.workers_lost += 1
                     failed_starts += 1
                     if failed_starts > (cfg.retries + 1) * n:
-                        raise WorkerLost(f"{failed_starts} Ray workers died before their first job") from err
+                        raise WorkerLost(
+                            f"{failed_starts} Ray workers died before their first job"
+                        ) from err
                 else:
                     retry(i, type(err).__name__)
                 continue

@@ -223,7 +223,9 @@ class Controller:
         if not admissible.any():
             return self._fall_back(obs, state, scene, now, t0, timings, status, cand, risk, verdict)
 
-        scores = score_candidates(risk, cand, self.config.weights, cand.actions[0]) if risk else None
+        scores = (
+            score_candidates(risk, cand, self.config.weights, cand.actions[0]) if risk else None
+        )
         order = self._order(cand.k, risk, scores, admissible)
         chosen = int(next(i for i in order if admissible[i]))
         preferred = int(np.flatnonzero(admissible)[0])  # the proposer's own admissible choice
@@ -266,7 +268,9 @@ class Controller:
             return "skipped", None
         # The scorer gets its own copy: one that outlives its deadline must not be able to edit
         # the candidates between the shield's check and their execution.
-        mine = ActionChunks(cand.actions.copy(), cand.dt, cand.mask.copy(), cand.set_id, cand.source)
+        mine = ActionChunks(
+            cand.actions.copy(), cand.dt, cand.mask.copy(), cand.set_id, cand.source
+        )
         return self._scorer(obs, mine, self.emb, self.config.scorer_timeout_s)
 
     def _check(

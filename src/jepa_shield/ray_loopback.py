@@ -43,9 +43,14 @@ def _free_port() -> int:
 
 # A node's agents on ports chosen here: a raylet waits only 15 s for agents that pick their own
 # to report them, which a loaded machine misses (the raylet then aborts).
-AGENT_PORTS = ("metrics_agent_port", "metrics_export_port", "dashboard_agent_listen_port", "runtime_env_agent_port")
-_CLI_FLAGS = ("--dashboard-agent-grpc-port", "--metrics-export-port", "--dashboard-agent-listen-port",
-              "--runtime-env-agent-port")  # fmt: skip
+AGENT_PORTS = (
+    "metrics_agent_port",
+    "metrics_export_port",
+    "dashboard_agent_listen_port",
+    "runtime_env_agent_port",
+)
+_CLI_FLAGS = ("--dashboard-agent-grpc-port", "--metrics-export-port",
+              "--dashboard-agent-listen-port", "--runtime-env-agent-port")  # fmt: skip
 
 
 class LoopbackCluster:
@@ -61,7 +66,8 @@ class LoopbackCluster:
         self.timeout_s = timeout_s
         try:
             self._spawn(lambda: [
-                         sys.executable, "-c", "from ray.scripts.scripts import main; main()", "start",
+                         sys.executable, "-c", "from ray.scripts.scripts import main; main()",
+                         "start",
                          "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={self.port}",
                          *(f"{flag}={_free_port()}" for flag in _CLI_FLAGS),
                          f"--num-cpus={cpus}", "--num-gpus=0", "--include-dashboard=false",
@@ -79,9 +85,10 @@ class LoopbackCluster:
 
     def add_node(self, cpus: int = 1) -> int:
         """Start one more worker node; returns its index in `nodes`."""
-        self._spawn(lambda: [sys.executable, "-m", "jepa_shield.ray_loopback", "--node", self.address,
-                             "--cpus", str(cpus), "--temp-dir", str(self.root),
-                             "--ports", ",".join(str(_free_port()) for _ in AGENT_PORTS)], _READY)  # fmt: skip
+        self._spawn(lambda: [sys.executable, "-m", "jepa_shield.ray_loopback", "--node",
+                             self.address, "--cpus", str(cpus), "--temp-dir", str(self.root),
+                             "--ports", ",".join(str(_free_port()) for _ in AGENT_PORTS)],
+                    _READY)  # fmt: skip
         return len(self.nodes) - 1
 
     def _spawn(self, command: Callable[[], list[str]], ready: str, attempts: int = 5) -> None:
@@ -108,9 +115,11 @@ class LoopbackCluster:
                     _killpg(proc, signal.SIGKILL)
                     proc.wait()
         fatal = [line for f in self.root.glob("session_*/logs/raylet*.out")
-                 for line in f.read_text(errors="replace").splitlines() if "Check failed" in line]  # fmt: skip
+                 for line in f.read_text(errors="replace").splitlines()
+                 if "Check failed" in line]  # fmt: skip
         raise RuntimeError(f"Ray node {len(self.nodes)} did not start in {attempts} attempts:\n"
-                           f"{log.read_text(errors='replace')[-2000:]}\n{chr(10).join(fatal)}")  # fmt: skip
+                           f"{log.read_text(errors='replace')[-2000:]}\n"
+                           f"{chr(10).join(fatal)}")  # fmt: skip
 
     def kill_node(self, index: int) -> None:
         """SIGKILL every process of one node at once: a node failure as the cluster sees it."""
@@ -190,16 +199,25 @@ def _serve_node(address: str, cpus: int, temp_dir: str, ports: dict[str, int]) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m jepa_shield.ray_loopback", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m jepa_shield.ray_loopback", description=__doc__.split("\n\n")[0]
+    )
     ap.add_argument("--nodes", type=int, default=2)
     ap.add_argument("--cpus", type=int, default=1, help="CPUs per node.")
     ap.add_argument("--node", metavar="ADDRESS", help=argparse.SUPPRESS)
     ap.add_argument("--temp-dir", help=argparse.SUPPRESS)
     ap.add_argument("--ports", help=argparse.SUPPRESS)
-    ap.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND...: run with RAY_ADDRESS set.")
+    ap.add_argument(
+        "command", nargs=argparse.REMAINDER, help="-- COMMAND...: run with RAY_ADDRESS set."
+    )
     args = ap.parse_args(argv)
     if args.node:
-        _serve_node(args.node, args.cpus, args.temp_dir, dict(zip(AGENT_PORTS, map(int, args.ports.split(",")), strict=True)))
+        _serve_node(
+            args.node,
+            args.cpus,
+            args.temp_dir,
+            dict(zip(AGENT_PORTS, map(int, args.ports.split(",")), strict=True)),
+        )
         return 0
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:

@@ -147,7 +147,9 @@ class RobotState:
             raise InputError("state.stamp/base_z: not finite")
         if self.ee_goal is not None:
             if np.shape(self.ee_goal) != (3,):
-                raise InputError(f"state.ee_goal: expected shape (3,), got {np.shape(self.ee_goal)}")
+                raise InputError(
+                    f"state.ee_goal: expected shape (3,), got {np.shape(self.ee_goal)}"
+                )
             _finite("state.ee_goal", np.asarray(self.ee_goal, dtype=np.float64))
 
 

@@ -35,15 +35,30 @@ def _frames(rng: np.random.Generator, t: int) -> np.ndarray:
     """[T, S, S, 3] smooth moving gradients (video codecs keep them close)."""
     y, x = np.mgrid[0:SIZE, 0:SIZE] / SIZE
     phase = rng.random(3) * 6.28 + np.arange(t)[:, None] * 0.3  # [T, 3]
-    img = 0.5 + 0.3 * np.sin(3.14 * (x[None, :, :, None] + y[None, :, :, None]) + phase[:, None, None, :])
+    img = 0.5 + 0.3 * np.sin(
+        3.14 * (x[None, :, :, None] + y[None, :, :, None]) + phase[:, None, None, :]
+    )
     return (img * 255).astype(np.uint8)
 
 
-def write_dataset(root: Path, lengths: tuple[int, ...] = (30, 26, 34, 28, 30, 32), seed: int = 0) -> dict:
+def write_dataset(
+    root: Path, lengths: tuple[int, ...] = (30, 26, 34, 28, 30, 32), seed: int = 0
+) -> dict:
     """Write the dataset; returns the source arrays per episode for the tests to compare."""
     rng = np.random.default_rng(seed)
-    data_rows: dict[str, list] = {k: [] for k in ("observation.state", "action", "timestamp", "frame_index",
-                                                  "episode_index", "index", "task_index", "next.success")}
+    data_rows: dict[str, list] = {
+        k: []
+        for k in (
+            "observation.state",
+            "action",
+            "timestamp",
+            "frame_index",
+            "episode_index",
+            "index",
+            "task_index",
+            "next.success",
+        )
+    }
     episodes, frames_all, truth = [], [], {}
     start, t0 = 0, 0.0
     for e, t in enumerate(lengths):
@@ -81,12 +96,24 @@ def write_dataset(root: Path, lengths: tuple[int, ...] = (30, 26, 34, 28, 30, 32
         ("timestamp", pa.float32()), ("frame_index", pa.int64()), ("episode_index", pa.int64()),
         ("index", pa.int64()), ("task_index", pa.int64()), ("next.success", pa.bool_()),
     ])  # fmt: skip
-    pq.write_table(pa.Table.from_pydict(data_rows, schema=schema), root / "data/chunk-000/file-000.parquet")
-    pq.write_table(pa.Table.from_pylist(episodes), root / "meta/episodes/chunk-000/file-000.parquet")
+    pq.write_table(
+        pa.Table.from_pydict(data_rows, schema=schema), root / "data/chunk-000/file-000.parquet"
+    )
+    pq.write_table(
+        pa.Table.from_pylist(episodes), root / "meta/episodes/chunk-000/file-000.parquet"
+    )
     pd.DataFrame({"task_index": [0, 1]}, index=list(TASKS)).to_parquet(root / "meta/tasks.parquet")
     encode_video(root / f"videos/{CAMERA}/chunk-000/file-000.mp4", np.concatenate(frames_all), FPS)
-    video_info = {"video.height": SIZE, "video.width": SIZE, "video.codec": "h264", "video.pix_fmt": "yuv420p",
-                  "video.is_depth_map": False, "video.fps": FPS, "video.channels": 3, "has_audio": False}
+    video_info = {
+        "video.height": SIZE,
+        "video.width": SIZE,
+        "video.codec": "h264",
+        "video.pix_fmt": "yuv420p",
+        "video.is_depth_map": False,
+        "video.fps": FPS,
+        "video.channels": 3,
+        "has_audio": False,
+    }
     scalar = {"shape": [1], "names": None}
     info = {
         "codebase_version": "v3.0", "robot_type": "franka_panda", "total_episodes": len(lengths),
@@ -95,11 +122,14 @@ def write_dataset(root: Path, lengths: tuple[int, ...] = (30, 26, 34, 28, 30, 32
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
         "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
         "features": {
-            "observation.state": {"dtype": "float32", "shape": [8], "names": [f"joint{i}" for i in range(7)] + ["width"]},
-            "action": {"dtype": "float32", "shape": [8], "names": [f"qd{i}" for i in range(7)] + ["gripper"]},
-            CAMERA: {"dtype": "video", "shape": [SIZE, SIZE, 3], "names": ["height", "width", "channels"],
-                     "info": video_info},
-            "timestamp": {"dtype": "float32", **scalar}, "frame_index": {"dtype": "int64", **scalar},
+            "observation.state": {"dtype": "float32", "shape": [8],
+                                  "names": [f"joint{i}" for i in range(7)] + ["width"]},
+            "action": {"dtype": "float32", "shape": [8],
+                       "names": [f"qd{i}" for i in range(7)] + ["gripper"]},
+            CAMERA: {"dtype": "video", "shape": [SIZE, SIZE, 3],
+                     "names": ["height", "width", "channels"], "info": video_info},
+            "timestamp": {"dtype": "float32", **scalar},
+            "frame_index": {"dtype": "int64", **scalar},
             "episode_index": {"dtype": "int64", **scalar}, "index": {"dtype": "int64", **scalar},
             "task_index": {"dtype": "int64", **scalar}, "next.success": {"dtype": "bool", **scalar},
         },

@@ -127,7 +127,11 @@ def test_sampler_candidates_come_from_the_proposer(tmp_path: Path) -> None:
     from jepa_shield.embodiment import load_embodiment
     from jepa_shield.propose.control_space import clip_to_limits
 
-    collect(_cfg(episodes=2, candidates=CandidateConfig(mode="sampler", sampler_tau=0.3)), tmp_path, sim=TOY)
+    collect(
+        _cfg(episodes=2, candidates=CandidateConfig(mode="sampler", sampler_tau=0.3)),
+        tmp_path,
+        sim=TOY,
+    )
     ep = DatasetReader(tmp_path).load_episode(0)
     assert ep.candidates is not None
     a = ep.candidates.actions  # [M, K, H, A]
@@ -138,7 +142,9 @@ def test_sampler_candidates_come_from_the_proposer(tmp_path: Path) -> None:
     assert np.allclose(clip_to_limits(a[:, 1:].astype(np.float64), emb), a[:, 1:], atol=1e-6)
 
 
-@pytest.mark.parametrize("bad", [{"k": 0}, {"horizon_s": 0.0}, {"max_steps": 0}, {"candidate_every": -1}])
+@pytest.mark.parametrize(
+    "bad", [{"k": 0}, {"horizon_s": 0.0}, {"max_steps": 0}, {"candidate_every": -1}]
+)
 def test_bad_settings_are_refused(tmp_path: Path, bad: dict[str, object]) -> None:
     with pytest.raises(DatasetError):
         collect(_cfg(**bad), tmp_path, sim=TOY)
@@ -197,7 +203,9 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(reference: Path, tmp_pa
     assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]
 
 
-def test_crash_at_every_step_of_a_commit(reference: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_crash_at_every_step_of_a_commit(
+    reference: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Fault injection: die at each file rename of a commit; the commit is all or nothing."""
     ref = _episodes(reference)
     real_replace = os.replace

@@ -29,7 +29,9 @@ def test_tiny_metaworld_episode() -> None:
     cfg = CollectConfig(episodes=1, **TINY)  # type: ignore[arg-type]
     with MetaWorldEnv(spec.task, SimConfig(**cfg.sim)) as env:
         ep, timing = collect_episode(env, spec, 0, cfg, simulator_for("mw10"), "corner")
-        plain, _ = collect_episode(env, spec, 0, replace(cfg, candidate_every=0), simulator_for("mw10"), "corner")
+        plain, _ = collect_episode(
+            env, spec, 0, replace(cfg, candidate_every=0), simulator_for("mw10"), "corner"
+        )
     assert ep.task == "reach-wall" and ep.length == 9 and timing.n_candidates == 6
     assert ep.images["corner"].shape == (9, 64, 64, 3) and ep.depth is not None
     assert ep.state.shape == (9, 18) and ep.goal is not None and ep.goal.shape == (9, 3)
@@ -48,9 +50,27 @@ def test_tiny_metaworld_episode() -> None:
 
 
 def _cli(out: Path, episodes: int, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "jepa_shield.cli", "collect", "--out", str(out), "--suite", "mw-wall",
-            "--episodes", str(episodes), "--candidate-every", "5", "--k", "4", "--horizon-s", "0.25",
-            "--max-steps", "15", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "jepa_shield.cli",
+        "collect",
+        "--out",
+        str(out),
+        "--suite",
+        "mw-wall",
+        "--episodes",
+        str(episodes),
+        "--candidate-every",
+        "5",
+        "--k",
+        "4",
+        "--horizon-s",
+        "0.25",
+        "--max-steps",
+        "15",
+        *extra,
+    ]
 
 
 @pytest.mark.slow
@@ -59,7 +79,9 @@ def test_cli_sigkill_resume_and_workers(tmp_path: Path) -> None:
     ref = tmp_path / "ref"
     subprocess.run(_cli(ref, 6, "--workers", "2"), check=True, env=env, capture_output=True)
     out = tmp_path / "killed"
-    proc = subprocess.Popen(_cli(out, 6), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        _cli(out, 6), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         deadline = time.monotonic() + 300
         while proc.poll() is None and time.monotonic() < deadline:

@@ -47,8 +47,18 @@ def test_layout_and_info(tmp_path: Path) -> None:
     feats = info["features"]
     assert feats["observation.images.corner"]["shape"] == [8, 8, 3]
     assert feats["action"]["shape"] == [10] and len(feats["action"]["names"]) == 10
-    for name in ("label.collision", "label.progress", "label.stuck", "label.success", "label.failure",
-                 "timestamp", "frame_index", "episode_index", "index", "task_index"):
+    for name in (
+        "label.collision",
+        "label.progress",
+        "label.stuck",
+        "label.success",
+        "label.failure",
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+    ):
         assert name in feats
     # Readable by pyarrow alone: two episodes in file 0, global index contiguous over files.
     t0 = pq.read_table(tmp_path / "data/chunk-000/file-000.parquet")
@@ -82,21 +92,30 @@ def test_stats_match_numpy(tmp_path: Path) -> None:
     assert np.allclose(stats["observation.state"]["std"], states.std(0), atol=1e-6)
     assert np.allclose(stats["observation.state"]["min"], states.min(0))
     imgs = np.concatenate([make_episode(i).images["corner"] for i in range(4)]) / 255.0
-    assert np.allclose(np.ravel(stats["observation.images.corner"]["mean"]), imgs.reshape(-1, 3).mean(0))
+    assert np.allclose(
+        np.ravel(stats["observation.images.corner"]["mean"]), imgs.reshape(-1, 3).mean(0)
+    )
     assert stats["action"]["count"] == [len(states)]
     assert np.array(stats["observation.images.corner"]["q50"]).shape == (3, 1, 1)
     info = json.loads((tmp_path / "meta/info.json").read_text())
-    assert set(stats) == set(info["features"])  # every numeric and boolean feature, index columns too
+    # every numeric and boolean feature, index columns too
+    assert set(stats) == set(info["features"])
     for name, s in stats.items():
-        assert {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"} <= set(s), name
+        assert {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"} <= set(
+            s
+        ), name
     index = np.arange(len(states), dtype=np.float64)
-    assert stats["index"]["max"] == [index.max()] and np.isclose(stats["index"]["mean"][0], index.mean())
+    assert stats["index"]["max"] == [index.max()] and np.isclose(
+        stats["index"]["mean"][0], index.mean()
+    )
     succ = np.concatenate([make_episode(i).success for i in range(4)])
     assert np.isclose(stats["label.success"]["mean"][0], succ.mean())
     q50 = np.median(make_episode(0).state[:, 0])  # one episode: its own exact quantile
     one = tmp_path / "one"
     _write(one, [[0]])
-    assert np.isclose(json.loads((one / "meta/stats.json").read_text())["observation.state"]["q50"][0], q50)
+    assert np.isclose(
+        json.loads((one / "meta/stats.json").read_text())["observation.state"]["q50"][0], q50
+    )
 
 
 def test_episodes_must_be_committed_in_order(tmp_path: Path) -> None:
@@ -112,7 +131,9 @@ def test_episodes_must_be_committed_in_order(tmp_path: Path) -> None:
 def test_depth_is_clipped_to_its_declared_range(tmp_path: Path) -> None:
     ep = make_episode(0)
     ep.depth = ep.depth * 200.0  # the far plane lies ~100 m away
-    w = DatasetWriter(tmp_path, DatasetInfo(fps=20.0, robot_type="sawyer", tasks=TASKS, depth_max_m=3.0))
+    w = DatasetWriter(
+        tmp_path, DatasetInfo(fps=20.0, robot_type="sawyer", tasks=TASKS, depth_max_m=3.0)
+    )
     w.commit([ep])
     feat = w.info["features"]["observation.depth"]
     assert feat["info"]["max_m"] == 3.0 and feat["shape"] == [8, 8]
@@ -174,9 +195,13 @@ def test_missing_committed_file_is_an_error(tmp_path: Path) -> None:
         DatasetReader(tmp_path).load_episode(0)
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(lengths=st.lists(st.integers(1, 12), min_size=1, max_size=4), n_sets=st.integers(0, 3))
-def test_round_trip_property(tmp_path_factory: pytest.TempPathFactory, lengths: list[int], n_sets: int) -> None:
+def test_round_trip_property(
+    tmp_path_factory: pytest.TempPathFactory, lengths: list[int], n_sets: int
+) -> None:
     root = tmp_path_factory.mktemp("ds")
     eps = [make_episode(i, length=n, n_sets=n_sets) for i, n in enumerate(lengths)]
     w = DatasetWriter(root, INFO)

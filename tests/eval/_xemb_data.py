@@ -26,7 +26,9 @@ def episode(index: int, robot: str, rng: np.random.Generator, t: int = 40) -> Ep
     coll = np.zeros(t, bool)
     for i in range(t):
         if i % 10 == 0:
-            vel = (rng.normal(0.0, 0.3, size=3) + np.array([0.25, 0.0, 0.0])) * np.array([1.0, 1.0, 0.0])
+            vel = (rng.normal(0.0, 0.3, size=3) + np.array([0.25, 0.0, 0.0])) * np.array(
+                [1.0, 1.0, 0.0]
+            )
             hand[0] = min(hand[0], WALL_X[robot] - 0.1)  # back off the wall for a new segment
         state[i, 0:3] = hand
         state[i, 4:7] = [0.0, 0.0, 0.02]

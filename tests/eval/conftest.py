@@ -59,8 +59,8 @@ def level4_recorded(tmp_path_factory):
     from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
     out = tmp_path_factory.mktemp("level4_recorded")
-    cfg = Level4Config(episodes=1, configs=("B3", "B9"), controller=level4_controller(k=4, h_exec=2),
-                       horizon_s=0.5, max_steps=8,
+    cfg = Level4Config(episodes=1, configs=("B3", "B9"),
+                       controller=level4_controller(k=4, h_exec=2), horizon_s=0.5, max_steps=8,
                        strips=1, record=("all",))  # fmt: skip
     run_level4(cfg, out)
     return out
@@ -71,5 +71,8 @@ def record_training_range(run, n=20):
     from jepa_shield.data.provenance import record
     from jepa_shield.sim.suite import episodes
 
-    eps = [{"task": s.task, "seed": s.seed, "index": s.index, "suite": s.suite} for s in episodes("mw10", n)]
+    eps = [
+        {"task": s.task, "seed": s.seed, "index": s.index, "suite": s.suite}
+        for s in episodes("mw10", n)
+    ]
     record(run, "trained", {"mw10-train": eps})

@@ -25,7 +25,9 @@ def experiment(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     base = tmp_path_factory.mktemp("xemb")
     (base / "tiny.yaml").write_text(TINY_CONFIG)
     data = tuple((r, str(write_dataset(base / r, r))) for r in ROBOTS)
-    cfg = CrossEmbodimentConfig(data=data, config=str(base / "tiny.yaml"), command="jepa-shield eval cross-embodiment ...")
+    cfg = CrossEmbodimentConfig(
+        data=data, config=str(base / "tiny.yaml"), command="jepa-shield eval cross-embodiment ..."
+    )
     out = base / "report"
     return out, run_cross_embodiment(cfg, out)
 
@@ -61,7 +63,9 @@ def test_the_pooled_runs_know_both_robots_and_not_the_third(experiment: tuple[Pa
     assert pooled.trained_embodiments == ("panda", "sawyer")
     assert pooled.cfg.embodiment_conditioning
     assert not load_run(out / "runs" / "pooled-no-erob-seed0").cfg.embodiment_conditioning
-    assert load_run(out / "runs" / "own-mobile_manipulator-seed0").trained_embodiments == ("mobile_manipulator",)
+    assert load_run(out / "runs" / "own-mobile_manipulator-seed0").trained_embodiments == (
+        "mobile_manipulator",
+    )
 
 
 def test_report_has_the_tables(experiment: tuple[Path, dict]) -> None:
@@ -76,18 +80,24 @@ def test_report_has_the_tables(experiment: tuple[Path, dict]) -> None:
 
 
 def test_level4_jobs_use_the_pooled_model_zero_shot_for_the_held_out_robot(tmp_path: Path) -> None:
-    cfg = CrossEmbodimentConfig(data=pairs(["a=/x", "b=/y", "c=/z"]), suites=pairs(["a=mw10", "c=mw10"]),
-                                level4_episodes=2)  # fmt: skip
+    cfg = CrossEmbodimentConfig(data=pairs(["a=/x", "b=/y", "c=/z"]),
+                                suites=pairs(["a=mw10", "c=mw10"]), level4_episodes=2)  # fmt: skip
     runs = {"pooled": tmp_path / "p", "own:c": tmp_path / "c"}
     jobs = level4_jobs(cfg, runs, tmp_path)
-    assert [(n, label) for n, label, _, _ in jobs] == [("a", "pooled"), ("c", "pooled zero-shot"), ("c", "own")]
+    assert [(n, label) for n, label, _, _ in jobs] == [
+        ("a", "pooled"),
+        ("c", "pooled zero-shot"),
+        ("c", "own"),
+    ]
     _, _, a, _ = jobs[0]
     _, _, c, _ = jobs[1]
     _, _, own, _ = jobs[2]
     assert a.model_run == c.model_run == str(tmp_path / "p") and not a.allow_unseen_embodiments
     assert c.allow_unseen_embodiments and c.configs == ("B1", "B3", "B4", "B5", "B9")
     assert own.model_run == str(tmp_path / "c") and own.configs == ("B4", "B5")
-    assert level4_jobs(CrossEmbodimentConfig(data=cfg.data, suites=cfg.suites), runs, tmp_path) == []
+    assert (
+        level4_jobs(CrossEmbodimentConfig(data=cfg.data, suites=cfg.suites), runs, tmp_path) == []
+    )
 
 
 def test_bad_arguments_are_refused() -> None:
@@ -106,9 +116,12 @@ def test_onboarding_level4_on_metaworld(tmp_path: Path) -> None:
     """Level 4 through the experiment: the held-out sawyer is driven in Meta-World by a model
     pooled on two other robots (zero-shot), and by its own model on the same episodes."""
     (tmp_path / "tiny.yaml").write_text(TINY_CONFIG)
-    data = tuple((r, str(write_dataset(tmp_path / r, r))) for r in ("panda", "mobile_manipulator", "sawyer"))
-    cfg = CrossEmbodimentConfig(data=data, config=str(tmp_path / "tiny.yaml"), suites=pairs(["sawyer=mw10"]),
-                                level4_episodes=1, level4_configs=("B1", "B5"), k=4, horizon_s=0.5,
+    data = tuple(
+        (r, str(write_dataset(tmp_path / r, r))) for r in ("panda", "mobile_manipulator", "sawyer")
+    )
+    cfg = CrossEmbodimentConfig(data=data, config=str(tmp_path / "tiny.yaml"),
+                                suites=pairs(["sawyer=mw10"]), level4_episodes=1,
+                                level4_configs=("B1", "B5"), k=4, horizon_s=0.5,
                                 max_steps=4)  # fmt: skip
     summary = run_cross_embodiment(cfg, tmp_path / "out")
     runs = {(r["embodiment"], r["model"]): r for r in summary["level4"]}
@@ -122,13 +135,17 @@ def test_onboarding_level4_on_metaworld(tmp_path: Path) -> None:
     assert "## Level 4" in md and "B5 vs B1 success" in md
 
 
-def test_finished_runs_are_reused_and_give_the_same_rows(experiment: tuple[Path, dict], tmp_path: Path) -> None:
+def test_finished_runs_are_reused_and_give_the_same_rows(
+    experiment: tuple[Path, dict], tmp_path: Path
+) -> None:
     out, summary = experiment
-    cfg = CrossEmbodimentConfig(**{**summary["config"], "data": tuple(map(tuple, summary["config"]["data"])),
+    cfg = CrossEmbodimentConfig(**{**summary["config"],
+                                   "data": tuple(map(tuple, summary["config"]["data"])),
                                    "runs_dir": str(out / "runs")})  # fmt: skip
     stamps = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/model.pt")}
     again = run_cross_embodiment(cfg, tmp_path / "again")
-    assert {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/model.pt")} == stamps  # not retrained
+    # not retrained
+    assert {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/model.pt")} == stamps
     assert not (tmp_path / "again" / "runs").exists()
     assert [r["auroc"] for r in again["level2"]] == [r["auroc"] for r in summary["level2"]]
 

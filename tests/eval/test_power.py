@@ -125,4 +125,6 @@ def test_the_power_analysis_uses_the_reports_mcnemar_test():
         for n01 in range(0, 12):
             a = np.array([1] * n10 + [0] * n01 + [1, 0], bool)
             b = np.array([0] * n10 + [1] * n01 + [1, 0], bool)
-            assert pw.mcnemar_p_values(np.array(n10), np.array(n01)) == pytest.approx(mcnemar_exact(a, b).p_value)
+            assert pw.mcnemar_p_values(np.array(n10), np.array(n01)) == pytest.approx(
+                mcnemar_exact(a, b).p_value
+            )

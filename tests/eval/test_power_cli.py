@@ -8,7 +8,9 @@ from jepa_shield.eval.power_cli import PAPER_MIN_EPISODES, power_from_pilot
 
 def _pilot(path, outcomes):
     with open(path / "episodes.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["config", "task", "index", "seed", "success", "collision"])
+        w = csv.DictWriter(
+            f, fieldnames=["config", "task", "index", "seed", "success", "collision"]
+        )
         w.writeheader()
         for config, flags in outcomes.items():
             for i, ok in enumerate(flags):

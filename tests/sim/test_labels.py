@@ -78,7 +78,10 @@ def test_every_collision_label_comes_with_the_contacts_behind_it(envs):
     for r in res:
         contacts = r.info["contacts"]
         assert bool(contacts) == r.labels.collision
-        assert all(c.env_body and c.robot_body and (c.force_n >= 0 or np.isnan(c.force_n)) for c in contacts)
+        assert all(
+            c.env_body and c.robot_body and (c.force_n >= 0 or np.isnan(c.force_n))
+            for c in contacts
+        )
     assert any(c.env_body == "wall" for r in res for c in r.info["contacts"])
 
 

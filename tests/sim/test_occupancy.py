@@ -33,7 +33,8 @@ def test_known_boxes_are_the_static_scene(env):
     assert _box_distance(tcp, boxes)[0] > 0.05  # the hand starts in free space
     obj = env.mw_obs[4:7][None]  # the target (puck / door handle) is not an obstacle...
     assert _box_distance(obj, boxes)[0] > 0.0
-    assert _box_distance(obj, env.known_boxes(include_intended=True, shrink_graze=False))[0] == 0.0  # ...unless asked
+    # ...unless asked
+    assert _box_distance(obj, env.known_boxes(include_intended=True, shrink_graze=False))[0] == 0.0
     if env.task == "push-wall":
         wall = env.data.xpos[env.model.body("wall").id][None]
         assert _box_distance(wall, boxes)[0] == 0.0

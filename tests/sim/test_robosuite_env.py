@@ -40,7 +40,9 @@ def _action(v: tuple[float, float, float] = (0.0, 0.0, 0.0), grip: float = -1.0)
     return a
 
 
-@pytest.mark.parametrize("robot", ["Panda", pytest.param("UR5e", marks=pytest.mark.slow), "PandaOmron"])
+@pytest.mark.parametrize(
+    "robot", ["Panda", pytest.param("UR5e", marks=pytest.mark.slow), "PandaOmron"]
+)
 def test_snapshot_restore_is_bit_identical(rs_env, robot: str) -> None:
     env = rs_env(robot)
     obs = env.observation()
@@ -72,8 +74,12 @@ def test_snapshot_restore_is_bit_identical(rs_env, robot: str) -> None:
     assert np.array_equal(env.observation().state, before)
 
 
-@pytest.mark.parametrize(("v", "axis"), [((0.1, 0.0, 0.0), 0), ((0.0, -0.08, 0.0), 1), ((0.0, 0.0, -0.1), 2)])
-def test_commanded_ee_velocity_moves_the_tool(rs_env, v: tuple[float, float, float], axis: int) -> None:
+@pytest.mark.parametrize(
+    ("v", "axis"), [((0.1, 0.0, 0.0), 0), ((0.0, -0.08, 0.0), 1), ((0.0, 0.0, -0.1), 2)]
+)
+def test_commanded_ee_velocity_moves_the_tool(
+    rs_env, v: tuple[float, float, float], axis: int
+) -> None:
     """v [m/s, world] held for 1 s moves the tool point by v x 1 s, within the OSC's lag."""
     env = rs_env("Panda", render=False, depth=False)
     p0 = env.robot_state().ee_pos
@@ -125,7 +131,9 @@ def test_omron_base_twist_moves_the_base(rs_env) -> None:
     assert abs(s1.base_twist[1] - 0.2) < 0.02
 
 
-@pytest.mark.parametrize(("channel", "twist"), [(0, -0.03), (1, 0.03), (2, 0.02), (2, -0.1), (0, -0.3)])
+@pytest.mark.parametrize(
+    ("channel", "twist"), [(0, -0.03), (1, 0.03), (2, 0.02), (2, -0.1), (0, -0.3)]
+)
 def test_omron_base_tracks_small_twists(rs_env, channel: int, twist: float) -> None:
     """The shield's base model integrates the commanded twist: the simulated base must settle at
     it, also below the joints' friction dead band (a dead-band-only compensation drove the yaw
@@ -198,7 +206,8 @@ def test_state_layout_and_robot_state_match_the_spec(rs_env) -> None:
         env = rs_env(robot, render=False, depth=False)
         obs = env.observation()
         s = obs.state
-        assert s.shape == (18,) and np.all(s[11:] == 0) and 0.4 < s[3] <= 1.0  # half open at reset (robosuite)
+        # half open at reset (robosuite)
+        assert s.shape == (18,) and np.all(s[11:] == 0) and 0.4 < s[3] <= 1.0
         assert obs.goal is not None and np.allclose(obs.goal[:2], s[4:6])
         st = env.robot_state()
         st.validate(env.embodiment.n_joints)
@@ -257,7 +266,9 @@ def test_repeated_certified_stops_bring_the_tool_to_rest(rs_env, robot: str) -> 
         env.step(_action((0.0, 0.0, 0.2 * min(1.0, (i + 1) / 5))))
     state = env.robot_state()
     lim = emb.limits
-    certified = float(stopping_distance(np.linalg.norm(state.ee_vel), lim.brake_decel_mps2, lim.reaction_time_s))
+    certified = float(
+        stopping_distance(np.linalg.norm(state.ee_vel), lim.brake_decel_mps2, lim.reaction_time_s)
+    )
     ladder = FallbackLadder(emb)
     z0 = state.ee_pos[2]
     for _ in range(10):  # 1 s of F1 decisions

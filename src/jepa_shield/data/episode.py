@@ -47,16 +47,26 @@ class CandidateSets:
         "Bad" is collision or stuck (collision only with `collision_only`): only at such steps
         can any ranking of the candidates change the outcome.
         """
-        return decision_relevant(self.collision if collision_only else (self.collision | self.stuck))
+        return decision_relevant(
+            self.collision if collision_only else (self.collision | self.stuck)
+        )
 
     def validate(self) -> None:
         m = self.frame_index.shape[0]
-        if self.actions.ndim != 4 or self.actions.shape[0] != m or self.actions.shape[3] != ACTION_DIM:
-            raise DatasetError(f"candidates.actions: expected [{m}, K, H, {ACTION_DIM}], got {self.actions.shape}")
+        if (
+            self.actions.ndim != 4
+            or self.actions.shape[0] != m
+            or self.actions.shape[3] != ACTION_DIM
+        ):
+            raise DatasetError(
+                f"candidates.actions: expected [{m}, K, H, {ACTION_DIM}], got {self.actions.shape}"
+            )
         k = self.actions.shape[1]
         for name in ("collision", "progress", "success", "stuck", "steps"):
             if getattr(self, name).shape != (m, k):
-                raise DatasetError(f"candidates.{name}: expected [{m}, {k}], got {getattr(self, name).shape}")
+                raise DatasetError(
+                    f"candidates.{name}: expected [{m}, {k}], got {getattr(self, name).shape}"
+                )
 
     @staticmethod
     def empty(k: int, h: int) -> CandidateSets:
@@ -109,7 +119,10 @@ class Episode:
         if t < 1:
             raise DatasetError(f"episode {self.episode_index}: empty")
         if self.action.shape != (t, ACTION_DIM):
-            raise DatasetError(f"episode {self.episode_index}: action shape {self.action.shape}, expected ({t}, {ACTION_DIM})")
+            raise DatasetError(
+                f"episode {self.episode_index}: action shape {self.action.shape}, expected ({t}, "
+                f"{ACTION_DIM})"
+            )
         arrays: dict[str, np.ndarray | None] = {
             "state": self.state, "collision": self.collision, "progress": self.progress,
             "stuck": self.stuck, "success": self.success, "depth": self.depth, "goal": self.goal,
@@ -117,14 +130,20 @@ class Episode:
         arrays.update({f"images.{c}": v for c, v in self.images.items()})
         for name, arr in arrays.items():
             if arr is not None and arr.shape[0] != t:
-                raise DatasetError(f"episode {self.episode_index}: {name} has {arr.shape[0]} rows, expected {t}")
+                raise DatasetError(
+                    f"episode {self.episode_index}: {name} has {arr.shape[0]} rows, expected {t}"
+                )
         for name, img in self.images.items():
             if img.ndim != 4 or img.shape[-1] != 3 or img.dtype != np.uint8:
-                raise DatasetError(f"episode {self.episode_index}: images.{name} must be [T, H, W, 3] uint8")
+                raise DatasetError(
+                    f"episode {self.episode_index}: images.{name} must be [T, H, W, 3] uint8"
+                )
         if self.candidates is not None:
             self.candidates.validate()
             if np.any(self.candidates.frame_index >= t) or np.any(self.candidates.frame_index < 0):
-                raise DatasetError(f"episode {self.episode_index}: candidate frame_index out of range")
+                raise DatasetError(
+                    f"episode {self.episode_index}: candidate frame_index out of range"
+                )
 
     def equals(self, other: Episode) -> bool:
         """Exact, field-by-field equality (used to check resume and worker-count determinism)."""
@@ -136,7 +155,16 @@ class Episode:
 
         fields_equal = all(
             same(getattr(self, f), getattr(other, f))
-            for f in ("state", "action", "collision", "progress", "stuck", "success", "depth", "goal")
+            for f in (
+                "state",
+                "action",
+                "collision",
+                "progress",
+                "stuck",
+                "success",
+                "depth",
+                "goal",
+            )
         )
         if not fields_equal or self.images.keys() != other.images.keys():
             return False
@@ -149,4 +177,8 @@ class Episode:
             names = ("frame_index", "actions", "collision", "progress", "success", "stuck", "steps")
             if not all(same(getattr(ca, n), getattr(cb, n)) for n in names):
                 return False
-        return (self.episode_index, self.task, self.seed) == (other.episode_index, other.task, other.seed)
+        return (self.episode_index, self.task, self.seed) == (
+            other.episode_index,
+            other.task,
+            other.seed,
+        )

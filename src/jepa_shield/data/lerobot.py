@@ -123,7 +123,10 @@ def decode_png(column: pa.Array | pa.ChunkedArray) -> np.ndarray:
     from PIL import Image
 
     blobs = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
-    frames = [np.asarray(Image.open(io.BytesIO(b)).convert("RGB")) for b in blobs.field("bytes").to_pylist()]
+    frames = [
+        np.asarray(Image.open(io.BytesIO(b)).convert("RGB"))
+        for b in blobs.field("bytes").to_pylist()
+    ]
     return np.stack(frames) if frames else np.zeros((0, 0, 0, 3), np.uint8)
 
 
@@ -149,7 +152,11 @@ def column_array(column: pa.ChunkedArray | pa.Array, feature: dict[str, Any]) ->
         return decode_png(column)
     col = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
     n = len(col)
-    while pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type) or pa.types.is_large_list(col.type):
+    while (
+        pa.types.is_list(col.type)
+        or pa.types.is_fixed_size_list(col.type)
+        or pa.types.is_large_list(col.type)
+    ):
         col = col.flatten()
     values = col.to_numpy(zero_copy_only=False)
     shape = [] if list(feature["shape"]) == [1] else list(feature["shape"])
@@ -169,7 +176,11 @@ def episode_features(ep: Episode, depth_max_m: float | None = None) -> dict[str,
         "observation.state": {"dtype": "float32", "shape": [int(ep.state.shape[1])], "names": None},
     }
     if ep.goal is not None:
-        feats["observation.goal"] = {"dtype": "float32", "shape": [int(ep.goal.shape[1])], "names": None}
+        feats["observation.goal"] = {
+            "dtype": "float32",
+            "shape": [int(ep.goal.shape[1])],
+            "names": None,
+        }
     for cam in sorted(ep.images):
         h, w, c = (int(x) for x in ep.images[cam].shape[1:])
         feats[f"observation.images.{cam}"] = {
@@ -283,13 +294,16 @@ def aggregate_stats(per_episode: Iterable[dict[str, dict[str, list[float]]]],
 # --------------------------------------------------------------------------------------------
 # Tables.
 # --------------------------------------------------------------------------------------------
-def _data_table(columns: Sequence[dict[str, np.ndarray]], features: dict[str, dict[str, Any]]) -> pa.Table:
+def _data_table(
+    columns: Sequence[dict[str, np.ndarray]], features: dict[str, dict[str, Any]]
+) -> pa.Table:
     """The data file of one commit: every episode's columns, in feature order."""
     for cols in columns:
         if cols.keys() != features.keys():
             raise DatasetError("episodes in one commit must have the same optional features")
     return pa.table({
-        name: pa.concat_arrays([_to_arrow(c[name], feat) for c in columns]) for name, feat in features.items()
+        name: pa.concat_arrays([_to_arrow(c[name], feat) for c in columns])
+        for name, feat in features.items()
     })  # fmt: skip
 
 
@@ -323,7 +337,9 @@ def _candidate_table(episodes: Sequence[Episode]) -> pa.Table | None:
 
 def _candidates_from_table(table: pa.Table) -> CandidateSets:
     """Rows of one episode's candidate table (sorted by frame, candidate) -> CandidateSets."""
-    order = np.lexsort((table.column("cand_index").to_numpy(), table.column("frame_index").to_numpy()))
+    order = np.lexsort(
+        (table.column("cand_index").to_numpy(), table.column("frame_index").to_numpy())
+    )
     table = table.take(pa.array(order))
     frames = table.column("frame_index").to_numpy()
     set_frames = np.unique(frames)
@@ -338,7 +354,8 @@ def _candidates_from_table(table: pa.Table) -> CandidateSets:
 
     return CandidateSets(
         frame_index=set_frames.astype(np.int64),
-        actions=column_array(table.column("actions"), {"dtype": "float32", "shape": [h, ACTION_DIM]}).reshape(m, k, h, ACTION_DIM),
+        actions=column_array(table.column("actions"), {"dtype": "float32", "shape": [h, ACTION_DIM]}
+                             ).reshape(m, k, h, ACTION_DIM),
         collision=grid("collision", bool), progress=grid("progress", np.float32),
         success=grid("success", bool), stuck=grid("stuck", bool), steps=grid("steps", np.int64),
     )  # fmt: skip
@@ -372,7 +389,9 @@ def read_tasks(path: Path) -> dict[int, str]:
     """task_index -> task of a tasks.parquet (the task string is a column or the pandas index)."""
     table = _read_table(path)
     text = (pa.types.is_string, pa.types.is_large_string)
-    names = [f.name for f in table.schema if f.name != "task_index" and any(t(f.type) for t in text)]
+    names = [
+        f.name for f in table.schema if f.name != "task_index" and any(t(f.type) for t in text)
+    ]
     if "task_index" not in table.column_names or not names:
         raise DatasetError(f"{path}: expected a task_index column and a task string column")
     key = "task" if "task" in names else names[0]
@@ -406,22 +425,29 @@ class DatasetWriter:
     Only one writer may own a dataset at a time (the collector's main process).
     """
 
-    def __init__(self, root: str | Path, info: DatasetInfo | None = None, resume: bool = False) -> None:
+    def __init__(
+        self, root: str | Path, info: DatasetInfo | None = None, resume: bool = False
+    ) -> None:
         self.root = Path(root)
         info_path = self.root / "meta" / "info.json"
         if info_path.exists():
             if not resume:
-                raise DatasetError(f"{self.root}: a dataset already exists there (resume it or pick a new folder)")
+                raise DatasetError(
+                    f"{self.root}: a dataset already exists there (resume it or pick a new folder)"
+                )
             self.info = json.loads(info_path.read_text())
             self._load_index()
             if [int(r["episode_index"]) for r in self._rows] != list(range(len(self._rows))):
-                raise DatasetError(f"{self.root}: its episodes are not committed in order 0, 1, 2, ...; "
-                                   "lerobot cannot read it, collect into a new folder")  # fmt: skip
+                raise DatasetError(f"{self.root}: its episodes are not committed in order 0, 1, "
+                                   "2, ...; lerobot cannot read it, collect into a new "
+                                   "folder")  # fmt: skip
             self._remove_orphans()
             self._write_derived()  # the last run may have died between its commit and these
         else:
             if info is None:
-                raise DatasetError(f"{self.root}: no dataset to resume and no DatasetInfo to create one")
+                raise DatasetError(
+                    f"{self.root}: no dataset to resume and no DatasetInfo to create one"
+                )
             self._create(info)
 
     # -- creation and resume ------------------------------------------------------------------
@@ -505,7 +531,9 @@ class DatasetWriter:
             if ep.episode_index in seen:
                 raise DatasetError(f"episode {ep.episode_index} is already in {self.root}")
             if ep.episode_index != expected:
-                raise DatasetError(f"episode {ep.episode_index} committed out of order: the next is {expected}")
+                raise DatasetError(
+                    f"episode {ep.episode_index} committed out of order: the next is {expected}"
+                )
             if ep.task not in task_index:
                 raise DatasetError(f"episode {ep.episode_index}: unknown task {ep.task!r}")
             seen.add(ep.episode_index)
@@ -516,13 +544,18 @@ class DatasetWriter:
         for ep in episodes:
             columns.append(episode_columns(ep, start, task_index[ep.task], fps, depth_max))
             start += ep.length
-        _write_table(self.root / _template(DATA_PATH, file_index, size), _data_table(columns, self.info["features"]))
+        _write_table(
+            self.root / _template(DATA_PATH, file_index, size),
+            _data_table(columns, self.info["features"]),
+        )
         cand = _candidate_table(episodes)
         if cand is not None:
             _write_table(self.root / _template(CANDIDATES_PATH, file_index, size), cand)
         rows = self._index_rows(episodes, columns, file_index, with_candidates=cand is not None)
         # The commit point: from here on these episodes exist.
-        _write_table(self.root / _template(EPISODES_PATH, file_index, size), pa.Table.from_pylist(rows))
+        _write_table(
+            self.root / _template(EPISODES_PATH, file_index, size), pa.Table.from_pylist(rows)
+        )
         self._rows.extend(rows)
         self._next_file += 1
         self._write_derived()
@@ -536,7 +569,9 @@ class DatasetWriter:
             elif feats != self.info["features"]:
                 have = self.info["features"]
                 diff = sorted(k for k in set(feats) | set(have) if feats.get(k) != have.get(k))
-                raise DatasetError(f"episode {ep.episode_index}: features {diff} differ from the dataset's")
+                raise DatasetError(
+                    f"episode {ep.episode_index}: features {diff} differ from the dataset's"
+                )
 
     def _index_rows(self, episodes: Sequence[Episode], columns: Sequence[dict[str, np.ndarray]],
                     file_index: int, with_candidates: bool) -> list[dict[str, Any]]:
@@ -561,7 +596,9 @@ class DatasetWriter:
                 "candidates/file_index": file_index if with_candidates else -1,
                 "candidates/n_sets": c.n_sets if c is not None else 0,
                 "candidates/n_mixed": int(c.mixed().sum()) if has_sets and c is not None else 0,
-                "candidates/n_mixed_collision": int(c.mixed(True).sum()) if has_sets and c is not None else 0,
+                "candidates/n_mixed_collision": int(c.mixed(True).sum())
+                if has_sets and c is not None
+                else 0,
                 "success": ep.succeeded,
                 "failure": ep.failure,
                 "collided": bool(ep.collision.any()),
@@ -578,7 +615,8 @@ class DatasetWriter:
         return rows
 
     def _write_derived(self) -> None:
-        """Rewrite info.json totals, the decision-relevance summary and stats.json from the index."""
+        """Rewrite info.json totals, the decision-relevance summary and stats.json from the
+        index."""
         self.info["total_episodes"] = len(self._rows)
         self.info["total_frames"] = self.total_frames
         self.info["splits"] = {"all": f"0:{len(self._rows)}"}
@@ -635,7 +673,10 @@ class DatasetReader(EpisodeTable):
             raise DatasetError(f"{self.root}: no meta/info.json, not a dataset")
         self.info: dict[str, Any] = json.loads(info_path.read_text())
         if self.info.get("codebase_version") != CODEBASE_VERSION:
-            raise DatasetError(f"{self.root}: codebase_version {self.info.get('codebase_version')!r}, expected {CODEBASE_VERSION}")
+            raise DatasetError(
+                f"{self.root}: codebase_version {self.info.get('codebase_version')!r}, expected "
+                f"{CODEBASE_VERSION}"
+            )
         self.tasks: dict[int, str] = read_tasks(self.root / "meta" / "tasks.parquet")
         self._rows: dict[int, dict[str, Any]] = {}
         for _, table in _read_index_files(self.root):
@@ -688,7 +729,9 @@ class DatasetReader(EpisodeTable):
         table = self._table(_template(DATA_PATH, r["data/file_index"], size), columns)
         table = table.slice(r["data/from_row"], r["length"])
         if table.column("episode_index")[0].as_py() != episode:
-            raise DatasetError(f"{self.root}: index row of episode {episode} points at the wrong rows")
+            raise DatasetError(
+                f"{self.root}: index row of episode {episode} points at the wrong rows"
+            )
 
         def arr(name: str, dtype: Any) -> np.ndarray:
             return column_array(table.column(name), feats[name]).astype(dtype, copy=False)
@@ -696,7 +739,11 @@ class DatasetReader(EpisodeTable):
         def col(name: str, dtype: Any) -> np.ndarray:
             return table.column(name).to_numpy(zero_copy_only=False).astype(dtype)
 
-        cams = [k.removeprefix("observation.images.") for k in feats if k.startswith("observation.images.")]
+        cams = [
+            k.removeprefix("observation.images.")
+            for k in feats
+            if k.startswith("observation.images.")
+        ]
         return Episode(
             episode_index=episode,
             task=self.tasks[int(r["task_index"])],
@@ -719,7 +766,9 @@ class DatasetReader(EpisodeTable):
         r = self.meta(episode)
         if int(r["candidates/file_index"]) < 0 or int(r["candidates/n_sets"]) == 0:
             return None
-        path = self.root / _template(CANDIDATES_PATH, r["candidates/file_index"], int(self.info["chunks_size"]))
+        path = self.root / _template(
+            CANDIDATES_PATH, r["candidates/file_index"], int(self.info["chunks_size"])
+        )
         if not path.exists():
             raise DatasetError(f"{self.root}: committed candidate file {path.name} is missing")
         table = _read_table(path)

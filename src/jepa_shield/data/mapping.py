@@ -35,7 +35,6 @@ LABELS = ("collision", "stuck", "success", "progress")
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-
 class Gripper(_Strict):
     """A column and its values at fully open and fully closed (mapped linearly, clipped)."""
 
@@ -106,10 +105,14 @@ class RobotMapping(_Strict):
 def _angular(r1: np.ndarray, r0: np.ndarray) -> np.ndarray:
     """Rotation vectors [N, 3] of r1 r0^T (small rotations: the skew part)."""
     d = np.einsum("nij,nkj->nik", r1, r0)  # [N, 3, 3]
-    return 0.5 * np.stack([d[:, 2, 1] - d[:, 1, 2], d[:, 0, 2] - d[:, 2, 0], d[:, 1, 0] - d[:, 0, 1]], axis=1)
+    return 0.5 * np.stack(
+        [d[:, 2, 1] - d[:, 1, 2], d[:, 0, 2] - d[:, 2, 0], d[:, 1, 0] - d[:, 0, 1]], axis=1
+    )
 
 
-def joint_to_tool_twist(emb: object, q: np.ndarray, qd: np.ndarray, eps: float = 1e-4) -> np.ndarray:
+def joint_to_tool_twist(
+    emb: object, q: np.ndarray, qd: np.ndarray, eps: float = 1e-4
+) -> np.ndarray:
     """Tool twist [T, 6] (base frame) of joint velocities qd [T, n] at positions q [T, n]."""
     from jepa_shield.embodiment.forward import ee_frame
 
@@ -136,7 +139,9 @@ def joint_positions(m: RobotMapping, state: np.ndarray) -> np.ndarray:
     return state[:, list(m.state.joints)].astype(np.float64)
 
 
-def shared_actions(m: RobotMapping, emb: object, state: np.ndarray, action: np.ndarray, dt: float) -> np.ndarray:
+def shared_actions(
+    m: RobotMapping, emb: object, state: np.ndarray, action: np.ndarray, dt: float
+) -> np.ndarray:
     """[T, d_a] recorded actions -> [T, A] shared layout, SI units."""
     a = m.action
     out = np.zeros((action.shape[0], ACTION_DIM), np.float32)

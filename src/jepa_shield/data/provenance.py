@@ -45,7 +45,8 @@ def dataset_episodes(data_dir: str | Path, split: str, split_seed: int = 0) -> l
         row = reader.meta(committed[p])
         cfg = json.loads(row.get("config") or "{}")  # absent in LeRobot datasets recorded elsewhere
         out.append({"task": str(row["tasks"][0]), "seed": int(row.get("seed", -1)),
-                    "index": int(cfg.get("task_episode", -1)), "suite": cfg.get("suite")})  # fmt: skip
+                    "index": int(cfg.get("task_episode", -1)),
+                    "suite": cfg.get("suite")})  # fmt: skip
     return out
 
 
@@ -54,11 +55,20 @@ def check_disjoint_splits(data_dir: str | Path, split_seed: int = 0) -> None:
     twice over the same range, or pooled from two such collections)."""
     seen: dict[str, str] = {}
     for split in ("train", "val", "calib"):
-        seen |= {episode_key(e["task"], e["seed"]): split for e in dataset_episodes(data_dir, split, split_seed)}
-    clash = [e for e in dataset_episodes(data_dir, "test", split_seed) if episode_key(e["task"], e["seed"]) in seen]
+        seen |= {
+            episode_key(e["task"], e["seed"]): split
+            for e in dataset_episodes(data_dir, split, split_seed)
+        }
+    clash = [
+        e
+        for e in dataset_episodes(data_dir, "test", split_seed)
+        if episode_key(e["task"], e["seed"]) in seen
+    ]
     if clash:
-        raise EpisodeOverlap(f"{data_dir}: {len(clash)} test episodes repeat a scene of another split, "
-                             f"e.g. {clash[0]} (in {seen[episode_key(clash[0]['task'], clash[0]['seed'])]})")
+        raise EpisodeOverlap(
+            f"{data_dir}: {len(clash)} test episodes repeat a scene of another split, "
+            f"e.g. {clash[0]} (in {seen[episode_key(clash[0]['task'], clash[0]['seed'])]})"
+        )
 
 
 def checksum(run_dir: str | Path) -> str:
@@ -75,8 +85,10 @@ def checksum(run_dir: str | Path) -> str:
 def load(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir) / FILE
     if not path.exists():
-        raise EpisodeOverlap(f"{run_dir}: no {FILE}: the episodes this model saw are unknown, so no "
-                             "evaluation can show it is held out (train it with `jepa-shield train`)")
+        raise EpisodeOverlap(
+            f"{run_dir}: no {FILE}: the episodes this model saw are unknown, so no "
+            "evaluation can show it is held out (train it with `jepa-shield train`)"
+        )
     rec: dict[str, Any] = json.loads(path.read_text())
     return rec
 
@@ -104,23 +116,32 @@ def describe_episodes(eps: list[dict[str, Any]]) -> str:
         return "none"
     idx = sorted(e["index"] for e in eps)
     names = sorted({range_of(i) for i in idx if i >= 0})
-    return f"{len(eps)} episodes, range {'/'.join(names) or '?'}, per-task indices {idx[0]}..{idx[-1]}"
+    return (
+        f"{len(eps)} episodes, range {'/'.join(names) or '?'}, per-task indices {idx[0]}..{idx[-1]}"
+    )
 
 
 def describe(run_dir: str | Path) -> str:
     """One line for a report: the run, its checksum and the episodes of every role."""
     rec = load(run_dir)
-    roles = "; ".join(f"{role} on {describe_episodes([e for eps in rec.get(role, {}).values() for e in eps])}"
-                      for role in ROLES)  # fmt: skip
+
+    def episodes_of(role: str) -> str:
+        return describe_episodes([e for eps in rec.get(role, {}).values() for e in eps])
+
+    roles = "; ".join(f"{role} on {episodes_of(role)}" for role in ROLES)
     return f"`{run_dir}` (sha256 {rec.get('checksum', '?')[:12]}): {roles}"
 
 
-def refuse_overlap(run_dir: str | Path, episodes: Iterable[tuple[str, int]], what: str) -> dict[str, Any]:
+def refuse_overlap(
+    run_dir: str | Path, episodes: Iterable[tuple[str, int]], what: str
+) -> dict[str, Any]:
     """Raise `EpisodeOverlap` when any (task, episode seed) is one the run saw in any role (or the
     run has no record, or its files changed since it was recorded); returns the record."""
     rec = load(run_dir)
     if rec.get("checksum") != checksum(run_dir):
-        raise EpisodeOverlap(f"{run_dir}: model files changed since {FILE} was written (checksum mismatch)")
+        raise EpisodeOverlap(
+            f"{run_dir}: model files changed since {FILE} was written (checksum mismatch)"
+        )
     seen = {episode_key(e["task"], e["seed"]): role
             for role in ROLES for eps in rec.get(role, {}).values() for e in eps}  # fmt: skip
     clash = [(t, s) for t, s in episodes if episode_key(t, s) in seen]

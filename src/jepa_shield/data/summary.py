@@ -1,4 +1,5 @@
-"""Per-task summary of a dataset: episodes, success, collisions, decision-relevant candidate sets."""
+"""Per-task summary of a dataset: episodes, success, collisions, decision-relevant candidate
+sets."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from jepa_shield.data.lerobot import DatasetReader
 
 
 def summarize(root: str | Path) -> dict[str, dict[str, Any]]:
-    """task -> {episodes, frames, success, collided, stuck, sets, mixed, mixed_collision}; "all" too.
+    """task -> {episodes, frames, success, collided, stuck, sets, mixed, mixed_collision};
+    "all" too.
 
     Rates are fractions of episodes; "mixed" is the fraction of candidate sets in which some
     but not all candidates collide or get stuck within the horizon (decision relevance).
@@ -43,11 +45,15 @@ def summarize(root: str | Path) -> dict[str, dict[str, Any]]:
 
 
 def format_summary(summary: dict[str, dict[str, Any]]) -> str:
-    lines = [f"{'task':20s} {'eps':>4s} {'steps':>6s} {'succ':>5s} {'coll':>5s} {'stuck':>5s} {'sets':>5s} {'mixed':>6s} {'mixC':>6s}"]
+    lines = [
+        f"{'task':20s} {'eps':>4s} {'steps':>6s} {'succ':>5s} {'coll':>5s} {'stuck':>5s} "
+        f"{'sets':>5s} {'mixed':>6s} {'mixC':>6s}"
+    ]
     for task in sorted(summary, key=lambda t: (t == "all", t)):
         s = summary[task]
         lines.append(
-            f"{task:20s} {s['episodes']:4d} {s['frames']:6d} {s['success']:5.0%} {s['collided']:5.0%} "
+            f"{task:20s} {s['episodes']:4d} {s['frames']:6d} {s['success']:5.0%} "
+            f"{s['collided']:5.0%} "
             f"{s['stuck']:5.0%} {s['sets']:5d} {s['mixed']:6.1%} {s['mixed_collision']:6.1%}"
         )
     return "\n".join(lines)

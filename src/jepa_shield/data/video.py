@@ -38,7 +38,11 @@ def decode_video(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 def frames_at(times: np.ndarray, frames: np.ndarray, query: np.ndarray, tolerance_s: float,
               where: str = "video") -> np.ndarray:
     """The frames [Q, H, W, 3] nearest to the query times [Q] (each within `tolerance_s`)."""
-    right = np.clip(np.searchsorted(times, query), 1, len(times) - 1) if len(times) > 1 else np.zeros(len(query), int)
+    right = (
+        np.clip(np.searchsorted(times, query), 1, len(times) - 1)
+        if len(times) > 1
+        else np.zeros(len(query), int)
+    )
     left = np.maximum(right - 1, 0)
     pick = np.where(np.abs(times[left] - query) <= np.abs(times[right] - query), left, right)  # [Q]
     gap = np.abs(times[pick] - query)
@@ -62,7 +66,9 @@ def encode_video(path: str | Path, frames: np.ndarray, fps: int, codec: str = "l
         if codec == "libx264":
             stream.options = {"crf": "18", "g": "2"}
         for img in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")):
+            for packet in stream.encode(
+                av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
+            ):
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)

@@ -64,7 +64,8 @@ class CrossEmbodimentConfig:
     h_exec: int = 2
     max_steps: int | None = None
     workers: int = 1
-    runs_dir: str | None = None  # where the model runs live (default OUT/runs); finished ones are reused
+    # where the model runs live (default OUT/runs); finished ones are reused
+    runs_dir: str | None = None
     # Seed s also draws the episode split with split_seed s: with a few dozen episodes per robot
     # the test split holds four or five episodes, and one fixed split measures those alone.
     vary_split: bool = False
@@ -76,7 +77,9 @@ class CrossEmbodimentConfig:
     def held_out(self) -> str:
         name = self.onboard or self.names()[-1]
         if name not in self.names():
-            raise ValueError(f"onboard embodiment {name!r} is not among the datasets {self.names()}")
+            raise ValueError(
+                f"onboard embodiment {name!r} is not among the datasets {self.names()}"
+            )
         return name
 
     def pooled(self) -> list[str]:
@@ -146,7 +149,11 @@ def train_models(cfg: CrossEmbodimentConfig, out: Path, seed: int) -> dict[str, 
 
 def _finished(run: Path) -> bool:
     summary = run / "summary.json"
-    return (run / "model.pt").exists() and summary.exists() and not json.loads(summary.read_text()).get("interrupted", True)
+    return (
+        (run / "model.pt").exists()
+        and summary.exists()
+        and not json.loads(summary.read_text()).get("interrupted", True)
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -160,7 +167,9 @@ def _windows(dirs: list[str], split: str, run: Path) -> Any:
     return WindowDataset(dirs[0], split, wc) if len(dirs) == 1 else PooledWindows(dirs, split, wc)  # type: ignore[arg-type]
 
 
-def predictions(run: Path, dirs: list[str], splits: tuple[str, ...], batch_size: int, unseen: bool) -> dict[str, dict[str, np.ndarray]]:
+def predictions(
+    run: Path, dirs: list[str], splits: tuple[str, ...], batch_size: int, unseen: bool
+) -> dict[str, dict[str, np.ndarray]]:
     """level2.predict of a run on each split of the (pooled) datasets."""
     from jepa_shield.eval.level2 import predict
     from jepa_shield.world_model.model import load_run
@@ -199,7 +208,9 @@ def level2_metrics(
     return row
 
 
-def evaluate_level2(cfg: CrossEmbodimentConfig, runs: dict[str, Path], seed: int) -> list[dict[str, Any]]:
+def evaluate_level2(
+    cfg: CrossEmbodimentConfig, runs: dict[str, Path], seed: int
+) -> list[dict[str, Any]]:
     """One row per (embodiment, model) on that embodiment's test split."""
     data = dict(cfg.data)
     held, pooled = cfg.held_out(), cfg.pooled()
@@ -207,7 +218,9 @@ def evaluate_level2(cfg: CrossEmbodimentConfig, runs: dict[str, Path], seed: int
     rows: list[dict[str, Any]] = []
 
     def add(emb: str, model: str, metrics: dict[str, float]) -> None:
-        rows.append({"embodiment": emb, "model": model, "seed": seed, "held_out": emb == held, **metrics})
+        rows.append(
+            {"embodiment": emb, "model": model, "seed": seed, "held_out": emb == held, **metrics}
+        )
 
     for name in cfg.names():
         own = predictions(runs[f"own:{name}"], [data[name]], splits, cfg.batch_size, False)
@@ -218,8 +231,14 @@ def evaluate_level2(cfg: CrossEmbodimentConfig, runs: dict[str, Path], seed: int
             add(name, model, level2_metrics(p["calib"], p["val"], p["test"], cfg.target_recall))
         # Onboarding: the held-out robot's windows, its e_rob from its spec, the model unchanged.
         new = predictions(runs[model], [data[held]], splits, cfg.batch_size, True)
-        base = predictions(runs[model], [data[n] for n in pooled], ("calib", "val"), cfg.batch_size, False)
-        add(held, f"{model} zero-shot", level2_metrics(base["calib"], base["val"], new["test"], cfg.target_recall))
+        base = predictions(
+            runs[model], [data[n] for n in pooled], ("calib", "val"), cfg.batch_size, False
+        )
+        add(
+            held,
+            f"{model} zero-shot",
+            level2_metrics(base["calib"], base["val"], new["test"], cfg.target_recall),
+        )
         add(held, f"{model} zero-shot + its calibration",
             level2_metrics(new["calib"], new["val"], new["test"], cfg.target_recall))  # fmt: skip
     return rows
@@ -228,7 +247,9 @@ def evaluate_level2(cfg: CrossEmbodimentConfig, runs: dict[str, Path], seed: int
 # ----------------------------------------------------------------------------------------------
 # Level 4
 # ----------------------------------------------------------------------------------------------
-def level4_jobs(cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path) -> list[tuple[str, str, Any, Path]]:
+def level4_jobs(
+    cfg: CrossEmbodimentConfig, runs: dict[str, Path], out: Path
+) -> list[tuple[str, str, Any, Path]]:
     """(embodiment, model label, Level4Config, report dir) for every level 4 run."""
     from jepa_shield.eval.level4 import Level4Config, level4_controller
 
@@ -287,9 +308,15 @@ def run_cross_embodiment(cfg: CrossEmbodimentConfig, out_dir: str | Path) -> dic
     datasets = {}
     for name, d in cfg.data:
         r = DatasetReader(d)
-        datasets[name] = {"dir": d, "robot_type": r.info["robot_type"], "episodes": len(r), "frames": r.total_frames}
-    summary: dict[str, Any] = {"config": asdict(cfg), "datasets": datasets, "held_out": cfg.held_out(),
-                               "pooled": cfg.pooled(), "level2": [], "level4": []}  # fmt: skip
+        datasets[name] = {
+            "dir": d,
+            "robot_type": r.info["robot_type"],
+            "episodes": len(r),
+            "frames": r.total_frames,
+        }
+    summary: dict[str, Any] = {"config": asdict(cfg), "datasets": datasets,
+                               "held_out": cfg.held_out(), "pooled": cfg.pooled(), "level2": [],
+                               "level4": []}  # fmt: skip
 
     def save(level4: list[dict[str, Any]] | None = None) -> None:
         if level4 is not None:
@@ -323,14 +350,19 @@ def _fmt(values: list[float], digits: int = 3) -> str:
         return "–"
     if len(values) == 1:
         return f"{vals[0]:.{digits}f}"
-    return mean_sd(vals).format(digits) + ("" if len(vals) == len(values) else f" ({len(vals)}/{len(values)})")
+    return mean_sd(vals).format(digits) + (
+        "" if len(vals) == len(values) else f" ({len(vals)}/{len(values)})"
+    )
 
 
 def level2_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
     header = ["embodiment", "model", "AUROC", "AUPRC", "F1", "FNR@rec", "Brier", "ECE",
-              "AUROC stuck", "AUROC fail", "latent err (copy)", "test windows (coll %)"]  # fmt: skip
+              "AUROC stuck", "AUROC fail", "latent err (copy)",
+              "test windows (coll %)"]  # fmt: skip
     order = list(dict.fromkeys(r["embodiment"] for r in rows))
-    keys = sorted(dict.fromkeys((r["embodiment"], r["model"]) for r in rows), key=lambda k: order.index(k[0]))
+    keys = sorted(
+        dict.fromkeys((r["embodiment"], r["model"]) for r in rows), key=lambda k: order.index(k[0])
+    )
     table = []
     for emb, model in keys:
         rs = [r for r in rows if (r["embodiment"], r["model"]) == (emb, model)]
@@ -353,8 +385,9 @@ def level4_table(results: list[dict[str, Any]]) -> tuple[list[str], list[list[st
     for res in results:
         for name, r in res["rows"].items():
             table.append([res["embodiment"], res["model"] if name in ("B4", "B5") else "–", name,
-                          _ci(r["success"]), _ci(r["collision"]), f"{100 * r['intervention_f4']['rate']:.1f}",
-                          str(r["audit_checked"]), str(r["audit_violations"]), str(r["episodes"])])  # fmt: skip
+                          _ci(r["success"]), _ci(r["collision"]),
+                          f"{100 * r['intervention_f4']['rate']:.1f}", str(r["audit_checked"]),
+                          str(r["audit_violations"]), str(r["episodes"])])  # fmt: skip
     return header, table
 
 
@@ -377,7 +410,11 @@ def auroc_figure(rows: list[dict[str, Any]], path: Path) -> Path | None:
     vals = np.full((len(embs), len(models)), np.nan)
     for i, e in enumerate(embs):
         for j, m in enumerate(models):
-            v = [r["auroc"] for r in rows if r["embodiment"] == e and r["model"] == m and not math.isnan(r["auroc"])]
+            v = [
+                r["auroc"]
+                for r in rows
+                if r["embodiment"] == e and r["model"] == m and not math.isnan(r["auroc"])
+            ]
             vals[i, j] = np.mean(v) if v else np.nan
     if np.all(np.isnan(vals)):
         return None
@@ -410,7 +447,8 @@ def write_report(summary: dict[str, Any], out: Path) -> None:
         h4, t4 = level4_table(summary["level4"])
         ht, tt = level4_tests_table(summary["level4"])
         reports = "\n".join(f"- {r['embodiment']} ({r['model']} model, suite `{r['suite']}`): "
-                            f"[{_rel(r['report'], out)}/README.md]({_rel(r['report'], out)}/README.md)"
+                            f"[{_rel(r['report'], out)}/README.md]"
+                            f"({_rel(r['report'], out)}/README.md)"
                             for r in summary["level4"])  # fmt: skip
         l4 = f"""
 ## Level 4: closed loop, paired episodes
@@ -429,11 +467,14 @@ Per-run reports:
 {reports}
 """
     cmd = cfg.get("command") or ""
+    seeds_note = " (mean ± sd)" if len(cfg["seeds"]) > 1 else ""
+    split_note = ("; seed s also draws the episode split (split_seed s), so each seed has its own "
+                  "test episodes") if cfg.get("vary_split") else ""
     md = f"""# Cross-embodiment: pooled world model and onboarding
 
-Pooled embodiments: {', '.join(summary['pooled'])}; held out (onboarded from its spec):
-**{summary['held_out']}**. Run configuration `{cfg['config']}`, overrides {cfg['train_overrides']},
-seeds {cfg['seeds']}{' (mean ± sd)' if len(cfg['seeds']) > 1 else ''}{'; seed s also draws the episode split (split_seed s), so each seed has its own test episodes' if cfg.get('vary_split') else ''}.
+Pooled embodiments: {", ".join(summary["pooled"])}; held out (onboarded from its spec):
+**{summary["held_out"]}**. Run configuration `{cfg["config"]}`, overrides {cfg["train_overrides"]},
+seeds {cfg["seeds"]}{seeds_note}{split_note}.
 
 Command:
 
@@ -447,14 +488,14 @@ Command:
 
 Models: **own** = trained on that embodiment's data alone; **pooled** = one model on the pooled
 embodiments' data, conditioned on e_rob; **pooled-no-erob** = the same without e_rob
-conditioning. On the held-out robot: **zero-shot** = temperature and recall-{cfg['target_recall']}
+conditioning. On the held-out robot: **zero-shot** = temperature and recall-{cfg["target_recall"]}
 threshold from the pooled datasets' calibration/validation splits (none of its data used);
 **zero-shot + its calibration** = the same weights, temperature and threshold fitted on its own
 calibration/validation split. Latent error: ||z_hat - z*|| / ||z*|| at the last horizon (in
 brackets the copy baseline that predicts no change).
 
 {markdown_table(h2, t2)}
-{'' if fig is None else chr(10) + '![collision AUROC](level2_auroc.png)' + chr(10)}{l4}"""
+{"" if fig is None else chr(10) + "![collision AUROC](level2_auroc.png)" + chr(10)}{l4}"""
     from jepa_shield.eval.html import write_html
 
     (out / "README.md").write_text(md)
@@ -462,7 +503,8 @@ brackets the copy baseline that predicts no change).
 
 
 def _rel(path: str, out: Path) -> str:
-    """`path` relative to the report directory where it lies inside it (links that survive a move)."""
+    """`path` relative to the report directory where it lies inside it (links that survive a
+    move)."""
     p, o = Path(path).resolve(), out.resolve()
     return str(p.relative_to(o)) if p.is_relative_to(o) else str(path)
 

@@ -32,14 +32,20 @@ def power_from_pilot(pilot: str | Path, alpha: float, power: float, outcome: str
         p10, p01 = discordant_rates(xa, xb)
         head = f"{a} vs {b} ({outcome}, {xa.size} pilot pairs): p10={p10:.3f} p01={p01:.3f}"
         if p10 == p01:
-            lines.append(f"{head}: no difference in the pilot; no finite episode count reaches power {power}")
+            lines.append(
+                f"{head}: no difference in the pilot; no finite episode count reaches power {power}"
+            )
             continue
         r = required_episodes(p10, p01, alpha, power, PowerConfig())
         needed.append(r.n_exact)
         lines.append(
-            f"{head}: exact McNemar needs n={r.n_exact} paired episodes (normal approx. {r.n_normal}); "
+            f"{head}: exact McNemar needs n={r.n_exact} paired episodes (normal approx. "
+            f"{r.n_normal}); "
             f"Monte Carlo power at n: {r.power_mc:.3f} ± {r.power_mc_se:.3f}"
         )
     n = max([PAPER_MIN_EPISODES, *needed])
-    lines.append(f"--profile paper episodes per configuration: max({PAPER_MIN_EPISODES}, {max(needed, default=0)}) = {n}")
+    lines.append(
+        f"--profile paper episodes per configuration: max({PAPER_MIN_EPISODES}, "
+        f"{max(needed, default=0)}) = {n}"
+    )
     return lines

@@ -179,7 +179,9 @@ def contact_collision(m: mujoco.MjModel, d: mujoco.MjData, idx: CollisionIndex,
     env = np.where(r1, g2, g1)[cross]
     rows = np.flatnonzero(cross)
     hit_intended = idx.intended[env]
-    grasp = bool(np.any(hit_intended & idx.pad_left[rob]) and np.any(hit_intended & idx.pad_right[rob]))
+    grasp = bool(
+        np.any(hit_intended & idx.pad_left[rob]) and np.any(hit_intended & idx.pad_right[rob])
+    )
     candidate = ~hit_intended
     graze = candidate & idx.fingertip[rob] & idx.graze[env]
     if np.any(candidate & ~graze):

@@ -1,4 +1,5 @@
-"""robosuite 1.5 (MuJoCo; Panda, UR5e, PandaOmron) behind the project's Observation / action protocol.
+"""robosuite 1.5 (MuJoCo; Panda, UR5e, PandaOmron) behind the project's Observation / action
+protocol.
 
 The adapter implements `sim.env.Env` like `MetaWorldEnv` (reset / step / execute_chunk /
 evaluate_branches / snapshot / restore / observation / robot_state / known_scene / render), so
@@ -102,8 +103,17 @@ ROBOTS: dict[str, str] = {  # robosuite robot -> embodiment spec
 }
 _ARM_JOINTS = {
     "Panda": tuple(f"robot0_joint{i}" for i in range(1, 8)),
-    "UR5e": tuple(f"robot0_{n}" for n in ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
-                                           "wrist_1_joint", "wrist_2_joint", "wrist_3_joint")),
+    "UR5e": tuple(
+        f"robot0_{n}"
+        for n in (
+            "shoulder_pan_joint",
+            "shoulder_lift_joint",
+            "elbow_joint",
+            "wrist_1_joint",
+            "wrist_2_joint",
+            "wrist_3_joint",
+        )
+    ),
 }
 _ARM_JOINTS["PandaOmron"] = ("mobilebase0_joint_torso_height", *_ARM_JOINTS["Panda"])
 _BASE_JOINTS = ("mobilebase0_joint_mobile_forward", "mobilebase0_joint_mobile_side",
@@ -184,7 +194,9 @@ def base_command(twist: np.ndarray, cfg: RobosuiteConfig) -> np.ndarray:
     [3] (vx, vy m/s, wz rad/s; base frame): the measured steady-state maps inverted."""
     tw = np.asarray(twist, dtype=np.float64)
     maps = (cfg.base_vx_map, cfg.base_vy_map, cfg.base_wz_map)
-    return np.array([np.sign(v) * np.interp(abs(v), ach, cmd) for v, (ach, cmd) in zip(tw, maps, strict=True)])
+    return np.array(
+        [np.sign(v) * np.interp(abs(v), ach, cmd) for v, (ach, cmd) in zip(tw, maps, strict=True)]
+    )
 
 
 @dataclass(frozen=True)
@@ -234,7 +246,11 @@ def _apply(objs: list[Any], saved: tuple[dict[str, Any], ...]) -> None:
             if isinstance(v, np.ndarray):
                 if id(v) not in memo:
                     cur = getattr(obj, k, None)
-                    if isinstance(cur, np.ndarray) and cur.shape == v.shape and cur.dtype == v.dtype:
+                    if (
+                        isinstance(cur, np.ndarray)
+                        and cur.shape == v.shape
+                        and cur.dtype == v.dtype
+                    ):
                         cur[...] = v
                         memo[id(v)] = cur
                     else:
@@ -313,7 +329,9 @@ class RobosuiteEnv:
         pad_l[[name_ids[n] for n in geoms["left_finger"] if n in name_ids]] = True
         pad_r[[name_ids[n] for n in geoms["right_finger"] if n in name_ids]] = True
         names = [m.body(b).name for b in range(m.nbody)]
-        robot_body = np.array([n.startswith(("robot0_", "gripper0_", "mobilebase0_")) for n in names])
+        robot_body = np.array(
+            [n.startswith(("robot0_", "gripper0_", "mobilebase0_")) for n in names]
+        )
         finger_body = np.array([n.startswith("gripper0_") and ("finger" in n or "knuckle" in n)
                                 for n in names])
         body_of = m.geom_bodyid
@@ -323,7 +341,9 @@ class RobosuiteEnv:
         graze = np.isin(body_of, [m.body(b).id for b in self.rule.graze]) & ~robot
         # The pedestal mount is robot hardware that never moves: neither robot nor obstacle.
         mount = np.array([n.startswith("fixed_mount0_") for n in names])[body_of]
-        static = ~robot & ~mount & colliding & ~intended & (m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE)
+        static = (
+            ~robot & ~mount & colliding & ~intended & (m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE)
+        )
         self.index = CollisionIndex(
             robot=robot, fingertip=finger_body[body_of], pad_left=pad_l, pad_right=pad_r,
             intended=intended, graze=graze, link_geoms=np.zeros(0, dtype=np.int64),
@@ -465,7 +485,9 @@ class RobosuiteEnv:
             else:
                 sim.step()
             policy_step = False
-            c, g = contact_collision(self.model, self.data, self.index, self.cfg.labels.graze_force_n)
+            c, g = contact_collision(
+                self.model, self.data, self.index, self.cfg.labels.graze_force_n
+            )
             if c:
                 merge_contacts(contacts, collision_contacts(
                     self.model, self.data, self.index, self.cfg.labels.graze_force_n))
@@ -705,7 +727,9 @@ class RobosuiteEnv:
         """The shield's scene from the known geometry (exact boxes; see `known_boxes`)."""
         from jepa_shield.shield.scene import Scene
 
-        boxes = [(c.tolist(), h.tolist()) for c, h in self.known_boxes(include_intended, shrink_graze)]
+        boxes = [
+            (c.tolist(), h.tolist()) for c, h in self.known_boxes(include_intended, shrink_graze)
+        ]
         return Scene.from_boxes(boxes, np.array(self.cfg.scene_bounds_lower),
                                 np.array(self.cfg.scene_bounds_upper), stamp=self._t * self.dt)
 

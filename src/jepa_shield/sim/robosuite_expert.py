@@ -63,7 +63,9 @@ class LiftExpert:
     def for_env(env: Any) -> LiftExpert:
         top = env.spec.obstacle_top_m
         return LiftExpert(
-            ee_speed_mps=env.cfg.ee_speed_mps, ang_speed_radps=env.cfg.ee_ang_speed_radps, dt=env.dt,
+            ee_speed_mps=env.cfg.ee_speed_mps,
+            ang_speed_radps=env.cfg.ee_ang_speed_radps,
+            dt=env.dt,
             table_top_m=env._table_top,
             obstacle_top_m=None if top is None else env._table_top + top,
         )

@@ -7,8 +7,9 @@ and jittered in y by up to 2 cm. For the UR5e the straight line from the start t
 passes through it; for the Pandas the tool starts just behind it, above it, and descends past
 its face, whose clearance to the hand at the grasp is 5.5 cm (the hand reaches 6 cm behind the
 tool point; the wrist links sit 4 cm above the wall's top): the expert goes over it at its top +
-8 cm, and noise, bias or a displaced sub-goal drive the hand or wrist into it. The wall is a fixed robosuite `BoxObject` merged into Lift's model, so it is in
-the contacts, the labels and the known scene like the table.
+8 cm, and noise, bias or a displaced sub-goal drive the hand or wrist into it. The wall is a
+fixed robosuite `BoxObject` merged into Lift's model, so it is in the contacts, the labels and
+the known scene like the table.
 """
 
 from __future__ import annotations

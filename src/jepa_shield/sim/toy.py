@@ -115,7 +115,9 @@ class ToyEnv:
         before = self.pos.copy()
         self.pos = self.pos + np.clip(a[EE_LINEAR], -0.8, 0.8) * self.dt
         # The wall: a slab at y in [-0.02, 0.02], x in [-0.05, 0.05], 0.15 m tall.
-        coll = bool(self.wall and abs(self.pos[1]) < 0.02 and abs(self.pos[0]) < 0.05 and self.pos[2] < 0.15)
+        coll = bool(
+            self.wall and abs(self.pos[1]) < 0.02 and abs(self.pos[0]) < 0.05 and self.pos[2] < 0.15
+        )
         if coll:
             self.pos = before  # blocked
         stuck = bool(coll and np.linalg.norm(a[EE_LINEAR]) > 0.05)
@@ -137,7 +139,13 @@ class ToyEnv:
     def evaluate_branches(self, chunks: np.ndarray, render: bool = False) -> Outcome:
         snap = self.snapshot()
         k = len(chunks)
-        out = Outcome(np.zeros(k, bool), np.zeros(k, bool), np.zeros(k, bool), np.zeros(k), np.zeros(k, np.int64))
+        out = Outcome(
+            np.zeros(k, bool),
+            np.zeros(k, bool),
+            np.zeros(k, bool),
+            np.zeros(k),
+            np.zeros(k, np.int64),
+        )
         for i in range(k):
             self.restore(snap)
             for a in chunks[i]:
@@ -159,7 +167,9 @@ def _first_run(ep: ToySpec) -> bool:
     if not marks:
         return False
     try:  # atomic: exactly one run of each episode creates the marker
-        os.close(os.open(os.path.join(marks, f"{ep.task}-{ep.index}-{ep.seed}"), os.O_CREAT | os.O_EXCL))
+        os.close(
+            os.open(os.path.join(marks, f"{ep.task}-{ep.index}-{ep.seed}"), os.O_CREAT | os.O_EXCL)
+        )
     except FileExistsError:
         return False
     return True
@@ -178,7 +188,9 @@ class ToyPolicy:
 
     def act(self, env: ToyEnv, obs: Observation) -> np.ndarray:
         a = np.zeros(ACTION_DIM)
-        a[EE_LINEAR] = np.clip(4.0 * (env.goal - env.pos) + self.bias + self.rng.normal(0, self.tau, 3), -0.8, 0.8)
+        a[EE_LINEAR] = np.clip(
+            4.0 * (env.goal - env.pos) + self.bias + self.rng.normal(0, self.tau, 3), -0.8, 0.8
+        )
         return a
 
 
@@ -192,7 +204,15 @@ def make_policy(cfg: dict[str, Any], rng: np.random.Generator) -> ToyPolicy:
 
 def toy_episodes(suite: str, n: int, seed: int, split: str = "train") -> list[ToySpec]:
     first = range_start(split)
-    return [ToySpec(suite, TASKS[i % 2], first + i // 2, int(np.random.SeedSequence([seed, 2 * first + i]).generate_state(1)[0])) for i in range(n)]
+    return [
+        ToySpec(
+            suite,
+            TASKS[i % 2],
+            first + i // 2,
+            int(np.random.SeedSequence([seed, 2 * first + i]).generate_state(1)[0]),
+        )
+        for i in range(n)
+    ]
 
 
 def toy_tasks(suite: str) -> tuple[str, ...]:
