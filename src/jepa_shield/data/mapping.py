@@ -23,8 +23,9 @@ from typing import Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
+from jepa_shield.config import Strict
 from jepa_shield.data.episode import DatasetError
 from jepa_shield.types import ACTION_DIM, EE_ANGULAR, EE_LINEAR, GRIPPER
 
@@ -32,10 +33,7 @@ STATE_DIM = 18
 LABELS = ("collision", "stuck", "success", "progress")
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-class Gripper(_Strict):
+class Gripper(Strict):
     """A column and its values at fully open and fully closed (mapped linearly, clipped)."""
 
     index: int = Field(ge=0)
@@ -52,7 +50,7 @@ class Gripper(_Strict):
         return np.clip((column - self.open) / (self.closed - self.open), 0.0, 1.0)
 
 
-class StateMap(_Strict):
+class StateMap(Strict):
     key: str = "observation.state"
     joints: tuple[int, ...] = ()  # columns of the joint positions, in the embodiment's order (rad)
     ee_position: tuple[int, int, int] | None = None  # columns of the tool position (m), if recorded
@@ -65,7 +63,7 @@ class StateMap(_Strict):
         return self
 
 
-class ActionMap(_Strict):
+class ActionMap(Strict):
     key: str = "action"
     type: Literal["ee_twist", "joint_velocity", "joint_position"]
     columns: tuple[int, ...]  # the twist's 3 or 6 components, or one per joint
@@ -73,7 +71,7 @@ class ActionMap(_Strict):
     gripper: Gripper | None = None  # command column; open -> -1, closed -> +1
 
 
-class Labels(_Strict):
+class Labels(Strict):
     """Where each label comes from: "frame:<column>" (per-step, non-zero = true),
     "episode:<column>" (a boolean of meta/episodes, true at the episode's last step),
     "all" / "none" (every episode succeeded / nothing known), or, for progress only,
@@ -86,7 +84,7 @@ class Labels(_Strict):
     function: str | None = None  # "package.module:callable", see docs/lerobot.md
 
 
-class RobotMapping(_Strict):
+class RobotMapping(Strict):
     embodiment: str  # built-in name or embodiment YAML path
     camera: str | None = None  # image/video feature key; None: the dataset's first
     state: StateMap

@@ -153,6 +153,10 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return int(self.index.shape[0])
 
+    def episode(self, e: int) -> Episode:
+        """Episode e of the dataset as the windows read it (loaded once)."""
+        return self._eps[e]
+
     def frames(self, ep: Episode, rows: np.ndarray) -> torch.Tensor:
         """The camera's frames at `rows`, [n, 3 (+1 depth), S, S] in [0, 1]."""
         depth = ep.depth[rows] if self.cfg.depth and ep.depth is not None else None

@@ -51,7 +51,7 @@ class CandidateSetDataset(Dataset[dict[str, torch.Tensor]]):
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         e, m = self.sets[i]
         c = self._cands[e]
-        ep = self.windows._eps[e]
+        ep = self.windows.episode(e)
         t = int(c.frame_index[m])
         n = ep.length
         ctx = np.clip(np.arange(t - self.cfg.context_frames + 1, t + 1), 0, n - 1)
