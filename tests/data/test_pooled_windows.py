@@ -52,7 +52,8 @@ def test_items_carry_their_own_robots_embedding(roots: tuple[Path, Path]) -> Non
 
 
 def test_splits_stay_disjoint_within_every_dataset(roots: tuple[Path, Path]) -> None:
-    keys = {s: {(int(it["dataset"]), int(it["episode"])) for it in PooledWindows(list(roots), s, CFG)}  # type: ignore[arg-type]
+    keys = {s: {(int(it["dataset"]), int(it["episode"]))
+                for it in PooledWindows(list(roots), s, CFG)}  # type: ignore[arg-type]
             for s in SPLITS}  # fmt: skip
     for a in SPLITS:
         for b in SPLITS:

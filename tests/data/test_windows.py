@@ -85,11 +85,18 @@ def test_splits_do_not_share_episodes(root: Path) -> None:
 
 
 def test_drop_policy_keeps_only_complete_windows(root: Path) -> None:
-    ds = WindowDataset(root, "train", WindowConfig(context_frames=1, horizon_steps=5, horizons=(5,), end_policy="drop"), emb=EMB)
+    ds = WindowDataset(
+        root,
+        "train",
+        WindowConfig(context_frames=1, horizon_steps=5, horizons=(5,), end_policy="drop"),
+        emb=EMB,
+    )
     for i in range(len(ds)):
         item = ds[i]
         assert item["action_mask"].all() and item["future_mask"].all()
-    pad = WindowDataset(root, "train", WindowConfig(context_frames=1, horizon_steps=5, horizons=(5,)), emb=EMB)
+    pad = WindowDataset(
+        root, "train", WindowConfig(context_frames=1, horizon_steps=5, horizons=(5,)), emb=EMB
+    )
     assert len(pad) == len(ds) + 5 * len(ds.episodes)
 
 
@@ -108,7 +115,9 @@ def test_bad_config_is_rejected(root: Path) -> None:
     with pytest.raises(DatasetError, match="split"):
         WindowDataset(root, "everything", CFG, emb=EMB)  # type: ignore[arg-type]
     with pytest.raises(DatasetError, match="camera"):
-        WindowDataset(root, "train", WindowConfig(camera="nope", horizon_steps=5, horizons=(5,)), emb=EMB)
+        WindowDataset(
+            root, "train", WindowConfig(camera="nope", horizon_steps=5, horizons=(5,)), emb=EMB
+        )
 
 
 def test_default_embedding_is_the_robots(root: Path) -> None:

@@ -64,7 +64,11 @@ def test_the_audit_reports_the_misses_of_a_shield_that_admits_everything(diving)
 def test_the_real_shield_holds_where_the_faulty_one_misses(diving):
     real, faulty, _ = diving
     misses = sum(a["misses"] for a in real["rows"]["B3"]["audit"].values())
-    print("real shield misses:", misses, [(m["rung"], m["env_body"], m["cause"]) for m in real["misses"]])
+    print(
+        "real shield misses:",
+        misses,
+        [(m["rung"], m["env_body"], m["cause"]) for m in real["misses"]],
+    )
     assert misses < faulty["rows"]["B3"]["audit"]["CANDIDATE"]["misses"]
     assert real["rows"]["B3"]["collision"]["k"] <= faulty["rows"]["B3"]["collision"]["k"]
 

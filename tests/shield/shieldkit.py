@@ -38,8 +38,11 @@ def base_spec(**over: Any) -> dict[str, Any]:
 
 def legged_spec(**over: Any) -> dict[str, Any]:
     d = base_spec(name="testdog", kind="legged")
-    d["geometry"] = dict(d["geometry"], support_polygon=[[-0.15, -0.1], [0.15, -0.1], [0.15, 0.1], [-0.15, 0.1]],
-                         base_height_m=0.0)
+    d["geometry"] = dict(
+        d["geometry"],
+        support_polygon=[[-0.15, -0.1], [0.15, -0.1], [0.15, 0.1], [-0.15, 0.1]],
+        base_height_m=0.0,
+    )
     d["dynamics"] = {"max_slope_rad": 0.3, "max_step_m": 0.05, "com_height_m": 0.3,
                      "stability_margin_m": 0.02}
     d.update(over)
@@ -54,7 +57,8 @@ def arm_emb(**over: Any) -> Embodiment:
         "kinematics": {"joints": [{"name": "j0", "lower": -1.0, "upper": 1.0, "vel_limit": 2.0,
                                    "acc_limit": 16.0}], "ee_offset": [0.3, 0.0, 0.0]},
         "geometry": {"spheres": [{"link": "j0", "pos": [0.3, 0.0, 0.0], "radius": 0.05}]},
-        "limits": {"ee_lin_vel": 1.0, "ee_lin_acc": 10.0, "brake_decel_mps2": 2.0, "reaction_time_s": 0.1},
+        "limits": {"ee_lin_vel": 1.0, "ee_lin_acc": 10.0, "brake_decel_mps2": 2.0,
+                   "reaction_time_s": 0.1},
     }  # fmt: skip
     d.update(over)
     return parse_embodiment(d)
@@ -106,4 +110,6 @@ def make_traj(
 def line_spheres(start: np.ndarray, end: np.ndarray, steps: int) -> np.ndarray:
     """One sphere moving on a straight line in `steps` steps -> [1, steps+1, 1, 3]."""
     f = np.linspace(0.0, 1.0, steps + 1)[:, None]
-    return (np.asarray(start, float) + f * (np.asarray(end, float) - np.asarray(start, float)))[None, :, None]
+    return (np.asarray(start, float) + f * (np.asarray(end, float) - np.asarray(start, float)))[
+        None, :, None
+    ]

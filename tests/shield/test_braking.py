@@ -35,7 +35,9 @@ def test_discrete_braking_travels_at_least_the_continuous_distance_and_stops(v, 
 
 
 def _moving(v: float) -> RobotState:
-    return RobotState(0.0, np.zeros(0), np.zeros(0), np.zeros(3), np.array([v, 0, 0]), np.zeros(3), np.zeros(3))
+    return RobotState(
+        0.0, np.zeros(0), np.zeros(0), np.zeros(3), np.array([v, 0, 0]), np.zeros(3), np.zeros(3)
+    )
 
 
 def test_braking_rollout_covers_the_stopping_distance():

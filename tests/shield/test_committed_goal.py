@@ -20,7 +20,9 @@ def _setup() -> tuple[Shield, RobotState, ActionChunks]:
 
 
 def _scene(centre: np.ndarray) -> Scene:
-    return Scene.from_boxes([(centre.tolist(), [0.02, 0.02, 0.02])], [-1.0, -1.0, -0.5], [1.5, 1.5, 1.5], 0.0)
+    return Scene.from_boxes(
+        [(centre.tolist(), [0.02, 0.02, 0.02])], [-1.0, -1.0, -0.5], [1.5, 1.5, 1.5], 0.0
+    )
 
 
 def test_a_goal_inside_an_obstacle_rejects_holding_still() -> None:
@@ -36,7 +38,9 @@ def test_the_catch_up_is_not_a_rate_violation_and_the_path_ends_at_the_goal() ->
     shield, state, hold = _setup()
     goal = state.ee_pos + np.array([0.0, 0.0, 0.09])  # 9 cm in one step: 1.8 m/s > ee_lin_vel
     pulled = dataclasses.replace(state, ee_goal=goal)
-    far = Scene.from_boxes([([0.8, 1.2, 1.2], [0.01, 0.01, 0.01])], [-1.0, -1.0, -0.5], [1.5, 1.5, 1.5], 0.0)
+    far = Scene.from_boxes(
+        [([0.8, 1.2, 1.2], [0.01, 0.01, 0.01])], [-1.0, -1.0, -0.5], [1.5, 1.5, 1.5], 0.0
+    )
     v = shield.check(pulled, hold, far, 2)
     assert v.passed[0, 2], v.reasons  # c3: the candidate commands nothing
     traj = shield.trajectory(pulled, hold.actions, far)
@@ -47,7 +51,9 @@ def test_the_catch_up_is_not_a_rate_violation_and_the_path_ends_at_the_goal() ->
 def test_a_malformed_goal_rejects_every_candidate() -> None:
     shield, state, hold = _setup()
     for bad in (np.array([np.nan, 0.0, 0.0]), np.zeros(2)):
-        v = shield.check(dataclasses.replace(state, ee_goal=bad), hold, _scene(np.array([0.9, 1.2, 1.2])), 2)
+        v = shield.check(
+            dataclasses.replace(state, ee_goal=bad), hold, _scene(np.array([0.9, 1.2, 1.2])), 2
+        )
         assert not v.admissible.any() and v.reasons[0] == ("bad_state",)
     try:
         dataclasses.replace(state, ee_goal=np.zeros(2)).validate(7)

@@ -23,8 +23,14 @@ def warm_up_scene() -> Scene:
     x = np.linspace(-4.0, 4.0, 9)
     heights = Heightmap.create(np.zeros((9, 9)) + 0.01 * x[None], (-4.0, -4.0), 1.0)
     fence = np.array([[-3.5, -3.5], [3.5, -3.5], [3.5, 3.5], [-3.5, 3.5]])
-    return Scene.from_boxes([((1.5, 1.5, 0.3), (0.2, 0.2, 0.3))], [-4.0, -4.0, -0.5], [4.0, 4.0, 2.5],
-                            0.0, heightmap=heights, geofences=[fence])
+    return Scene.from_boxes(
+        [((1.5, 1.5, 0.3), (0.2, 0.2, 0.3))],
+        [-4.0, -4.0, -0.5],
+        [4.0, 4.0, 2.5],
+        0.0,
+        heightmap=heights,
+        geofences=[fence],
+    )
 
 
 def warm_up() -> dict[str, float]:
