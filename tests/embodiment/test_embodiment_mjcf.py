@@ -113,7 +113,8 @@ def _geom_points(model, data, g: int) -> np.ndarray:
 
 
 def test_spheres_cover_the_arm(sawyer, model) -> None:
-    """Assumption 1: every mesh vertex / box corner of the moving arm lies inside the cover."""
+    """Assumption 1: every mesh vertex / box corner of the moving arm lies inside the cover
+    (Meta-World's arm links collide with nothing, the real arm's do: they are covered too)."""
     root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "right_arm_base_link")
     geoms = []
     for g in range(model.ngeom):
@@ -141,10 +142,12 @@ def test_spheres_cover_the_arm(sawyer, model) -> None:
 
 
 def test_spheres_from_mjcf_reproduces_library(sawyer) -> None:
-    got = spheres_from_mjcf(SAWYER_XML, NAMES, "right_arm_base_link", base_body="base")
-    assert [(s.link, s.pos, s.radius) for s in got] == [
-        (s.link, s.pos, s.radius) for s in sawyer.geometry.spheres
-    ]
+    """The arm's generated spheres; the hand's are fitted (tests/embodiment/test_hand_cover.py)."""
+    got = spheres_from_mjcf(
+        SAWYER_XML, NAMES, "right_arm_base_link", base_body="base", exclude_bodies=["right_l6"]
+    )
+    arm = [s for s in sawyer.geometry.spheres if s.link != "right_j6"]
+    assert [(s.link, s.pos, s.radius) for s in got] == [(s.link, s.pos, s.radius) for s in arm]
 
 
 def test_cover_box_covers_corners_and_interior() -> None:

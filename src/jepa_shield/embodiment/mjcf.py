@@ -298,3 +298,199 @@ def spheres_from_mjcf(
             Sphere(link=links[i], pos=(float(c[0]), float(c[1]), float(c[2])), radius=float(r))
         )
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Fitted cover: spheres enclosing pieces of the geoms' convex hulls
+# ------------------------------------------------------------------------------------------------
+def _hull_halfspaces(points: np.ndarray) -> np.ndarray:
+    """[F, 4] facets (a, b) of the points' convex hull, a . x + b <= 0 inside, |a| = 1."""
+    from scipy.spatial import ConvexHull
+
+    return np.asarray(ConvexHull(points).equations, dtype=np.float64)
+
+
+def _clip_vertices(halfspaces: np.ndarray) -> np.ndarray | None:
+    """Vertices [V, 3] of the bounded polytope {x : a . x + b <= 0}, None if it has no interior."""
+    from scipy.optimize import linprog
+    from scipy.spatial import HalfspaceIntersection
+
+    a, b = halfspaces[:, :3], halfspaces[:, 3]
+    norm = np.linalg.norm(a, axis=1)
+    # Chebyshev centre: the deepest interior point, as HalfspaceIntersection needs one.
+    res = linprog(np.array([0.0, 0.0, 0.0, -1.0]), A_ub=np.column_stack([a, norm]), b_ub=-b,
+                  bounds=[(None, None)] * 3 + [(0.0, None)], method="highs")
+    if not res.success or res.x[3] <= 1e-9:
+        return None
+    return np.asarray(HalfspaceIntersection(halfspaces, res.x[:3]).intersections)
+
+
+def _enclosing_ball(v: np.ndarray) -> tuple[np.ndarray, float]:
+    """A small ball holding the points v [V, 3] (Badoiu-Clarkson iterations): any centre is
+    sound, the radius is the largest distance to a point."""
+    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    for i in range(1, 400):
+        far = v[np.argmax(np.linalg.norm(v - c, axis=1))]
+        c = c + (far - c) / (i + 1)
+    return c, float(np.max(np.linalg.norm(v - c, axis=1)))
+
+
+def _directions(n: int) -> np.ndarray:
+    """[n, 3] near-uniform unit vectors (Fibonacci sphere)."""
+    i = np.arange(n) + 0.5
+    phi, z = np.pi * (3.0 - np.sqrt(5.0)) * i, 1.0 - 2.0 * i / n
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+def hull_cover(points: np.ndarray, axes: np.ndarray, counts: Sequence[int]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres [M, 3], radii [M]) whose union holds the convex hull of `points` [P, 3].
+
+    The hull's bounding box in the frame `axes` [3, 3] (columns: the geom's own axes) is cut into
+    counts[0] x counts[1] x counts[2] equal cells; the piece of the hull in each cell (an exact
+    convex polytope, from the hull's facets and the cell's faces) gets a ball through all of its
+    vertices. Every point of the hull lies in a closed cell whose piece has interior, so the
+    balls cover the hull; where the hull is rounder than its box, the pieces and their balls
+    shrink with it (unlike `cover_box`, whose balls hold whole cells).
+    """
+    hull = _hull_halfspaces(points)
+    local = points @ axes  # [P, 3] in the cell frame
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    edges = [np.linspace(lo[i], hi[i], int(counts[i]) + 1) for i in range(3)]
+    out_c, out_r = [], []
+    for i in range(int(counts[0])):
+        for j in range(int(counts[1])):
+            for k in range(int(counts[2])):
+                c_lo = np.array([edges[0][i], edges[1][j], edges[2][k]])
+                c_hi = np.array([edges[0][i + 1], edges[1][j + 1], edges[2][k + 1]])
+                cell = np.concatenate([np.column_stack([-axes.T, c_lo]),
+                                       np.column_stack([axes.T, -c_hi])])
+                verts = _clip_vertices(np.concatenate([hull, cell]))
+                if verts is not None:
+                    c, r = _enclosing_ball(verts)
+                    out_c.append(c)
+                    out_r.append(r)
+    return np.array(out_c), np.array(out_r)
+
+
+def link_hulls(path: str | Path, joint_names: Sequence[str], link: str, *,
+               colliding_only: bool = True) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+    """The collision geometry that rides on chain joint `link`, as convex point sets in its frame:
+    [(points [P, 3], axes [3, 3], finger)], one per geom, and one per body below a joint outside
+    the chain (a finger's slide; finger = True) with all that body's geoms at both ends of the
+    joint's range (their swept convex hull). MuJoCo collides meshes through their convex hulls,
+    so a hull is exact. `colliding_only`: skip geoms with contype = conaffinity = 0 (visual
+    only)."""
+    mujoco, model = _load(path)
+    ids = _joint_ids(mujoco, model, joint_names)
+    chain_body = {int(model.jnt_bodyid[j]): joint_names[i] for i, j in enumerate(ids)}
+    (jid,) = [j for i, j in enumerate(ids) if joint_names[i] == link]
+    frame = _joint_frames(mujoco, model, _rest_data(mujoco, model), [jid])[0]
+    extreme = [mujoco.MjData(model) for _ in range(2)]
+    for side, d in enumerate(extreme):
+        d.qpos[:] = 0.0
+        for j in range(model.njnt):
+            if j not in ids and model.jnt_limited[j] and int(model.jnt_type[j]) == _SLIDE:
+                d.qpos[model.jnt_qposadr[j]] = model.jnt_range[j][side]
+        mujoco.mj_kinematics(model, d)
+    groups: dict[tuple[str, int], list[np.ndarray]] = {}
+    axes_of: dict[tuple[str, int], np.ndarray] = {}
+    for g in range(model.ngeom):
+        up = _ancestors(model, int(model.geom_bodyid[g]))
+        owner = next((chain_body[b] for b in up if b in chain_body), "base")
+        kind = int(model.geom_type[g])
+        if owner != link or kind not in (_GEOM_TYPES["mesh"], _GEOM_TYPES["box"]):
+            continue
+        if colliding_only and not (model.geom_contype[g] or model.geom_conaffinity[g]):
+            continue
+        # Below a slide joint outside the chain: group by the body holding that joint.
+        mover = next((b for b in up if any(model.jnt_bodyid[j] == b and j not in ids
+                                           for j in range(model.njnt))), None)
+        key = ("slide", mover) if mover is not None else ("geom", g)
+        for d in extreme:
+            rot = d.geom_xmat[g].reshape(3, 3)
+            if int(model.geom_type[g]) == _GEOM_TYPES["mesh"]:
+                m = int(model.geom_dataid[g])
+                local = model.mesh_vert[model.mesh_vertadr[m]: model.mesh_vertadr[m]
+                                        + model.mesh_vertnum[m]]
+            else:
+                signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+                local = signs * model.geom_size[g]
+            groups.setdefault(key, []).append(frame.inverse_apply(d.geom_xpos[g] + local @ rot.T))
+            axes_of.setdefault(key, frame.rot.T @ rot)
+    return [(np.concatenate(groups[k]), axes_of[k], k[0] == "slide") for k in groups]
+
+
+def _hull_surface(points: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Samples [N, 3] on the convex hull's surface, every surface point within spacing_m of one."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(points)
+    out = [hull.points[hull.vertices]]
+    for tri in hull.points[hull.simplices]:  # [3, 3]
+        longest = np.max(np.linalg.norm(tri - np.roll(tri, 1, 0), axis=1))
+        n = max(1, int(np.ceil(longest / spacing_m)))
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        ok = i + j <= n
+        w = np.stack([i[ok], j[ok], n - i[ok] - j[ok]], axis=1) / n  # barycentric [M, 3]
+        out.append(w @ tri)
+    return np.concatenate(out)
+
+
+@dataclass(frozen=True)
+class HullDistance:
+    """Upper bounds of the distance to a convex hull: 0 inside its facets, else the distance to
+    the nearest of its surface samples (every surface point lies within `spacing_m` of one)."""
+
+    planes: np.ndarray  # [F, 4]
+    tree: object  # scipy cKDTree over the surface samples
+
+    @staticmethod
+    def of(points: np.ndarray, spacing_m: float = 0.001) -> HullDistance:
+        from scipy.spatial import cKDTree
+
+        return HullDistance(_hull_halfspaces(points), cKDTree(_hull_surface(points, spacing_m)))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        d, _ = self.tree.query(x)  # type: ignore[attr-defined]
+        return np.where(np.all(x @ self.planes[:, :3].T + self.planes[:, 3] <= 0, axis=1), 0.0, d)
+
+
+def sphere_excess(centre: np.ndarray, radius: float, dist: HullDistance, n_dirs: int = 4000
+                  ) -> float:
+    """Upper bound of how far the ball (centre [3], radius) reaches outside a hull (m): over
+    `n_dirs` surface directions the distance is bounded by `dist`; between directions the
+    distance, being 1-Lipschitz, grows by at most the half spacing of the directions."""
+    d = dist(centre + radius * _directions(n_dirs))
+    return float(d.max() + radius * np.sqrt(4.0 * np.pi / n_dirs))
+
+
+def fitted_spheres(path: str | Path, joint_names: Sequence[str], link: str,
+                   counts: Sequence[Sequence[int]], *, decimals: int = 4) -> list[Sphere]:
+    """A cover of `link`'s collision geometry (`link_hulls`) by `hull_cover` spheres, pruned of
+    spheres inside others and rounded conservatively (as `spheres_from_mjcf`). Spheres of a
+    finger (a body below a slide joint outside the chain) are `touch` spheres; every sphere
+    records its `excess_m` (`sphere_excess` against the hull it covers, rounded up to 0.1 mm)."""
+    hulls = link_hulls(path, joint_names, link)
+    if len(counts) != len(hulls):
+        raise EmbodimentError(f"{link}: {len(hulls)} hulls, {len(counts)} cell counts")
+    centres, radii, owner = [], [], []
+    for h, ((pts, axes, _), n) in enumerate(zip(hulls, counts, strict=True)):
+        c, r = hull_cover(pts, axes, n)
+        centres.append(c)
+        radii.append(r)
+        owner += [h] * len(r)
+    c_arr, r_arr = np.concatenate(centres), np.concatenate(radii)
+    keep = _prune(c_arr, r_arr, [link] * len(r_arr))
+    dist = [HullDistance.of(pts) for pts, _, _ in hulls]
+    scale = 10.0**decimals
+    out = []
+    for i in keep:
+        c = np.round(c_arr[i], decimals)
+        rad = float(np.ceil((r_arr[i] + np.linalg.norm(c - c_arr[i])) * scale) / scale)
+        finger = hulls[owner[i]][2]
+        excess = float(np.ceil(sphere_excess(c, rad, dist[owner[i]]) * scale) / scale)
+        out.append(Sphere(link=link, pos=(float(c[0]), float(c[1]), float(c[2])), radius=rad,
+                          touch=finger, excess_m=excess))
+    return out

@@ -61,6 +61,11 @@ class Sphere(Strict):
     link: str
     pos: Vec3
     radius: float = Field(gt=0)  # m
+    # A contact surface of the task (fingertips, pads): c1 lets it graze the scene's graze
+    # surfaces (table top, fixtures to be pressed), which every other sphere sees in full.
+    touch: bool = False
+    # Upper bound of how far the sphere reaches outside the geometry it covers (m), where fitted.
+    excess_m: float | None = Field(default=None, ge=0)
 
 
 class Kinematics(Strict):

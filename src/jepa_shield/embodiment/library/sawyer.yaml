@@ -213,47 +213,261 @@ geometry:
       pos: [0.0023, -0.0253, 0.1215]
       radius: 0.095
     - link: right_j6
-      pos: [-0.0, 0.0399, 0.0001]
-      radius: 0.0595
+      pos: [0.0151, 0.0461, -0.0122]
+      radius: 0.0291
+      excess_m: 0.0146
     - link: right_j6
-      pos: [-0.0003, -0.0147, -0.0015]
-      radius: 0.0595
+      pos: [0.0202, 0.013, -0.0167]
+      radius: 0.0319
+      excess_m: 0.0179
     - link: right_j6
-      pos: [-0.0265, 0.0089, 0.0778]
-      radius: 0.0526
+      pos: [0.0192, -0.0219, -0.0161]
+      radius: 0.0307
+      excess_m: 0.0204
     - link: right_j6
-      pos: [0.0263, 0.0102, 0.0775]
-      radius: 0.0526
+      pos: [-0.0147, 0.0462, -0.0123]
+      radius: 0.0291
+      excess_m: 0.0147
     - link: right_j6
-      pos: [0.03, -0.0, 0.122]
-      radius: 0.0356
+      pos: [-0.02, 0.0132, -0.0171]
+      radius: 0.0317
+      excess_m: 0.0181
     - link: right_j6
-      pos: [0.03, -0.0, 0.167]
-      radius: 0.0356
+      pos: [-0.0195, -0.0217, -0.0165]
+      radius: 0.0305
+      excess_m: 0.0202
     - link: right_j6
-      pos: [0.027, -0.0, 0.122]
-      radius: 0.0356
+      pos: [0.0149, 0.0453, 0.0115]
+      radius: 0.0285
+      excess_m: 0.0147
     - link: right_j6
-      pos: [0.027, -0.0, 0.167]
-      radius: 0.0356
+      pos: [0.0192, 0.0111, 0.0145]
+      radius: 0.0313
+      excess_m: 0.017
     - link: right_j6
-      pos: [-0.035, 0.0, 0.1145]
-      radius: 0.0279
+      pos: [0.0165, -0.0197, 0.0103]
+      radius: 0.0299
+      excess_m: 0.0171
     - link: right_j6
-      pos: [-0.035, 0.0, 0.1445]
-      radius: 0.0279
+      pos: [-0.015, 0.0455, 0.0112]
+      radius: 0.0285
+      excess_m: 0.0145
     - link: right_j6
-      pos: [-0.035, 0.0, 0.1745]
-      radius: 0.0279
+      pos: [-0.0195, 0.0114, 0.0141]
+      radius: 0.0311
+      excess_m: 0.0165
     - link: right_j6
-      pos: [-0.032, 0.0, 0.1145]
-      radius: 0.0279
+      pos: [-0.0171, -0.0195, 0.0099]
+      radius: 0.0297
+      excess_m: 0.0171
     - link: right_j6
-      pos: [-0.032, 0.0, 0.1445]
-      radius: 0.0279
+      pos: [-0.0335, 0.0198, 0.0641]
+      radius: 0.0254
+      excess_m: 0.0165
     - link: right_j6
-      pos: [-0.032, 0.0, 0.1745]
-      radius: 0.0279
+      pos: [-0.0005, 0.0207, 0.0624]
+      radius: 0.026
+      excess_m: 0.0183
+    - link: right_j6
+      pos: [0.0326, 0.0214, 0.0642]
+      radius: 0.0253
+      excess_m: 0.0169
+    - link: right_j6
+      pos: [-0.0328, -0.0087, 0.0695]
+      radius: 0.0267
+      excess_m: 0.0132
+    - link: right_j6
+      pos: [0.0004, -0.0099, 0.068]
+      radius: 0.0281
+      excess_m: 0.016
+    - link: right_j6
+      pos: [0.0334, -0.0071, 0.0695]
+      radius: 0.0269
+      excess_m: 0.0119
+    - link: right_j6
+      pos: [-0.0307, 0.0189, 0.085]
+      radius: 0.0244
+      excess_m: 0.0138
+    - link: right_j6
+      pos: [-0.0005, 0.0255, 0.0888]
+      radius: 0.0264
+      excess_m: 0.0226
+    - link: right_j6
+      pos: [0.0301, 0.0199, 0.0848]
+      radius: 0.0244
+      excess_m: 0.0146
+    - link: right_j6
+      pos: [-0.0311, -0.003, 0.0903]
+      radius: 0.0264
+      excess_m: 0.0133
+    - link: right_j6
+      pos: [0.0004, -0.0049, 0.0944]
+      radius: 0.0284
+      excess_m: 0.0192
+    - link: right_j6
+      pos: [0.0319, -0.002, 0.0904]
+      radius: 0.0268
+      excess_m: 0.0139
+    - link: right_j6
+      pos: [0.0408, 0.0075, 0.1108]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0408, -0.0075, 0.1107]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0163, 0.0075, 0.1107]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0163, -0.0075, 0.1107]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0407, 0.0075, 0.1332]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0408, -0.0075, 0.1332]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0162, 0.0075, 0.1332]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0162, -0.0075, 0.1332]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0407, 0.0075, 0.1557]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0407, -0.0075, 0.1557]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0162, 0.0075, 0.1557]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0162, -0.0075, 0.1557]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0408, 0.0075, 0.1783]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0407, -0.0075, 0.1782]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0162, 0.0075, 0.1782]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [0.0162, -0.0075, 0.1782]
+      radius: 0.0184
+      touch: true
+      excess_m: 0.012
+    - link: right_j6
+      pos: [-0.0238, 0.0075, 0.1107]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0238, -0.0075, 0.1108]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0433, 0.0075, 0.1107]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0432, -0.0075, 0.1108]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0237, 0.0075, 0.1333]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0237, -0.0075, 0.1333]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0432, 0.0075, 0.1333]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0433, -0.0075, 0.1333]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0237, 0.0075, 0.1557]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0238, -0.0075, 0.1557]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0432, 0.0075, 0.1557]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0433, -0.0075, 0.1557]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0238, 0.0075, 0.1783]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0237, -0.0075, 0.1782]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0432, 0.0075, 0.1783]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
+    - link: right_j6
+      pos: [-0.0432, -0.0075, 0.1782]
+      radius: 0.0168
+      touch: true
+      excess_m: 0.0103
   self_collision_ignore: [[base, right_j0], [right_j0, right_j1], [right_j1, right_j2], [right_j2, right_j3], [right_j3, right_j4], [right_j4, right_j5], [right_j5, right_j6], [right_j0, right_j2], [right_j0, right_j3], [right_j0, right_j4], [right_j2, right_j4], [right_j4, right_j6]]
 limits:
   ee_lin_vel: 1.3856
@@ -278,7 +492,7 @@ sources:
   kinematics.workspace: "Meta-World hand_low/hand_high (-0.5, 0.40, 0.05)-(0.5, 1, 0.5) used by most v3 tasks (mocap clip box); clip_to_workspace: Meta-World clamps the mocap target to this box every step (sawyer_xyz_env.set_xyz_action), so the forward model does too"
   kinematics.q_rest: "measured: joint angles after Meta-World reach-v3 reset (hand at its hand_init_pos (0, 0.6, 0.2))"
   geometry.footprint: "Meta-World MJCF pedestal_feet box (half 0.385 x 0.35 at x = -0.1225)"
-  geometry.spheres: "generated by spheres_from_mjcf(sawyer_reach_v3.xml, right_j0..6, root 'right_arm_base_link', base 'base', default cells 0.02-0.07 m): covers every mesh/box geom's bounding box, the fingers over their whole slide range; the pedestal and controller box are static fixtures below/behind the table and belong to the scene"
+  geometry.spheres: "the arm (base..right_j5): generated by spheres_from_mjcf(sawyer_reach_v3.xml, right_j0..6, root 'right_arm_base_link', base 'base', exclude right_l6, default cells 0.02-0.07 m): covers every mesh/box geom's bounding box; the pedestal and controller box are static fixtures below/behind the table and belong to the scene. The hand (right_j6): fitted by fitted_spheres(..., 'right_j6', cells ((2,2,3), (2,2,3), (4,2,2), (4,2,2))): balls through the vertices of the exact pieces of each colliding geom's convex hull (the right_l6 and right_hand meshes; each finger's claw and pad swept over the slide's whole travel) in a grid of cells, so the union holds the hulls; each sphere's excess_m bounds how far it reaches outside its hull (worst 2.3 cm at a mesh corner, 6.8 mm median over the cover's surface); the 32 finger spheres are touch spheres. Reach along the hand's axes, cover vs geometry: x -60..60 vs -53..53 mm, y -53..75 vs -41..68 mm (the spheres_from_mjcf cover reached -79..79 and -74..99 mm). tests/embodiment/test_hand_cover.py checks both against MuJoCo"
   geometry.self_collision_ignore: "pairs whose spheres overlap at q_rest (structurally adjacent links), plus the pairs whose conservative sphere covers come within 4 cm of each other during ordinary scripted-expert motion on mw10 (j0-j4 0.8 cm, j4-j6 1.1 cm, j0-j2 1.8 cm, j2-j4 3.6 cm, j0-j3 3.7 cm; measured over 10 episodes x 40 steps): with them c7 rejected 99% of noisy candidates for overlaps of the covers, not of the links"
   limits.ee_lin_vel: "Meta-World action bound: |a_i| <= 1 moves the mocap 0.01 m per 0.0125 s env step = 0.8 m/s per axis, norm 0.8 * sqrt(3)"
   limits.ee_lin_acc: "the simulated arm: 100 m/s^2, above the largest step change between the measured hand velocity and the expert's command (p99 39, max 80 m/s^2 over 10 mw10 episodes x 40 steps); Meta-World's mocap has no acceleration limit"
