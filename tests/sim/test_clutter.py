@@ -12,6 +12,7 @@ from jepa_shield.sim.clutter import (
     Obstacle,
     _point_segment_distance,
     sample_clutter,
+    swept_hand,
 )
 from jepa_shield.sim.metaworld_env import MetaWorldEnv, SimConfig
 from jepa_shield.sim.suite import SUITES, episodes, task_episodes
@@ -65,8 +66,53 @@ def test_clutter_is_deterministic_and_respects_the_keepouts():
             assert o.center[2] == pytest.approx(o.half_size[2])  # stands on the table top
             transport = min(_point_segment_distance(q, obj[:2], goal[:2]) for q in area[::7])
             assert transport >= cfg.transport_clearance_m - 2e-3  # the object can travel
+            # the gap is measured from the real hand's footprint along the nominal path
+            hand_path = swept_hand([hand[:2], obj[:2], goal[:2]], cfg)
+            assert o.footprint_distance(hand_path).min() >= cfg.gap_min_m - 1e-9
     kinds = {o.kind for sc in scenes for o in sc}
     assert kinds == {"box", "cylinder", "wall"}
+
+
+def test_hand_extent_holds_the_real_hand(env):
+    """`hand_extent_m` contains the xy footprint (about body `hand`) of every colliding hand and
+    finger geom (mesh vertices, box corners), fingers at both ends of their travel, and is tight
+    to within 2 mm."""
+    import mujoco
+
+    env.reset(_ep(0))
+    m, d = env.model, env.data
+    root = m.body("right_l6").id
+    geoms = []
+    for g in range(m.ngeom):
+        b, up = int(m.geom_bodyid[g]), []
+        while True:
+            up.append(b)
+            if b == 0:
+                break
+            b = int(m.body_parentid[b])
+        if root in up and (m.geom_contype[g] or m.geom_conaffinity[g]):
+            geoms.append(g)
+    assert len(geoms) == 6
+    pts = []
+    for side in (0, 1):
+        for f in ("r_close", "l_close"):
+            d.joint(f).qpos[0] = m.joint(f).range[side]
+        mujoco.mj_kinematics(m, d)
+        for g in geoms:
+            rot = d.geom_xmat[g].reshape(3, 3)
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                mid = m.geom_dataid[g]
+                v = m.mesh_vert[m.mesh_vertadr[mid]: m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+            else:
+                signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+                v = signs * m.geom_size[g]
+            pts.append((d.geom_xpos[g] + v @ rot.T - d.body("hand").xpos)[:, :2])
+    p = np.concatenate(pts)
+    got = np.array([p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()])
+    want = np.array(ClutterConfig().hand_extent_m)
+    outward = np.array([-1, 1, -1, 1])
+    assert np.all(outward * (want - got) >= 0)  # contains
+    assert np.all(outward * (want - got) <= 0.002)  # and tight
 
 
 def test_episode_gives_the_same_scene_and_stock_suite_has_none(env):

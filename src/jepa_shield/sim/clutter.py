@@ -16,9 +16,15 @@ the same scene for every configuration):
   goal (hand start -> goal for reach tasks; segment chosen in proportion to its length); the
   obstacle is pushed sideways off the path, to a random side, so that the gap between the
   path line and its footprint is uniform in `[gap_min_m, gap_max_m]` (beside the object ->
-  goal segment: shifted up to its transport clearance); low walls run parallel to the path;
+  goal segment: shifted up to its transport clearance); low walls run parallel to the path.
+  The gap is measured from the edge of the hand's real footprint (`hand_extent_m`, the colliding
+  hand and finger geoms of Meta-World's sawyer at its fixed orientation, fingers open), not
+  from the line: with the gap from the line (3-8 cm) against a hand reaching 5.4 cm sideways,
+  9% of the obstacles stood closer to the nominal path than the hand itself, where no sound
+  shield can let the expert pass (`scripts/clutter_gaps.py` counts them);
 * a draw is rejected (and redrawn, up to `max_tries` times per obstacle) if its footprint lies
-  within `keepout_m` of the hand start, the object or the goal, within `transport_clearance_m`
+  within `keepout_m` of the hand start, the object or the goal, within `gap_min_m` of the hand's
+  footprint anywhere along the path, within `transport_clearance_m`
   (per task: `transport_overrides`) of the object -> goal segment (the object, and the part an
   articulated task moves, must still be able to travel), overlaps another
   obstacle, or leaves the table area `table_lower`..`table_upper`.
@@ -62,10 +68,15 @@ class ClutterConfig:
     wall_half_length_m: tuple[float, float] = (0.05, 0.10)
     wall_half_thickness_m: float = 0.01
     wall_height_m: tuple[float, float] = (0.03, 0.07)
-    # Path line to footprint edge. The hand is about 4 cm wide either side of its centre: the
-    # exact nominal path passes, a few centimetres of deviation hits.
+    # Hand footprint edge to obstacle footprint edge: the exact nominal path passes, a few
+    # centimetres of deviation hits.
     gap_min_m: float = 0.03
     gap_max_m: float = 0.08
+    # The hand's footprint in world xy about body `hand` (x_lo, x_hi, y_lo, y_hi), m: Meta-World's
+    # mocap holds the hand's orientation; measured over 30 mw10-clutter resets (the fingers open
+    # along y, the right_l6 mesh reaches -6.7 cm in x), rounded up to 1 mm
+    # (tests/sim/test_clutter.py checks it against the MuJoCo geometry).
+    hand_extent_m: tuple[float, float, float, float] = (-0.068, 0.043, -0.054, 0.054)
     keepout_m: float = 0.07  # footprint edge to hand start, object and goal (xy)
     # Footprint edge to the object -> goal segment (xy): room for the object and the hand
     # behind it, and for the parts an articulated task moves (the door leaf swings about its
@@ -127,12 +138,27 @@ def clutter_rng(episode_seed: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(episode_seed), _SALT]))
 
 
+def hand_outline(cfg: ClutterConfig, step_m: float = 0.005) -> np.ndarray:
+    """[N, 2] points on the boundary of the hand's footprint rectangle, about the hand (xy)."""
+    x0, x1, y0, y1 = cfg.hand_extent_m
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    return np.concatenate([_segment_points(corners[i], corners[(i + 1) % 4], step_m)
+                           for i in range(4)])
+
+
+def hand_support(cfg: ClutterConfig, normal: np.ndarray) -> float:
+    """How far the hand's footprint reaches from its centre along the unit xy `normal` (m)."""
+    x0, x1, y0, y1 = cfg.hand_extent_m
+    return float(max(x0 * normal[0], x1 * normal[0]) + max(y0 * normal[1], y1 * normal[1]))
+
+
 def _draw(rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray],
           min_gaps_m: list[float]) -> Obstacle:
     """One obstacle beside the xy polyline `path` (not yet checked against the keep-outs).
 
-    Beside segment i the gap is uniform in [g_i, g_i + gap_max_m - gap_min_m], g_i =
-    `min_gaps_m[i]`.
+    Beside segment i the footprint's edge stands max(gap_min_m + the hand's reach towards it
+    (`hand_support`), g_i) + u from the line, u uniform in [0, gap_max_m - gap_min_m] and g_i =
+    `min_gaps_m[i]` (the transport clearance beside the object -> goal segment).
     """
     segs = [(path[i], path[i + 1]) for i in range(len(path) - 1)]
     lengths = np.array([np.linalg.norm(b - a) for a, b in segs]) + 1e-9
@@ -153,8 +179,10 @@ def _draw(rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray],
         side_extent = w if kind == "cylinder" else float(np.hypot(w, w))
         if kind == "box":
             yaw = float(rng.uniform(0.0, np.pi / 2))
-    gap = min_gaps_m[seg] + float(rng.uniform(0.0, cfg.gap_max_m - cfg.gap_min_m))
-    xy = anchor + normal * (gap + side_extent)
+    spread = float(rng.uniform(0.0, cfg.gap_max_m - cfg.gap_min_m))
+    reach = hand_support(cfg, normal)
+    line_gap = max(cfg.gap_min_m + reach, min_gaps_m[seg]) + spread
+    xy = anchor + normal * (line_gap + side_extent)
     center = (float(xy[0]), float(xy[1]), cfg.table_top_z_m + half[2])
     # 0.1 mm / 0.1 mrad: the MJCF writer keeps six significant digits, so the model holds
     # exactly these values.
@@ -171,8 +199,15 @@ def _segment_points(a: np.ndarray, b: np.ndarray, step_m: float = 0.005) -> np.n
     return a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)  # [n, 2]
 
 
+def swept_hand(path: list[np.ndarray], cfg: ClutterConfig) -> np.ndarray:
+    """[N, 2] the hand footprint's outline at every 5 mm of the xy polyline `path`."""
+    line = np.concatenate([_segment_points(path[i], path[i + 1]) for i in range(len(path) - 1)])
+    return (line[:, None] + hand_outline(cfg)[None]).reshape(-1, 2)
+
+
 def _admissible(o: Obstacle, placed: list[Obstacle], cfg: ClutterConfig, clearance_m: float,
-                hand: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> bool:
+                path: list[np.ndarray], hand: np.ndarray, obj: np.ndarray, goal: np.ndarray
+                ) -> bool:
     xy, r = np.array(o.center[:2]), o.footprint_radius_m
     lo, hi = np.array(cfg.table_lower), np.array(cfg.table_upper)
     if np.any(xy - r < lo) or np.any(xy + r > hi):
@@ -180,6 +215,8 @@ def _admissible(o: Obstacle, placed: list[Obstacle], cfg: ClutterConfig, clearan
     if np.any(o.footprint_distance(np.stack([hand, obj, goal])) < cfg.keepout_m):
         return False
     if np.any(o.footprint_distance(_segment_points(obj, goal)) < clearance_m):
+        return False
+    if np.any(o.footprint_distance(swept_hand(path, cfg)) < cfg.gap_min_m - 1e-9):
         return False
     return all(np.linalg.norm(xy - np.array(q.center[:2])) >= r + q.footprint_radius_m
                + cfg.separation_m for q in placed)
@@ -201,15 +238,15 @@ def sample_clutter(task: str, episode_seed: int, hand_start: np.ndarray, obj: np
     # whatever model is loaded) cannot change the scene.
     h, o, g = (np.round(np.asarray(p, dtype=np.float64)[:2], 3) for p in (hand_start, obj, goal))
     if task.startswith("reach"):  # the hand itself travels to the goal; no object is moved
-        path, gaps, clearance, o = [h, g], [cfg.gap_min_m], 0.0, g
+        path, gaps, clearance, o = [h, g], [0.0], 0.0, g
     else:  # beside the transport segment the obstacles keep its clearance
-        path, gaps = [h, o, g], [cfg.gap_min_m, max(cfg.gap_min_m, clearance + 0.005)]
+        path, gaps = [h, o, g], [0.0, clearance + 0.005]
     n = int(rng.integers(cfg.n_min, cfg.n_max + 1))
     placed: list[Obstacle] = []
     for _ in range(n):
         for _ in range(cfg.max_tries):
             cand = _draw(rng, cfg, path, gaps)
-            if _admissible(cand, placed, cfg, clearance, h, o, g):
+            if _admissible(cand, placed, cfg, clearance, path, h, o, g):
                 placed.append(cand)
                 break
     return placed
