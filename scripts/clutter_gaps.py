@@ -37,15 +37,17 @@ def main() -> None:
         env.reset(ep)
         o = env.mw_obs
         start = np.asarray(env.env.hand_init_pos)
-        h, obj, g = (np.round(np.asarray(q, dtype=np.float64)[:2], 3) for q in (start, o[4:7], o[36:39]))
+        h, obj, g = (np.round(np.asarray(q, dtype=np.float64)[:2], 3)
+                     for q in (start, o[4:7], o[36:39]))
         path = [h, g] if ep.task.startswith("reach") else [h, obj, g]
         hand = swept_hand(path, cfg)
         rows += [(i, ob.kind, float(ob.footprint_distance(hand).min())) for ob in env.obstacles]
         env.close()
     gaps = np.array([r[2] for r in rows])
     wall = np.array([r[1] == "wall" for r in rows])
+    quart = np.round(np.quantile(gaps, [0.25, 0.5, 0.75]) * 100, 1)
     print(f"{len(rows)} obstacles in {args.episodes} episodes; gap from the hand's footprint (cm): "
-          f"min {gaps.min() * 100:.1f}, quartiles {np.round(np.quantile(gaps, [.25, .5, .75]) * 100, 1)}")
+          f"min {gaps.min() * 100:.1f}, quartiles {quart}")
     for thr, name in ((0.0, "overlap the hand's footprint"),
                       (args.margin_m, f"within the {args.margin_m * 100:.0f} cm sensor margin")):
         close = gaps <= thr
