@@ -56,6 +56,18 @@ def test_known_scene_distances(env):
     assert scene.clearance(np.array([[0.0, 0.6, -0.05]]))[0] < 0  # inside the table
 
 
+def test_graze_surfaces_are_relaxed_for_the_touch_spheres_only(env):
+    """Above the table top (a graze surface): the scene every non-touch sphere sees has the
+    table at z = 0, the touch scene (fingers, pads) has it graze_shrink_m lower."""
+    scene = env.known_scene()
+    above = np.array([[0.0, 0.6, 0.01]])  # 1 cm above the table top, away from fixtures
+    assert scene.clearance(above)[0] == pytest.approx(0.01, abs=1e-6)
+    assert scene.touch is not None
+    assert scene.touch.clearance(above)[0] == pytest.approx(0.01 + env.cfg.graze_shrink_m, abs=1e-6)
+    assert env.embodiment.touch_mask.sum() > 0 and not env.embodiment.touch_mask.all()
+    assert env.known_scene(shrink_graze=False).touch is None
+
+
 def test_depth_scene_agrees_with_known_scene(env):
     known = env.known_scene(shrink_graze=False)
     seen = env.depth_scene()

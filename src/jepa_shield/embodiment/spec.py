@@ -191,6 +191,13 @@ class Embodiment(Strict):
         return mask
 
     @cached_property
+    def touch_mask(self) -> np.ndarray:
+        """[S] bool, read-only: the spheres that may graze the scene's graze surfaces."""
+        mask = np.array([s.touch for s in self.geometry.spheres], dtype=bool)
+        mask.setflags(write=False)
+        return mask
+
+    @cached_property
     def joint_range(self) -> tuple[np.ndarray, np.ndarray]:
         """(lower [n], upper [n]) joint position limits as read-only arrays, built once."""
         lo = np.array([j.lower for j in self.kinematics.joints], dtype=np.float64)

@@ -319,22 +319,39 @@ class Escape:
     inside: np.ndarray  # [S] bool: spheres that start inside their margin (lowered requirement)
     start: np.ndarray  # [S] certified clearance of each sphere centre at the start state
     gain_m: float  # how much further out the braked rest state must leave them
+    touch: np.ndarray | None = None  # [S] bool: spheres measured in the scene's touch scene
 
     def progress(self, spheres_end: np.ndarray, scene: Scene, full: np.ndarray) -> np.ndarray:
         """[K] margin of "heads out": every sphere that started inside its margin ends
         (spheres_end [K, S, 3], the braked rest state) at least gain_m further out, or clear of
         its full requirement full [S]."""
         k = spheres_end.shape[0]
-        if not self.inside.any():
-            return np.full(k, np.inf)
-        idx = np.flatnonzero(self.inside)
-        end = scene.clearance(spheres_end[:, idx].reshape(-1, 3)).reshape(k, idx.size)  # [K, V]
-        need = np.minimum(full[idx], self.start[idx] + self.gain_m)  # [V]
-        return np.min(end - need, axis=1)
+        out = np.full(k, np.inf)
+        for idx, sc in sphere_scenes(scene, self.touch, self.inside.shape[0]):
+            idx = idx[self.inside[idx]]
+            if idx.size:
+                end = sc.clearance(spheres_end[:, idx].reshape(-1, 3)).reshape(k, idx.size)  # [K, V]
+                need = np.minimum(full[idx], self.start[idx] + self.gain_m)  # [V]
+                out = np.minimum(out, np.min(end - need, axis=1))
+        return out
+
+
+def sphere_scenes(scene: Scene, touch: np.ndarray | None, n_spheres: int
+                  ) -> list[tuple[np.ndarray, Scene]]:
+    """The spheres [S] split by the scene each is checked against: (indices, scene) pairs. The
+    touch spheres (`touch` [S] bool) see the scene's `touch` scene where it has one (graze
+    surfaces relaxed), every other sphere the scene itself (graze surfaces as full obstacles)."""
+    every = np.arange(n_spheres)
+    if scene.touch is None or touch is None or not np.any(touch):
+        return [(every, scene)]
+    mask = np.asarray(touch, dtype=bool)
+    if mask.all():
+        return [(every, scene.touch)]
+    return [(every[~mask], scene), (every[mask], scene.touch)]
 
 
 def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float, scene: Scene,
-                       slack_m: float, gain_m: float) -> Escape:
+                       slack_m: float, gain_m: float, touch: np.ndarray | None = None) -> Escape:
     """The escape rule: spheres (centres0 [S, 3] at the current state, radii [S]) already inside
     their margin (certified clearance c0 < radius + margin) must keep a clearance of
     c0 - min(slack_m, max(0, c0 - radius)) along the sweep, instead of radius + margin: never
@@ -343,35 +360,51 @@ def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float,
     the exact signed distance (boxes and the known region's bounds; its value there is minus the
     penetration depth); in a scene with points, grids or unknown voxels it keeps the full
     requirement and the state stays trapped (fail closed). 1e-9 m is given up to the rounding of
-    the compiled field against this one."""
+    the compiled field against this one. `touch` [S]: the spheres measured in the scene's
+    touch scene (`sphere_scenes`)."""
     full = np.asarray(radii, dtype=np.float64) + margin_m  # [S]
-    prim = scene_primitive_field(scene)
-    signed = prim is not None
     x = np.ascontiguousarray(centres0, dtype=np.float64)
-    c0 = kernels.field_values(x, prim) if prim is not None else scene.clearance(x)  # [S]
+    c0, signed = np.empty(x.shape[0]), np.zeros(x.shape[0], dtype=bool)
+    for idx, sc in sphere_scenes(scene, touch, x.shape[0]):
+        prim = scene_primitive_field(sc)
+        xi = np.ascontiguousarray(x[idx])
+        c0[idx] = kernels.field_values(xi, prim) if prim is not None else sc.clearance(xi)
+        signed[idx] = prim is not None
     inside = ((c0 >= 0) | signed) & np.isfinite(c0) & (c0 < full)
     dip = np.minimum(slack_m, np.maximum(0.0, c0 - radii))
     req = np.where(inside, c0 - dip - 1e-9, full)
-    return Escape(req, inside, c0, gain_m)
+    return Escape(req, inside, c0, gain_m, touch)
 
 
 def c1_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     """c1: swept spheres, inflated by the sensor margin, stay clear of occupied/unknown space.
 
     Each sphere centre's required clearance is radius + sensor margin; the escape rule
-    (`ctx.escape`) lowers it for spheres already inside their margin (`escape_requirement`)."""
-    if traj.spheres.shape[2] == 0:
+    (`ctx.escape`) lowers it for spheres already inside their margin (`escape_requirement`).
+    The embodiment's touch spheres are checked against the scene's touch scene, the others
+    against the scene itself (`sphere_scenes`)."""
+    s = traj.spheres.shape[2]
+    if s == 0:
         return CheckResult.of(np.full(traj.k, -np.inf), "c1_no_geometry")
-    scene, cfg = ctx.scene, ctx.sweep
     if ctx.escape is not None:
         req = ctx.escape.req
     else:
         req = np.asarray(traj.radii, dtype=np.float64) + ctx.emb.sensor_margin_m  # [S]
     allow = _allowance(traj, ctx)
-    prim = scene_primitive_field(scene) if cfg.compiled else None
-    if prim is None:
-        return CheckResult.of(swept_margin(traj.spheres, req, allow, scene.clearance, cfg), "c1_collision")
-    margin, settled = _swept_compiled(traj.spheres, req, allow, prim, cfg)
+    touch = ctx.emb.touch_mask if ctx.emb.touch_mask.shape == (s,) else None
+    margin = np.full(traj.k, np.inf)
+    settled: np.ndarray | None = np.zeros(traj.k, dtype=bool)
+    for idx, scene in sphere_scenes(ctx.scene, touch, s):
+        centres = traj.spheres if idx.size == s else traj.spheres[:, :, idx]  # [K, T+1, S', 3]
+        prim = scene_primitive_field(scene) if ctx.sweep.compiled else None
+        if prim is None:  # the NumPy sweep does not tell which failures are settled
+            margin = np.minimum(margin, swept_margin(centres, req[idx], allow, scene.clearance,
+                                                     ctx.sweep))
+            settled = None
+        else:
+            m, st = _swept_compiled(centres, req[idx], allow, prim, ctx.sweep)
+            margin = np.minimum(margin, m)
+            settled = None if settled is None else settled | st
     return CheckResult.of(margin, "c1_collision", settled=settled)
 
 

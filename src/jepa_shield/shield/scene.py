@@ -20,7 +20,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -276,6 +276,10 @@ class Scene:
     forbidden_upper: np.ndarray  # [F, 3]
     unknown: UnknownVoxels | None
     _points: _PointField | None
+    # The scene as the embodiment's touch spheres (fingertips, pads: `Sphere.touch`) see it:
+    # the same, except for graze surfaces they must touch to do the task, which it relaxes
+    # (`from_boxes(graze=...)`). None: every sphere sees this scene.
+    touch: Scene | None = None
 
     # -------------------------------------------------------------------------------- queries
     def clearance(self, x: np.ndarray) -> np.ndarray:
@@ -369,6 +373,8 @@ class Scene:
         stamp: float,
         *,
         as_points_resolution_m: float | None = None,
+        graze: Sequence[tuple[Sequence[float], Sequence[float]]] = (),
+        graze_relax_m: float = 0.0,
         **kwargs: object,
     ) -> Scene:
         """Known geometry: boxes given as (center[3], half_extents[3]).
@@ -376,7 +382,25 @@ class Scene:
         By default the boxes are kept as exact solids. With `as_points_resolution_m` their
         surfaces are sampled at that spacing instead (slack = spacing / sqrt 2), which exercises
         the point-cloud path with a known answer.
+
+        `graze`: surfaces the task must touch (table top, a fixture to press), as more
+        (center, half_extents) boxes. They are full obstacles in this scene; in its `touch`
+        scene, the one the touch spheres are checked against, they are shrunk by
+        `graze_relax_m` on every side (the touch spheres may reach that far into them).
         """
+        if len(graze):
+            relax = float(graze_relax_m)
+            if not (math.isfinite(relax) and relax >= 0):
+                raise InputError(f"scene.graze_relax_m: expected >= 0, got {graze_relax_m}")
+            shrunk = [(c, np.maximum(np.asarray(h, dtype=np.float64) - relax, 0.0).tolist())
+                      for c, h in graze]
+            main = Scene.from_boxes([*boxes, *graze], bounds_lower, bounds_upper, stamp,
+                                    as_points_resolution_m=as_points_resolution_m,
+                                    **kwargs)  # type: ignore[arg-type]
+            touch = Scene.from_boxes([*boxes, *shrunk], bounds_lower, bounds_upper, stamp,
+                                     as_points_resolution_m=as_points_resolution_m,
+                                     **kwargs)  # type: ignore[arg-type]
+            return replace(main, touch=touch)
         pairs = []
         for i, (c, h) in enumerate(boxes):
             cc = _frozen(f"boxes[{i}].center", c, (3,), 1)

@@ -288,7 +288,7 @@ class Shield:
             return None
         row = int(np.argmax(~pre_bad))  # every candidate starts at the same state
         esc = checks.escape_requirement(traj.spheres[row, 0], traj.radii, self.emb.sensor_margin_m, scene,
-                                        cfg.escape_slack_m, cfg.escape_gain_m)
+                                        cfg.escape_slack_m, cfg.escape_gain_m, self.emb.touch_mask)
         return esc if esc.inside.any() else None
 
     def _brake(self, traj: Trajectory, actions: np.ndarray, h_exec: int, ctx: checks.CheckContext
@@ -340,7 +340,7 @@ def _scene_ok(scene: Scene) -> bool:
             return False
         if np.asarray(scene.points).size and scene._points is None:
             return False
-    return True
+    return scene.touch is None or _scene_ok(scene.touch)
 
 
 def _trajectory_faults(traj: Trajectory, k: int, horizon: int) -> np.ndarray:

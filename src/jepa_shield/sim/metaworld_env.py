@@ -86,8 +86,8 @@ class SimConfig:
     scene_bounds_lower: tuple[float, float, float] = (-1.0, -0.5, -0.2)
     scene_bounds_upper: tuple[float, float, float] = (1.0, 1.4, 1.3)
     # The gripper must touch the table top and the fixture around an articulated part to do the
-    # task (the label rules let fingertips graze them), and its sphere cover is up to 4 cm
-    # fatter than the fingers: these surfaces enter the shield's scene shrunk by this much.
+    # task (the label rules let fingertips graze them): the spec's touch spheres (fingers and
+    # pads) see these surfaces shrunk by this much, every other sphere sees them in full.
     graze_shrink_m: float = 0.03
     max_depth_m: float = 3.0  # depth beyond this is background, not occupancy
     self_margin_m: float = 0.06  # inflation of the robot's spheres when self-filtering depth
@@ -540,24 +540,25 @@ class MetaWorldEnv:
 
         Table, edge walls, task wall, fixtures and non-target objects, from their collision
         geoms' bounding boxes; the task's intended objects only when `include_intended`. Graze
-        surfaces (table top, fixtures of articulated parts) are shrunk by `graze_shrink_m`: the
-        shield's c1 is that much weaker against them, for every link (a known limit; per-link
-        obstacle sets would remove it).
+        surfaces (table top, fixtures of articulated parts) are shrunk by `graze_shrink_m` when
+        `shrink_graze` (as the touch spheres see them, `known_scene`).
         """
+        return [(c, np.maximum(h - self.cfg.graze_shrink_m, 0.0) if shrink_graze and graze else h)
+                for c, h, graze in self._known_geoms(include_intended)]
+
+    def _known_geoms(self, include_intended: bool) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+        """(center [3], half_extents [3], is a graze surface) of `known_boxes`, unshrunk."""
         m, d, idx = self.model, self.data, self.index
         geoms = idx.static_geoms
         if include_intended:
             geoms = np.union1d(geoms, np.flatnonzero(idx.intended))
-        boxes = []
+        out = []
         for g in geoms:
             rot = d.geom_xmat[g].reshape(3, 3)
             center_local, half_local = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            center = d.geom_xpos[g] + rot @ center_local
-            half = np.abs(rot) @ half_local
-            if shrink_graze and idx.graze[g]:  # see SimConfig.graze_shrink_m
-                half = np.maximum(half - self.cfg.graze_shrink_m, 0.0)
-            boxes.append((center, half))
-        return boxes
+            out.append((d.geom_xpos[g] + rot @ center_local, np.abs(rot) @ half_local,
+                        bool(idx.graze[g])))
+        return out
 
     def depth_points(self, depth: np.ndarray | None = None,
                      keep_intended: bool = False) -> np.ndarray:
@@ -595,15 +596,23 @@ class MetaWorldEnv:
         return centres, radii
 
     def known_scene(self, include_intended: bool = False, shrink_graze: bool = True) -> Any:
-        """The shield's scene from the known geometry (exact boxes; see `known_boxes`)."""
+        """The shield's scene from the known geometry (exact boxes; see `known_boxes`).
+
+        Graze surfaces are full obstacles for every sphere of the spec except its touch spheres
+        (fingers and pads), which see them shrunk by `graze_shrink_m` (the scene's `touch`
+        scene); `shrink_graze=False`: full obstacles for every sphere."""
         from jepa_shield.shield.scene import Scene
 
-        boxes = [(c.tolist(), h.tolist()) for c, h in self.known_boxes(include_intended, shrink_graze)]
+        geoms = self._known_geoms(include_intended)
+        solid = [(c.tolist(), h.tolist()) for c, h, graze in geoms if not (graze and shrink_graze)]
+        graze = [(c.tolist(), h.tolist()) for c, h, g in geoms if g and shrink_graze]
         return Scene.from_boxes(
-            boxes,
+            solid,
             np.array(self.cfg.scene_bounds_lower),
             np.array(self.cfg.scene_bounds_upper),
             stamp=self._t * self.dt,
+            graze=graze,
+            graze_relax_m=self.cfg.graze_shrink_m,
         )
 
     def depth_scene(self, depth: np.ndarray | None = None) -> Any:
