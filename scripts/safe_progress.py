@@ -11,7 +11,8 @@ known scene. Prints, with the simulator's contacts as the judge where a number n
   not collide when executed open loop from the same snapshot (every `--branch-every`-th decision);
 - fidelity: the worst distance of the simulated tool to the forward model's predicted path over
   those collision-free, tracked candidates (`sim/fidelity.py`), with and without the controller's
-  committed goal in the state.
+  committed goal in the state, and (prefix) over each candidate's executed prefix followed by
+  the certified stop that c6 checks (`prefix_and_stop`).
 
 "new" is the shield as configured by default with the full state; "prefix" the same with
 `admission="prefix"` (judged by executing each candidate's prefix and then the certified stop);
@@ -37,7 +38,7 @@ from jepa_shield.fallback import detour_fan
 from jepa_shield.propose.policy import StepPolicy
 from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 from jepa_shield.shield import Shield, ShieldConfig
-from jepa_shield.sim.fidelity import tool_path_deviation
+from jepa_shield.sim.fidelity import prefix_and_stop, tool_path_deviation
 from jepa_shield.sim.registry import simulator_for
 from jepa_shield.sim.suite import episodes
 from jepa_shield.types import GRIPPER, ActionChunks
@@ -124,8 +125,10 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                             c["admitted"] += 1
                             c["admitted_collided"] += int(collided[kk])
             if branch and n % (args.branch_every * args.fidelity_every) == 0:
-                for key, use in (("new", True), ("old", False)):  # (the same model for "prefix")
-                    d = tool_path_deviation(env, cand.actions, use_goal=use)
+                seq = prefix_and_stop(emb, full, cand.actions, args.h_exec)  # what prefix certifies
+                for key, chunks, use in (("new", cand.actions, True), ("old", cand.actions, False),
+                                         ("prefix", seq, True)):
+                    d = tool_path_deviation(env, chunks, use_goal=use)
                     if d.chunks:
                         devs[key].append(d.worst_m)
             out = env.execute_chunk(cand.actions[0, : args.h_exec])

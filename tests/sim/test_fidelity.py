@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from jepa_shield.embodiment import forward
-from jepa_shield.sim.fidelity import distance_to_path, tool_path_deviation
+from jepa_shield.sim.fidelity import distance_to_path, prefix_and_stop, tool_path_deviation
 from jepa_shield.types import EE_LINEAR, GRIPPER
 
 
@@ -57,3 +57,27 @@ def test_predicted_tool_path_against_the_simulator(sim_env) -> None:
     print(f"worst deviation: {worst_goal * 100:.2f} cm with the goal, {worst_tool * 100:.2f} cm without")
     assert worst_goal <= 0.012
     assert worst_goal < worst_tool
+
+
+def test_prefix_and_certified_stop_against_the_simulator(sim_env) -> None:
+    """What prefix admission certifies (2 executed steps, then c6's stop) against what the
+    simulated hand does, over 4 chunks (the expert's, 3 noisy) from each of 6 moving push-wall
+    and pick-place states. Measured: per-state worsts 0.43-1.81 cm, except 6.71 cm at the
+    third pick-place state (the hand at the puck, not reaching its target): the 1 cm sensor
+    margin covers the median, not the worst (docs/shield.md "Fidelity")."""
+    worst = []
+    rng = np.random.default_rng(1)
+    for task in ("push-wall", "pick-place"):
+        env = sim_env(task)
+        for _ in range(3):
+            for _ in range(3):
+                env.step(env.expert_action())
+            chunks = _chunks(env, rng, 4, 20)
+            seq = prefix_and_stop(env.embodiment, env.robot_state(), chunks, 2)
+            d = tool_path_deviation(env, seq, use_goal=True)
+            if d.chunks:
+                worst.append(d.worst_m)
+    assert len(worst) >= 4
+    print(f"prefix + stop: per-state worst deviations (cm) {np.round(np.array(worst) * 100, 2)}")
+    assert np.median(worst) <= env.embodiment.sensor_margin_m
+    assert max(worst) <= 0.08

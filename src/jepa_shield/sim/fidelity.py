@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from jepa_shield.embodiment import forward
+from jepa_shield.shield.braking import braking_actions
 from jepa_shield.types import GRIPPER
 
 
@@ -42,6 +43,16 @@ def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     t = np.clip(np.einsum("nmd,md->nm", points[:, None] - a[None], ab) / len2, 0.0, 1.0)  # [N, M-1]
     closest = a[None] + t[..., None] * ab[None]  # [N, M-1, 3]
     return np.min(np.linalg.norm(points[:, None] - closest, axis=2), axis=1)
+
+
+def prefix_and_stop(emb: Any, state: Any, chunks: np.ndarray, h_exec: int) -> np.ndarray:
+    """What prefix admission certifies, as one command sequence per candidate: the first h_exec
+    steps of chunks [K, H, A], then the certified stop that c6 checks from the predicted state at
+    h_exec (`braking_actions` from the predicted velocities). -> [K, h_exec + Hb, A]"""
+    traj = forward.rollout(emb, state, chunks[:, :h_exec], emb.dt)
+    stop = braking_actions(emb, traj.base_twist[:, -1], traj.ee_vel[:, -1], emb.dt,
+                           gripper=chunks[:, h_exec - 1, GRIPPER])
+    return np.concatenate([chunks[:, :h_exec], stop], axis=1)
 
 
 def _simulated_tool(env: Any, chunk: np.ndarray, hold_steps: int) -> tuple[np.ndarray, bool]:
