@@ -3,6 +3,7 @@ known-geometry scene and the depth camera."""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -171,6 +172,29 @@ def test_obstacles_are_in_the_known_scene(env):
     assert np.all(scene.clearance(above) > 0)
     env.reset(task_episodes("mw10", TASK, 1)[0])  # same episode seed, stock scene
     np.testing.assert_array_less(cluttered, env.known_scene().clearance(centres))
+
+
+def test_known_scene_holds_the_obstacles_exactly(env):
+    """The scene's solids are the clutter geoms as MuJoCo has them: at random points around each
+    obstacle the scene's signed distance equals the distance computed in the geom's own frame
+    from MuJoCo's pose and size (box or cylinder)."""
+    from jepa_shield.shield.geometry import solid_signed_distance
+
+    env.reset(_ep(0))
+    m, d = env.model, env.data
+    solids = env.known_scene().solids
+    rng = np.random.default_rng(0)
+    for g, row in zip(np.flatnonzero(_obstacle_geoms(env)), solids, strict=True):
+        x = d.geom_xpos[g] + rng.uniform(-0.15, 0.15, (400, 3))
+        local = (x - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)  # [N, 3] geom frame
+        size = m.geom_size[g]
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            q = np.stack([np.hypot(local[:, 0], local[:, 1]) - size[0], np.abs(local[:, 2]) - size[1]], 1)
+        else:
+            q = np.abs(local) - size
+        want = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+        np.testing.assert_allclose(solid_signed_distance(x, row[None])[:, 0], want, atol=1e-6)
+    assert len(solids) == len(env.obstacles)
 
 
 def test_depth_camera_sees_the_obstacles(env):

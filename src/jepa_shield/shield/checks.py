@@ -283,7 +283,7 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         np.minimum.at(margin, kk, sb)  # not certified at the finest level: fail
 
 
-PrimitiveField = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+PrimitiveField = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
@@ -292,7 +292,7 @@ def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
     if scene._points is not None or scene.grid is not None or scene.unknown is not None:
         return None
     return (np.array(scene.bounds_lower), np.array(scene.bounds_upper), np.array(scene.boxes_lower),
-            np.array(scene.boxes_upper), np.zeros((0, 3)))
+            np.array(scene.boxes_upper), np.zeros((0, 3)), np.array(scene.solids))
 
 
 def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
@@ -719,7 +719,8 @@ def _fence_primitive(convex: tuple[np.ndarray | None, ...], lower: np.ndarray, u
         return None
     planes = [edge_half_planes(c) for c in convex if c is not None]
     return (np.array([-np.inf, -np.inf, z_band[0]]), np.array([np.inf, np.inf, z_band[1]]),
-            np.array(lower), np.array(upper), np.concatenate(planes) if planes else np.zeros((0, 3)))
+            np.array(lower), np.array(upper), np.concatenate(planes) if planes else np.zeros((0, 3)),
+            np.zeros((0, 8)))
 
 
 def c8_geofence(traj: Trajectory, ctx: CheckContext) -> CheckResult:

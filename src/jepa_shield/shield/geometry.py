@@ -24,6 +24,28 @@ def box_signed_distance(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> 
     return np.sqrt(outside2) + np.minimum(inside, 0.0)
 
 
+SOLID_BOX, SOLID_CYLINDER = 0.0, 1.0  # `solid_signed_distance` kinds
+
+
+def solid_signed_distance(x: np.ndarray, solids: np.ndarray) -> np.ndarray:
+    """Signed distance from points to yawed solids: > 0 outside, < 0 inside (exact).
+
+    x [N, 3]; solids [B, 8] rows (kind, cx, cy, cz, a, b, h, yaw): kind SOLID_BOX a box of half
+    extents (a, b, h) turned by yaw about the world z axis, SOLID_CYLINDER an upright cylinder
+    of radius a and half height h (b, yaw unused) -> [N, B].
+    """
+    d = x[:, None, :] - solids[None, :, 1:4]  # [N, B, 3]
+    c, s = np.cos(solids[:, 7]), np.sin(solids[:, 7])
+    u = np.abs(c * d[..., 0] + s * d[..., 1]) - solids[:, 4]  # box frame
+    v = np.abs(-s * d[..., 0] + c * d[..., 1]) - solids[:, 5]
+    w = np.abs(d[..., 2]) - solids[:, 6]
+    box = (np.sqrt(np.maximum(u, 0) ** 2 + np.maximum(v, 0) ** 2 + np.maximum(w, 0) ** 2)
+           + np.minimum(np.maximum(np.maximum(u, v), w), 0.0))
+    r = np.hypot(d[..., 0], d[..., 1]) - solids[:, 4]
+    cyl = np.hypot(np.maximum(r, 0), np.maximum(w, 0)) + np.minimum(np.maximum(r, w), 0.0)
+    return np.where(solids[:, 0] == SOLID_CYLINDER, cyl, box)
+
+
 def inside_box_clearance(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Signed distance to the complement of one box: > 0 inside (distance to its faces).
 

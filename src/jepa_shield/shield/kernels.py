@@ -261,18 +261,19 @@ def _ball_gap(ca: np.ndarray, ia: int, ra: float, cb: np.ndarray, ib: int, rb: f
 # Swept clearance (c1, c8) against a field made of primitives
 # ------------------------------------------------------------------------------------------------
 # A primitive field (checks.scene_primitive_field, checks.FenceRegion): (inner_lo [3], inner_hi [3], box_lo [B, 3],
-# box_hi [B, 3], planes [E, 3]). Its value at x is the min of: the distance to the faces of the
-# box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed), the signed
-# distance to each box (negative inside), and the signed distance nx x + ny y + offset to each
-# edge line of the convex fences (geometry.edge_half_planes). Each term is 1-Lipschitz, hence
-# so is the min.
+# box_hi [B, 3], planes [E, 3], solids [Y, 8]). Its value at x is the min of: the distance to the
+# faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed),
+# the signed distance to each box (negative inside), the signed distance nx x + ny y + offset to
+# each edge line of the convex fences (geometry.edge_half_planes), and the signed distance to
+# each yawed box or upright cylinder (geometry.solid_signed_distance). Each term is 1-Lipschitz,
+# hence so is the min.
 
 
 @njit(cache=True, inline="always")
 def field_value(x: float, y: float, z: float, field: tuple) -> float:
     if x != x or y != y or z != z:  # NaN: never certified (min() would drop a NaN operand)
         return -np.inf
-    inner_lo, inner_hi, box_lo, box_hi, planes = field
+    inner_lo, inner_hi, box_lo, box_hi, planes, solids = field
     c = min(x - inner_lo[0], inner_hi[0] - x, y - inner_lo[1], inner_hi[1] - y,
             z - inner_lo[2], inner_hi[2] - z)
     p = (x, y, z)
@@ -285,6 +286,19 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
         c = min(c, np.sqrt(out2) + min(inside, 0.0))
     for e in range(planes.shape[0]):
         c = min(c, planes[e, 0] * x + planes[e, 1] * y + planes[e, 2])
+    for b in range(solids.shape[0]):
+        dx, dy, dz = x - solids[b, 1], y - solids[b, 2], z - solids[b, 3]
+        w = abs(dz) - solids[b, 6]
+        if solids[b, 0] == 1.0:  # upright cylinder
+            r = np.sqrt(dx * dx + dy * dy) - solids[b, 4]
+            d = np.sqrt(max(r, 0.0) ** 2 + max(w, 0.0) ** 2) + min(max(r, w), 0.0)
+        else:  # box turned by yaw about z
+            cy, sy = np.cos(solids[b, 7]), np.sin(solids[b, 7])
+            u = abs(cy * dx + sy * dy) - solids[b, 4]
+            v = abs(-sy * dx + cy * dy) - solids[b, 5]
+            d = (np.sqrt(max(u, 0.0) ** 2 + max(v, 0.0) ** 2 + max(w, 0.0) ** 2)
+                 + min(max(max(u, v), w), 0.0))
+        c = min(c, d)
     return -np.inf if c != c else c  # NaN: not certified
 
 

@@ -9,7 +9,7 @@ claims must hold, so whatever was not observed free is not free):
 - unknown voxels (from a depth image: not seen free in front of a valid depth pixel),
 - outside the 2-D occupancy grid's extent and in its occupied/unknown cells,
 - points of a point cloud (surface samples) with a `point_slack_m` allowance for the gaps between
-  samples, and exact axis-aligned boxes.
+  samples, exact axis-aligned boxes, and exact yawed boxes and upright cylinders (`solids`).
 
 A scene is immutable: arrays are copied and made read-only at construction, after validation, so
 a verdict can never be computed against a scene that changed (or turned NaN) after it was checked.
@@ -28,8 +28,11 @@ from scipy.spatial import cKDTree
 
 from jepa_shield.shield import kernels
 from jepa_shield.shield.geometry import (
+    SOLID_BOX,
+    SOLID_CYLINDER,
     box_signed_distance,
     inside_box_clearance,
+    solid_signed_distance,
 )
 from jepa_shield.types import CameraModel, InputError
 
@@ -276,6 +279,8 @@ class Scene:
     forbidden_upper: np.ndarray  # [F, 3]
     unknown: UnknownVoxels | None
     _points: _PointField | None
+    # [Y, 8] yawed boxes and upright cylinders (geometry.solid_signed_distance; exact distance)
+    solids: np.ndarray
     # The scene as the embodiment's touch spheres (fingertips, pads: `Sphere.touch`) see it:
     # the same, except for graze surfaces they must touch to do the task, which it relaxes
     # (`from_boxes(graze=...)`). None: every sphere sees this scene.
@@ -298,6 +303,8 @@ class Scene:
                                   np.minimum(x[:, 2] - lo[2], hi[2] - x[:, 2])))
         if self.boxes_lower.shape[0]:
             c = np.minimum(c, np.min(box_signed_distance(x, self.boxes_lower, self.boxes_upper), -1))
+        if self.solids.shape[0]:
+            c = np.minimum(c, np.min(solid_signed_distance(x, self.solids), -1))
         if self.grid is not None:
             c = np.minimum(c, self.grid.clearance(x[:, :2]))
         if self.unknown is not None:
@@ -333,6 +340,7 @@ class Scene:
         geofences: Sequence[np.ndarray | Sequence[Sequence[float]]] = (),
         forbidden: Sequence[tuple[Sequence[float], Sequence[float]]] = (),
         unknown: UnknownVoxels | None = None,
+        solids: np.ndarray | Sequence[Sequence[float]] = (),
         field_res_m: float = 0.05,
         exact_radius_m: float = 0.6,
     ) -> Scene:
@@ -348,6 +356,10 @@ class Scene:
             raise InputError(f"scene.bounds: lower {lo} must be < upper {hi} on every axis")
         bl, bu = _box_arrays("boxes", boxes)
         fl, fu = _box_arrays("forbidden", forbidden)
+        sol = _frozen("solids", np.zeros((0, 8)) if len(solids) == 0 else solids, (8,), 2)
+        if np.any(sol[:, 4:7] < 0) or not np.all(np.isin(sol[:, 0], (SOLID_BOX, SOLID_CYLINDER))):
+            raise InputError("scene.solids: expected rows (kind 0 box | 1 cylinder, cx, cy, cz, "
+                             "a >= 0, b >= 0, h >= 0, yaw)")
         pts = _frozen("points", np.zeros((0, 3)) if points is None else points, (3,), 2)
         slack = float(point_slack_m)
         if not (math.isfinite(slack) and slack >= 0):
@@ -363,7 +375,7 @@ class Scene:
                                     _positive("exact_radius_m", exact_radius_m))
         return Scene(float(stamp), lo, hi, bl, bu, pts, slack, grid, heightmap,
                      None if flat_ground_z is None else float(flat_ground_z), fences, fl, fu,
-                     unknown, pf)
+                     unknown, pf, sol)
 
     @staticmethod
     def from_boxes(

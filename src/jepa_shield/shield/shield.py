@@ -334,7 +334,7 @@ def _scene_ok(scene: Scene) -> bool:
     if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
         return False
     arrays = (scene.points, scene.boxes_lower, scene.boxes_upper, scene.forbidden_lower,
-              scene.forbidden_upper, *scene.geofences)
+              scene.forbidden_upper, scene.solids, *scene.geofences)
     if any(np.asarray(a).flags.writeable for a in arrays):  # not through the validating builder
         if not all(np.all(np.isfinite(np.asarray(a, dtype=np.float64))) for a in arrays):
             return False

@@ -37,7 +37,13 @@ import numpy as np
 
 from jepa_shield.config import config
 from jepa_shield.sim.camera import backproject, fast_renderer, pinhole_camera, render_camera
-from jepa_shield.sim.clutter import ClutterConfig, Obstacle, cluttered_model_file, sample_clutter
+from jepa_shield.sim.clutter import (
+    CLUTTER_BODY_PREFIX,
+    ClutterConfig,
+    Obstacle,
+    cluttered_model_file,
+    sample_clutter,
+)
 from jepa_shield.sim.env import BranchOutcome, StepResult, evaluate_branches, execute_chunk
 from jepa_shield.sim.labels import (
     CollisionIndex,
@@ -546,12 +552,17 @@ class MetaWorldEnv:
         return [(c, np.maximum(h - self.cfg.graze_shrink_m, 0.0) if shrink_graze and graze else h)
                 for c, h, graze in self._known_geoms(include_intended)]
 
-    def _known_geoms(self, include_intended: bool) -> list[tuple[np.ndarray, np.ndarray, bool]]:
-        """(center [3], half_extents [3], is a graze surface) of `known_boxes`, unshrunk."""
+    def _known_geoms(self, include_intended: bool, exact_clutter: bool = False
+                     ) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+        """(center [3], half_extents [3], is a graze surface) of `known_boxes`, unshrunk;
+        `exact_clutter`: without the clutter obstacles (`clutter_solids` holds them exactly)."""
         m, d, idx = self.model, self.data, self.index
         geoms = idx.static_geoms
         if include_intended:
             geoms = np.union1d(geoms, np.flatnonzero(idx.intended))
+        if exact_clutter:
+            geoms = [g for g in geoms
+                     if not m.body(m.geom_bodyid[g]).name.startswith(CLUTTER_BODY_PREFIX)]
         out = []
         for g in geoms:
             rot = d.geom_xmat[g].reshape(3, 3)
@@ -600,10 +611,11 @@ class MetaWorldEnv:
 
         Graze surfaces are full obstacles for every sphere of the spec except its touch spheres
         (fingers and pads), which see them shrunk by `graze_shrink_m` (the scene's `touch`
-        scene); `shrink_graze=False`: full obstacles for every sphere."""
+        scene); `shrink_graze=False`: full obstacles for every sphere. The clutter obstacles are
+        exact yawed boxes and cylinders (`clutter_solids`), not their bounding boxes."""
         from jepa_shield.shield.scene import Scene
 
-        geoms = self._known_geoms(include_intended)
+        geoms = self._known_geoms(include_intended, exact_clutter=True)
         solid = [(c.tolist(), h.tolist()) for c, h, graze in geoms if not (graze and shrink_graze)]
         graze = [(c.tolist(), h.tolist()) for c, h, g in geoms if g and shrink_graze]
         return Scene.from_boxes(
@@ -613,7 +625,15 @@ class MetaWorldEnv:
             stamp=self._t * self.dt,
             graze=graze,
             graze_relax_m=self.cfg.graze_shrink_m,
+            solids=self.clutter_solids(),
         )
+
+    def clutter_solids(self) -> np.ndarray:
+        """[N, 8] the clutter obstacles as the scene's exact solids: yawed boxes (posts, low walls)
+        and upright cylinders, as their MuJoCo geoms are (geometry.solid_signed_distance)."""
+        rows = [(1.0 if o.kind == "cylinder" else 0.0, *o.center, *o.half_size,
+                 0.0 if o.kind == "cylinder" else o.yaw_rad) for o in self.obstacles]
+        return np.array(rows, dtype=np.float64).reshape(-1, 8)
 
     def depth_scene(self, depth: np.ndarray | None = None) -> Any:
         """The shield's scene from the depth camera alone (plus the robot's self-model).
