@@ -46,4 +46,5 @@ def test_solids_are_exact_and_compiled_alike() -> None:
         # outside: the exact distance, never above the distance to any surface sample
         assert np.all(d[out] <= brute[out] + 1e-12)
         assert np.max(brute[out] - d[out]) < 0.01  # the samples' spacing
-        np.testing.assert_allclose(solid_signed_distance(surf[:200], row[None])[:, 0], 0, atol=1e-12)
+        on = solid_signed_distance(surf[:200], row[None])[:, 0]
+        np.testing.assert_allclose(on, 0, atol=1e-12)

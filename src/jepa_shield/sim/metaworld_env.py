@@ -561,8 +561,8 @@ class MetaWorldEnv:
         if include_intended:
             geoms = np.union1d(geoms, np.flatnonzero(idx.intended))
         if exact_clutter:
-            geoms = [g for g in geoms
-                     if not m.body(m.geom_bodyid[g]).name.startswith(CLUTTER_BODY_PREFIX)]
+            geoms = np.array([g for g in geoms if not m.body(m.geom_bodyid[g]).name.startswith(
+                CLUTTER_BODY_PREFIX)], dtype=int)
         out = []
         for g in geoms:
             rot = d.geom_xmat[g].reshape(3, 3)
