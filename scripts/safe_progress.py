@@ -14,7 +14,7 @@ known scene. Prints, with the simulator's contacts as the judge where a number n
   committed goal in the state, and (prefix) over each candidate's executed prefix followed by
   the certified stop that c6 checks (`prefix_and_stop`).
 
-"new" is the shield as configured by default with the full state; "prefix" the same with
+"new" is the shield (default settings, `admission="full"`) with the full state; "prefix" the same with
 `admission="prefix"` (judged by executing each candidate's prefix and then the certified stop);
 "old" drops `ee_goal` (the forward model starting from the tool point), turns the escape rule off
 and sweeps the whole candidate, as before them.
@@ -85,7 +85,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
         env = sim.make_env(ep.task, {})
         obs = env.reset(ep)
         emb = env.embodiment
-        shields = {"new": Shield(emb), "prefix": Shield(emb, ShieldConfig(admission="prefix")),
+        shields = {"new": Shield(emb, ShieldConfig(admission="full")),
+                   "prefix": Shield(emb, ShieldConfig(admission="prefix")),
                    "old": Shield(emb, ShieldConfig(escape=False, admission="full"))}
         rng = np.random.default_rng([ep.seed, ep.index])
         proposer = PolicySampler(StepPolicy(lambda o, e=env: e.expert_action()), SamplerConfig(tau=args.tau, horizon=horizon))
