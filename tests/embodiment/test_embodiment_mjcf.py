@@ -142,11 +142,11 @@ def test_spheres_cover_the_arm(sawyer, model) -> None:
 
 
 def test_spheres_from_mjcf_reproduces_library(sawyer) -> None:
-    """The arm's generated spheres; the hand's are fitted (tests/embodiment/test_hand_cover.py)."""
+    """The arm's generated spheres; the wrist's and hand's are fitted (test_hand_cover.py)."""
     got = spheres_from_mjcf(
-        SAWYER_XML, NAMES, "right_arm_base_link", base_body="base", exclude_bodies=["right_l6"]
+        SAWYER_XML, NAMES, "right_arm_base_link", base_body="base", exclude_bodies=["right_l5"]
     )
-    arm = [s for s in sawyer.geometry.spheres if s.link != "right_j6"]
+    arm = [s for s in sawyer.geometry.spheres if s.link not in ("right_j5", "right_j6")]
     assert [(s.link, s.pos, s.radius) for s in got] == [(s.link, s.pos, s.radius) for s in arm]
 
 

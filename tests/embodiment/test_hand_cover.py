@@ -32,6 +32,7 @@ HAND = "right_j6"
 # Cells per hull (geom axes) of the fitted hand cover: right_l6 mesh, right_hand mesh, the two
 # fingers (claw + pad, swept over the slide).
 HAND_COUNTS = ((2, 2, 3), (2, 2, 3), (4, 2, 2), (4, 2, 2))
+WRIST_COUNTS = ((1, 2, 2),)  # right_l5's mesh (visual only in Meta-World; the real wrist)
 
 
 @pytest.fixture(scope="module")
@@ -144,10 +145,11 @@ def test_hand_cover_excess_is_bounded_and_recorded(sawyer) -> None:
 
 @pytest.mark.slow
 def test_fitted_cover_reproduces_library(sawyer) -> None:
-    """The library's spheres are the arm's generated cover (right_l6's subtree excluded) plus the
-    fitted hand (about 2 minutes: exact polytope pieces of 13k-vertex hulls)."""
+    """The library's spheres are the arm's generated cover (right_l5's subtree excluded) plus the
+    fitted wrist and hand (about 2 minutes: exact polytope pieces of 13k-vertex hulls)."""
     arm = spheres_from_mjcf(SAWYER_XML, NAMES, "right_arm_base_link", base_body="base",
-                            exclude_bodies=["right_l6"])
+                            exclude_bodies=["right_l5"])
+    wrist = fitted_spheres(SAWYER_XML, NAMES, "right_j5", WRIST_COUNTS, colliding_only=False)
     hand = fitted_spheres(SAWYER_XML, NAMES, HAND, HAND_COUNTS)
     want = [s.model_dump() for s in sawyer.geometry.spheres]
-    assert [s.model_dump() for s in [*arm, *hand]] == want
+    assert [s.model_dump() for s in [*arm, *wrist, *hand]] == want

@@ -467,12 +467,13 @@ def sphere_excess(centre: np.ndarray, radius: float, dist: HullDistance, n_dirs:
 
 
 def fitted_spheres(path: str | Path, joint_names: Sequence[str], link: str,
-                   counts: Sequence[Sequence[int]], *, decimals: int = 4) -> list[Sphere]:
+                   counts: Sequence[Sequence[int]], *, colliding_only: bool = True,
+                   decimals: int = 4) -> list[Sphere]:
     """A cover of `link`'s collision geometry (`link_hulls`) by `hull_cover` spheres, pruned of
     spheres inside others and rounded conservatively (as `spheres_from_mjcf`). Spheres of a
     finger (a body below a slide joint outside the chain) are `touch` spheres; every sphere
     records its `excess_m` (`sphere_excess` against the hull it covers, rounded up to 0.1 mm)."""
-    hulls = link_hulls(path, joint_names, link)
+    hulls = link_hulls(path, joint_names, link, colliding_only=colliding_only)
     if len(counts) != len(hulls):
         raise EmbodimentError(f"{link}: {len(hulls)} hulls, {len(counts)} cell counts")
     centres, radii, owner = [], [], []
