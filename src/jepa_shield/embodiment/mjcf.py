@@ -410,7 +410,7 @@ def link_hulls(path: str | Path, joint_names: Sequence[str], link: str, *,
         key = ("slide", mover) if mover is not None else ("geom", g)
         for d in extreme:
             rot = d.geom_xmat[g].reshape(3, 3)
-            if int(model.geom_type[g]) == _GEOM_TYPES["mesh"]:
+            if kind == _GEOM_TYPES["mesh"]:
                 m = int(model.geom_dataid[g])
                 local = model.mesh_vert[model.mesh_vertadr[m]: model.mesh_vertadr[m]
                                         + model.mesh_vertnum[m]]
@@ -461,7 +461,8 @@ def sphere_excess(centre: np.ndarray, radius: float, dist: HullDistance, n_dirs:
                   ) -> float:
     """Upper bound of how far the ball (centre [3], radius) reaches outside a hull (m): over
     `n_dirs` surface directions the distance is bounded by `dist`; between directions the
-    distance, being 1-Lipschitz, grows by at most the half spacing of the directions."""
+    distance, being 1-Lipschitz, grows by less than the directions' spacing on the ball,
+    radius sqrt(4 pi / n_dirs), which is added in full."""
     d = dist(centre + radius * _directions(n_dirs))
     return float(d.max() + radius * np.sqrt(4.0 * np.pi / n_dirs))
 

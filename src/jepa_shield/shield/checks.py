@@ -391,6 +391,7 @@ def c1_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     else:
         req = np.asarray(traj.radii, dtype=np.float64) + ctx.emb.sensor_margin_m  # [S]
     allow = _allowance(traj, ctx)
+    # Spheres that do not line up with the spec's: none relaxed (every sphere sees graze in full).
     touch = ctx.emb.touch_mask if ctx.emb.touch_mask.shape == (s,) else None
     margin = np.full(traj.k, np.inf)
     settled: np.ndarray | None = np.zeros(traj.k, dtype=bool)
