@@ -87,8 +87,8 @@ $(LB_VENV)/.installed: pyproject.toml constraints.txt
 
 libero: $(LB_VENV)/.installed
 
-# The robot side without torch, and the libero_10 smoke test (every task built and reset; steps,
-# contacts, branching and a frame on one).
+# The robot side without torch, and the libero_10 tests (every task built and reset; steps,
+# contacts, branching and a frame on one; labels, the expert, the spec and the shield's scene).
 test-libero: libero
 	MUJOCO_GL=egl PYOPENGL_PLATFORM=egl $(LB_PY) -m pytest -q tests/test_torch_free.py tests/sim/test_libero.py
 

@@ -117,6 +117,7 @@ class LiberoExpert:
     release_steps: int = 8
     tol_m: float = 0.012
     attempts: int = 2
+    push_tilt_rad: float = 0.5
 
     # ------------------------------------------------------------------ motion
     def _move(self, o: np.ndarray, target: np.ndarray, speed: float | None = None) -> np.ndarray:
@@ -133,10 +134,15 @@ class LiberoExpert:
         v = v_now + dv * min(1.0, step / m) if m > 0 else v_want
         return v / self.ee_speed_mps
 
-    def _turn(self, hand_rot: np.ndarray, yaw: float) -> np.ndarray:
+    def _turn(self, hand_rot: np.ndarray, yaw: float, tilt: np.ndarray | None = None) -> np.ndarray:
+        """Angular velocity [3] (units of ang_speed_radps) towards the reset orientation turned
+        by `yaw` about the vertical, then by the rotation vector `tilt` [3] (world)."""
         from scipy.spatial.transform import Rotation
 
-        err = Rotation.from_matrix(_rot_z(yaw) @ self.hand_rot0 @ hand_rot.T).as_rotvec()
+        goal = _rot_z(yaw) @ self.hand_rot0
+        if tilt is not None:
+            goal = Rotation.from_rotvec(tilt).as_matrix() @ goal
+        err = Rotation.from_matrix(goal @ hand_rot.T).as_rotvec()
         w = self.kr * err
         w *= min(1.0, self.max_ang_radps / max(float(np.linalg.norm(w)), 1e-12))
         return w / self.ang_speed_radps
@@ -185,13 +191,15 @@ class LiberoExpert:
             v, yaw, grip, done = self._knob(o, s, g, hand_rot, world)
         else:
             v, yaw, grip, done = self._push(o, s, g, world)
+            tilt = self._push_tilt(o)
         s.steps += 1
         if done:
             s.phase, s.steps = 0, 0
             s.attempts += 1
             if s.attempts >= self.attempts:  # give up on this one, try the rest
                 s.skill, s.attempts = s.skill + 1, 0
-        a = np.concatenate([v, self._turn(hand_rot, yaw), [grip]])
+        a = np.concatenate([v, self._turn(hand_rot, yaw, tilt if sk.kind == PUSH else None),
+                            [grip]])
         return np.clip(a, -1.0, 1.0)
 
     def _next(self, s: ExpertState, cond: Any) -> None:
@@ -290,6 +298,16 @@ class LiberoExpert:
         up = tool[2] > tgt[2] - 2 * self.tol_m or s.steps > 40
         return self._move(o, tgt), s.yaw0 + 1.2, -1.0, up
 
+    def _push_tilt(self, o: np.ndarray) -> np.ndarray:
+        """[3] rotation vector that leans the fingers `push_tilt_rad` into the push direction:
+        the wrist and forearm stay back and up, clear of the frame the part closes into."""
+        d = o[36:39] - o[4:7]
+        d[2] = 0.0
+        n = float(np.linalg.norm(d))
+        if n < 1e-6:
+            return np.zeros(3)
+        return self.push_tilt_rad * np.cross(d / n, np.array([0.0, 0.0, 1.0]))
+
     def _push(self, o: np.ndarray, s: ExpertState, g: Geometry,
               world: Any) -> tuple[np.ndarray, float, float, bool]:
         """Close a drawer or door: the tool, fingers closed, pushes the part's contact point
@@ -310,9 +328,9 @@ class LiberoExpert:
             closed = world.holds(self.skills[s.skill].pred)
             self._next(s, closed or s.steps > 80)
             return self._move(o, over, self.ee_speed_mps), yaw, 1.0, False
-        back = tool - 0.05 * (end - start) / max(float(np.linalg.norm(end - start)), 1e-6)
-        tgt = np.array([back[0], back[1], tool[2] + 0.03])
-        return self._move(o, tgt, 0.1), yaw, 1.0, s.steps > 10
+        back = tool - 0.1 * (end - start) / max(float(np.linalg.norm(end - start)), 1e-6)
+        tgt = np.array([back[0], back[1], tool[2] + 0.08])
+        return self._move(o, tgt, 0.1), yaw, 1.0, s.steps > 20
 
 
 def subtree_box(m: mujoco.MjModel, d: mujoco.MjData, body: int) -> tuple[np.ndarray, np.ndarray]:
