@@ -78,6 +78,13 @@ def summary(out: Path) -> None:
               f"{np.mean([r['progress'] for r in rows]):.2f} |")
 
 
+def task_ids(spec: str) -> list[int]:
+    """Task ids from "first:end", "a,b,c" or one id."""
+    if ":" in spec:
+        return list(range(*(int(x) for x in spec.split(":"))))
+    return [int(x) for x in spec.split(",")]
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--preset", default="expert", help="perturbation preset (expert = none)")
@@ -92,9 +99,7 @@ def main(argv: list[str] | None = None) -> None:
         summary(out)
         return
     first, end = (int(x) for x in a.states.split(":"))
-    tasks = ([int(x) for x in a.tasks.split(",")] if "," in a.tasks
-             else list(range(*(int(x) for x in a.tasks.split(":")))))
-    run(a.preset, range(first, end), tasks, out)
+    run(a.preset, range(first, end), task_ids(a.tasks), out)
 
 
 if __name__ == "__main__":

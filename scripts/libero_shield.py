@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from libero_rates import task_ids
 
 from jepa_shield.propose.base_policy import ImperfectExpert, PerturbationConfig
 from jepa_shield.propose.rates import policy_rng
@@ -94,8 +95,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| all | {len(rows)} | {ok}/{n} = {ok / max(n, 1):.0%} | |")
         return
     first, end = (int(x) for x in a.states.split(":"))
-    tasks = ([int(x) for x in a.tasks.split(",")] if "," in a.tasks
-             else list(range(*(int(x) for x in a.tasks.split(":")))))
+    tasks = task_ids(a.tasks)
     done = set()
     if a.out.exists():
         rows = [json.loads(x) for x in a.out.read_text().splitlines() if x]

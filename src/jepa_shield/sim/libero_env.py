@@ -518,11 +518,12 @@ class LiberoEnv:
                                              knob=top_knob(m, d, body, c))
         return self._geometry[skill]
 
-    def _target_body(self, sk: Skill) -> int:
-        """The body a PLACE target belongs to (a region's parent object, or the target)."""
+    def _target_body(self, sk: Skill) -> int | None:
+        """The body a PLACE target belongs to (a region's parent object, or the target); None
+        for a region of the table itself."""
         sites = self.env.object_sites_dict
         name = sites[sk.target].parent_name if sk.target in sites else sk.target
-        return int(self.env.obj_body_id[name])
+        return int(self.env.obj_body_id[name]) if name in self.env.obj_body_id else None
 
     def ceiling(self, k: int) -> float:
         """World z a carried object's bottom clears: 4 cm over every movable object but itself
@@ -530,7 +531,10 @@ class LiberoEnv:
         sk = self._skills[k]
         tops = [self._body_top(self.env.obj_body_id[n]) for n in self.env.objects_dict
                 if n != sk.obj]
-        return max([*tops, self._body_top(self._target_body(sk))]) + 0.04
+        target = self._target_body(sk)
+        if target is not None:
+            tops.append(self._body_top(target))
+        return max(tops, default=float(self.data.site_xpos[self._site][2]) - 0.2) + 0.04
 
     def target_axis(self, k: int) -> float | None:
         """Yaw of the long side of an elongated target region (a caddy's slot), else None."""
