@@ -178,7 +178,8 @@ class LiberoExpert:
     # ------------------------------------------------------------------ acting
     def act(self, o: np.ndarray, hand_rot: np.ndarray, s: ExpertState, world: Any) -> np.ndarray:
         """Normalised action [7] for observation o [39]; advances s. `world` answers the
-        privileged questions: geometry(skill), holds(pred), joint_state(skill)."""
+        privileged questions (`LiberoEnv`): geometry(skill), holds(pred), and for a placement
+        place_z, ceiling and target_axis of the skill's index."""
         while s.skill < len(self.skills) and world.holds(self.skills[s.skill].pred):
             s.skill, s.phase, s.steps, s.attempts = s.skill + 1, 0, 0, 0
         if s.skill >= len(self.skills):  # all done: hold still, open
@@ -188,18 +189,17 @@ class LiberoExpert:
         if sk.kind == PLACE:
             v, yaw, grip, done = self._place(o, s, g, world)
         elif sk.kind == TURN:
-            v, yaw, grip, done = self._knob(o, s, g, hand_rot, world)
+            v, yaw, grip, done = self._knob(o, s, g, world)
         else:
             v, yaw, grip, done = self._push(o, s, g, world)
-            tilt = self._push_tilt(o)
         s.steps += 1
         if done:
             s.phase, s.steps = 0, 0
             s.attempts += 1
             if s.attempts >= self.attempts:  # give up on this one, try the rest
                 s.skill, s.attempts = s.skill + 1, 0
-        a = np.concatenate([v, self._turn(hand_rot, yaw, tilt if sk.kind == PUSH else None),
-                            [grip]])
+        tilt = self._push_tilt(o) if sk.kind == PUSH else None
+        a = np.concatenate([v, self._turn(hand_rot, yaw, tilt), [grip]])
         return np.clip(a, -1.0, 1.0)
 
     def _next(self, s: ExpertState, cond: Any) -> None:
@@ -269,7 +269,7 @@ class LiberoExpert:
         long = _yaw(o[7:11]) + (0.0 if g.half[0] >= g.half[1] else np.pi / 2)
         return _wrap(axis - long, np.pi)
 
-    def _knob(self, o: np.ndarray, s: ExpertState, g: Geometry, hand_rot: np.ndarray,
+    def _knob(self, o: np.ndarray, s: ExpertState, g: Geometry,
               world: Any) -> tuple[np.ndarray, float, float, bool]:
         tool, knob = o[0:3], o[4:7]
         # On the hinge's axis (the knob body's origin), whatever the fingers close on.
