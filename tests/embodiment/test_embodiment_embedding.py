@@ -38,8 +38,15 @@ def test_identical_specs_identical_vectors(vectors) -> None:
         assert embed(load_embodiment(name).with_overrides()).tobytes() == v.tobytes()
 
 
+# The same arm simulated twice: LIBERO's Panda is robosuite's (one chain, ranges and limits from
+# the same MJCF); the specs differ in the gripper's sphere cover, which the embedding does not read.
+SAME_ARM = {frozenset({"libero_panda", "robosuite_panda"})}
+
+
 def test_different_robots_different_vectors(vectors) -> None:
     for a, b in itertools.combinations(vectors, 2):
+        if frozenset({a, b}) in SAME_ARM:
+            continue
         assert np.linalg.norm(vectors[a] - vectors[b]) > 0.5, (a, b)
 
 
