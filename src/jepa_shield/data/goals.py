@@ -36,13 +36,8 @@ class Goal:
     obs: Observation  # the success step: state [d_s], rgb [T_c, S, S, 3] | None, goal [d_g] | None
 
 
-def success_goal(ep: Episode, camera: str | None, context: int) -> Observation | None:
-    """The observation at the episode's first success step (None if it never succeeded), with
-    the `context` frames up to it."""
-    hits = np.flatnonzero(ep.success)
-    if not len(hits):
-        return None
-    t = int(hits[0])
+def success_goal(ep: Episode, t: int, camera: str | None, context: int) -> Observation:
+    """The observation at step `t` of the episode, with the `context` frames up to it."""
     rgb = None
     if ep.images:
         frames = ep.images[camera or next(iter(ep.images))]  # [T, S, S, 3]
@@ -73,11 +68,11 @@ def collect_goals(data_dirs: list[str | Path], split_seed: int = 0, camera: str 
             if index < 0 or range_of(index) != "train":
                 raise DatasetError(f"{d}: episode {e} (per-task index {index}) is not from the "
                                    "'train' range: it cannot supply a goal image")  # fmt: skip
-            obs = success_goal(ep, camera, context)
-            if obs is not None:
-                source = {"dataset": str(d), "episode": e, "task": ep.task, "seed": ep.seed,
-                          "index": index, "step": int(np.flatnonzero(ep.success)[0])}  # fmt: skip
-                goals.append(Goal(source, ep.state[0].astype(np.float32), obs))
+            t = int(np.flatnonzero(ep.success)[0])  # the first success step
+            source = {"dataset": str(d), "episode": e, "task": ep.task, "seed": ep.seed,
+                      "index": index, "step": t}  # fmt: skip
+            obs = success_goal(ep, t, camera, context)
+            goals.append(Goal(source, ep.state[0].astype(np.float32), obs))
     return goals
 
 
