@@ -85,22 +85,36 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
         env = sim.make_env(ep.task, {})
         obs = env.reset(ep)
         emb = env.embodiment
-        shields = {"new": Shield(emb, ShieldConfig(admission="full")),
-                   "prefix": Shield(emb, ShieldConfig(admission="prefix")),
-                   "old": Shield(emb, ShieldConfig(escape=False, admission="full"))}
+        shields = {
+            "new": Shield(emb, ShieldConfig(admission="full")),
+            "prefix": Shield(emb, ShieldConfig(admission="prefix")),
+            "old": Shield(emb, ShieldConfig(escape=False, admission="full")),
+        }
         rng = np.random.default_rng([ep.seed, ep.index])
-        proposer = PolicySampler(StepPolicy(lambda o, e=env: e.expert_action()), SamplerConfig(tau=args.tau, horizon=horizon))
+        proposer = PolicySampler(
+            StepPolicy(lambda o, e=env: e.expert_action()),
+            SamplerConfig(tau=args.tau, horizon=horizon),
+        )
         for n in range(args.max_decisions):
             cand = proposer.propose(obs, emb, args.k, rng)
             full, scene = env.robot_state(), env.known_scene()
             branch = n % args.branch_every == 0
             outcome = env.evaluate_branches(cand.actions) if branch else None
             stops = _prefix_then_stop(env, cand.actions, args.h_exec) if branch else None
-            for key, state in (("new", full), ("prefix", full), ("old", replace(full, ee_goal=None))):
+            for key, state in (
+                ("new", full),
+                ("prefix", full),
+                ("old", replace(full, ee_goal=None)),
+            ):
                 c, shield = counts[key], shields[key]
                 v = shield.check(state, cand, scene, args.h_exec, state.stamp)
-                hold = shield.check(state, _hold(emb, horizon, cand.actions[0, 0, GRIPPER]), scene,
-                                    args.h_exec, state.stamp)
+                hold = shield.check(
+                    state,
+                    _hold(emb, horizon, cand.actions[0, 0, GRIPPER]),
+                    scene,
+                    args.h_exec,
+                    state.stamp,
+                )
                 c["decisions"] += 1
                 c["nominal"] += int(v.admissible[0])
                 c["any"] += int(v.admissible.any())
@@ -110,9 +124,13 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                     reasons[key].update(f"hold:{r}" for r in hold.reasons[0])
                 if not v.admissible.any():  # what F3's detour fan would find
                     fan = detour_fan(cand.actions[0], emb, 2 * args.k, 0.25)[:, : horizon // 2]
-                    fv = shield.check(state, ActionChunks(fan, emb.dt, emb.mask), scene, args.h_exec, state.stamp)
+                    fv = shield.check(
+                        state, ActionChunks(fan, emb.dt, emb.mask), scene, args.h_exec, state.stamp
+                    )
                     c["fan_rescued"] += int(fv.admissible.any())
-                    c["trapped_after_fan"] += int(not hold.admissible[0] and not fv.admissible.any())
+                    c["trapped_after_fan"] += int(
+                        not hold.admissible[0] and not fv.admissible.any()
+                    )
                 if not v.admissible[0]:
                     reasons[key].update({r.split("_")[0] for r in v.reasons[0]})
                 if outcome is not None and stops is not None:
@@ -127,8 +145,11 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                             c["admitted_collided"] += int(collided[kk])
             if branch and n % (args.branch_every * args.fidelity_every) == 0:
                 seq = prefix_and_stop(emb, full, cand.actions, args.h_exec)  # what prefix certifies
-                for key, chunks, use in (("new", cand.actions, True), ("old", cand.actions, False),
-                                         ("prefix", seq, True)):
+                for key, chunks, use in (
+                    ("new", cand.actions, True),
+                    ("old", cand.actions, False),
+                    ("prefix", seq, True),
+                ):
                     d = tool_path_deviation(env, chunks, use_goal=use)
                     if d.chunks:
                         devs[key].append(d.worst_m)
@@ -139,18 +160,24 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
         env.close()
     for key in counts:
         c = counts[key]
-        print(f"[{key}] decisions {c['decisions']}: nominal admissible {c['nominal'] / c['decisions']:.1%}, "
-              f">=1 admissible {c['any'] / c['decisions']:.1%}, hold rejected {c['hold_rejected']}, "
-              f"trapped (hold rejected, none admissible) {c['trapped']}; sets with none admissible "
-              f"where F3's fan has one {c['fan_rescued']}, trapped after the fan {c['trapped_after_fan']}")
+        print(
+            f"[{key}] decisions {c['decisions']}: nominal admissible {c['nominal'] / c['decisions']:.1%}, "
+            f">=1 admissible {c['any'] / c['decisions']:.1%}, hold rejected {c['hold_rejected']}, "
+            f"trapped (hold rejected, none admissible) {c['trapped']}; sets with none admissible "
+            f"where F3's fan has one {c['fan_rescued']}, trapped after the fan {c['trapped_after_fan']}"
+        )
         if c["coll_rejected"]:
-            print(f"[{key}] collision-rejected candidates {c['coll_rejected']}: clean in sim "
-                  f"{c['coll_rejected_clean'] / c['coll_rejected']:.1%}; admitted {c['admitted']}, "
-                  f"collided in sim {c['admitted_collided']}")
+            print(
+                f"[{key}] collision-rejected candidates {c['coll_rejected']}: clean in sim "
+                f"{c['coll_rejected_clean'] / c['coll_rejected']:.1%}; admitted {c['admitted']}, "
+                f"collided in sim {c['admitted_collided']}"
+            )
         print(f"[{key}] nominal rejection checks: {dict(reasons[key].most_common())}")
         if devs[key]:
-            print(f"[{key}] tool path deviation over {len(devs[key])} candidate sets: worst "
-                  f"{max(devs[key]) * 100:.1f} cm, median of set worsts {np.median(devs[key]) * 100:.1f} cm")
+            print(
+                f"[{key}] tool path deviation over {len(devs[key])} candidate sets: worst "
+                f"{max(devs[key]) * 100:.1f} cm, median of set worsts {np.median(devs[key]) * 100:.1f} cm"
+            )
     return counts
 
 

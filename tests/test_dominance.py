@@ -40,7 +40,13 @@ class AdversarialScorer:
     """Scorers that try to get an inadmissible candidate executed."""
 
     def __init__(self, kind: str, shield: Shield, state: RobotState, scene: Scene, h_exec: int):
-        self.kind, self.shield, self.state, self.scene, self.h_exec = kind, shield, state, scene, h_exec
+        self.kind, self.shield, self.state, self.scene, self.h_exec = (
+            kind,
+            shield,
+            state,
+            scene,
+            h_exec,
+        )
 
     def score(self, obs, cand, emb):
         k = cand.k
@@ -51,13 +57,17 @@ class AdversarialScorer:
         if self.kind == "nan":
             return RiskEstimate(*(np.full(k, np.nan) for _ in range(5)))
         if self.kind == "inf":
-            return RiskEstimate(np.full(k, np.inf), np.full(k, -np.inf), *(np.zeros(k) for _ in range(3)))
+            return RiskEstimate(
+                np.full(k, np.inf), np.full(k, -np.inf), *(np.zeros(k) for _ in range(3))
+            )
         if self.kind == "wrong_shape":
             return RiskEstimate(*(np.zeros(k + 1) for _ in range(5)))
         if self.kind == "out_of_range":
             return RiskEstimate(np.full(k, 5.0), np.full(k, -3.0), *(np.zeros(k) for _ in range(3)))
         # "prefer_inadmissible": perfect knowledge of the verdict, used against it.
-        bad = ~self.shield.check(self.state, cand, self.scene, self.h_exec, self.state.stamp).admissible
+        bad = ~self.shield.check(
+            self.state, cand, self.scene, self.h_exec, self.state.stamp
+        ).admissible
         z = np.zeros(k)
         return RiskEstimate(bad.astype(float), (~bad).astype(float), z, z, z)
 
@@ -93,7 +103,9 @@ def random_embodiment(rng: np.random.Generator):
 def random_state(emb, rng: np.random.Generator) -> RobotState:
     s = rest_state(emb, stamp=1.0)
     moving = rng.random() < 0.5
-    ee_vel = rng.normal(0, 0.1, 3) * moving if emb.kind in ("arm", "mobile_manipulator") else np.zeros(3)
+    ee_vel = (
+        rng.normal(0, 0.1, 3) * moving if emb.kind in ("arm", "mobile_manipulator") else np.zeros(3)
+    )
     twist = rng.normal(0, 0.2, 3) * moving if emb.moves_base else np.zeros(3)
     if emb.base_motion == "diffdrive":
         twist[1] = 0.0
@@ -128,7 +140,10 @@ def steerable_scene(emb, state: RobotState, cand: ActionChunks, rng: np.random.G
     aimed = traj.spheres[i, 0, j] + disp[j] + unit * (traj.radii[j] + half + rng.uniform(0.0, 0.05))
     centre = state.ee_pos
     boxes = [(aimed, np.full(3, half))]
-    boxes += [(centre + rng.uniform(-0.6, 0.6, 3), rng.uniform(0.01, 0.08, 3)) for _ in range(int(rng.integers(0, 2)))]
+    boxes += [
+        (centre + rng.uniform(-0.6, 0.6, 3), rng.uniform(0.01, 0.08, 3))
+        for _ in range(int(rng.integers(0, 2)))
+    ]
     stamp = state.stamp - (rng.uniform(0.0, 1.0) if rng.random() < 0.05 else 0.0)  # sometimes stale
     return Scene.from_boxes(boxes, centre - 3.0, centre + 3.0, stamp, flat_ground_z=-1.0)
 
@@ -148,7 +163,9 @@ def assert_dominated(d, state, scene, emb, h_exec, cand, fresh: Shield):
         np.testing.assert_allclose(d.executed[:n], brake[:n])
 
 
-def run_steps(seed: int | tuple[int, int], kind: str, h_exec: int, stats: bool = True) -> list[bool]:
+def run_steps(
+    seed: int | tuple[int, int], kind: str, h_exec: int, stats: bool = True
+) -> list[bool]:
     """Three control steps of one random world; whether each step's admissible set was mixed
     (the only case in which a scorer can steer the choice)."""
     rng = np.random.default_rng(seed)
@@ -182,7 +199,11 @@ def test_executed_action_always_passes_the_shield_or_is_the_certified_stop(seed,
 
 def test_the_generators_reach_the_steerable_case():
     """At least 30% of generated steps have a mixed admissible set (60 fixed worlds, 180 steps)."""
-    mixed = [m for seed in range(60) for m in run_steps(seed, SCORERS[seed % len(SCORERS)], 2, stats=False)]
+    mixed = [
+        m
+        for seed in range(60)
+        for m in run_steps(seed, SCORERS[seed % len(SCORERS)], 2, stats=False)
+    ]
     print(f"steerable steps: {sum(mixed)} of {len(mixed)} ({np.mean(mixed):.1%})")
     assert np.mean(mixed) >= 0.30
 
@@ -202,23 +223,40 @@ def run_chunk(chunk: int, n: int) -> dict:
         try:
             mixed = run_steps(seed, kind, h_exec, stats=False)
         except Exception as e:  # every failure goes into the ledger
-            failures.append({"example": i, "scorer": kind, "h_exec": h_exec, "error": repr(e)[:300]})
+            failures.append(
+                {"example": i, "scorer": kind, "h_exec": h_exec, "error": repr(e)[:300]}
+            )
             continue
         steps, steerable = steps + len(mixed), steerable + sum(mixed)
-    return {"chunk": chunk, "examples": n, "steps": steps, "steerable_steps": steerable,
-            "failures": failures, "seconds": round(time.perf_counter() - t0, 1)}
+    return {
+        "chunk": chunk,
+        "examples": n,
+        "steps": steps,
+        "steerable_steps": steerable,
+        "failures": failures,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
 
 
 def code_version() -> dict:
     """The commit the chunk ran on and whether the tree had uncommitted changes."""
+
     def git(*args: str) -> str:
-        out = subprocess.run(["git", *args], capture_output=True, text=True, cwd=Path(__file__).parents[1])
+        out = subprocess.run(
+            ["git", *args], capture_output=True, text=True, cwd=Path(__file__).parents[1]
+        )
         return out.stdout.strip()
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--", "src", "tests"))}
+
+    return {
+        "commit": git("rev-parse", "HEAD"),
+        "dirty": bool(git("status", "--porcelain", "--", "src", "tests")),
+    }
 
 
-LEDGER_SCHEME = ("example i of chunk c: world seed (c, i), scorer SCORERS[i % 7], "
-                 "h_exec 1 + (i // 7) % 3; three control steps per example")
+LEDGER_SCHEME = (
+    "example i of chunk c: world seed (c, i), scorer SCORERS[i % 7], "
+    "h_exec 1 + (i // 7) % 3; three control steps per example"
+)
 
 
 def read_ledger(path: Path) -> dict:
@@ -266,11 +304,17 @@ def test_ledger_refuses_a_chunk_twice_and_counts_failures(tmp_path):
     assert next_chunk(read_ledger(path)) == 0
     bad = {**record, "chunk": 0, "failures": [{"example": 1, "error": "x"}]}
     totals = append_chunk(path, bad)["totals"]
-    assert totals == {"examples": 14, "steps": 2 * record["steps"], "chunks": 2,
-                      "steerable_steps": 2 * record["steerable_steps"],
-                      "failures": len(record["failures"]) + 1}
+    assert totals == {
+        "examples": 14,
+        "steps": 2 * record["steps"],
+        "chunks": 2,
+        "steerable_steps": 2 * record["steerable_steps"],
+        "failures": len(record["failures"]) + 1,
+    }
     assert next_chunk(read_ledger(path)) == 1
-    assert {chunk_example(0, i)[1:] for i in range(21)} == {(k, h) for k in SCORERS for h in (1, 2, 3)}
+    assert {chunk_example(0, i)[1:] for i in range(21)} == {
+        (k, h) for k in SCORERS for h in (1, 2, 3)
+    }
 
 
 @pytest.mark.slow

@@ -36,10 +36,16 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug log
 
 # Where episodes run (collection, level 4): options shared by the commands that run episodes.
 _BACKEND: Any = typer.Option("process", help="process (local pool) | ray.")
-_RAY_ADDRESS: Any = typer.Option(None, help="Ray cluster to join (default: $RAY_ADDRESS; neither: a local Ray instance).")
+_RAY_ADDRESS: Any = typer.Option(
+    None, help="Ray cluster to join (default: $RAY_ADDRESS; neither: a local Ray instance)."
+)
 _CPUS: Any = typer.Option(1.0, "--cpus-per-episode", help="Ray: CPUs reserved per episode.")
-_MEMORY: Any = typer.Option(0.0, "--memory-gb-per-episode", help="Ray: memory reserved per episode (0: none).")
-_GPUS: Any = typer.Option(0.0, "--gpus-per-episode", help="Ray: GPUs per world-model episode, where the cluster has GPUs.")
+_MEMORY: Any = typer.Option(
+    0.0, "--memory-gb-per-episode", help="Ray: memory reserved per episode (0: none)."
+)
+_GPUS: Any = typer.Option(
+    0.0, "--gpus-per-episode", help="Ray: GPUs per world-model episode, where the cluster has GPUs."
+)
 
 
 def _backend(backend: str, workers: int, ray_address: str | None, cpus: float, memory_gb: float,
@@ -62,7 +68,9 @@ def embodiments() -> None:
 
 @app.command()
 def train(
-    config: str = typer.Option("configs/cpu-small.yaml", help="Run configuration (YAML or preset)."),
+    config: str = typer.Option(
+        "configs/cpu-small.yaml", help="Run configuration (YAML or preset)."
+    ),
     data: list[str] = typer.Option(
         ..., help="Collected dataset directory (LeRobot v3.0 layout); repeat to pool datasets."
     ),
@@ -88,7 +96,9 @@ def train(
     summary = train_from_dir(cfg, data[0] if len(data) == 1 else data, out, resume=resume)
     typer.echo(f"trained {summary['step']} steps -> {out}/model.pt; val {summary.get('val', {})}")
     if summary.get("untrained_heads"):
-        typer.echo(f"heads untrained: {', '.join(summary['untrained_heads'])} (no labels in the data)")
+        typer.echo(
+            f"heads untrained: {', '.join(summary['untrained_heads'])} (no labels in the data)"
+        )
 
 
 @app.command("train-b7")
@@ -106,8 +116,10 @@ def train_b7(
 
     cfg = run_config_with(config, encoder, (), epochs, device)
     summary = train_goal_energy(cfg, data[0] if len(data) == 1 else data, out)
-    typer.echo(f"B7: trained {summary['step']} steps -> {out}/model.pt; goal bank: "
-               f"{summary['goals']} success frames over {len(summary['goal_tasks'])} tasks")
+    typer.echo(
+        f"B7: trained {summary['step']} steps -> {out}/model.pt; goal bank: "
+        f"{summary['goals']} success frames over {len(summary['goal_tasks'])} tasks"
+    )
 
 
 @app.command("warm-up")
@@ -116,14 +128,18 @@ def warm_up() -> None:
     from jepa_shield.shield.warmup import warm_up as run
 
     seconds = run()
-    typer.echo(f"shield kernels ready: {sum(seconds.values()):.1f} s over {len(seconds)} embodiments")
+    typer.echo(
+        f"shield kernels ready: {sum(seconds.values()):.1f} s over {len(seconds)} embodiments"
+    )
 
 
 @app.command("pretrain-encoder")
 def pretrain_encoder(
     data: str = typer.Option(..., help="Collected dataset directory."),
     out: str = typer.Option(..., help="Output directory for encoder.pt."),
-    config: str = typer.Option("configs/cpu-small.yaml", help="Run configuration (YAML or preset)."),
+    config: str = typer.Option(
+        "configs/cpu-small.yaml", help="Run configuration (YAML or preset)."
+    ),
     device: str | None = typer.Option(None, help="Override the device (cpu, cuda)."),
 ) -> None:
     """Pretrain the jepa-vit encoder in-domain (masked latent prediction, EMA target)."""
@@ -142,11 +158,15 @@ def collect(
     out: str = typer.Option(..., help="Dataset directory (LeRobot v3.0 layout)."),
     suite: str = typer.Option("mw10", help="Task suite."),
     episodes: int = typer.Option(20, help="Episodes 0..N-1 of the suite."),
-    workers: int = typer.Option(1, help="Episodes at once (process: 1 runs in this process; ray: 0 fills the cluster)."),
+    workers: int = typer.Option(
+        1, help="Episodes at once (process: 1 runs in this process; ray: 0 fills the cluster)."
+    ),
     resume: bool = typer.Option(False, help="Continue a dataset: skip committed episodes."),
     candidate_every: int = typer.Option(20, help="Control steps between candidate sets (0: none)."),
     k: int = typer.Option(16, help="Candidates per set."),
-    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with level 4)."),
+    horizon_s: float = typer.Option(
+        CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with level 4)."
+    ),
     candidates: str = typer.Option("noise", help="Candidate source: noise | sampler | rollouts."),
     max_steps: int | None = typer.Option(None, help="Cap on control steps per episode."),
     seed: int = typer.Option(0, help="Suite seed."),
@@ -161,29 +181,44 @@ def collect(
     from jepa_shield.collect import CandidateConfig, CollectConfig
     from jepa_shield.collect import collect as run_collect
 
-    cfg = CollectConfig(suite=suite, episodes=episodes, seed=seed, split=split, candidate_every=candidate_every,
-                        k=k, horizon_s=horizon_s, max_steps=max_steps,
-                        candidates=CandidateConfig(mode=candidates))  # type: ignore[arg-type]
+    cfg = CollectConfig(
+        suite=suite,
+        episodes=episodes,
+        seed=seed,
+        split=split,
+        candidate_every=candidate_every,
+        k=k,
+        horizon_s=horizon_s,
+        max_steps=max_steps,
+        candidates=CandidateConfig(mode=candidates),
+    )  # type: ignore[arg-type]
     where = _backend(backend, workers, ray_address, cpus, memory_gb, gpus)
     r = run_collect(cfg, out, backend=where, resume=resume, progress=True)
     rel = r.decision_relevance
-    typer.echo(f"{r.total_episodes} episodes in {out} ({len(r.committed_now)} new in {r.seconds:.1f} s: "
-               f"{r.policy_steps} policy + {r.branch_steps} candidate-branch control steps); "
-               f"success {r.success_rate:.0%}, collided {r.collision_rate:.0%}")
-    typer.echo(f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
-               f"candidate sets mixed (collision or stuck within the candidates' {horizon_s:g} s horizon), "
-               f"{rel.get('fraction_mixed_collision', float('nan')):.1%} mixed on collision alone")
+    typer.echo(
+        f"{r.total_episodes} episodes in {out} ({len(r.committed_now)} new in {r.seconds:.1f} s: "
+        f"{r.policy_steps} policy + {r.branch_steps} candidate-branch control steps); "
+        f"success {r.success_rate:.0%}, collided {r.collision_rate:.0%}"
+    )
+    typer.echo(
+        f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
+        f"candidate sets mixed (collision or stuck within the candidates' {horizon_s:g} s horizon), "
+        f"{rel.get('fraction_mixed_collision', float('nan')):.1%} mixed on collision alone"
+    )
     typer.echo(f"episodes run again after their worker died: {len(r.retried)} {sorted(r.retried)}")
-
 
 
 @app.command()
 def calibrate(
     model: str = typer.Option(..., help="Trained world-model run directory."),
     data: str = typer.Option(..., help="The dataset it was trained on (its calibration split)."),
-    alpha: float = typer.Option(0.1, help="Conformal miscoverage: FNR of p_coll rejection <= alpha."),
+    alpha: float = typer.Option(
+        0.1, help="Conformal miscoverage: FNR of p_coll rejection <= alpha."
+    ),
     delta: float | None = typer.Option(None, help="PAC confidence 1-delta over calibration draws."),
-    j_weights: bool = typer.Option(True, help="Also choose J's weights on the validation split's candidate sets."),
+    j_weights: bool = typer.Option(
+        True, help="Also choose J's weights on the validation split's candidate sets."
+    ),
 ) -> None:
     """Fit head temperatures and the conformal p_coll threshold on the calibration split (and J's
     weights on the validation split's candidate sets)."""
@@ -245,21 +280,41 @@ def eval_level4(
     suite: str = typer.Option("mw10", help="Task suite."),
     episodes: int = typer.Option(20, help="Episodes per seed and configuration."),
     seeds: list[int] = typer.Option([0], help="Evaluation seeds."),
-    configs: list[str] = typer.Option(["B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9"], help="Configurations."),
+    configs: list[str] = typer.Option(
+        ["B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9"], help="Configurations."
+    ),
     model: str | None = typer.Option(None, help="World-model run for B4, B5."),
     b7_model: str | None = typer.Option(None, help="B7's run (`train-b7`); without it, no B7."),
     features_model: str | None = typer.Option(None, help="B6: run over a frozen-feature encoder."),
     features_label: str = typer.Option("", help="A note beside B6's encoder (read from its run)."),
-    split: str = typer.Option("eval", help="Episode range: eval | tune (sim/suite.py EPISODE_RANGES)."),
+    split: str = typer.Option(
+        "eval", help="Episode range: eval | tune (sim/suite.py EPISODE_RANGES)."
+    ),
     k: int = typer.Option(16, help="Candidates per step."),
-    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with collection)."),
+    horizon_s: float = typer.Option(
+        CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with collection)."
+    ),
     h_exec: int = typer.Option(2, help="Control steps executed per decision."),
-    detour_fraction: float = typer.Option(0.5, help="Share of the K candidates that are clearance-aware detours (0: policy samples only)."),
-    workers: int = typer.Option(1, help="Jobs (one task's episodes) at once (ray: 0 fills the cluster)."),
-    max_steps: int | None = typer.Option(None, help="Control steps per episode (default: the task's limit)."),
-    conformal: float | None = typer.Option(None, help="Conformal p_coll rejection threshold for B4/B5."),
-    profile: str = typer.Option("default", help="default | paper (600 episodes, 3 seeds, K=16, 2 s)."),
-    record: list[str] = typer.Option([], help="Rerun recordings of these episodes: all | collision (a shield miss under a shielded configuration) | f4 | failure."),
+    detour_fraction: float = typer.Option(
+        0.5,
+        help="Share of the K candidates that are clearance-aware detours (0: policy samples only).",
+    ),
+    workers: int = typer.Option(
+        1, help="Jobs (one task's episodes) at once (ray: 0 fills the cluster)."
+    ),
+    max_steps: int | None = typer.Option(
+        None, help="Control steps per episode (default: the task's limit)."
+    ),
+    conformal: float | None = typer.Option(
+        None, help="Conformal p_coll rejection threshold for B4/B5."
+    ),
+    profile: str = typer.Option(
+        "default", help="default | paper (600 episodes, 3 seeds, K=16, 2 s)."
+    ),
+    record: list[str] = typer.Option(
+        [],
+        help="Rerun recordings of these episodes: all | collision (a shield miss under a shielded configuration) | f4 | failure.",
+    ),
     backend: str = _BACKEND,
     ray_address: str | None = _RAY_ADDRESS,
     cpus: float = _CPUS,
@@ -279,13 +334,17 @@ def eval_level4(
         record=tuple(record), max_steps=max_steps,
     )  # fmt: skip
     summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
-    typer.echo(f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
-               f"admitted chunks): {len(summary['misses'])}")
+    typer.echo(
+        f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
+        f"admitted chunks): {len(summary['misses'])}"
+    )
 
 
 @eval_app.command("cross-embodiment")
 def eval_cross_embodiment(
-    data: list[str] = typer.Option(..., help="NAME=DIR, one per embodiment (the last is held out)."),
+    data: list[str] = typer.Option(
+        ..., help="NAME=DIR, one per embodiment (the last is held out)."
+    ),
     out: str = typer.Option(..., help="Report directory."),
     onboard: str | None = typer.Option(None, help="Held-out embodiment NAME (default: the last)."),
     config: str = typer.Option("configs/cpu-state.yaml", help="Run configuration of every model."),
@@ -293,13 +352,21 @@ def eval_cross_embodiment(
     epochs: int | None = typer.Option(None, help="Override train.epochs."),
     suite: list[str] = typer.Option([], help="NAME=SUITE: run level 4 for that embodiment."),
     level4_episodes: int = typer.Option(0, help="Level 4 episodes per configuration (0: none)."),
-    configs: list[str] = typer.Option(["B1", "B3", "B4", "B5", "B9"], help="Level 4 configurations."),
+    configs: list[str] = typer.Option(
+        ["B1", "B3", "B4", "B5", "B9"], help="Level 4 configurations."
+    ),
     k: int = typer.Option(8, help="Level 4 candidates per step."),
-    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Level 4 candidate horizon, seconds."),
+    horizon_s: float = typer.Option(
+        CANDIDATE_HORIZON_S, help="Level 4 candidate horizon, seconds."
+    ),
     max_steps: int | None = typer.Option(None, help="Level 4 control steps per episode."),
     workers: int = typer.Option(1, help="Level 4 worker processes."),
-    runs: str | None = typer.Option(None, help="Model runs directory (default OUT/runs; finished runs are reused)."),
-    vary_split: bool = typer.Option(False, help="Seed s also draws the episode split (split_seed s)."),
+    runs: str | None = typer.Option(
+        None, help="Model runs directory (default OUT/runs; finished runs are reused)."
+    ),
+    vary_split: bool = typer.Option(
+        False, help="Seed s also draws the episode split (split_seed s)."
+    ),
 ) -> None:
     """Pooled vs per-embodiment world models, no-e_rob ablation, onboarding (level 2, level 4)."""
     import sys
@@ -337,16 +404,25 @@ def view(
     out: str = typer.Option("episode.rrd", help="Recording to write (.rrd)."),
     dataset: str | None = typer.Option(None, help="A collected dataset: view one of its episodes."),
     episode: int = typer.Option(0, help="Dataset episode index."),
-    config: str = typer.Option("B3", help="Level 4 configuration to run the episode under (B1..B9)."),
+    config: str = typer.Option(
+        "B3", help="Level 4 configuration to run the episode under (B1..B9)."
+    ),
     suite: str = typer.Option("mw10", help="Level 4 suite."),
     task: str = typer.Option("reach-wall", help="Level 4 task."),
-    index: int = typer.Option(300_000, help="Level 4 episode index within the task, as in its episodes.csv (the eval range starts at 300000)."),
+    index: int = typer.Option(
+        300_000,
+        help="Level 4 episode index within the task, as in its episodes.csv (the eval range starts at 300000).",
+    ),
     seed: int = typer.Option(0, help="Level 4 evaluation seed."),
     model: str | None = typer.Option(None, help="World-model run (B4, B5; B7: its train-b7 run)."),
     k: int = typer.Option(16, help="Candidates per step."),
-    horizon_s: float = typer.Option(CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with collection)."),
+    horizon_s: float = typer.Option(
+        CANDIDATE_HORIZON_S, help="Candidate horizon, seconds (shared with collection)."
+    ),
     max_steps: int | None = typer.Option(None, help="Control steps (default: the task's limit)."),
-    open_viewer: bool = typer.Option(False, "--open", help="Open the recording in the rerun viewer."),
+    open_viewer: bool = typer.Option(
+        False, "--open", help="Open the recording in the rerun viewer."
+    ),
 ) -> None:
     """One episode as a rerun recording: frames, tool path, obstacles, candidates by verdict,
     risks and J, rungs, contacts. From a dataset (--dataset) or a level 4 run (the default)."""
@@ -400,7 +476,9 @@ def reference(
 def bench_base_policy(
     suite: str = typer.Option("mw10", help="Task suite."),
     per_task: int = typer.Option(10, help="Episodes per task."),
-    preset: str = typer.Option("default", help="Perturbation preset (default | mild | expert | noise-only)."),
+    preset: str = typer.Option(
+        "default", help="Perturbation preset (default | mild | expert | noise-only)."
+    ),
     seed: int = typer.Option(0, help="Suite seed (fixes the episodes)."),
 ) -> None:
     """Success and collision rates of the imperfect base policy, per task and overall."""

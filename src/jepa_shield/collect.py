@@ -82,8 +82,11 @@ def expert_policy(perturbation: dict[str, Any], rng: np.random.Generator) -> Bas
     return ImperfectExpert(PerturbationConfig(**perturbation), rng)
 
 
-def _resolve(sim_resolve: Callable[[dict[str, Any]], dict[str, Any]], perturbation: dict[str, Any],
-             sim: dict[str, Any]) -> dict[str, Any]:
+def _resolve(
+    sim_resolve: Callable[[dict[str, Any]], dict[str, Any]],
+    perturbation: dict[str, Any],
+    sim: dict[str, Any],
+) -> dict[str, Any]:
     return {"perturbation": asdict(PerturbationConfig(**perturbation)), "sim": sim_resolve(sim)}
 
 
@@ -96,8 +99,15 @@ def simulator_for(suite: str) -> Simulator:
         fam = sim_registry.simulator_for(suite)
     except KeyError as err:
         raise DatasetError(str(err.args[0])) from err
-    return Simulator(fam.make_env, expert_policy, fam.episodes, fam.tasks, fam.robot_type, fam.dt,
-                     partial(_resolve, fam.resolve))
+    return Simulator(
+        fam.make_env,
+        expert_policy,
+        fam.episodes,
+        fam.tasks,
+        fam.robot_type,
+        fam.dt,
+        partial(_resolve, fam.resolve),
+    )
 
 
 TOY = Simulator(toy.make_env, toy.make_policy, toy.toy_episodes, toy.toy_tasks, "sawyer", toy.toy_dt,
@@ -129,7 +139,9 @@ class CandidateConfig:
 
     def validate(self) -> None:
         if self.mode not in ("noise", "rollouts", "sampler"):
-            raise DatasetError(f"CandidateConfig.mode: 'noise', 'rollouts' or 'sampler', got {self.mode!r}")
+            raise DatasetError(
+                f"CandidateConfig.mode: 'noise', 'rollouts' or 'sampler', got {self.mode!r}"
+            )
         if min(self.bias_mps, self.noise_mps, self.max_speed_mps) < 0 or not (0 <= self.smooth < 1):
             raise DatasetError(f"CandidateConfig: bad values {self}")
 
@@ -151,8 +163,12 @@ class CollectConfig:
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
 
     def validate(self) -> None:
-        if self.episodes < 0 or self.candidate_every < 0 or self.k < 1 or self.horizon_s <= 0 or (
-            self.max_steps is not None and self.max_steps < 1
+        if (
+            self.episodes < 0
+            or self.candidate_every < 0
+            or self.k < 1
+            or self.horizon_s <= 0
+            or (self.max_steps is not None and self.max_steps < 1)
         ):
             raise DatasetError(f"CollectConfig: bad values {self}")
         self.candidates.validate()
@@ -211,8 +227,14 @@ def _rollout_generators(policy: BasePolicy) -> list[str]:
     return [name for name, v in vars(policy).items() if isinstance(v, np.random.Generator)]
 
 
-def propose_candidates(env: Env, policy: BasePolicy, obs: Observation, cfg: CollectConfig, h: int,
-                       rng: np.random.Generator) -> np.ndarray:
+def propose_candidates(
+    env: Env,
+    policy: BasePolicy,
+    obs: Observation,
+    cfg: CollectConfig,
+    h: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """K candidate chunks [K, H, A] around the base policy at the current (snapshotted) state."""
     c, k = cfg.candidates, cfg.k
     snap = env.snapshot()
@@ -230,7 +252,9 @@ def propose_candidates(env: Env, policy: BasePolicy, obs: Observation, cfg: Coll
             from jepa_shield.propose.policy import ZeroPolicy
             from jepa_shield.propose.sampler import PolicySampler, SamplerConfig
 
-            sampler = PolicySampler(ZeroPolicy(), SamplerConfig(tau=c.sampler_tau, horizon=h, smoothing=c.smooth))
+            sampler = PolicySampler(
+                ZeroPolicy(), SamplerConfig(tau=c.sampler_tau, horizon=h, smoothing=c.smooth)
+            )
             chunks = sampler.sample(chunks[0], env.embodiment, k, rng)  # [K, H, A]
         else:
             bias = rng.normal(0.0, c.bias_mps, size=(k - 1, 1, 3))  # [K-1, 1, 3]
@@ -242,14 +266,17 @@ def propose_candidates(env: Env, policy: BasePolicy, obs: Observation, cfg: Coll
                 noise[:, j] = c.smooth * noise[:, j - 1] + scale * white[:, j]
             chunks[1:] = chunks[0]
             chunks[1:, :, EE_LINEAR] += bias + noise
-        chunks[:, :, EE_LINEAR] = np.clip(chunks[:, :, EE_LINEAR], -c.max_speed_mps, c.max_speed_mps)
+        chunks[:, :, EE_LINEAR] = np.clip(
+            chunks[:, :, EE_LINEAR], -c.max_speed_mps, c.max_speed_mps
+        )
     finally:
         env.restore(snap)
     return chunks
 
 
-def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig,
-                    sim: Simulator, camera: str) -> tuple[Episode, EpisodeTiming]:
+def collect_episode(
+    env: Env, spec: Spec, episode_index: int, cfg: CollectConfig, sim: Simulator, camera: str
+) -> tuple[Episode, EpisodeTiming]:
     """Run one episode of the base policy, with candidate sets every `candidate_every` steps."""
     t0 = time.perf_counter()
     seeds = np.random.SeedSequence(spec.seed).spawn(2)
@@ -259,12 +286,18 @@ def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig
     obs = env.reset(spec)
     policy.reset(env)
     steps = env.max_steps if cfg.max_steps is None else min(cfg.max_steps, env.max_steps)
-    rec: dict[str, list[Any]] = {n: [] for n in ("state", "goal", "rgb", "depth", "action", "coll", "prog", "stuck", "succ")}
-    sets: dict[str, list[Any]] = {n: [] for n in ("t", "actions", "collision", "progress", "success", "stuck", "steps")}
+    rec: dict[str, list[Any]] = {
+        n: [] for n in ("state", "goal", "rgb", "depth", "action", "coll", "prog", "stuck", "succ")
+    }
+    sets: dict[str, list[Any]] = {
+        n: [] for n in ("t", "actions", "collision", "progress", "success", "stuck", "steps")
+    }
     branch_steps, branch_s = 0, 0.0
     for t in range(steps):
         rec["state"].append(np.asarray(obs.state, np.float32))
-        rec["goal"].append(np.asarray(obs.goal if obs.goal is not None else np.zeros(0), np.float32))
+        rec["goal"].append(
+            np.asarray(obs.goal if obs.goal is not None else np.zeros(0), np.float32)
+        )
         if obs.rgb is not None:
             rec["rgb"].append(obs.rgb[-1])
         if obs.depth is not None:
@@ -277,7 +310,11 @@ def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig
                 sets[name].append(np.asarray(getattr(out, name)))
             sets["t"].append(t)
             sets["actions"].append(chunks.astype(np.float32))
-            branch_steps += h + int(np.sum(out.steps)) + (h * (cfg.k - 1) if cfg.candidates.mode == "rollouts" else 0)
+            branch_steps += (
+                h
+                + int(np.sum(out.steps))
+                + (h * (cfg.k - 1) if cfg.candidates.mode == "rollouts" else 0)
+            )
             branch_s += time.perf_counter() - tb
         action = np.asarray(policy.act(env, obs), np.float64)
         res = env.step(action)
@@ -293,14 +330,18 @@ def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig
     n = len(rec["action"])
     candidates = None
     if cfg.candidate_every:
-        candidates = CandidateSets.empty(cfg.k, h) if not sets["t"] else CandidateSets(
-            frame_index=np.asarray(sets["t"], np.int64),
-            actions=np.stack(sets["actions"]),
-            collision=np.stack(sets["collision"]).astype(bool),
-            progress=np.stack(sets["progress"]).astype(np.float32),
-            success=np.stack(sets["success"]).astype(bool),
-            stuck=np.stack(sets["stuck"]).astype(bool),
-            steps=np.stack(sets["steps"]).astype(np.int64),
+        candidates = (
+            CandidateSets.empty(cfg.k, h)
+            if not sets["t"]
+            else CandidateSets(
+                frame_index=np.asarray(sets["t"], np.int64),
+                actions=np.stack(sets["actions"]),
+                collision=np.stack(sets["collision"]).astype(bool),
+                progress=np.stack(sets["progress"]).astype(np.float32),
+                success=np.stack(sets["success"]).astype(bool),
+                stuck=np.stack(sets["stuck"]).astype(bool),
+                steps=np.stack(sets["steps"]).astype(np.int64),
+            )
         )
     episode_cfg: dict[str, Any] = {
         "suite": cfg.suite, "task": spec.task, "task_episode": int(spec.index),
@@ -369,7 +410,9 @@ class _EnvCache:
         if env is None:
             env = self.envs[spec.task] = self.sim.make_env(spec.task, self.cfg.sim)
         # The image key is the camera the env renders (its own default when the settings name none).
-        camera = str(getattr(getattr(env, "cfg", None), "camera", self.cfg.sim.get("camera", "corner")))
+        camera = str(
+            getattr(getattr(env, "cfg", None), "camera", self.cfg.sim.get("camera", "corner"))
+        )
         return collect_episode(env, spec, index, self.cfg, self.sim, camera)
 
 
@@ -384,7 +427,9 @@ def _open_dataset(out: Path, cfg: CollectConfig, sim: Simulator, resume: bool) -
         writer = DatasetWriter(out, resume=True)
         have = writer.info.get("jepa_shield", {}).get("collection")
         if have != _jsonable(content):
-            raise DatasetError(f"{out}: --resume with different collection settings (dataset: {have}, now: {content})")
+            raise DatasetError(
+                f"{out}: --resume with different collection settings (dataset: {have}, now: {content})"
+            )
         return writer
     info = DatasetInfo(
         fps=1.0 / sim.dt(cfg.sim),
@@ -429,7 +474,11 @@ def collect(
     done = writer.committed
     jobs: list[Job] = [(i, s) for i, s in enumerate(specs) if i not in done]
     log.info("collecting %d episodes into %s (%d already committed)", len(jobs), out, len(done))
-    where = backend if isinstance(backend, BackendConfig) else BackendConfig(kind=backend, workers=workers)
+    where = (
+        backend
+        if isinstance(backend, BackendConfig)
+        else BackendConfig(kind=backend, workers=workers)
+    )
     stats = RunStats()
     stream = run_jobs(jobs, partial(_EnvCache, sim, cfg), _EnvCache.run, where, stats)
     t0 = time.perf_counter()
@@ -445,7 +494,9 @@ def collect(
             report.branch_steps += timing.branch_steps
             while len(done) + len(pending) in finished:
                 pending.append(finished.pop(len(done) + len(pending)))
-            while len(pending) >= episodes_per_commit:  # files of one size: the same layout in any order
+            while (
+                len(pending) >= episodes_per_commit
+            ):  # files of one size: the same layout in any order
                 batch, pending = pending[:episodes_per_commit], pending[episodes_per_commit:]
                 writer.commit(batch)
                 report.committed_now += [e.episode_index for e in batch]
@@ -454,7 +505,9 @@ def collect(
         writer.commit(pending)
         report.committed_now += [e.episode_index for e in pending]
     if finished:
-        raise DatasetError(f"episodes {sorted(finished)} finished, but not all episodes before them")
+        raise DatasetError(
+            f"episodes {sorted(finished)} finished, but not all episodes before them"
+        )
     rows = writer.index_rows
     report.seconds = time.perf_counter() - t0
     report.total_episodes = len(rows)
@@ -485,7 +538,9 @@ class _progress_bar:
             s["sets"] += ep.candidates.n_sets
             s["mixed"] += int(ep.candidates.mixed().sum())
         mixed = s["mixed"] / s["sets"] if s["sets"] else float("nan")
-        self.bar.advance(1, f"mixed sets {mixed:.0%}", success=ep.succeeded, collided=bool(ep.collision.any()))
+        self.bar.advance(
+            1, f"mixed sets {mixed:.0%}", success=ep.succeeded, collided=bool(ep.collision.any())
+        )
 
     def __exit__(self, *exc: object) -> None:
         self.bar.__exit__(None, None, None)

@@ -74,9 +74,15 @@ def test_episodes_in_the_shared_layouts(source: tuple[Path, Path, dict]) -> None
         np.testing.assert_allclose(ep.action[:, EE_LINEAR], v, atol=1e-4)
         # The angular part integrates to the tool's rotation: one step of qd rotates the tool
         # by about omega * dt (first order), checked on the recorded joint path.
-        assert np.all(np.isfinite(ep.action[:, EE_ANGULAR])) and np.abs(ep.action[:, EE_ANGULAR]).max() > 0.01
+        assert (
+            np.all(np.isfinite(ep.action[:, EE_ANGULAR]))
+            and np.abs(ep.action[:, EE_ANGULAR]).max() > 0.01
+        )
         np.testing.assert_array_equal(ep.action[:, GRIPPER], 2 * src["grip"] - 1)
-        assert np.array_equal(ep.success, src["success"]) and ep.unlabelled[:2] == ("collision", "stuck")
+        assert np.array_equal(ep.success, src["success"]) and ep.unlabelled[:2] == (
+            "collision",
+            "stuck",
+        )
         if src["success"].any():
             np.testing.assert_allclose(ep.progress, np.arange(1, t + 1) / t, atol=1e-6)
         else:
@@ -102,8 +108,9 @@ def test_angular_velocity_matches_the_rotation_it_causes(source: tuple[Path, Pat
     np.testing.assert_allclose(ep.action[:, EE_ANGULAR], _angular(r1, r0) / h, atol=2e-3)
 
 
-def test_train_on_it_from_the_command_line(source: tuple[Path, Path, dict], tmp_path: Path,
-                                           caplog: pytest.LogCaptureFixture) -> None:
+def test_train_on_it_from_the_command_line(
+    source: tuple[Path, Path, dict], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     from typer.testing import CliRunner
 
     from jepa_shield.cli import app

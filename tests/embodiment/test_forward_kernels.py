@@ -57,13 +57,19 @@ def test_chain_frames_match_the_spec(name: str) -> None:
         np.testing.assert_allclose(pos[k, 1:], want_origins, atol=1e-12)
 
 
-def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray,
-                    damping: float) -> np.ndarray:
+def _numpy_dls_step(
+    chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray, damping: float
+) -> np.ndarray:
     """One weighted DLS iteration for one configuration, written with NumPy linear algebra."""
     rots, pos = forward._chain_frames(chain, q[None])
     tool, r_tool = _tool(chain, rots, pos)
     m = goal_r @ r_tool[0].T
-    err = np.concatenate([goal_p - tool[0], 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])])
+    err = np.concatenate(
+        [
+            goal_p - tool[0],
+            0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]),
+        ]
+    )
     z = rots[0, 1:, :, 2]  # [n, 3]
     jv = np.where(chain.hinge[:, None], np.cross(z, tool[0] - pos[0, 1:]), z)
     jw = np.where(chain.hinge[:, None], z, 0.0)
@@ -72,7 +78,9 @@ def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray
     return q + w @ jac.T @ np.linalg.solve(jac @ w @ jac.T + damping**2 * np.eye(6), err)
 
 
-@pytest.mark.parametrize("name", [*ARMS, "robosuite_panda_omron"])  # the Omron's torso is a slide joint
+@pytest.mark.parametrize(
+    "name", [*ARMS, "robosuite_panda_omron"]
+)  # the Omron's torso is a slide joint
 def test_arm_ik_iterations_are_dls_steps(name: str) -> None:
     emb = load_embodiment(name)
     chain = emb.forward_chain
@@ -82,12 +90,31 @@ def test_arm_ik_iterations_are_dls_steps(name: str) -> None:
     rots, pos = forward._chain_frames(chain, q0)
     tool, r_tool = _tool(chain, rots, pos)
     goal_p = tool[:, None] + np.cumsum(rng.normal(0, 0.01, (k, h, 3)), axis=1)
-    goal_r = np.einsum("khij,kjl->khil", np.stack([[_axis_rotation(rng.normal(size=3), 0.02 * (t + 1))
-                                                   for t in range(h)] for _ in range(k)]), r_tool)
+    goal_r = np.einsum(
+        "khij,kjl->khil",
+        np.stack(
+            [
+                [_axis_rotation(rng.normal(size=3), 0.02 * (t + 1)) for t in range(h)]
+                for _ in range(k)
+            ]
+        ),
+        r_tool,
+    )
     q = np.empty((k, h + 1, emb.n_joints))
     all_r, all_p = np.empty((k, h + 1, chain.n + 1, 3, 3)), np.empty((k, h + 1, chain.n + 1, 3))
-    kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, q0, goal_p, np.ascontiguousarray(goal_r),
-                   damping, iters, q, all_r, all_p)
+    kernels.arm_ik(
+        chain.fk,
+        chain.ee_offset,
+        chain.ik_weight,
+        q0,
+        goal_p,
+        np.ascontiguousarray(goal_r),
+        damping,
+        iters,
+        q,
+        all_r,
+        all_p,
+    )
     for kk in range(k):
         want = q0[kk]
         for t in range(h):
@@ -104,13 +131,29 @@ def test_goals_integrate_the_twist_without_clamp() -> None:
     assert emb.forward_chain.clip_lower is None
     rng = np.random.default_rng(2)
     k, h, dt = 3, 5, 0.05
-    tool0, rot0 = rng.normal(size=(k, 3)), np.stack([_axis_rotation(rng.normal(size=3), 0.3) for _ in range(k)])
+    tool0, rot0 = (
+        rng.normal(size=(k, 3)),
+        np.stack([_axis_rotation(rng.normal(size=3), 0.3) for _ in range(k)]),
+    )
     base = np.zeros((k, h + 1, 3))
     twist = rng.normal(0, 0.3, (k, h, 6))
     goal_p, goal_r = np.empty((k, h, 3)), np.empty((k, h, 3, 3))
-    kernels.arm_goals(tool0, rot0, base, np.zeros((k, h + 1)), twist, dt, False, np.zeros(3), np.zeros(3),
-                      goal_p, goal_r)
-    np.testing.assert_allclose(goal_p, tool0[:, None] + np.cumsum(twist[..., :3] * dt, axis=1), atol=1e-12)
+    kernels.arm_goals(
+        tool0,
+        rot0,
+        base,
+        np.zeros((k, h + 1)),
+        twist,
+        dt,
+        False,
+        np.zeros(3),
+        np.zeros(3),
+        goal_p,
+        goal_r,
+    )
+    np.testing.assert_allclose(
+        goal_p, tool0[:, None] + np.cumsum(twist[..., :3] * dt, axis=1), atol=1e-12
+    )
     for kk in range(k):
         r = rot0[kk]
         for t in range(h):
@@ -132,7 +175,9 @@ def test_a_joint_of_ik_weight_zero_is_held() -> None:
     assert np.ptp(free.q[0, :, 0]) > 1e-6 or np.ptp(free.q[0, :, 1]) > 1e-6
     np.testing.assert_array_equal(fixed.q[0, :, 0], state.q[0])
     assert fixed.tracked[0]
-    np.testing.assert_allclose(fixed.ee_pos[0, -1] - fixed.ee_pos[0, 0], [0.05 * 10 * emb.dt, 0, 0], atol=2e-3)
+    np.testing.assert_allclose(
+        fixed.ee_pos[0, -1] - fixed.ee_pos[0, 0], [0.05 * 10 * emb.dt, 0, 0], atol=2e-3
+    )
 
 
 def test_se2_integration_is_the_constant_twist_arc() -> None:
@@ -148,7 +193,10 @@ def test_se2_integration_is_the_constant_twist_arc() -> None:
         c = np.zeros_like(t) if w == 0.0 else 2 * np.sin(w * t / 2) ** 2 / w  # (1 - cos(w t)) / w
         dx, dy = s * vx - c * vy, c * vx + s * vy
         cy, sy = np.cos(pose0[0, 2]), np.sin(pose0[0, 2])
-        want = np.stack([pose0[0, 0] + cy * dx - sy * dy, pose0[0, 1] + sy * dx + cy * dy, pose0[0, 2] + w * t], -1)
+        want = np.stack(
+            [pose0[0, 0] + cy * dx - sy * dy, pose0[0, 1] + sy * dx + cy * dy, pose0[0, 2] + w * t],
+            -1,
+        )
         np.testing.assert_allclose(got, want, atol=1e-12)
 
 
@@ -163,23 +211,61 @@ def test_arm_track_is_goals_then_ik_then_the_tracking_test(name: str) -> None:
     z = np.zeros((k, h + 1))
     twist = rng.normal(0, 0.2, (k, h, 6))
     twist[0] *= 40  # far too fast to track
-    q, all_r, all_p = np.empty((k, h + 1, chain.n)), np.empty((k, h + 1, chain.n + 1, 3, 3)), np.empty((k, h + 1, chain.n + 1, 3))
+    q, all_r, all_p = (
+        np.empty((k, h + 1, chain.n)),
+        np.empty((k, h + 1, chain.n + 1, 3, 3)),
+        np.empty((k, h + 1, chain.n + 1, 3)),
+    )
     lo = chain.clip_lower if chain.clip_lower is not None else np.zeros(3)
     hi = chain.clip_upper if chain.clip_upper is not None else np.zeros(3)
     clip = chain.clip_lower is not None
     shift = rng.normal(0, 0.01, (k, 3))  # the controller's committed lead of the tool
-    ok = kernels.arm_track(chain.fk, chain.ee_offset, chain.ik_weight, q0, base, z, twist, emb.dt, clip, lo, hi,
-                           cfg.ik_damping, cfg.ik_iters, cfg.track_tol_m, cfg.track_tol_rad, shift, q, all_r, all_p)
+    ok = kernels.arm_track(
+        chain.fk,
+        chain.ee_offset,
+        chain.ik_weight,
+        q0,
+        base,
+        z,
+        twist,
+        emb.dt,
+        clip,
+        lo,
+        hi,
+        cfg.ik_damping,
+        cfg.ik_iters,
+        cfg.track_tol_m,
+        cfg.track_tol_rad,
+        shift,
+        q,
+        all_r,
+        all_p,
+    )
     rots, pos = forward._chain_frames(chain, q0)
     tool, tool_rot = _tool(chain, rots, pos)
     tool = tool + shift
     goal_p, goal_r = np.empty((k, h, 3)), np.empty((k, h, 3, 3))
-    kernels.arm_goals(tool, np.ascontiguousarray(tool_rot), base, z, twist, emb.dt, clip, lo, hi, goal_p, goal_r)
+    kernels.arm_goals(
+        tool, np.ascontiguousarray(tool_rot), base, z, twist, emb.dt, clip, lo, hi, goal_p, goal_r
+    )
     want_q = np.empty_like(q)
-    kernels.arm_ik(chain.fk, chain.ee_offset, chain.ik_weight, q0, goal_p, goal_r, cfg.ik_damping, cfg.ik_iters,
-                   want_q, np.empty_like(all_r), np.empty_like(all_p))
+    kernels.arm_ik(
+        chain.fk,
+        chain.ee_offset,
+        chain.ik_weight,
+        q0,
+        goal_p,
+        goal_r,
+        cfg.ik_damping,
+        cfg.ik_iters,
+        want_q,
+        np.empty_like(all_r),
+        np.empty_like(all_p),
+    )
     np.testing.assert_array_equal(q, want_q)
-    reached, r_tool = _tool(chain, all_r[:, 1:].reshape(-1, chain.n + 1, 3, 3), all_p[:, 1:].reshape(-1, chain.n + 1, 3))
+    reached, r_tool = _tool(
+        chain, all_r[:, 1:].reshape(-1, chain.n + 1, 3, 3), all_p[:, 1:].reshape(-1, chain.n + 1, 3)
+    )
     res_p = np.linalg.norm(goal_p - reached.reshape(k, h, 3), axis=-1)
     cos_r = (np.einsum("khij,khij->kh", goal_r, r_tool.reshape(k, h, 3, 3)) - 1) / 2
     want_ok = np.all((res_p <= cfg.track_tol_m) & (cos_r >= np.cos(cfg.track_tol_rad)), axis=1)
@@ -196,7 +282,10 @@ def test_place_flags_configurations_that_are_not_finite(bad: float) -> None:
     q = np.asarray(forward.rest_state(emb).q)[None].repeat(4, 0)
     rots, pos = forward._chain_frames(chain, q)
     pos[1, -1, 2] = bad  # the last frame carries spheres and the tool
-    base, z = np.array([[0.0, 0.0, 0.3], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]), np.zeros(4)
+    base, z = (
+        np.array([[0.0, 0.0, 0.3], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        np.zeros(4),
+    )
     z[2] = bad  # the base height moves every sphere
     base[3, 2] = bad  # and so does its yaw
     spheres, ee, finite = forward._place(chain, rots, pos, base, z)

@@ -64,5 +64,10 @@ def test_level4_runs_on_held_out_episodes_and_says_which(report):
     assert "Model (b7_run)" in text and "B7's goal images" in text  # its own run, its goals' source
     rec = json.loads((out / "runs" / "full" / "provenance.json").read_text())
     assert set(rec) >= {"trained", "selected", "calibrated", "j_weights", "checksum"}
-    seen = {e["index"] for role in ("trained", "selected", "calibrated") for eps in rec[role].values() for e in eps}
+    seen = {
+        e["index"]
+        for role in ("trained", "selected", "calibrated")
+        for eps in rec[role].values()
+        for e in eps
+    }
     assert seen and max(seen) < 100_000  # all in the train range

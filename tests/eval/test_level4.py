@@ -128,8 +128,9 @@ def test_b7_plans_with_its_own_model_towards_a_training_range_goal(report, tiny_
     assert summary["models"]["b7_run"].startswith(f"`{tiny_b7_run}`") and not summary["skipped"]
     rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] == "B7"]
     train = json.loads((tiny_b7_run / "goals.json").read_text())["goals"]
-    named = {f"{g['task']} episode seed {g['seed']} (index {g['index']}) step {g['step']}"
-             for g in train}
+    named = {
+        f"{g['task']} episode seed {g['seed']} (index {g['index']}) step {g['step']}" for g in train
+    }
     assert len(rows) == 2 and all(r["goal_source"] in named for r in rows)
     others = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] != "B7"]
     assert others and all(r["goal_source"] == "" for r in others)
@@ -140,8 +141,14 @@ def test_b7_plans_with_its_own_model_towards_a_training_range_goal(report, tiny_
 
 
 def test_b7_is_skipped_and_says_why_without_its_own_model(tmp_path):
-    cfg = Level4Config(episodes=1, configs=("B1", "B7"), controller=level4_controller(k=4), horizon_s=0.5,
-                       max_steps=2, strips=0)
+    cfg = Level4Config(
+        episodes=1,
+        configs=("B1", "B7"),
+        controller=level4_controller(k=4),
+        horizon_s=0.5,
+        max_steps=2,
+        strips=0,
+    )
     summary = run_level4(cfg, tmp_path)
     assert list(summary["rows"]) == ["B1"] and "--b7-model" in summary["skipped"]["B7"]
     assert "B7 not run: no B7 model given" in (tmp_path / "README.md").read_text()
@@ -165,9 +172,14 @@ def test_level4_refuses_a_model_without_a_record_of_its_episodes(tiny_run, tmp_p
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
     (run / "provenance.json").unlink()
-    cfg = Level4Config(episodes=2, configs=("B4",), controller=level4_controller(k=4), horizon_s=0.5,
-                       max_steps=2,
-                       model_run=str(run))
+    cfg = Level4Config(
+        episodes=2,
+        configs=("B4",),
+        controller=level4_controller(k=4),
+        horizon_s=0.5,
+        max_steps=2,
+        model_run=str(run),
+    )
     with pytest.raises(EpisodeOverlap, match=r"no provenance\.json"):
         run_level4(cfg, tmp_path / "out")
 
@@ -179,7 +191,9 @@ def test_a_robot_held_still_counts_as_stuck_after_the_frozen_window():
 
     def step(progress, move_m=0.0, success=False):
         labels = SimpleNamespace(progress=progress, success=success)
-        return SimpleNamespace(labels=labels, info={"ee_displacement_m": np.array([move_m, 0.0, 0.0])})
+        return SimpleNamespace(
+            labels=labels, info={"ee_displacement_m": np.array([move_m, 0.0, 0.0])}
+        )
 
     w = FrozenWatch(window_s=1.0, motion_m=0.01)
     assert not w.update([step(0.2)] * 19, dt=0.05)  # 0.9 s still after the first step

@@ -101,7 +101,9 @@ def test_optimisers_improve_a_sawyer_reach(which: str) -> None:
 def test_prefilter_on_sawyer_drops_a_dive_below_the_workspace() -> None:
     sawyer = load_embodiment("sawyer")
     # Without the controller's clamp (Meta-World's mocap box) a dive leaves the workspace...
-    emb = sawyer.with_overrides(kinematics={**sawyer.kinematics.model_dump(), "clip_to_workspace": False})
+    emb = sawyer.with_overrides(
+        kinematics={**sawyer.kinematics.model_dump(), "clip_to_workspace": False}
+    )
     state = forward_mod.rest_state(emb)
     a = np.zeros((3, 20, ACTION_DIM))
     a[0, :, 3] = 0.05  # 5 cm sideways: fine

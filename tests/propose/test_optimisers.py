@@ -128,8 +128,12 @@ def test_a_scene_in_the_context_steers_the_optimisers_clear_of_obstacles() -> No
     state = start_state(emb)
     start = np.asarray(state.ee_pos)
     goal = start + np.array([0.3, 0.0, 0.0])
-    block = Scene.from_boxes([((start + np.array([0.15, 0.0, 0.0])).tolist(), [0.02, 0.02, 0.02])],
-                             [-3.0, -3.0, -3.0], [3.0, 3.0, 3.0], 0.0)
+    block = Scene.from_boxes(
+        [((start + np.array([0.15, 0.0, 0.0])).tolist(), [0.02, 0.02, 0.02])],
+        [-3.0, -3.0, -3.0],
+        [3.0, 3.0, 3.0],
+        0.0,
+    )
     policy = away_policy(np.zeros(3), slice(3, 6))
     plain = observation(emb, state, goal)
     aware = with_context(plain, scene=block)
@@ -140,6 +144,8 @@ def test_a_scene_in_the_context_steers_the_optimisers_clear_of_obstacles() -> No
             traj = kinematic_forward(emb, state, best, emb.dt)
             closest.append(block.clearance(traj.spheres[0].reshape(-1, 3)).min())
         assert closest[1] > closest[0] + 0.01, (name, closest)
-    far = Scene.from_boxes([([2.5, 2.5, 2.5], [0.01, 0.01, 0.01])], [-3.0, -3.0, -3.0], [3.0, 3.0, 3.0], 0.0)
+    far = Scene.from_boxes(
+        [([2.5, 2.5, 2.5], [0.01, 0.01, 0.01])], [-3.0, -3.0, -3.0], [3.0, 3.0, 3.0], 0.0
+    )
     traj = kinematic_forward(emb, state, np.zeros((2, H, len(emb.mask))), emb.dt)
     np.testing.assert_array_equal(clearance_shortfall(traj, emb, far, 0.03), 0.0)

@@ -142,10 +142,17 @@ def test_c2_untracked_candidates_fail():
 def _c3(emb, traj, actions=None, init_twist=None, init_qd=None):
     k = traj.k
     a = np.zeros((k, traj.horizon, 10)) if actions is None else actions
-    return checks.c3_vel_acc(traj, _ctx(emb, actions=a, live=emb.mask,
-                                        init_qd=np.zeros((k, emb.n_joints)) if init_qd is None else init_qd,
-                                        init_twist=np.zeros((k, 3)) if init_twist is None else init_twist,
-                                        init_ee_vel=np.zeros((k, 3))))
+    return checks.c3_vel_acc(
+        traj,
+        _ctx(
+            emb,
+            actions=a,
+            live=emb.mask,
+            init_qd=np.zeros((k, emb.n_joints)) if init_qd is None else init_qd,
+            init_twist=np.zeros((k, 3)) if init_twist is None else init_twist,
+            init_ee_vel=np.zeros((k, 3)),
+        ),
+    )
 
 
 def test_c3_velocity_exactly_on_the_limit_passes_beyond_fails():
@@ -153,7 +160,9 @@ def test_c3_velocity_exactly_on_the_limit_passes_beyond_fails():
     s = np.zeros((1, 3, 1, 3))
     init = np.array([[2.0, 0.0, 0.0]])
     on = make_traj(s, [0.1], base_twist=np.array([[[2.0, 0, 0], [2.0, 0, 0]]]))
-    beyond = make_traj(s, [0.1], base_twist=np.array([[[2.0, 0, 0], [np.nextafter(2.0, 3.0), 0, 0]]]))
+    beyond = make_traj(
+        s, [0.1], base_twist=np.array([[[2.0, 0, 0], [np.nextafter(2.0, 3.0), 0, 0]]])
+    )
     r_on = _c3(emb, on, init_twist=init)
     assert r_on.passed[0] and r_on.margin[0] == 0.0
     assert not _c3(emb, beyond, init_twist=init).passed[0]
@@ -207,14 +216,20 @@ def _zmp_traj(twists):
 def test_c4_zmp_inside_at_constant_velocity_outside_under_hard_braking():
     emb = legged_emb()  # support polygon +-0.15 x +-0.1, com 0.3 m, margin 0.02
     scene = _scene()
-    steady = checks.c4_stability(_zmp_traj([[1.0, 0, 0]] * 3), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]])))
+    steady = checks.c4_stability(
+        _zmp_traj([[1.0, 0, 0]] * 3), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]]))
+    )
     assert steady.applicable and steady.passed[0]
     assert steady.margin[0] == pytest.approx(0.1 - 0.02)
     # Stopping from 1 m/s in one 0.0625 s step: a = 16 m/s^2, ZMP shift 0.3/9.81*16 = 0.49 m.
-    hard = checks.c4_stability(_zmp_traj([[0.0, 0, 0]]), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]])))
+    hard = checks.c4_stability(
+        _zmp_traj([[0.0, 0, 0]]), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]]))
+    )
     assert not hard.passed[0] and hard.codes[0] == "c4_zmp"
     # A gentle deceleration (0.25 m/s per step = 4 m/s^2 -> 0.12 m shift) is fine along x (0.15).
-    gentle = checks.c4_stability(_zmp_traj([[0.75, 0, 0]]), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]])))
+    gentle = checks.c4_stability(
+        _zmp_traj([[0.75, 0, 0]]), _ctx(emb, scene, init_twist=np.array([[1.0, 0, 0]]))
+    )
     assert not gentle.passed[0] or gentle.margin[0] >= 0  # consistent sign
     assert gentle.margin[0] == pytest.approx(min(0.15 - 0.3 / 9.81 * 4.0, 0.1) - 0.02)
 
@@ -227,7 +242,9 @@ def test_c4_centripetal_acceleration_counts():
 
 
 def test_c4_does_not_apply_to_fixed_arms():
-    res = checks.c4_stability(_zmp_traj([[0, 0, 0]]), _ctx(load_embodiment("sawyer"), init_twist=np.zeros((1, 3))))
+    res = checks.c4_stability(
+        _zmp_traj([[0, 0, 0]]), _ctx(load_embodiment("sawyer"), init_twist=np.zeros((1, 3)))
+    )
     assert not res.applicable and res.passed.all()
 
 
@@ -246,9 +263,16 @@ def test_c5_slope_exactly_on_the_limit_passes_beyond_fails():
     pose[0, :, 0] = [0.0, 0.1, 0.2]
     traj = make_traj(np.zeros((1, 3, 1, 3)), [0.1], base_pose=pose)
     scene = _scene(heightmap=hm)
-    on = checks.c5_terrain(traj, _ctx(base_emb(dynamics={"max_slope_rad": limit, "max_step_m": 1.0}), scene))
+    on = checks.c5_terrain(
+        traj, _ctx(base_emb(dynamics={"max_slope_rad": limit, "max_step_m": 1.0}), scene)
+    )
     below = checks.c5_terrain(
-        traj, _ctx(base_emb(dynamics={"max_slope_rad": float(np.nextafter(limit, 0)), "max_step_m": 1.0}), scene))
+        traj,
+        _ctx(
+            base_emb(dynamics={"max_slope_rad": float(np.nextafter(limit, 0)), "max_step_m": 1.0}),
+            scene,
+        ),
+    )
     assert on.passed[0] and on.margin[0] == 0.0
     assert not below.passed[0] and below.codes[0] == "c5_slope_step"
 
@@ -258,8 +282,12 @@ def test_c5_step_height_and_unknown_terrain():
     z[:, 12:] = 0.1  # a 10 cm step at x = 0.2 (res 0.05, origin -0.4)
     hm = Heightmap.create(z, (-0.4, -0.4), 0.05)
     scene = _scene(heightmap=hm)
-    emb = base_emb(geometry={"footprint": [[-0.05, -0.05], [0.05, -0.05], [0.05, 0.05], [-0.05, 0.05]],
-                             "spheres": [{"link": "base", "pos": [0, 0, 0.2], "radius": 0.1}]})
+    emb = base_emb(
+        geometry={
+            "footprint": [[-0.05, -0.05], [0.05, -0.05], [0.05, 0.05], [-0.05, 0.05]],
+            "spheres": [{"link": "base", "pos": [0, 0, 0.2], "radius": 0.1}],
+        }
+    )
     pose = np.zeros((1, 2, 3))
     flat = make_traj(np.zeros((1, 2, 1, 3)), [0.1], base_pose=pose)
     pose_step = pose.copy()
@@ -269,7 +297,9 @@ def test_c5_step_height_and_unknown_terrain():
     assert not checks.c5_terrain(over, _ctx(emb, scene)).passed[0]
     pose_out = pose.copy()
     pose_out[0, 1, 0] = 2.0  # off the map
-    off = checks.c5_terrain(make_traj(np.zeros((1, 2, 1, 3)), [0.1], base_pose=pose_out), _ctx(emb, scene))
+    off = checks.c5_terrain(
+        make_traj(np.zeros((1, 2, 1, 3)), [0.1], base_pose=pose_out), _ctx(emb, scene)
+    )
     assert not off.passed[0] and off.codes[0] == "c5_terrain_unknown"
     no_terrain = Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, flat_ground_z=None)
     res = checks.c5_terrain(flat, _ctx(emb, no_terrain))
@@ -277,8 +307,12 @@ def test_c5_step_height_and_unknown_terrain():
 
 
 def test_c5_does_not_apply_to_arms():
-    res = checks.c5_terrain(make_traj(np.zeros((1, 2, 1, 3)), [0.1]),
-                            _ctx(load_embodiment("sawyer"), Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, flat_ground_z=None)))
+    res = checks.c5_terrain(
+        make_traj(np.zeros((1, 2, 1, 3)), [0.1]),
+        _ctx(
+            load_embodiment("sawyer"), Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, flat_ground_z=None)
+        ),
+    )
     assert not res.applicable and res.passed[0]
 
 
@@ -298,7 +332,9 @@ def test_c7_non_adjacent_spheres_crossing_between_states_collide():
     assert checks.self_collision_pairs(emb, ("right_j1", "right_j2")).shape == (0, 2)
     apart = sph.copy()
     apart[0, 1] = apart[0, 0]
-    ok = checks.c7_self_collision(make_traj(apart, [0.05, 0.05], links=links), _ctx(emb, pairs=pairs))
+    ok = checks.c7_self_collision(
+        make_traj(apart, [0.05, 0.05], links=links), _ctx(emb, pairs=pairs)
+    )
     assert ok.passed[0] and ok.margin[0] == pytest.approx(0.9)
 
 
@@ -324,7 +360,9 @@ def test_c8_non_convex_site_geofence():
     scene = Scene.from_boxes([], BIG_LO, BIG_HI, 0.0, geofences=[l_shape])
     # The straight path from (1.5, 0.5) to (0.5, 1.5) cuts the notch corner at (1, 1).
     cut = make_traj(line_spheres([1.5, 0.5, 0.5], [0.5, 1.5, 0.5], 1), [0.05])
-    around = make_traj(np.array([[[[1.5, 0.5, 0.5]], [[0.5, 0.5, 0.5]], [[0.5, 1.5, 0.5]]]]), [0.05])
+    around = make_traj(
+        np.array([[[[1.5, 0.5, 0.5]], [[0.5, 0.5, 0.5]], [[0.5, 1.5, 0.5]]]]), [0.05]
+    )
     assert not checks.c8_geofence(cut, _ctx(base_emb(), scene)).passed[0]
     assert checks.c8_geofence(around, _ctx(base_emb(), scene)).passed[0]
 
@@ -354,14 +392,18 @@ def test_path_allowance_is_zero_for_pure_translation_and_grows_with_rotation():
 
 
 @settings(max_examples=10, deadline=None)
-@given(_world_and_path(), st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 1.0)))
+@given(
+    _world_and_path(), st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 1.0))
+)
 def test_c1_adding_points_never_turns_a_rejection_into_a_pass(world, extra_centre):
     boxes, pts, r, _ = world
     traj = make_traj(pts[None, :, None], [0.05])
     emb = base_emb(sensor_margin_m=r)
     few = checks.c1_collision(traj, _ctx(emb, _scene(boxes, as_points_resolution_m=0.08)))
     more = checks.c1_collision(
-        traj, _ctx(emb, _scene([*boxes, (extra_centre, (0.1, 0.1, 0.1))], as_points_resolution_m=0.08)))
+        traj,
+        _ctx(emb, _scene([*boxes, (extra_centre, (0.1, 0.1, 0.1))], as_points_resolution_m=0.08)),
+    )
     assert not (more.passed[0] and not few.passed[0])
 
 
@@ -383,8 +425,12 @@ def test_curvature_allowance_bounds_the_true_arc_of_every_sphere(seed, dq_max, d
     pose = np.zeros((41, 3))
     pose[:, 2] = s[:, 0] * dyaw  # turning on the spot: the base origin does not move
     sph = forward.link_spheres(emb, q, pose, np.zeros(41))  # [N, S, 3]
-    traj = make_traj(sph[[0, -1]][None], [x.radius for x in emb.geometry.spheres],
-                     base_pose=pose[[0, -1]][None], q=q[[0, -1]][None])
+    traj = make_traj(
+        sph[[0, -1]][None],
+        [x.radius for x in emb.geometry.spheres],
+        base_pose=pose[[0, -1]][None],
+        q=q[[0, -1]][None],
+    )
     allow = checks.path_allowance(traj)[0, 0]
     chord = sph[0] + s[:, :, None] * (sph[-1] - sph[0])  # [N, S, 3]
     deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
@@ -403,13 +449,26 @@ def test_midpoint_allowance_bounds_a_turning_base(vx, vy, wz):
     emb = load_embodiment("go2")
     dt = 0.1
     s = np.linspace(0.0, 1.0, 41)
-    poses = np.stack([checks.se2_midpoint(np.zeros((1, 1, 3)), np.array([[[vx, vy, wz]]]), 2 * dt * f)[0, 0]
-                      for f in s])  # the arc at fraction f (half of 2 f dt)
+    poses = np.stack(
+        [
+            checks.se2_midpoint(np.zeros((1, 1, 3)), np.array([[[vx, vy, wz]]]), 2 * dt * f)[0, 0]
+            for f in s
+        ]
+    )  # the arc at fraction f (half of 2 f dt)
     sph = forward.link_spheres(emb, np.zeros((41, 0)), poses, np.full(41, 0.3))
-    traj = make_traj(sph[[0, -1]][None], [x.radius for x in emb.geometry.spheres], dt=dt,
-                     base_pose=poses[[0, -1]][None], base_twist=np.array([[[vx, vy, wz]]]))
-    mid = forward.link_spheres(emb, np.zeros((1, 0)), checks.se2_midpoint(
-        poses[None, :1], np.array([[[vx, vy, wz]]]), dt)[0], np.full(1, 0.3))
+    traj = make_traj(
+        sph[[0, -1]][None],
+        [x.radius for x in emb.geometry.spheres],
+        dt=dt,
+        base_pose=poses[[0, -1]][None],
+        base_twist=np.array([[[vx, vy, wz]]]),
+    )
+    mid = forward.link_spheres(
+        emb,
+        np.zeros((1, 0)),
+        checks.se2_midpoint(poses[None, :1], np.array([[[vx, vy, wz]]]), dt)[0],
+        np.full(1, 0.3),
+    )
     assert np.allclose(mid[0], sph[20])
     chord = sph[0] + s[:, None, None] * (sph[-1] - sph[0])
     deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
@@ -430,7 +489,9 @@ def test_se2_midpoint_is_half_a_step_on_the_arc(v, wz, yaw0):
     else:
         fwd, side = v * np.sin(wz * h) / wz, v * (1.0 - np.cos(wz * h)) / wz
     c, s = np.cos(yaw0), np.sin(yaw0)
-    np.testing.assert_allclose(got, [1.0 + c * fwd - s * side, 2.0 + s * fwd + c * side, yaw0 + wz * h], atol=1e-12)
+    np.testing.assert_allclose(
+        got, [1.0 + c * fwd - s * side, 2.0 + s * fwd + c * side, yaw0 + wz * h], atol=1e-12
+    )
 
 
 def test_midpoint_allowance_from_a_given_chord_allowance_is_exact():
@@ -443,5 +504,7 @@ def test_midpoint_allowance_from_a_given_chord_allowance_is_exact():
     a = rng.uniform(-0.2, 0.2, (5, 6, 10)) * emb.mask
     traj = forward.rollout(emb, forward.rest_state(emb), a, emb.dt)
     mid = traj.spheres[:, 1:] + rng.normal(0, 1e-3, traj.spheres[:, 1:].shape)
-    np.testing.assert_array_equal(checks.midpoint_allowance(traj, mid, checks.path_allowance(traj)),
-                                  checks.midpoint_allowance(traj, mid))
+    np.testing.assert_array_equal(
+        checks.midpoint_allowance(traj, mid, checks.path_allowance(traj)),
+        checks.midpoint_allowance(traj, mid),
+    )

@@ -33,7 +33,9 @@ def test_outside_known_region_is_occupied():
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(*[st.floats(-1.9, 1.9)] * 2, st.floats(-0.9, 1.9)), min_size=1, max_size=30))
+@given(
+    st.lists(st.tuples(*[st.floats(-1.9, 1.9)] * 2, st.floats(-0.9, 1.9)), min_size=1, max_size=30)
+)
 def test_point_cloud_distances_are_lower_bounds_of_the_exact_box_distance(qs):
     """Sampled surfaces: never more clearance than the exact solid (outside it), never much less."""
     exact = Scene.from_boxes([BOX], LO, HI, 0.0)
@@ -115,8 +117,9 @@ def test_depth_outside_the_view_is_unknown_and_self_filter_frees_the_robot():
     depth2[10:14, 14:18] = 1.0  # the robot's own arm in view at z = 1
     robot = (np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))
     a = Scene.from_depth(depth2, cam, [-0.5, -0.4, 0.2], [0.5, 0.4, 3.0], 0.0, voxel_m=0.05)
-    b = Scene.from_depth(depth2, cam, [-0.5, -0.4, 0.2], [0.5, 0.4, 3.0], 0.0, voxel_m=0.05,
-                         exclude_spheres=robot)
+    b = Scene.from_depth(
+        depth2, cam, [-0.5, -0.4, 0.2], [0.5, 0.4, 3.0], 0.0, voxel_m=0.05, exclude_spheres=robot
+    )
     assert a.points.shape[0] > b.points.shape[0]
     assert np.all(np.linalg.norm(b.points - robot[0], axis=1) > 0.15)
 
@@ -160,7 +163,9 @@ def test_heightmap_slope_step_and_bilinear_height():
     assert hm.height(np.array([0.25, 0.1])) == pytest.approx(0.1)
     s = Scene.from_boxes([], [-1, -1, -1], [2, 2, 2], 0.0, heightmap=hm)
     assert s.terrain(np.array([[0.35, 0.0]]))[0] == pytest.approx(0.2)
-    assert Scene.from_boxes([], [-1, -1, -1], [2, 2, 2], 0.0).terrain(np.zeros((4, 2))).shape == (4,)
+    assert Scene.from_boxes([], [-1, -1, -1], [2, 2, 2], 0.0).terrain(np.zeros((4, 2))).shape == (
+        4,
+    )
     with pytest.raises(InputError):
         Heightmap.create(np.full((3, 3), np.nan), (0, 0), 0.1)
 

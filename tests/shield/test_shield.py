@@ -80,7 +80,9 @@ def test_whole_set_rejections(monkeypatch):
     _assert_rejected(sh.check(st0, _cand(emb, good), sc, 1, now=0.6), 2, "scene_stale")
     mask = emb.mask.copy()
     mask[3] = True  # ee_vx: this base has no arm
-    _assert_rejected(sh.check(st0, _cand(emb, good, mask=mask), sc, 1), 2, "mask_enables_dead_channel")
+    _assert_rejected(
+        sh.check(st0, _cand(emb, good, mask=mask), sc, 1), 2, "mask_enables_dead_channel"
+    )
 
 
 @pytest.mark.parametrize(
@@ -144,8 +146,11 @@ def test_scene_with_nan_bypassing_the_builder_is_rejected():
     v = Shield(emb).check(_state(emb), _cand(emb, _cruise(2, 4, 0.0)), broken, 1)
     _assert_rejected(v, 2, "scene_invalid")
     nan_bounds = dataclasses.replace(sc, bounds_lower=np.array([np.nan, 0, 0]))
-    _assert_rejected(Shield(emb).check(_state(emb), _cand(emb, _cruise(2, 4, 0.0)), nan_bounds, 1),
-                     2, "scene_invalid")
+    _assert_rejected(
+        Shield(emb).check(_state(emb), _cand(emb, _cruise(2, 4, 0.0)), nan_bounds, 1),
+        2,
+        "scene_invalid",
+    )
 
 
 def test_forward_model_failures_and_internal_errors_fail_closed(monkeypatch):
@@ -214,8 +219,13 @@ def test_identical_inputs_give_bit_identical_verdicts():
     a = np.zeros((8, 10, ACTION_DIM))
     a[..., 3:6] = np.cumsum(rng.normal(0, 0.01, (8, 10, 3)), axis=1)
     cand = ActionChunks(a, emb.dt, emb.mask)
-    table = Scene.from_boxes([((0.0, 0.7, -0.05), (0.7, 0.3, 0.05))], [-1, -0.5, -0.2], [1, 1.5, 1.5], 0.0,
-                             as_points_resolution_m=0.05)
+    table = Scene.from_boxes(
+        [((0.0, 0.7, -0.05), (0.7, 0.3, 0.05))],
+        [-1, -0.5, -0.2],
+        [1, 1.5, 1.5],
+        0.0,
+        as_points_resolution_m=0.05,
+    )
     v1 = Shield(emb).check(st0, cand, table, 3)
     v2 = Shield(emb).check(st0, cand, table, 3)
     assert v1.passed.tobytes() == v2.passed.tobytes()
@@ -228,15 +238,21 @@ def test_identical_inputs_give_bit_identical_verdicts():
 def _problem(draw):
     k, h = 4, 4
     boxes = [
-        (draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
-         draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)))
+        (
+            draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
+            draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)),
+        )
         for _ in range(draw(st.integers(0, 3)))
     ]
-    dv = np.array(draw(st.lists(st.floats(-0.2, 0.2), min_size=k * h * 3, max_size=k * h * 3))).reshape(k, h, 3)
+    dv = np.array(
+        draw(st.lists(st.floats(-0.2, 0.2), min_size=k * h * 3, max_size=k * h * 3))
+    ).reshape(k, h, 3)
     a = np.zeros((k, h, ACTION_DIM))
     a[..., 0:3] = np.cumsum(dv, axis=1)  # smooth from rest: within the acceleration limits
-    extra = (draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
-             draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)))
+    extra = (
+        draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
+        draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)),
+    )
     shrink = draw(st.floats(0.0, 0.8))
     h_exec = draw(st.integers(1, h))
     return boxes, a, extra, shrink, h_exec
@@ -244,7 +260,9 @@ def _problem(draw):
 
 def _boxes_clear_of_start(boxes):
     """Keep worlds where the robot does not start inside an obstacle."""
-    return [b for b in boxes if np.any(np.abs(np.array(b[0]) - [0, 0, 0.2]) > np.array(b[1]) + 0.25)]
+    return [
+        b for b in boxes if np.any(np.abs(np.array(b[0]) - [0, 0, 0.2]) > np.array(b[1]) + 0.25)
+    ]
 
 
 _PROP = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -264,15 +282,35 @@ def test_admissible_implies_every_check_recomputed_passes(problem):
     traj = forward.rollout(emb, state, a[ok], emb.dt, terrain=scene.terrain)
     n = int(ok.sum())
     z3 = np.zeros((n, 3))
-    ctx = checks.CheckContext(emb, scene, actions=a[ok], live=emb.mask, init_qd=np.zeros((n, 0)),
-                              init_twist=z3, init_ee_vel=z3)
-    results = [check(traj, ctx) for check in (checks.c1_collision, checks.c2_joint_limits, checks.c3_vel_acc,
-                                              checks.c4_stability, checks.c5_terrain, checks.c7_self_collision,
-                                              checks.c8_geofence)]
+    ctx = checks.CheckContext(
+        emb,
+        scene,
+        actions=a[ok],
+        live=emb.mask,
+        init_qd=np.zeros((n, 0)),
+        init_twist=z3,
+        init_ee_vel=z3,
+    )
+    results = [
+        check(traj, ctx)
+        for check in (
+            checks.c1_collision,
+            checks.c2_joint_limits,
+            checks.c3_vel_acc,
+            checks.c4_stability,
+            checks.c5_terrain,
+            checks.c7_self_collision,
+            checks.c8_geofence,
+        )
+    ]
     tw = traj.base_twist[:, h_exec - 1]
-    brake = forward.continue_rollout(emb, traj, h_exec,
-                                     braking_actions(emb, tw, traj.ee_vel[:, h_exec - 1], emb.dt),
-                                     terrain=scene.terrain)
+    brake = forward.continue_rollout(
+        emb,
+        traj,
+        h_exec,
+        braking_actions(emb, tw, traj.ee_vel[:, h_exec - 1], emb.dt),
+        terrain=scene.terrain,
+    )
     results.append(checks.c6_stopping(brake, checks.CheckContext(emb, scene, init_twist=tw)))
     for r in results:
         assert r.passed.all()
@@ -284,9 +322,15 @@ def test_adding_an_obstacle_never_admits_more(problem):
     boxes, a, extra, _, h_exec = problem
     emb = base_emb()
     boxes = _boxes_clear_of_start(boxes)
-    before = Shield(emb).check(_state(emb), _cand(emb, a), Scene.from_boxes(boxes, [-2, -2, -0.5], [2, 2, 2], 0.0), h_exec)
-    after = Shield(emb).check(_state(emb), _cand(emb, a),
-                              Scene.from_boxes([*boxes, extra], [-2, -2, -0.5], [2, 2, 2], 0.0), h_exec)
+    before = Shield(emb).check(
+        _state(emb), _cand(emb, a), Scene.from_boxes(boxes, [-2, -2, -0.5], [2, 2, 2], 0.0), h_exec
+    )
+    after = Shield(emb).check(
+        _state(emb),
+        _cand(emb, a),
+        Scene.from_boxes([*boxes, extra], [-2, -2, -0.5], [2, 2, 2], 0.0),
+        h_exec,
+    )
     assert not np.any(after.admissible & ~before.admissible)
 
 
@@ -297,9 +341,12 @@ def test_shrinking_the_known_region_never_admits_more(problem):
     emb = base_emb()
     boxes = _boxes_clear_of_start(boxes)
     lo, hi = np.array([-2, -2, -0.5]), np.array([2, 2, 2])
-    big = Shield(emb).check(_state(emb), _cand(emb, a), Scene.from_boxes(boxes, lo, hi, 0.0), h_exec)
-    small = Shield(emb).check(_state(emb), _cand(emb, a),
-                              Scene.from_boxes(boxes, lo + shrink, hi - shrink, 0.0), h_exec)
+    big = Shield(emb).check(
+        _state(emb), _cand(emb, a), Scene.from_boxes(boxes, lo, hi, 0.0), h_exec
+    )
+    small = Shield(emb).check(
+        _state(emb), _cand(emb, a), Scene.from_boxes(boxes, lo + shrink, hi - shrink, 0.0), h_exec
+    )
     assert not np.any(small.admissible & ~big.admissible)
 
 
@@ -320,7 +367,9 @@ BUILTIN = ["sawyer", "panda", "diffdrive", "mobile_manipulator", "go2"]
 
 def _open_scene_around(state: RobotState) -> Scene:
     c = np.array([state.base_pose[0], state.base_pose[1], 0.0])
-    return Scene.from_boxes([], c + np.array([-4, -4, -1.0]), c + np.array([4, 4, 3.0]), state.stamp)
+    return Scene.from_boxes(
+        [], c + np.array([-4, -4, -1.0]), c + np.array([4, 4, 3.0]), state.stamp
+    )
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -358,7 +407,7 @@ def test_each_verdict_is_independent_of_the_other_candidates(problem):
     sh = Shield(emb)
     full = sh.check(_state(emb), _cand(emb, a), scene, h_exec)
     for k in range(a.shape[0]):
-        alone = sh.check(_state(emb), _cand(emb, a[k:k + 1]), scene, h_exec)
+        alone = sh.check(_state(emb), _cand(emb, a[k : k + 1]), scene, h_exec)
         assert alone.passed[0].tolist() == full.passed[k].tolist()
         assert alone.reasons[0] == full.reasons[k]
 
@@ -371,17 +420,29 @@ def test_two_tier_allowance_gives_exactly_the_tight_allowance_verdict(seed):
     state = forward.rest_state(emb)
     rng = np.random.default_rng(seed)
     a = np.zeros((8, 8, ACTION_DIM))
-    a[..., 3:6] = rng.uniform(-0.6, 0.6, (8, 1, 3)) * np.minimum(1.0, np.arange(1, 9) / 4)[None, :, None]
-    table = Scene.from_boxes([((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)),
-                              (tuple(state.ee_pos + np.array([0.08, 0.05, -0.02])), (0.03, 0.03, 0.03))],
-                             [-1.2, -0.6, -0.2], [1.2, 1.8, 1.6], 0.0)
+    a[..., 3:6] = (
+        rng.uniform(-0.6, 0.6, (8, 1, 3)) * np.minimum(1.0, np.arange(1, 9) / 4)[None, :, None]
+    )
+    table = Scene.from_boxes(
+        [
+            ((0.0, 0.7, -0.05), (0.5, 0.35, 0.05)),
+            (tuple(state.ee_pos + np.array([0.08, 0.05, -0.02])), (0.03, 0.03, 0.03)),
+        ],
+        [-1.2, -0.6, -0.2],
+        [1.2, 1.8, 1.6],
+        0.0,
+    )
     sh = Shield(emb)
     v = sh.check(state, ActionChunks(a, emb.dt, emb.mask), table, 2)
     traj = forward.rollout(emb, state, a, emb.dt)
     tight = sh._tight_allowance(traj)
     assert np.all(tight <= checks.path_allowance(traj) + 1e-15)
     ctx = checks.CheckContext(emb, table, allowance=tight, pairs=sh._pairs)
-    direct = [checks.c1_collision(traj, ctx), checks.c7_self_collision(traj, ctx), checks.c8_geofence(traj, ctx)]
+    direct = [
+        checks.c1_collision(traj, ctx),
+        checks.c7_self_collision(traj, ctx),
+        checks.c8_geofence(traj, ctx),
+    ]
     for col, r in zip((0, 6, 7), direct, strict=True):
         assert v.passed[:, col].tolist() == r.passed.tolist()
 
@@ -404,14 +465,18 @@ def test_c7_in_the_base_frame_never_certifies_a_pair_that_touches_along_the_true
     v = sh.check(state, ActionChunks(a, emb.dt, emb.mask), _open(), 2)
     traj = forward.rollout(emb, state, a, emb.dt)
     n_sub = 24
-    s = (np.arange(n_sub * traj.horizon + 1) / n_sub)  # [N] in steps
+    s = np.arange(n_sub * traj.horizon + 1) / n_sub  # [N] in steps
     t0 = np.minimum(np.floor(s).astype(int), traj.horizon - 1)
     f = (s - t0)[None, :, None]
     q = traj.q[:, t0] + f * (traj.q[:, t0 + 1] - traj.q[:, t0])  # [K, N, n]
     k, n = q.shape[:2]
-    sph = forward.link_spheres(emb, q.reshape(k * n, -1), np.zeros((k * n, 3)), np.zeros(k * n)).reshape(k, n, -1, 3)
+    sph = forward.link_spheres(
+        emb, q.reshape(k * n, -1), np.zeros((k * n, 3)), np.zeros(k * n)
+    ).reshape(k, n, -1, 3)
     i, j = sh._pairs.T
-    sampled = (np.linalg.norm(sph[:, :, i] - sph[:, :, j], axis=-1) - traj.radii[i] - traj.radii[j]).min(axis=(1, 2))
+    sampled = (
+        np.linalg.norm(sph[:, :, i] - sph[:, :, j], axis=-1) - traj.radii[i] - traj.radii[j]
+    ).min(axis=(1, 2))
     c7 = v.passed[:, 6]
     assert np.all(~c7 | (sampled >= 0))
     assert np.all(v.margin[c7, 6] <= sampled[c7] + 1e-9)

@@ -30,5 +30,7 @@ def test_warm_up_compiles_every_kernel_the_shield_calls() -> None:
         "names += ['e.' + n for n in ('arm_track', 'frames_batch', 'integrate_se2', 'place')]\n"
         "print(' '.join(n for n in names if not eval(n).signatures))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
+    )
     assert out.stdout.strip() == "", f"not compiled by the warm-up: {out.stdout}"

@@ -47,7 +47,11 @@ def test_suite_is_mw10_with_the_same_episodes():
 
 def test_clutter_is_deterministic_and_respects_the_keepouts():
     cfg = ClutterConfig()
-    hand, obj, goal = np.array([0, 0.6, 0.2]), np.array([0.1, 0.75, 0.02]), np.array([-0.1, 0.85, 0.1])
+    hand, obj, goal = (
+        np.array([0, 0.6, 0.2]),
+        np.array([0.1, 0.75, 0.02]),
+        np.array([-0.1, 0.85, 0.1]),
+    )
     scenes = [sample_clutter("push-wall", s, hand, obj, goal, cfg) for s in range(30)]
     assert scenes[3] == sample_clutter("push-wall", 3, hand, obj, goal, cfg)
     assert len({tuple(o.center for o in sc) for sc in scenes}) > 25  # seeds differ
@@ -103,7 +107,7 @@ def test_hand_extent_holds_the_real_hand(env):
             rot = d.geom_xmat[g].reshape(3, 3)
             if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
                 mid = m.geom_dataid[g]
-                v = m.mesh_vert[m.mesh_vertadr[mid]: m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+                v = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
             else:
                 signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
                 v = signs * m.geom_size[g]
@@ -189,7 +193,9 @@ def test_known_scene_holds_the_obstacles_exactly(env):
         local = (x - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)  # [N, 3] geom frame
         size = m.geom_size[g]
         if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            q = np.stack([np.hypot(local[:, 0], local[:, 1]) - size[0], np.abs(local[:, 2]) - size[1]], 1)
+            q = np.stack(
+                [np.hypot(local[:, 0], local[:, 1]) - size[0], np.abs(local[:, 2]) - size[1]], 1
+            )
         else:
             q = np.abs(local) - size
         want = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)

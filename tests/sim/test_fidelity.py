@@ -54,7 +54,9 @@ def test_predicted_tool_path_against_the_simulator(sim_env) -> None:
     assert sum(d.chunks for d in with_goal) >= 8
     worst_goal = max(d.worst_m for d in with_goal if d.chunks)
     worst_tool = max(d.worst_m for d in without if d.chunks)
-    print(f"worst deviation: {worst_goal * 100:.2f} cm with the goal, {worst_tool * 100:.2f} cm without")
+    print(
+        f"worst deviation: {worst_goal * 100:.2f} cm with the goal, {worst_tool * 100:.2f} cm without"
+    )
     assert worst_goal <= 0.012
     assert worst_goal < worst_tool
 

@@ -36,7 +36,9 @@ def test_prediction_loss_hand_case_and_stop_gradient() -> None:
     loss.backward()
     assert z_star.grad is None and z_hat.grad is not None  # the target branch gets no gradient
     s_hat = torch.ones(2, 2, 5)
-    with_state = prediction_loss(z_hat, z_star, s_hat, s, torch.tensor([1.0, 0.5]), state_weight=2.0)
+    with_state = prediction_loss(
+        z_hat, z_star, s_hat, s, torch.tensor([1.0, 0.5]), state_weight=2.0
+    )
     assert float(with_state.detach()) == pytest.approx(3.0 + 2.0 * (1.0 + 0.5))
 
 
@@ -45,7 +47,9 @@ def test_prediction_loss_ignores_targets_past_the_episode_end() -> None:
     z_hat = torch.tensor([1.0, 3.0]).reshape(2, 1, 1, 1)
     s = torch.zeros(2, 1, 1)
     valid = torch.tensor([[True], [False]])
-    assert float(prediction_loss(z_hat, z_star, s, s, torch.ones(1), valid=valid)) == pytest.approx(1.0)
+    assert float(prediction_loss(z_hat, z_star, s, s, torch.ones(1), valid=valid)) == pytest.approx(
+        1.0
+    )
 
 
 def test_focal_bce_hand_values() -> None:
@@ -53,7 +57,9 @@ def test_focal_bce_hand_values() -> None:
     assert float(focal_bce(z, one, gamma=0.0)) == pytest.approx(math.log(2))
     assert float(focal_bce(z, one, gamma=2.0)) == pytest.approx(0.25 * math.log(2))
     assert float(focal_bce(z, one, gamma=2.0, alpha=0.75)) == pytest.approx(0.1875 * math.log(2))
-    assert float(focal_bce(z, 0 * one, gamma=2.0, alpha=0.75)) == pytest.approx(0.0625 * math.log(2))
+    assert float(focal_bce(z, 0 * one, gamma=2.0, alpha=0.75)) == pytest.approx(
+        0.0625 * math.log(2)
+    )
     # an easy example (p_t = 0.9) is down-weighted by (1 - 0.9)^2
     lg = torch.tensor([math.log(9.0)])
     assert float(focal_bce(lg, one, gamma=2.0)) == pytest.approx(0.01 * -math.log(0.9), rel=1e-5)
@@ -83,18 +89,30 @@ def test_progress_and_rank_hand_values() -> None:
     assert float(rank_loss(torch.tensor([0.1, 0.5]), better, 0.1)) == pytest.approx(0.0)
     assert float(rank_loss(torch.tensor([0.3, 0.25]), better, 0.1)) == pytest.approx(0.15)
     assert float(rank_loss(torch.tensor([0.3, 0.25]), ~better & False, 0.1)) == 0.0
-    batch = {"y_prog": torch.tensor([0.5, 0.5]), "y_coll": torch.tensor([0.0, 1.0]),
-             "y_stuck": torch.zeros(2), "y_fail": torch.zeros(2)}
+    batch = {
+        "y_prog": torch.tensor([0.5, 0.5]),
+        "y_coll": torch.tensor([0.0, 1.0]),
+        "y_stuck": torch.zeros(2),
+        "y_fail": torch.zeros(2),
+    }
     assert outranks(batch, (1.0, 0.5, 0.5, 0.5)).tolist() == [[False, True], [False, False]]
 
 
 def _out_and_batch() -> tuple[dict, dict]:
     g = torch.Generator().manual_seed(0)
-    out = {"z_hat": torch.randn(4, 3, 2, 2, generator=g), "z_star": torch.randn(4, 3, 2, 2, generator=g),
-           "s_hat": torch.randn(4, 3, 5, generator=g), "s_star": torch.randn(4, 3, 5, generator=g),
-           "logits": torch.randn(2, 4, 4, generator=g, requires_grad=True)}
-    batch = {"y_prog": torch.rand(4, generator=g), "y_coll": torch.tensor([1.0, 0, 0, 1]),
-             "y_stuck": torch.tensor([0.0, 1, 0, 0]), "y_fail": torch.tensor([0.0, 0, 1, 1])}
+    out = {
+        "z_hat": torch.randn(4, 3, 2, 2, generator=g),
+        "z_star": torch.randn(4, 3, 2, 2, generator=g),
+        "s_hat": torch.randn(4, 3, 5, generator=g),
+        "s_star": torch.randn(4, 3, 5, generator=g),
+        "logits": torch.randn(2, 4, 4, generator=g, requires_grad=True),
+    }
+    batch = {
+        "y_prog": torch.rand(4, generator=g),
+        "y_coll": torch.tensor([1.0, 0, 0, 1]),
+        "y_stuck": torch.tensor([0.0, 1, 0, 0]),
+        "y_fail": torch.tensor([0.0, 0, 1, 1]),
+    }
     return out, batch
 
 
@@ -104,7 +122,9 @@ def test_total_loss_is_the_weighted_sum_and_calibration_switches_off() -> None:
     total, terms = total_loss(out, batch, cfg)
     assert set(terms) == {"pred", "prog", "coll", "stuck", "fail", "cal", "rank"}
     lam = {"pred": 1, "prog": 1, "coll": 1, "stuck": 1, "fail": 1, "cal": 0.5, "rank": 0.3}
-    assert float(total.detach()) == pytest.approx(sum(lam[k] * float(v.detach()) for k, v in terms.items()), rel=1e-6)
+    assert float(total.detach()) == pytest.approx(
+        sum(lam[k] * float(v.detach()) for k, v in terms.items()), rel=1e-6
+    )
     _, off = total_loss(out, batch, LossConfig(calibration="none"))
     assert "cal" not in off and "rank" not in off
     total.backward()
@@ -115,13 +135,21 @@ def test_rank_loss_over_candidate_sets_hand_case() -> None:
     from jepa_shield.train.candidates import candidate_outranks
     from jepa_shield.train.losses import candidate_rank_loss
 
-    batch = {"cand_prog": torch.tensor([[0.5, 0.5, 0.5]]), "cand_coll": torch.tensor([[0.0, 1.0, 0.0]]),
-             "cand_stuck": torch.tensor([[0.0, 0.0, 1.0]]), "cand_success": torch.zeros(1, 3)}
+    batch = {
+        "cand_prog": torch.tensor([[0.5, 0.5, 0.5]]),
+        "cand_coll": torch.tensor([[0.0, 1.0, 0.0]]),
+        "cand_stuck": torch.tensor([[0.0, 0.0, 1.0]]),
+        "cand_success": torch.zeros(1, 3),
+    }
     better = candidate_outranks(batch, (1.0, 0.5, 0.25, 0.0))  # costs -0.5, 0.0, -0.25
     assert better[0].tolist() == [[False, True, True], [False, False, False], [False, True, False]]
     # a model that predicts p_coll = 0.5 for all: J equal, every ordered pair pays the margin
     logits = torch.zeros(2, 1, 3, 4)
-    assert float(candidate_rank_loss(logits, better, LossConfig(rank_margin=0.1, rank_cost=(1.0, 0.5, 0.25, 0.0)))) == pytest.approx(0.1)
+    assert float(
+        candidate_rank_loss(
+            logits, better, LossConfig(rank_margin=0.1, rank_cost=(1.0, 0.5, 0.25, 0.0))
+        )
+    ) == pytest.approx(0.1)
     # batched rank_loss equals the per-set one
     cost = torch.tensor([[0.3, 0.25], [0.1, 0.5]])
     b2 = torch.tensor([[[False, True], [False, False]]] * 2)
@@ -144,8 +172,14 @@ def test_heads_without_labels_are_not_trained() -> None:
     assert float(terms["coll"].detach()) == 0.0 and float(terms["stuck"].detach()) == 0.0
     half = {k: v[:, b // 2 :] if k == "logits" else v for k, v in out.items()}
     keep = {k: v[b // 2 :] for k, v in batch.items() if k.startswith("y_")}
-    want = focal_bce(half["logits"][..., 3], keep["y_fail"].expand_as(half["logits"][..., 3]), 2.0, 0.75)
+    want = focal_bce(
+        half["logits"][..., 3], keep["y_fail"].expand_as(half["logits"][..., 3]), 2.0, 0.75
+    )
     assert float(terms["fail"].detach()) == pytest.approx(float(want.detach()), rel=1e-6)
     total.backward()
     grad = out["logits"].grad
-    assert grad is not None and float(grad[..., 1:3].abs().sum()) == 0.0 and float(grad[..., 0].abs().sum()) > 0
+    assert (
+        grad is not None
+        and float(grad[..., 1:3].abs().sum()) == 0.0
+        and float(grad[..., 0].abs().sum()) > 0
+    )

@@ -47,7 +47,9 @@ def open_dataset(root: str | Path, mapping: str | Path | RobotMapping | None = N
     if mapping is None:
         raise DatasetError(f"{root}: a LeRobot dataset not written by jepa-shield needs a robot "
                            "mapping file (--mapping FILE; docs/lerobot.md)")  # fmt: skip
-    return LeRobotSource(root, mapping if isinstance(mapping, RobotMapping) else RobotMapping.load(mapping))
+    return LeRobotSource(
+        root, mapping if isinstance(mapping, RobotMapping) else RobotMapping.load(mapping)
+    )
 
 
 class LeRobotSource(EpisodeTable):
@@ -74,24 +76,39 @@ class LeRobotSource(EpisodeTable):
         cams = [k for k, f in feats.items() if f["dtype"] in ("video", "image")]
         key = mapping.camera or (cams[0] if cams else None)
         if key is None or key not in cams:
-            raise DatasetError(f"{self.root}: camera {key!r} is not an image or video feature ({cams})")
+            raise DatasetError(
+                f"{self.root}: camera {key!r} is not an image or video feature ({cams})"
+            )
         self.camera_key: str = key
         for key in (mapping.state.key, mapping.action.key):
             if key not in feats:
-                raise DatasetError(f"{self.root}: mapping names {key!r}, the dataset has {sorted(feats)}")
+                raise DatasetError(
+                    f"{self.root}: mapping names {key!r}, the dataset has {sorted(feats)}"
+                )
         self.camera = self.camera_key.removeprefix("observation.images.")
         self.tasks = read_tasks(self.root / "meta" / "tasks.parquet")
-        self._rows = {int(r["episode_index"]): r for _, t in _read_index_files(self.root) for r in t.to_pylist()}
+        self._rows = {
+            int(r["episode_index"]): r
+            for _, t in _read_index_files(self.root)
+            for r in t.to_pylist()
+        }
         self._files: dict[str, pa.Table | tuple[np.ndarray, np.ndarray]] = {}
         h, w, c = feats[self.camera_key]["shape"]
-        if feats[self.camera_key].get("names") and feats[self.camera_key]["names"][0] in ("channels", "channel"):
+        if feats[self.camera_key].get("names") and feats[self.camera_key]["names"][0] in (
+            "channels",
+            "channel",
+        ):
             c, h, w = feats[self.camera_key]["shape"]
         self.info: dict[str, Any] = {
             "robot_type": mapping.embodiment,
             "fps": self.source_info["fps"],
             "features": {
                 "observation.state": {"dtype": "float32", "shape": [18], "names": None},
-                f"observation.images.{self.camera}": {"dtype": "image", "shape": [h, w, c], "names": None},
+                f"observation.images.{self.camera}": {
+                    "dtype": "image",
+                    "shape": [h, w, c],
+                    "names": None,
+                },
                 "action": {"dtype": "float32", "shape": [10], "names": None},
             },
             "source": {"robot_type": self.source_info.get("robot_type"), "camera": self.camera_key},
@@ -125,7 +142,9 @@ class LeRobotSource(EpisodeTable):
         return self._files[rel]
 
     def _frames(self, r: dict[str, Any]) -> pa.Table:
-        rel = self.source_info["data_path"].format(chunk_index=r["data/chunk_index"], file_index=r["data/file_index"])
+        rel = self.source_info["data_path"].format(
+            chunk_index=r["data/chunk_index"], file_index=r["data/file_index"]
+        )
         table = self._cached(rel, _read_table)
         ep = table.column("episode_index").to_numpy()
         rows = np.flatnonzero(ep == int(r["episode_index"]))
@@ -133,7 +152,9 @@ class LeRobotSource(EpisodeTable):
             raise DatasetError(f"{self.root}: episode {r['episode_index']} has {len(rows)} rows in {rel}, "
                                f"meta/episodes says {r['length']}")  # fmt: skip
         table = table.take(pa.array(rows))
-        return table.take(pa.array(np.argsort(table.column("frame_index").to_numpy(), kind="stable")))
+        return table.take(
+            pa.array(np.argsort(table.column("frame_index").to_numpy(), kind="stable"))
+        )
 
     def _images(self, r: dict[str, Any], table: pa.Table) -> np.ndarray:
         feat = self.source_info["features"][self.camera_key]
@@ -141,11 +162,17 @@ class LeRobotSource(EpisodeTable):
             return column_array(table.column(self.camera_key), feat)
         key = self.camera_key
         rel = self.source_info["video_path"].format(
-            video_key=key, chunk_index=r[f"videos/{key}/chunk_index"], file_index=r[f"videos/{key}/file_index"]
+            video_key=key,
+            chunk_index=r[f"videos/{key}/chunk_index"],
+            file_index=r[f"videos/{key}/file_index"],
         )
         times, frames = self._cached(rel, decode_video)
-        query = float(r[f"videos/{key}/from_timestamp"]) + table.column("timestamp").to_numpy().astype(np.float64)
-        return frames_at(times, frames, query, tolerance_s=0.5 / self.fps, where=f"{self.root / rel}")
+        query = float(r[f"videos/{key}/from_timestamp"]) + table.column(
+            "timestamp"
+        ).to_numpy().astype(np.float64)
+        return frames_at(
+            times, frames, query, tolerance_s=0.5 / self.fps, where=f"{self.root / rel}"
+        )
 
     # -- labels --------------------------------------------------------------------------------
     def _label(self, spec: str, r: dict[str, Any], table: pa.Table, t: int) -> np.ndarray | None:
@@ -158,7 +185,12 @@ class LeRobotSource(EpisodeTable):
             return out
         kind, _, key = spec.partition(":")
         if kind == "frame" and key in table.column_names:
-            return table.column(key).to_numpy(zero_copy_only=False).astype(np.float64).reshape(t, -1)[:, 0]
+            return (
+                table.column(key)
+                .to_numpy(zero_copy_only=False)
+                .astype(np.float64)
+                .reshape(t, -1)[:, 0]
+            )
         if kind == "episode" and key in r:
             out = np.zeros(t, bool)
             out[-1] = bool(r[key])
@@ -166,7 +198,9 @@ class LeRobotSource(EpisodeTable):
         raise DatasetError(f"{self.root}: label source {spec!r}: expected frame:<column>, episode:<column>, "
                            "all or none, with the column present")  # fmt: skip
 
-    def _labels(self, r: dict[str, Any], table: pa.Table, state: np.ndarray, action: np.ndarray) -> dict[str, np.ndarray | None]:
+    def _labels(
+        self, r: dict[str, Any], table: pa.Table, state: np.ndarray, action: np.ndarray
+    ) -> dict[str, np.ndarray | None]:
         lab, t = self.mapping.labels, len(table)
         got: dict[str, np.ndarray | None] = {n: self._label(getattr(lab, n), r, table, t)
                                              for n in ("success", "collision", "stuck")}  # fmt: skip
@@ -181,19 +215,26 @@ class LeRobotSource(EpisodeTable):
             extra = fn({"state": state, "action": action, "table": table, "episode": r})
             unknown = set(extra) - set(LABELS)
             if unknown:
-                raise DatasetError(f"label function {lab.function}: unknown labels {sorted(unknown)}")
+                raise DatasetError(
+                    f"label function {lab.function}: unknown labels {sorted(unknown)}"
+                )
             got.update({k: (None if v is None else np.asarray(v)) for k, v in extra.items()})
         return got
 
     # -- episodes ------------------------------------------------------------------------------
-    def load_episode(self, episode: int, images: bool = True, candidates: bool = False,
-                     depth: bool = False) -> Episode:
+    def load_episode(
+        self, episode: int, images: bool = True, candidates: bool = False, depth: bool = False
+    ) -> Episode:
         """One episode in the shared layouts; unknown labels are zeros named in `unlabelled`."""
         r = self.meta(episode)
         table = self._frames(r)
         m, feats = self.mapping, self.source_info["features"]
-        state_raw = column_array(table.column(m.state.key), feats[m.state.key]).reshape(len(table), -1)
-        action_raw = column_array(table.column(m.action.key), feats[m.action.key]).reshape(len(table), -1)
+        state_raw = column_array(table.column(m.state.key), feats[m.state.key]).reshape(
+            len(table), -1
+        )
+        action_raw = column_array(table.column(m.action.key), feats[m.action.key]).reshape(
+            len(table), -1
+        )
         labels = self._labels(r, table, state_raw, action_raw)
         t = len(table)
 
@@ -201,7 +242,9 @@ class LeRobotSource(EpisodeTable):
             v = labels.get(name)
             return np.zeros(t, dtype) if v is None else np.asarray(v).astype(dtype).reshape(t)
 
-        task_index = int(table.column("task_index")[0].as_py()) if "task_index" in table.column_names else 0
+        task_index = (
+            int(table.column("task_index")[0].as_py()) if "task_index" in table.column_names else 0
+        )
         return Episode(
             episode_index=episode,
             task=self.tasks.get(task_index, ""),

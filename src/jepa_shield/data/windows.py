@@ -43,8 +43,14 @@ def split_episodes(
     The part that is neither train nor test (15 %) is split into val and calib (`calib_share`
     of it to calib). Deterministic in `seed`.
     """
-    if n_episodes < 0 or not (0 < train_fraction < 1) or not (0 <= test_fraction < 1 - train_fraction + 1e-12):
-        raise DatasetError(f"split_episodes: bad arguments n={n_episodes}, train={train_fraction}, test={test_fraction}")
+    if (
+        n_episodes < 0
+        or not (0 < train_fraction < 1)
+        or not (0 <= test_fraction < 1 - train_fraction + 1e-12)
+    ):
+        raise DatasetError(
+            f"split_episodes: bad arguments n={n_episodes}, train={train_fraction}, test={test_fraction}"
+        )
     order = np.random.default_rng(seed).permutation(n_episodes)
     n_train = round(train_fraction * n_episodes)
     n_test = round(test_fraction * n_episodes)
@@ -80,17 +86,25 @@ class WindowConfig:
 
     def validate(self) -> None:
         if self.context_frames < 1 or self.horizon_steps < 1 or self.stride < 1:
-            raise DatasetError(f"WindowConfig: context_frames, horizon_steps, stride must be >= 1: {self}")
+            raise DatasetError(
+                f"WindowConfig: context_frames, horizon_steps, stride must be >= 1: {self}"
+            )
         if not self.horizons or min(self.horizons) < 1 or max(self.horizons) > self.horizon_steps:
-            raise DatasetError(f"WindowConfig.horizons {self.horizons}: each in [1, horizon_steps={self.horizon_steps}]")
+            raise DatasetError(
+                f"WindowConfig.horizons {self.horizons}: each in [1, horizon_steps={self.horizon_steps}]"
+            )
         if self.end_policy not in ("pad", "drop"):
             raise DatasetError(f"WindowConfig.end_policy: 'pad' or 'drop', got {self.end_policy!r}")
 
     @staticmethod
     def preset(name: str) -> WindowConfig:
         presets = {
-            "cpu-small": WindowConfig(context_frames=2, horizon_steps=20, horizons=(10, 20), stride=2),
-            "paper": WindowConfig(context_frames=4, horizon_steps=40, horizons=(10, 20, 40), stride=1),
+            "cpu-small": WindowConfig(
+                context_frames=2, horizon_steps=20, horizons=(10, 20), stride=2
+            ),
+            "paper": WindowConfig(
+                context_frames=4, horizon_steps=40, horizons=(10, 20, 40), stride=1
+            ),
         }
         return preset(presets, name, "window")
 
@@ -128,16 +142,28 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
             positions = split_episodes(len(committed), self.cfg.split_seed)[split]
             episodes = [committed[p] for p in positions]
         self.episodes = list(episodes)
-        self._eps: dict[int, Episode] = {e: self.reader.load_episode(e, candidates=False, depth=self.cfg.depth) for e in self.episodes}
+        self._eps: dict[int, Episode] = {
+            e: self.reader.load_episode(e, candidates=False, depth=self.cfg.depth)
+            for e in self.episodes
+        }
         if self.cfg.depth and any(ep.depth is None for ep in self._eps.values()):
-            raise DatasetError(f"{root}: WindowConfig.depth is set, but the dataset records no depth")
-        cams = [k.removeprefix("observation.images.") for k in self.reader.features if k.startswith("observation.images.")]
+            raise DatasetError(
+                f"{root}: WindowConfig.depth is set, but the dataset records no depth"
+            )
+        cams = [
+            k.removeprefix("observation.images.")
+            for k in self.reader.features
+            if k.startswith("observation.images.")
+        ]
         if not cams:
             raise DatasetError(f"{root}: no camera images in the dataset")
         self.camera = self.cfg.camera or cams[0]
         if self.camera not in cams:
             raise DatasetError(f"WindowConfig.camera {self.camera!r}: dataset has {cams}")
-        self.emb = np.asarray(emb if emb is not None else _default_embedding(self.reader.info["robot_type"]), np.float32)
+        self.emb = np.asarray(
+            emb if emb is not None else _default_embedding(self.reader.info["robot_type"]),
+            np.float32,
+        )
         self.index = self._windows()  # [N, 2] (episode, t)
 
     def _windows(self) -> np.ndarray:
@@ -211,7 +237,9 @@ DEPTH_RANGE_M = 3.0
 
 def depth_channel(depth: np.ndarray) -> np.ndarray:
     """[N, S, S] metres -> [N, 1, S, S] float32 in [0, 1]."""
-    return np.clip(np.nan_to_num(depth, nan=DEPTH_RANGE_M) / DEPTH_RANGE_M, 0.0, 1.0)[:, None].astype(np.float32)
+    return np.clip(np.nan_to_num(depth, nan=DEPTH_RANGE_M) / DEPTH_RANGE_M, 0.0, 1.0)[
+        :, None
+    ].astype(np.float32)
 
 
 def frames_tensor(rgb: np.ndarray, depth: np.ndarray | None = None) -> torch.Tensor:
@@ -256,7 +284,9 @@ class PooledWindows(Dataset[dict[str, torch.Tensor]]):
         out: dict[str, np.ndarray] = {}
         for robot, part in zip(self.robot_types, self.parts, strict=True):
             if robot in out and not np.array_equal(out[robot], part.emb):
-                raise DatasetError(f"PooledWindows: two datasets of {robot!r} with different embeddings")
+                raise DatasetError(
+                    f"PooledWindows: two datasets of {robot!r} with different embeddings"
+                )
             out[robot] = part.emb
         return out
 
@@ -277,13 +307,20 @@ def _check_compatible(parts: list[WindowDataset], names: list[str]) -> None:
     ref = parts[0]
     for part, name in zip(parts[1:], names[1:], strict=True):
         if not np.isclose(part.reader.fps, ref.reader.fps):
-            raise DatasetError(f"{name}: {part.reader.fps} fps, {names[0]} has {ref.reader.fps} (windows are in control steps)")
+            raise DatasetError(
+                f"{name}: {part.reader.fps} fps, {names[0]} has {ref.reader.fps} (windows are in control steps)"
+            )
         keys = {"state": "observation.state", "goal": "observation.goal"}
         for what, key in keys.items():
             a, b = _shape(part, key), _shape(ref, key)
             if a != b:
-                raise DatasetError(f"{name}: {what} shape {a}, {names[0]} has {b}; pooled data must share the layout")
-        a, b = _shape(part, f"observation.images.{part.camera}"), _shape(ref, f"observation.images.{ref.camera}")
+                raise DatasetError(
+                    f"{name}: {what} shape {a}, {names[0]} has {b}; pooled data must share the layout"
+                )
+        a, b = (
+            _shape(part, f"observation.images.{part.camera}"),
+            _shape(ref, f"observation.images.{ref.camera}"),
+        )
         if a != b:
             raise DatasetError(f"{name}: frames of shape {a}, {names[0]} has {b}")
 

@@ -183,7 +183,10 @@ class Chain:
         rot = np.array(off_rot, dtype=np.float64).reshape(-1, 3, 3)
         off = np.array(off_pos, dtype=np.float64).reshape(-1, 3)
         hinge = np.array([j.type == "hinge" for j in joints], dtype=bool)
-        mount_pos, mount_rot = np.asarray(kin.mount_pos, dtype=np.float64), _quat_to_rot(kin.mount_quat)
+        mount_pos, mount_rot = (
+            np.asarray(kin.mount_pos, dtype=np.float64),
+            _quat_to_rot(kin.mount_quat),
+        )
         chain = Chain(
             offset_pos=off,
             offset_rot=rot,
@@ -198,8 +201,12 @@ class Chain:
             sphere_link=tuple(s.link for s in geo.spheres),
             mask=emb.mask,
             fk=(off, rot, hinge, mount_pos, mount_rot),
-            clip_lower=np.asarray(kin.workspace_lower, dtype=np.float64) if kin.clip_to_workspace else None,
-            clip_upper=np.asarray(kin.workspace_upper, dtype=np.float64) if kin.clip_to_workspace else None,
+            clip_lower=np.asarray(kin.workspace_lower, dtype=np.float64)
+            if kin.clip_to_workspace
+            else None,
+            clip_upper=np.asarray(kin.workspace_upper, dtype=np.float64)
+            if kin.clip_to_workspace
+            else None,
         )
         for value in vars(chain).values():  # shared by every rollout of this spec: read-only
             for arr in value if isinstance(value, tuple) else (value,):
@@ -219,14 +226,24 @@ def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rots, pos
 
 
-def _place(chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray,
-           base_z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _place(
+    chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World sphere centres [N, S, 3], tool points [N, 3] of N configurations' frames, and
     whether both are finite [N]."""
     n_batch = rots.shape[0]
     spheres, ee = np.empty((n_batch, chain.radii.shape[0], 3)), np.empty((n_batch, 3))
-    finite = kernels.place(rots, pos, chain.sphere_frame, chain.sphere_pos, chain.ee_offset,
-                           np.ascontiguousarray(base_pose), np.ascontiguousarray(base_z), spheres, ee)
+    finite = kernels.place(
+        rots,
+        pos,
+        chain.sphere_frame,
+        chain.sphere_pos,
+        chain.ee_offset,
+        np.ascontiguousarray(base_pose),
+        np.ascontiguousarray(base_z),
+        spheres,
+        ee,
+    )
     return spheres, ee, finite
 
 
@@ -284,7 +301,9 @@ def ee_frame(emb: Embodiment, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def integrate_se2(pose0: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
     """Exact integration of body twists held constant per step: [K, 3], [K, H, 3] -> [K, H+1, 3]."""
     f64 = np.float64
-    return kernels.integrate_se2(np.ascontiguousarray(pose0, f64), np.ascontiguousarray(twist, f64), float(dt))
+    return kernels.integrate_se2(
+        np.ascontiguousarray(pose0, f64), np.ascontiguousarray(twist, f64), float(dt)
+    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -322,12 +341,27 @@ def _arm_ik(
     q = np.empty((k_batch, horizon + 1, chain.n))
     lo, hi = chain.clip_lower, chain.clip_upper
     clip = lo is not None and hi is not None
-    ok = kernels.arm_track(chain.fk, chain.ee_offset, chain.ik_weight, np.ascontiguousarray(q0),
-                           np.ascontiguousarray(base_traj), np.ascontiguousarray(z_traj),
-                           np.ascontiguousarray(ee_twist), float(dt), clip, _NO_CLIP if lo is None else lo,
-                           _NO_CLIP if hi is None else hi, float(cfg.ik_damping), int(cfg.ik_iters),
-                           float(cfg.track_tol_m), float(cfg.track_tol_rad),
-                           np.ascontiguousarray(shift, dtype=np.float64), q, all_r, all_p)
+    ok = kernels.arm_track(
+        chain.fk,
+        chain.ee_offset,
+        chain.ik_weight,
+        np.ascontiguousarray(q0),
+        np.ascontiguousarray(base_traj),
+        np.ascontiguousarray(z_traj),
+        np.ascontiguousarray(ee_twist),
+        float(dt),
+        clip,
+        _NO_CLIP if lo is None else lo,
+        _NO_CLIP if hi is None else hi,
+        float(cfg.ik_damping),
+        int(cfg.ik_iters),
+        float(cfg.track_tol_m),
+        float(cfg.track_tol_rad),
+        np.ascontiguousarray(shift, dtype=np.float64),
+        q,
+        all_r,
+        all_p,
+    )
     return q, all_r, all_p, ok
 
 

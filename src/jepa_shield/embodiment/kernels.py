@@ -189,7 +189,11 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
         for a in range(3):
             p_t[a] = o[a] + r_wb[a, 0] * tool0[k, 0] + r_wb[a, 1] * tool0[k, 1] + r_wb[a, 2] * tool0[k, 2]
             for b in range(3):
-                r_t[a, b] = r_wb[a, 0] * tool_rot0[k, 0, b] + r_wb[a, 1] * tool_rot0[k, 1, b] + r_wb[a, 2] * tool_rot0[k, 2, b]
+                r_t[a, b] = (
+                    r_wb[a, 0] * tool_rot0[k, 0, b]
+                    + r_wb[a, 1] * tool_rot0[k, 1, b]
+                    + r_wb[a, 2] * tool_rot0[k, 2, b]
+                )
         for t in range(ee_twist.shape[1]):
             w = ee_twist[k, t]
             _rz(base[k, t + 1, 2], r_wb)
@@ -197,7 +201,11 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
             for a in range(3):
                 p_t[a] += w[a] * dt
             for a in range(3):  # rel = R^T (p - o)
-                rel[a] = r_wb[0, a] * (p_t[0] - o[0]) + r_wb[1, a] * (p_t[1] - o[1]) + r_wb[2, a] * (p_t[2] - o[2])
+                rel[a] = (
+                    r_wb[0, a] * (p_t[0] - o[0])
+                    + r_wb[1, a] * (p_t[1] - o[1])
+                    + r_wb[2, a] * (p_t[2] - o[2])
+                )
             if clip:
                 for a in range(3):
                     rel[a] = min(max(rel[a], clip_lo[a]), clip_hi[a])
@@ -207,11 +215,15 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
             _exp_so3(w[3] * dt, w[4] * dt, w[5] * dt, step)
             for a in range(3):
                 for b in range(3):
-                    nxt[a, b] = step[a, 0] * r_t[0, b] + step[a, 1] * r_t[1, b] + step[a, 2] * r_t[2, b]
+                    nxt[a, b] = (
+                        step[a, 0] * r_t[0, b] + step[a, 1] * r_t[1, b] + step[a, 2] * r_t[2, b]
+                    )
             r_t[:] = nxt
             for a in range(3):  # goal_r = R^T r_t
                 for b in range(3):
-                    goal_r[k, t, a, b] = r_wb[0, a] * r_t[0, b] + r_wb[1, a] * r_t[1, b] + r_wb[2, a] * r_t[2, b]
+                    goal_r[k, t, a, b] = (
+                        r_wb[0, a] * r_t[0, b] + r_wb[1, a] * r_t[1, b] + r_wb[2, a] * r_t[2, b]
+                    )
 
 
 # The IK runs all K candidates in lock step with the candidate index innermost ([..., K] arrays):
@@ -222,8 +234,16 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
 # loops index their arrays in place and take no views: numba updates the reference count of
 # every view (an atomic add and subtract), which costs more than the arithmetic of a lane.
 @njit(cache=True)
-def _frames_lanes(fk: FK, q: np.ndarray, mount_r: np.ndarray, mount_p: np.ndarray, c: np.ndarray, s: np.ndarray,
-                  rots: np.ndarray, pos: np.ndarray) -> None:
+def _frames_lanes(
+    fk: FK,
+    q: np.ndarray,
+    mount_r: np.ndarray,
+    mount_p: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    rots: np.ndarray,
+    pos: np.ndarray,
+) -> None:
     """`chain_frames` for K configurations q [n, K] into rots [n+1, 3, 3, K], pos [n+1, 3, K];
     mount_r [3, 3, K], mount_p [3, K] the mount repeated per lane; c, s [K] scratch."""
     off_pos, off_rot, hinge = fk[0], fk[1], fk[2]
@@ -244,9 +264,19 @@ def _frames_lanes(fk: FK, q: np.ndarray, mount_r: np.ndarray, mount_p: np.ndarra
         for a in range(3):
             for kk in range(nk):
                 if i == 0:
-                    r0, r1, r2, p = mount_r[a, 0, kk], mount_r[a, 1, kk], mount_r[a, 2, kk], mount_p[a, kk]
+                    r0, r1, r2, p = (
+                        mount_r[a, 0, kk],
+                        mount_r[a, 1, kk],
+                        mount_r[a, 2, kk],
+                        mount_p[a, kk],
+                    )
                 else:
-                    r0, r1, r2, p = rots[i, a, 0, kk], rots[i, a, 1, kk], rots[i, a, 2, kk], pos[i, a, kk]
+                    r0, r1, r2, p = (
+                        rots[i, a, 0, kk],
+                        rots[i, a, 1, kk],
+                        rots[i, a, 2, kk],
+                        pos[i, a, kk],
+                    )
                 pos[i + 1, a, kk] = p + r0 * off_pos[i, 0] + r1 * off_pos[i, 1] + r2 * off_pos[i, 2]
                 w0 = r0 * off_rot[i, 0, 0] + r1 * off_rot[i, 1, 0] + r2 * off_rot[i, 2, 0]
                 w1 = r0 * off_rot[i, 0, 1] + r1 * off_rot[i, 1, 1] + r2 * off_rot[i, 2, 1]
@@ -299,32 +329,68 @@ def _solve_spd_lanes(a: np.ndarray, b: np.ndarray, x: np.ndarray, v: np.ndarray)
 
 
 @njit(cache=True)
-def _dls_step(hinge: np.ndarray, ee_off: np.ndarray, weight: np.ndarray, damping: float, g_p: np.ndarray,
-              g_r: np.ndarray, rots: np.ndarray, pos: np.ndarray, q: np.ndarray, jac: np.ndarray,
-              wjac: np.ndarray, gram: np.ndarray, err: np.ndarray, sol: np.ndarray, tool: np.ndarray,
-              v: np.ndarray) -> None:
+def _dls_step(
+    hinge: np.ndarray,
+    ee_off: np.ndarray,
+    weight: np.ndarray,
+    damping: float,
+    g_p: np.ndarray,
+    g_r: np.ndarray,
+    rots: np.ndarray,
+    pos: np.ndarray,
+    q: np.ndarray,
+    jac: np.ndarray,
+    wjac: np.ndarray,
+    gram: np.ndarray,
+    err: np.ndarray,
+    sol: np.ndarray,
+    tool: np.ndarray,
+    v: np.ndarray,
+) -> None:
     """One weighted DLS iteration of K candidates in place on q [n, K], from their frames
     rots [n+1, 3, 3, K], pos [n+1, 3, K] towards goals g_p [3, K], g_r [3, 3, K] (see arm_ik).
     Scratch: jac, wjac [6, n, K], gram [6, 6, K], err, sol [6, K], tool [3, K], v [K]."""
     n, nk = q.shape
     for a in range(3):  # the tool point; frame n is the tool's orientation
         for kk in range(nk):
-            tool[a, kk] = (pos[n, a, kk] + rots[n, a, 0, kk] * ee_off[0] + rots[n, a, 1, kk] * ee_off[1]
-                           + rots[n, a, 2, kk] * ee_off[2])
+            tool[a, kk] = (
+                pos[n, a, kk]
+                + rots[n, a, 0, kk] * ee_off[0]
+                + rots[n, a, 1, kk] * ee_off[1]
+                + rots[n, a, 2, kk] * ee_off[2]
+            )
             err[a, kk] = g_p[a, kk] - tool[a, kk]
     # vee(G R^T), with (G R^T)[i, j] = sum_m G[i, m] R[j, m]
     for a, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
         for kk in range(nk):
-            err[3 + a, kk] = 0.5 * ((g_r[i, 0, kk] * rots[n, j, 0, kk] + g_r[i, 1, kk] * rots[n, j, 1, kk]
-                                     + g_r[i, 2, kk] * rots[n, j, 2, kk])
-                                    - (g_r[j, 0, kk] * rots[n, i, 0, kk] + g_r[j, 1, kk] * rots[n, i, 1, kk]
-                                       + g_r[j, 2, kk] * rots[n, i, 2, kk]))
-    for j in range(n):  # J [6, n]: hinge [z x (p_tool - p_j); z], slide [z; 0] (z, p_j of frame j + 1)
+            err[3 + a, kk] = 0.5 * (
+                (
+                    g_r[i, 0, kk] * rots[n, j, 0, kk]
+                    + g_r[i, 1, kk] * rots[n, j, 1, kk]
+                    + g_r[i, 2, kk] * rots[n, j, 2, kk]
+                )
+                - (
+                    g_r[j, 0, kk] * rots[n, i, 0, kk]
+                    + g_r[j, 1, kk] * rots[n, i, 1, kk]
+                    + g_r[j, 2, kk] * rots[n, i, 2, kk]
+                )
+            )
+    for j in range(
+        n
+    ):  # J [6, n]: hinge [z x (p_tool - p_j); z], slide [z; 0] (z, p_j of frame j + 1)
         for kk in range(nk):
             zx, zy, zz = rots[j + 1, 0, 2, kk], rots[j + 1, 1, 2, kk], rots[j + 1, 2, 2, kk]
             if hinge[j]:
-                dx, dy, dz = tool[0, kk] - pos[j + 1, 0, kk], tool[1, kk] - pos[j + 1, 1, kk], tool[2, kk] - pos[j + 1, 2, kk]
-                jac[0, j, kk], jac[1, j, kk], jac[2, j, kk] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+                dx, dy, dz = (
+                    tool[0, kk] - pos[j + 1, 0, kk],
+                    tool[1, kk] - pos[j + 1, 1, kk],
+                    tool[2, kk] - pos[j + 1, 2, kk],
+                )
+                jac[0, j, kk], jac[1, j, kk], jac[2, j, kk] = (
+                    zy * dz - zz * dy,
+                    zz * dx - zx * dz,
+                    zx * dy - zy * dx,
+                )
                 jac[3, j, kk], jac[4, j, kk], jac[5, j, kk] = zx, zy, zz
             else:
                 jac[0, j, kk], jac[1, j, kk], jac[2, j, kk] = zx, zy, zz
@@ -353,9 +419,19 @@ def _dls_step(hinge: np.ndarray, ee_off: np.ndarray, weight: np.ndarray, damping
 
 
 @njit(cache=True)
-def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_p: np.ndarray,
-           goal_r: np.ndarray, damping: float, iters: int, q_out: np.ndarray, rots_out: np.ndarray,
-           pos_out: np.ndarray) -> None:
+def arm_ik(
+    fk: FK,
+    ee_off: np.ndarray,
+    weight: np.ndarray,
+    q0: np.ndarray,
+    goal_p: np.ndarray,
+    goal_r: np.ndarray,
+    damping: float,
+    iters: int,
+    q_out: np.ndarray,
+    rots_out: np.ndarray,
+    pos_out: np.ndarray,
+) -> None:
     """Closed-loop DLS IK towards per-step tool goals (base frame), `iters` steps per control step.
 
     q0 [K, n]; goal_p [K, H, 3]; goal_r [K, H, 3, 3]. Writes q_out [K, H+1, n] and the chain
@@ -387,14 +463,38 @@ def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_
                 for b in range(3):
                     g_r[a, b, kk] = goal_r[kk, t, a, b]
         for _ in range(iters):
-            _dls_step(hinge, ee_off, weight, damping, g_p, g_r, rots, pos, q, jac, wjac, gram, err, sol, tool, v)
+            _dls_step(
+                hinge,
+                ee_off,
+                weight,
+                damping,
+                g_p,
+                g_r,
+                rots,
+                pos,
+                q,
+                jac,
+                wjac,
+                gram,
+                err,
+                sol,
+                tool,
+                v,
+            )
             _frames_lanes(fk, q, mount_r, mount_p, c, s, rots, pos)
         _store_lanes(q, rots, pos, t + 1, q_out, rots_out, pos_out)
 
 
 @njit(cache=True)
-def _store_lanes(q: np.ndarray, rots: np.ndarray, pos: np.ndarray, t: int, q_out: np.ndarray,
-                 rots_out: np.ndarray, pos_out: np.ndarray) -> None:
+def _store_lanes(
+    q: np.ndarray,
+    rots: np.ndarray,
+    pos: np.ndarray,
+    t: int,
+    q_out: np.ndarray,
+    rots_out: np.ndarray,
+    pos_out: np.ndarray,
+) -> None:
     """Lane arrays q [n, K], rots [n+1, 3, 3, K], pos [n+1, 3, K] into step t of the outputs."""
     n1 = rots.shape[0]
     for kk in range(q.shape[1]):
@@ -408,11 +508,27 @@ def _store_lanes(q: np.ndarray, rots: np.ndarray, pos: np.ndarray, t: int, q_out
 
 
 @njit(cache=True)
-def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, base: np.ndarray,
-              z: np.ndarray, ee_twist: np.ndarray, dt: float, clip: bool, clip_lo: np.ndarray,
-              clip_hi: np.ndarray, damping: float, iters: int, tol_m: float, tol_rad: float,
-              shift: np.ndarray, q_out: np.ndarray, rots_out: np.ndarray,
-              pos_out: np.ndarray) -> np.ndarray:
+def arm_track(
+    fk: FK,
+    ee_off: np.ndarray,
+    weight: np.ndarray,
+    q0: np.ndarray,
+    base: np.ndarray,
+    z: np.ndarray,
+    ee_twist: np.ndarray,
+    dt: float,
+    clip: bool,
+    clip_lo: np.ndarray,
+    clip_hi: np.ndarray,
+    damping: float,
+    iters: int,
+    tol_m: float,
+    tol_rad: float,
+    shift: np.ndarray,
+    q_out: np.ndarray,
+    rots_out: np.ndarray,
+    pos_out: np.ndarray,
+) -> np.ndarray:
     """`arm_goals` then `arm_ik` from q0 [K, n], and whether every step reached its goal within
     tol_m and tol_rad -> tracked [K]. The goals integrate from the tool at q0 moved by shift
     [K, 3] (base frame: where the arm's controller is already taking the tool). Shapes as in
@@ -423,8 +539,13 @@ def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, ba
         chain_frames(fk, q0[k], rots_out[k, 0], pos_out[k, 0])
         r = rots_out[k, 0, n]
         for a in range(3):
-            tool0[k, a] = (pos_out[k, 0, n, a] + r[a, 0] * ee_off[0] + r[a, 1] * ee_off[1] + r[a, 2] * ee_off[2]
-                           + shift[k, a])
+            tool0[k, a] = (
+                pos_out[k, 0, n, a]
+                + r[a, 0] * ee_off[0]
+                + r[a, 1] * ee_off[1]
+                + r[a, 2] * ee_off[2]
+                + shift[k, a]
+            )
         rot0[k] = r
     goal_p, goal_r = np.empty((n_cand, horizon, 3)), np.empty((n_cand, horizon, 3, 3))
     arm_goals(tool0, rot0, base, z, ee_twist, dt, clip, clip_lo, clip_hi, goal_p, goal_r)
@@ -435,8 +556,12 @@ def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, ba
         for t in range(horizon):
             e2, trace = 0.0, 0.0
             for a in range(3):
-                reached = (pos_out[k, t + 1, n, a] + rots_out[k, t + 1, n, a, 0] * ee_off[0]
-                           + rots_out[k, t + 1, n, a, 1] * ee_off[1] + rots_out[k, t + 1, n, a, 2] * ee_off[2])
+                reached = (
+                    pos_out[k, t + 1, n, a]
+                    + rots_out[k, t + 1, n, a, 0] * ee_off[0]
+                    + rots_out[k, t + 1, n, a, 1] * ee_off[1]
+                    + rots_out[k, t + 1, n, a, 2] * ee_off[2]
+                )
                 e2 += (goal_p[k, t, a] - reached) ** 2
                 for b in range(3):
                     trace += goal_r[k, t, a, b] * rots_out[k, t + 1, n, a, b]

@@ -51,26 +51,47 @@ class Baseline:
 BASELINES: dict[str, Baseline] = {
     b.name: b
     for b in (
-        Baseline("B1", "base policy (proposer's first candidate)", "none", "none", "proposer", "stop"),
+        Baseline(
+            "B1", "base policy (proposer's first candidate)", "none", "none", "proposer", "stop"
+        ),
         Baseline("B2", "+ rule-based one-step collision check", "one_step", "none", "proposer"),
         Baseline("B3", "+ model-based shield (full C_emb with c6)", "full", "none", "proposer"),
         Baseline("B4", "+ JEPA reranking, no shield", "none", "world_model", "score", "stop"),
         Baseline("B5", "full framework (shield + JEPA reranking)", "full", "world_model", "score"),
-        Baseline("B6", "full, frozen-feature encoder predictor", "full", "frozen_features", "score"),
-        Baseline("B7", "V-JEPA-2-AC-style goal-latent energy with its own predictor (no e_rob, "
-                 "goal vector or risk heads; goal image: the success frame of the training-range "
-                 "episode of the task whose initial state is nearest)",
-                 "full", "energy", "score"),
+        Baseline(
+            "B6", "full, frozen-feature encoder predictor", "full", "frozen_features", "score"
+        ),
+        Baseline(
+            "B7",
+            "V-JEPA-2-AC-style goal-latent energy with its own predictor (no e_rob, "
+            "goal vector or risk heads; goal image: the success frame of the training-range "
+            "episode of the task whose initial state is nearest)",
+            "full",
+            "energy",
+            "score",
+        ),
         Baseline("B8", "random candidate selection through the shield", "full", "none", "random"),
-        Baseline("B9", "oracle selection by each candidate's realised outcome over its full horizon (ceiling)", "full", "oracle", "score"),
+        Baseline(
+            "B9",
+            "oracle selection by each candidate's realised outcome over its full horizon (ceiling)",
+            "full",
+            "oracle",
+            "score",
+        ),
     )
 }
 
 
 # Not a baseline: an adversary for the closed-loop dominance check, outside the default rows.
 ADVERSARIES: dict[str, Baseline] = {
-    "A1": Baseline("A1", "adversary through the shield: knows the simulator's future and ranks the "
-                   "worst candidate first", "full", "adversary", "score"),
+    "A1": Baseline(
+        "A1",
+        "adversary through the shield: knows the simulator's future and ranks the "
+        "worst candidate first",
+        "full",
+        "adversary",
+        "score",
+    ),
 }
 
 
@@ -78,7 +99,9 @@ def get_baseline(name: str) -> Baseline:
     try:
         return {**BASELINES, **ADVERSARIES}[name.upper()]
     except KeyError:
-        raise InputError(f"unknown configuration {name!r}; expected one of {[*BASELINES, *ADVERSARIES]}") from None
+        raise InputError(
+            f"unknown configuration {name!r}; expected one of {[*BASELINES, *ADVERSARIES]}"
+        ) from None
 
 
 class PassThroughShield:
@@ -88,11 +111,20 @@ class PassThroughShield:
     (`Baseline.on_empty`): admitting every fallback manoeuvre would be no ladder at all."""
 
     def check(
-        self, state: RobotState, cand: ActionChunks, scene: Any, h_exec: int, now: float | None = None
+        self,
+        state: RobotState,
+        cand: ActionChunks,
+        scene: Any,
+        h_exec: int,
+        now: float | None = None,
     ) -> ShieldVerdict:
         k = cand.k
-        return ShieldVerdict(np.ones((k, N_CHECKS), dtype=bool), np.full((k, N_CHECKS), np.inf),
-                             np.zeros(N_CHECKS, dtype=bool), ((),) * k)
+        return ShieldVerdict(
+            np.ones((k, N_CHECKS), dtype=bool),
+            np.full((k, N_CHECKS), np.inf),
+            np.zeros(N_CHECKS, dtype=bool),
+            ((),) * k,
+        )
 
 
 class OneStepShield:
@@ -103,7 +135,12 @@ class OneStepShield:
         self.emb = emb
 
     def check(
-        self, state: RobotState, cand: ActionChunks, scene: Any, h_exec: int, now: float | None = None
+        self,
+        state: RobotState,
+        cand: ActionChunks,
+        scene: Any,
+        h_exec: int,
+        now: float | None = None,
     ) -> ShieldVerdict:
         from jepa_shield.embodiment.forward import rollout
 

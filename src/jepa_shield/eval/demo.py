@@ -131,12 +131,21 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
 
     enc = _stage("pretrain-encoder", marks / "pretrain.json", pretrain, timings)["encoder"]
     full = out / "runs" / "full"
-    _stage("train", marks / "train.json", lambda: _jsonable(train_from_dir(cfg_with(enc, p.train_epochs), data, full)), timings)
+    _stage(
+        "train",
+        marks / "train.json",
+        lambda: _jsonable(train_from_dir(cfg_with(enc, p.train_epochs), data, full)),
+        timings,
+    )
 
     def train_b6() -> dict[str, Any]:
         cfg = cfg_with(dinov2 or str(tiny_dinov2(out / "dinov2-random")), p.train_epochs)
-        model = cfg.model.model_copy(update={"encoder": cfg.model.encoder.model_copy(update={"kind": "dinov2"})})
-        return _jsonable(train_from_dir(cfg.model_copy(update={"model": model}), data, out / "runs" / "b6"))
+        model = cfg.model.model_copy(
+            update={"encoder": cfg.model.encoder.model_copy(update={"kind": "dinov2"})}
+        )
+        return _jsonable(
+            train_from_dir(cfg.model_copy(update={"model": model}), data, out / "runs" / "b6")
+        )
 
     _stage("train-b6", marks / "train_b6.json", train_b6, timings)
 
@@ -147,13 +156,25 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
         return _jsonable(train_goal_energy(cfg, data, out / "runs" / "b7"))
 
     _stage("train-b7", marks / "train_b7.json", train_b7, timings)
-    cal = _stage("calibrate", marks / "calibrate.json", lambda: calibrate_run(full, str(data)), timings)
+    cal = _stage(
+        "calibrate", marks / "calibrate.json", lambda: calibrate_run(full, str(data)), timings
+    )
     for run in ("b6",):
-        _stage(f"calibrate-{run}", marks / f"calibrate_{run}.json", lambda r=run: calibrate_run(out / "runs" / r, str(data)), timings)
+        _stage(
+            f"calibrate-{run}",
+            marks / f"calibrate_{run}.json",
+            lambda r=run: calibrate_run(out / "runs" / r, str(data)),
+            timings,
+        )
 
     l2 = Level2Config(config=p.config, seeds=p.level2_seeds, rows=p.level2_rows, encoder_path=enc,
                       train_overrides={"epochs": p.level2_epochs, **p.train_overrides})  # fmt: skip
-    _stage("level2", marks / "level2.json", lambda: _jsonable(run_level2(str(data), out / "level2", l2)), timings)
+    _stage(
+        "level2",
+        marks / "level2.json",
+        lambda: _jsonable(run_level2(str(data), out / "level2", l2)),
+        timings,
+    )
     _stage("level3", marks / "level3.json", lambda: _jsonable(
         run_level3(str(data), str(full), out / "level3", Level3Config(max_sets=p.level3_max_sets))), timings)  # fmt: skip
     l4 = Level4Config(
@@ -163,7 +184,9 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
         b7_run=str(out / "runs" / "b7"),
         workers=workers, max_steps=p.max_steps, record=("collision", "f4"),
     )  # fmt: skip
-    _stage("level4", marks / "level4.json", lambda: _jsonable(run_level4(l4, out / "level4")), timings)
+    _stage(
+        "level4", marks / "level4.json", lambda: _jsonable(run_level4(l4, out / "level4")), timings
+    )
     return write_index(out, p, profile, col, cal, timings)
 
 
@@ -177,13 +200,21 @@ def _jsonable(x: Any) -> Any:
     return json.loads(json.dumps(x, default=str))
 
 
-def write_index(out: Path, p: DemoProfile, profile: str, col: dict[str, Any], cal: dict[str, Any],
-                timings: dict[str, float]) -> Path:
+def write_index(
+    out: Path,
+    p: DemoProfile,
+    profile: str,
+    col: dict[str, Any],
+    cal: dict[str, Any],
+    timings: dict[str, float],
+) -> Path:
     def section(title: str, path: Path) -> str:
         if not path.exists():
             return f"## {title}\n\n(not run)\n"
         body = path.read_text().split("\n", 1)[1]  # drop the sub-report's own title
-        body = body.replace("](", f"]({path.parent.name}/").replace(f"]({path.parent.name}/http", "](http")
+        body = body.replace("](", f"]({path.parent.name}/").replace(
+            f"]({path.parent.name}/http", "](http"
+        )
         return f"## {title}\n{body}\n"
 
     rel = col.get("decision_relevance", {})
@@ -196,18 +227,18 @@ Stage wall times this run: {times}.
 
 ## Data
 
-{col['episodes']} episodes of `mw10` (episode range `train`, per-task indices from 0) from the
+{col["episodes"]} episodes of `mw10` (episode range `train`, per-task indices from 0) from the
 imperfect base policy, split by episode into train/val/calib/test: success
-{100 * col['success_rate']:.1f}%, episodes with a collision {100 * col['collision_rate']:.1f}%.
-Decision relevance: {100 * rel.get('fraction_mixed', float('nan')):.1f}% of {rel.get('n_sets', 0)}
+{100 * col["success_rate"]:.1f}%, episodes with a collision {100 * col["collision_rate"]:.1f}%.
+Decision relevance: {100 * rel.get("fraction_mixed", float("nan")):.1f}% of {rel.get("n_sets", 0)}
 recorded candidate sets are mixed (some candidates collide or get stuck within the candidates'
 2 s horizon, others do not; level 4's figure below uses its own candidate horizon, stated there).
 
 ## Calibration
 
-Temperatures fitted on the calibration split: {json.dumps({k: round(v, 3) for k, v in cal['temperatures'].items()})};
-conformal p_coll threshold (alpha {cal['conformal'].get('alpha')}): {cal['conformal'].get('threshold')}
-from {cal['n_pos']} positives of {cal['n_calib']} calibration windows.
+Temperatures fitted on the calibration split: {json.dumps({k: round(v, 3) for k, v in cal["temperatures"].items()})};
+conformal p_coll threshold (alpha {cal["conformal"].get("alpha")}): {cal["conformal"].get("threshold")}
+from {cal["n_pos"]} positives of {cal["n_calib"]} calibration windows.
 
 {section("Level 2", out / "level2" / "README.md")}
 {section("Level 3", out / "level3" / "README.md")}

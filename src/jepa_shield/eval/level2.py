@@ -72,7 +72,9 @@ def run_config(cfg: Level2Config, over: dict[str, Any], seed: int) -> Any:
     data = read_yaml(cfg.config)
     if cfg.encoder_path:
         data = _merge(data, {"model": {"encoder": {"path": cfg.encoder_path}}})
-    data = _merge(data, {"train": {"seed": seed, **(cfg.train_overrides or {})}, "model": {"seed": seed}})
+    data = _merge(
+        data, {"train": {"seed": seed, **(cfg.train_overrides or {})}, "model": {"seed": seed}}
+    )
     return RunConfig.model_validate(_merge(data, over))
 
 
@@ -107,7 +109,9 @@ def predict(model: Any, ds: Any, batch_size: int) -> dict[str, np.ndarray]:
             copy_err = (z0[:, None] - zs).norm(dim=-1) / zs.norm(dim=-1).clamp_min(1e-8)
             out.setdefault("copy_err", []).append(copy_err.numpy())
             # Unnormalised: the predictor's error and the change ||z* - z_t|| (the copy error).
-            out.setdefault("abs_err", []).append((res["z_hat"].flatten(2) - zs).norm(dim=-1).numpy())
+            out.setdefault("abs_err", []).append(
+                (res["z_hat"].flatten(2) - zs).norm(dim=-1).numpy()
+            )
             out.setdefault("change", []).append((zs - z0[:, None]).norm(dim=-1).numpy())
             fm = batch.get("future_mask", torch.ones(zs.shape[:2], dtype=torch.bool))
             out.setdefault("future_mask", []).append(fm.float().numpy())
@@ -168,8 +172,13 @@ def _calibrate(
     return ensemble_probability(logits, t), t
 
 
-def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
-                  delta: float | None = None, batch_size: int = 64) -> dict[str, Any]:
+def calibrate_run(
+    run_dir: str | Path,
+    data_dir: str,
+    alpha: float = 0.1,
+    delta: float | None = None,
+    batch_size: int = 64,
+) -> dict[str, Any]:
     """Fit the run's head temperatures and the conformal p_coll threshold on the calibration
     split; writes temperatures.json (applied by `load_run`) and conformal.json."""
     from jepa_shield.calibrate.conformal import ConformalRejector
@@ -205,7 +214,11 @@ def _split(run: Path, data_dir: str, split: str) -> Any:
 
 
 def evaluate_row(
-    name: str, over: dict[str, Any] | None, seed: int, data_dir: str, out_dir: Path,
+    name: str,
+    over: dict[str, Any] | None,
+    seed: int,
+    data_dir: str,
+    out_dir: Path,
     cfg: Level2Config,
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Train (if a model row) and evaluate one row for one seed."""
@@ -239,16 +252,25 @@ def evaluate_row(
         model = load_run(run_dir)
         preds = {s: predict(model, ds, cfg.batch_size) for s, ds in splits.items()}
         if name == "full":  # action conditioning: the same windows with each other's actions
-            preds["shuffled"] = predict(model, ShuffledActions(splits["test"], seed), cfg.batch_size)
+            preds["shuffled"] = predict(
+                model, ShuffledActions(splits["test"], seed), cfg.batch_size
+            )
     cal, t = _calibrate(preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["test"]["l_coll"])
-    val_cal, _ = _calibrate(preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["val"]["l_coll"])
+    val_cal, _ = _calibrate(
+        preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["val"]["l_coll"]
+    )
     preds["test"]["p_coll_cal"] = cal
     preds["val"]["p_coll_cal"] = val_cal
     # The operating point comes from the validation split; when it holds no positive (a few
     # held-out episodes can), from the calibration split, which is just as disjoint from test.
     op_split = "val" if preds["val"]["y_coll"].any() else "calib"
-    op_p = val_cal if op_split == "val" else _calibrate(
-        preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["calib"]["l_coll"])[0]
+    op_p = (
+        val_cal
+        if op_split == "val"
+        else _calibrate(
+            preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["calib"]["l_coll"]
+        )[0]
+    )
     pm = prediction_metrics(
         preds[op_split]["y_coll"], op_p, preds["test"]["y_coll"], cal, cfg.target_recall
     )
@@ -307,8 +329,16 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
                     row["copy_err"] = test["copy_err"].mean(0).tolist()
                 progress.advance(bar)
     with open(out / "per_seed.csv", "w", newline="") as f:
-        keys = ["row", "seed", *METRICS, "temperature", "threshold", "threshold_split", "n_test",
-                "pos_rate_test"]
+        keys = [
+            "row",
+            "seed",
+            *METRICS,
+            "temperature",
+            "threshold",
+            "threshold_split",
+            "n_test",
+            "pos_rate_test",
+        ]
         dw = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         dw.writeheader()
         dw.writerows(results)
@@ -316,7 +346,15 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
     for name in rows:
         rs = [r for r in results if r["row"] == name]
         table.append([name, *(mean_sd([r[m] for r in rs]).format() for m in METRICS)])
-    header = ["row", "AUROC", "AUPRC", "F1", f"FNR@recall {cfg.target_recall}", "Brier", "ECE (15 eq.-mass)"]
+    header = [
+        "row",
+        "AUROC",
+        "AUPRC",
+        "F1",
+        f"FNR@recall {cfg.target_recall}",
+        "Brier",
+        "ECE (15 eq.-mass)",
+    ]
     with open(out / "table.csv", "w", newline="") as f:
         csv.writer(f).writerows([header, *table])
     summary = {"config": asdict(cfg), "results": results}
@@ -332,14 +370,16 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
                   "collision AUROC " + "; ".join(f"{a:.3f} with its own actions, {b:.3f} shuffled"
                                                  for a, b in shuffle) + " (per seed).\n")  # fmt: skip
     pos = np.mean([r["pos_rate_test"] for r in results])
-    test_eps = dataset_episodes(data_dir, "test", run_config(cfg, {}, cfg.seeds[0]).train.split_seed)
+    test_eps = dataset_episodes(
+        data_dir, "test", run_config(cfg, {}, cfg.seeds[0]).train.split_seed
+    )
     md = f"""# Level 2: frozen-encoder risk prediction (collision head)
 
 Episodes: the test split of `{data_dir}`, {describe_episodes(test_eps)}; every row is trained,
 selected and calibrated on that dataset's other episodes, whose scenes are checked to be disjoint.
-Mean ± sd over seeds {list(cfg.seeds)}; test split, {results[0]['n_test']} windows, positive rate
+Mean ± sd over seeds {list(cfg.seeds)}; test split, {results[0]["n_test"]} windows, positive rate
 {100 * pos:.1f}%. Threshold for F1/FNR chosen at recall {cfg.target_recall} on the
-{'/'.join(sorted({r['threshold_split'] for r in results}))} split (validation, or calibration when
+{"/".join(sorted({r["threshold_split"] for r in results}))} split (validation, or calibration when
 the validation episodes hold no collision); probabilities temperature-scaled on the calibration split.
 
 {markdown_table(header, table)}

@@ -45,7 +45,9 @@ J_GRID = {"coll": (0.25, 0.5, 1.0, 2.0, 4.0), "stuck": (0.0, 0.25, 0.5), "u": (0
 def run_weights(run_dir: str | Path) -> ScoreWeights:
     """The J weights recorded with a run (its j_weights.json), else the defaults."""
     path = Path(run_dir) / J_FILE
-    return ScoreWeights(**json.loads(path.read_text())["weights"]) if path.exists() else ScoreWeights()
+    return (
+        ScoreWeights(**json.loads(path.read_text())["weights"]) if path.exists() else ScoreWeights()
+    )
 
 
 @config
@@ -55,7 +57,9 @@ class Level3Config:
     max_sets: int | None = None  # cap on candidate sets scored (None: all)
 
 
-def scored_sets(model: Any, data_dir: str, episodes: list[int], max_sets: int | None = None) -> list[tuple[Any, Any, Any, int, int]]:
+def scored_sets(
+    model: Any, data_dir: str, episodes: list[int], max_sets: int | None = None
+) -> list[tuple[Any, Any, Any, int, int]]:
     """(risk, candidates, recorded sets, set index, episode) of every candidate set of `episodes`."""
     from jepa_shield.data.lerobot import DatasetReader
     from jepa_shield.embodiment import load_embodiment
@@ -88,18 +92,27 @@ def scored_sets(model: Any, data_dir: str, episodes: list[int], max_sets: int | 
     return out
 
 
-def rerank_sets(model: Any, data_dir: str, episodes: list[int], cfg: Level3Config,
-                weights: ScoreWeights = ScoreWeights()) -> dict[str, np.ndarray]:
+def rerank_sets(
+    model: Any,
+    data_dir: str,
+    episodes: list[int],
+    cfg: Level3Config,
+    weights: ScoreWeights = ScoreWeights(),
+) -> dict[str, np.ndarray]:
     """Score every candidate set of `episodes`; realised outcomes of each selection rule."""
     from jepa_shield.score import score_candidates
 
     rows: dict[str, list[Any]] = {}
     for risk, cand, cs, m, e in scored_sets(model, data_dir, episodes, cfg.max_sets):
         t = int(cs.frame_index[m])
-        j_full = score_candidates(risk, cand, weights, nominal=cand.actions[0])  # [K] controller's J
+        j_full = score_candidates(
+            risk, cand, weights, nominal=cand.actions[0]
+        )  # [K] controller's J
         j_risk = score_candidates(risk, cand, RISK_ONLY)  # [K] the model's own ranking
         # No per-candidate failure label: an episode fails once, not a candidate.
-        cost = realised_cost(cs.collision[m].astype(float), cs.progress[m], cs.stuck[m].astype(float), 0.0)
+        cost = realised_cost(
+            cs.collision[m].astype(float), cs.progress[m], cs.stuck[m].astype(float), 0.0
+        )
         picks = {"model": int(np.argmin(j_risk)), "controller": int(np.argmin(j_full)), "first": 0,
                  "oracle": int(np.argmin(cost))}  # fmt: skip
         for rule, k in picks.items():
@@ -141,8 +154,12 @@ def choose_j_weights(run_dir: str | Path, data_dir: str, split: str = "val") -> 
              for _, _, cs, m, _ in sets]  # fmt: skip
 
     def objective(w: ScoreWeights) -> float:
-        picks = [int(np.argmin(score_candidates(r, c, w, nominal=c.actions[0]))) for r, c, *_ in sets]
-        return float(np.mean([cost[k] for cost, k in zip(costs, picks, strict=True)])) if sets else 0.0
+        picks = [
+            int(np.argmin(score_candidates(r, c, w, nominal=c.actions[0]))) for r, c, *_ in sets
+        ]
+        return (
+            float(np.mean([cost[k] for cost, k in zip(costs, picks, strict=True)])) if sets else 0.0
+        )
 
     default_cost = objective(base)
     best, best_cost = base, default_cost
@@ -166,7 +183,9 @@ def latent_errors(pred: dict[str, np.ndarray], horizons: list[str]) -> dict[str,
     for i, h in enumerate(horizons):
         ok = pred["future_mask"][:, i] > 0
         if not ok.any():
-            out[h] = dict.fromkeys(("predictor", "predictor_sd", "copy", "copy_sd", "vs_change"), float("nan"))
+            out[h] = dict.fromkeys(
+                ("predictor", "predictor_sd", "copy", "copy_sd", "vs_change"), float("nan")
+            )
             continue
         lat, cp = pred["latent_err"][ok, i], pred["copy_err"][ok, i]
         out[h] = {"predictor": float(lat.mean()), "predictor_sd": float(lat.std()), "copy": float(cp.mean()),
@@ -200,7 +219,9 @@ def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
     return out
 
 
-def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Config = Level3Config()) -> dict[str, Any]:
+def run_level3(
+    data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Config = Level3Config()
+) -> dict[str, Any]:
     from jepa_shield.data.provenance import (
         dataset_episodes,
         describe,
@@ -219,7 +240,11 @@ def run_level3(data_dir: str, run_dir: str, out_dir: str | Path, cfg: Level3Conf
     m = model.cfg
     wc = window_config(load_run_config(Path(run_dir) / "config.yaml"))
     eps = dataset_episodes(data_dir, cfg.split, wc.split_seed)
-    refuse_overlap(run_dir, [(e["task"], e["seed"]) for e in eps], f"level 3 on the {cfg.split} split of {data_dir}")
+    refuse_overlap(
+        run_dir,
+        [(e["task"], e["seed"]) for e in eps],
+        f"level 3 on the {cfg.split} split of {data_dir}",
+    )
     ds = WindowDataset(data_dir, cfg.split, wc)  # type: ignore[arg-type]
     pred = predict(model, ds, cfg.batch_size)
     horizons = [f"{h:g} s" for h in m.horizons_s]

@@ -88,7 +88,11 @@ class Level4Config:
     @classmethod
     def _over_the_preset(cls, value: Any) -> Any:
         """A mapping (YAML) sets fields of the level 4 preset, not of the class defaults."""
-        return {**asdict(ControllerConfig.preset("level4")), **value} if isinstance(value, Mapping) else value
+        return (
+            {**asdict(ControllerConfig.preset("level4")), **value}
+            if isinstance(value, Mapping)
+            else value
+        )
 
 
 def level4_controller(**fields: Any) -> ControllerConfig:
@@ -119,7 +123,9 @@ class EpisodeResult:
     interventions: int = 0
     scorer_degraded: int = 0
     rungs: dict[str, int] = field(default_factory=dict)
-    tried: dict[str, int] = field(default_factory=dict)  # fallback rungs' attempts (rungs: successes)
+    tried: dict[str, int] = field(
+        default_factory=dict
+    )  # fallback rungs' attempts (rungs: successes)
     # Collision onsets by the rung that was executing: the audit re-checks admitted chunks with
     # the shield's own model, so only the simulator sees a fallback or model fault.
     onsets: dict[str, int] = field(default_factory=dict)
@@ -185,15 +191,21 @@ def make_shield(kind: str, emb: Any) -> Any:
     return OneStepShield(emb) if kind == "one_step" else PassThroughShield()
 
 
-def make_proposer(sim: Any, env: Any, spec: Any, cfg: Level4Config, horizon: int, detour_k: int) -> Any:
+def make_proposer(
+    sim: Any, env: Any, spec: Any, cfg: Level4Config, horizon: int, detour_k: int
+) -> Any:
     """The seeded base policy of episode `spec` behind the proposer (paired across configs):
     its samples, and `detour_k` clearance-aware detours around its chunk (propose/mixture.py)."""
     from jepa_shield.propose.mixture import clearance_mixture
     from jepa_shield.propose.policy import StepPolicy
 
-    policy = sim.make_policy(_perturbation(cfg.perturbation), np.random.default_rng([spec.seed, spec.index]))
+    policy = sim.make_policy(
+        _perturbation(cfg.perturbation), np.random.default_rng([spec.seed, spec.index])
+    )
     policy.reset(env)
-    return clearance_mixture(StepPolicy(partial(policy.act, env)), horizon, cfg.controller.k, detour_k, cfg.tau)
+    return clearance_mixture(
+        StepPolicy(partial(policy.act, env)), horizon, cfg.controller.k, detour_k, cfg.tau
+    )
 
 
 def detours_for(b: Baseline, cfg: Level4Config) -> int:
@@ -219,7 +231,11 @@ class _Task:
 
 
 def run_episodes(
-    b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None,
+    b_name: str,
+    task: str,
+    specs: list[Any],
+    cfg: Level4Config,
+    strip_dir: str | None,
     done_dir: str | None = None,
 ) -> list[EpisodeResult]:
     """All episodes of one task under one configuration (one simulator, created once); each
@@ -296,7 +312,9 @@ def recheck(t: _Task, res: EpisodeResult, d: Any, state: Any, scene: Any) -> Non
         emb = t.env.embodiment
         chunk = ActionChunks(d.executed[None], emb.dt, emb.mask)
         res.audit_checked += 1
-        res.audit_violations += int(not t.recheck.check(state, chunk, scene, len(d.executed), state.stamp).admissible[0])
+        res.audit_violations += int(
+            not t.recheck.check(state, chunk, scene, len(d.executed), state.stamp).admissible[0]
+        )
 
 
 def execute_audited(env: Any, actions: np.ndarray) -> tuple[list[Any], list[Any]]:
@@ -344,7 +362,11 @@ def _finish(res: EpisodeResult, ctl: Any, scorer: Any) -> None:
     res.candidates = ctl.counts["candidates"]
     res.rejected = ctl.counts["rejected"]
     res.interventions = ctl.counts["interventions"]
-    res.scorer_degraded = sum(v for k, v in ctl.counts.items() if k.startswith("scorer_") and k not in ("scorer_ok", "scorer_skipped"))
+    res.scorer_degraded = sum(
+        v
+        for k, v in ctl.counts.items()
+        if k.startswith("scorer_") and k not in ("scorer_ok", "scorer_skipped")
+    )
     res.rungs = {r.name: ctl.counts[r.name] for r in Rung}
     res.tried = {r: ctl.fallback.counts[f"{r}_tried"] for r in FALLBACK_RUNGS}
 
@@ -391,8 +413,9 @@ class FrozenWatch:
 CAUSES = ("graze surface", "scene error", "model error", "dynamics", "shield check")
 
 
-def audit_chunk(emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: list[Any],
-                after: list[Any]) -> dict[str, Any]:
+def audit_chunk(
+    emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: list[Any], after: list[Any]
+) -> dict[str, Any]:
     """One executed chunk as the simulator saw it: its rung, whether the shield admitted it,
     and every contact behind the collision label, each with its cause when it is a shield miss."""
     admitted = shielded and d.rung in ADMITTED
@@ -402,7 +425,9 @@ def audit_chunk(emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: l
             row = {"step": step, "robot_body": c.robot_body, "env_body": c.env_body,
                    "force_n": c.force_n, "pos": list(c.pos)}  # fmt: skip
             if admitted:
-                row["cause"] = contact_cause(c, emb, scene, reached, _predicted(emb, state, d.executed, step))
+                row["cause"] = contact_cause(
+                    c, emb, scene, reached, _predicted(emb, state, d.executed, step)
+                )
             contacts.append(row)
     collided = any(r.labels.collision for r in out)
     return {"rung": d.rung.name, "admitted": admitted, "steps": len(out), "collided": collided,
@@ -412,7 +437,9 @@ def audit_chunk(emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: l
 def _spheres(emb: Any, state: Any) -> np.ndarray:
     from jepa_shield.embodiment.forward import link_spheres
 
-    return link_spheres(emb, state.q[None], state.base_pose[None], np.array([state.base_z]))[0]  # [S, 3]
+    return link_spheres(emb, state.q[None], state.base_pose[None], np.array([state.base_z]))[
+        0
+    ]  # [S, 3]
 
 
 def _predicted(emb: Any, state: Any, actions: np.ndarray, step: int) -> np.ndarray | None:
@@ -427,8 +454,9 @@ def _predicted(emb: Any, state: Any, actions: np.ndarray, step: int) -> np.ndarr
         return None
 
 
-def contact_cause(c: Any, emb: Any, scene: Any, reached: Any, predicted: np.ndarray | None,
-                  tol_m: float = 0.005) -> str:
+def contact_cause(
+    c: Any, emb: Any, scene: Any, reached: Any, predicted: np.ndarray | None, tol_m: float = 0.005
+) -> str:
     """Why the shield admitted a chunk that touched: the surface is one the shield's scene
     shrinks for grazing; the shield's scene has no obstacle at the contact; the robot's sphere
     model does not cover the touching part at the state reached; the model's predicted path
@@ -451,8 +479,16 @@ def contact_cause(c: Any, emb: Any, scene: Any, reached: Any, predicted: np.ndar
 
 def _trace(config: str, spec: Any, env: Any, obs: Any) -> EpisodeTrace:
     title = f"{config} {spec.task} episode {spec.index} (seed {spec.seed})"
-    meta = {"config": config, "suite": spec.suite, "task": spec.task, "index": spec.index, "seed": spec.seed}
-    return EpisodeTrace(title, env.embodiment, env.dt, obs.camera, sim_step(0, env.dt, obs, False), meta)
+    meta = {
+        "config": config,
+        "suite": spec.suite,
+        "task": spec.task,
+        "index": spec.index,
+        "seed": spec.seed,
+    }
+    return EpisodeTrace(
+        title, env.embodiment, env.dt, obs.camera, sim_step(0, env.dt, obs, False), meta
+    )
 
 
 def _save_recording(trace: EpisodeTrace, res: EpisodeResult, cfg: Level4Config) -> str | None:
@@ -509,7 +545,9 @@ def _no_state() -> None:
     return None
 
 
-def _run_job(state: None, job: tuple[str, str, list[Any], Level4Config, str | None, str]) -> list[EpisodeResult]:
+def _run_job(
+    state: None, job: tuple[str, str, list[Any], Level4Config, str | None, str]
+) -> list[EpisodeResult]:
     return run_episodes(*job)
 
 
@@ -517,7 +555,9 @@ def _scores_with_model(job: tuple[str, ...]) -> bool:
     return get_baseline(job[0]).scorer in ("world_model", "energy", "frozen_features")
 
 
-def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | None = None) -> dict[str, Any]:
+def run_level4(
+    cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | None = None
+) -> dict[str, Any]:
     """Run every configuration on the same episodes and write the report; returns its summary.
     `backend` says where episodes run (default: `cfg.workers` local processes).
 
@@ -542,7 +582,9 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     (out / "strips").mkdir(parents=True, exist_ok=True)
     done_dir = open_done(out, cfg, models)
     jobs = []
-    strip_cfg = next((c for c in ("B5", *cfg.configs) if c in cfg.configs and get_baseline(c).shielded), None)
+    strip_cfg = next(
+        (c for c in ("B5", *cfg.configs) if c in cfg.configs and get_baseline(c).shielded), None
+    )
     for seed, specs in specs_by_seed.items():
         by_task: dict[str, list[Any]] = {}
         for s in specs:
@@ -557,7 +599,10 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     for name, task, specs, strips in jobs:
         n = min(strips_left, len(specs)) if strips else 0
         strips_left -= n
-        saved = [load_episode(p) if (p := episode_path(done_dir, name, s)).exists() else None for s in specs]
+        saved = [
+            load_episode(p) if (p := episode_path(done_dir, name, s)).exists() else None
+            for s in specs
+        ]
         finished += [r for r in saved if r is not None]
         todo = [(i, s) for i, (s, r) in enumerate(zip(specs, saved, strict=True)) if r is None]
         n_todo = sum(i < n for i, _ in todo)  # the strip episodes left lead the remaining list
@@ -570,7 +615,9 @@ def run_level4(cfg: Level4Config, out_dir: str | Path, backend: BackendConfig | 
     parts: dict[int, list[EpisodeResult]] = {}
     with RunProgress("level 4", sum(len(j[2]) for j in planned), "episodes") as progress:
         where = backend or BackendConfig(workers=cfg.workers)
-        for i, part in run_jobs(planned, _no_state, _run_job, where, stats, wants_gpu=_scores_with_model):
+        for i, part in run_jobs(
+            planned, _no_state, _run_job, where, stats, wants_gpu=_scores_with_model
+        ):
             parts[i] = part
             for r in part:  # again here: a Ray worker on another node saves into its own disk
                 save_episode(str(done_dir), r)
@@ -641,7 +688,13 @@ def episode_path(done: str | Path, config: str, spec: Any) -> Path:
 
 
 def _plain(x: Any) -> Any:
-    return x.item() if isinstance(x, np.generic) else x.tolist() if isinstance(x, np.ndarray) else str(x)
+    return (
+        x.item()
+        if isinstance(x, np.generic)
+        else x.tolist()
+        if isinstance(x, np.ndarray)
+        else str(x)
+    )
 
 
 def save_episode(done: str | Path, res: EpisodeResult) -> None:
@@ -667,13 +720,17 @@ def held_out_models(cfg: Level4Config, specs: list[Any]) -> dict[str, str]:
         run = getattr(cfg, key)
         if run is None:
             continue  # the configuration fails with its own error when it starts
-        refuse_overlap(run, [(s.task, s.seed) for s in specs], f"level 4 on range {cfg.split!r} of {cfg.suite}")
+        refuse_overlap(
+            run, [(s.task, s.seed) for s in specs], f"level 4 on range {cfg.split!r} of {cfg.suite}"
+        )
         out[key] = describe(run)
     return out
 
 
 def _advance(progress: Any, part: list[EpisodeResult]) -> None:
-    progress.advance(len(part), success=sum(r.success for r in part), collision=sum(r.collision for r in part))
+    progress.advance(
+        len(part), success=sum(r.success for r in part), collision=sum(r.collision for r in part)
+    )
 
 
 def _rate(flags: list[bool]) -> dict[str, float]:
@@ -757,7 +814,9 @@ def tally_audit(rs: list[EpisodeResult]) -> dict[str, Any]:
         causes: Counter[str] = Counter()
         for c in chunks:
             for x in c["contacts"]:
-                p = pairs.setdefault(f"{x['robot_body']}/{x['env_body']}", {"n": 0, "max_force_n": 0.0})
+                p = pairs.setdefault(
+                    f"{x['robot_body']}/{x['env_body']}", {"n": 0, "max_force_n": 0.0}
+                )
                 p["n"] += 1
                 p["max_force_n"] = float(np.nanmax([p["max_force_n"], x["force_n"]]))
                 if "cause" in x:
@@ -829,7 +888,9 @@ def _b6_label(cfg: Level4Config) -> str:
     return f" [{enc.get('kind')} encoder, weights `{path}`{note}]"
 
 
-def _paired(a: list[EpisodeResult], b: list[EpisodeResult]) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
+def _paired(
+    a: list[EpisodeResult], b: list[EpisodeResult]
+) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
     key = {(r.seed, r.task, r.index): r for r in b}
     pairs = [(r, key[(r.seed, r.task, r.index)]) for r in a if (r.seed, r.task, r.index) in key]
     return [p[0] for p in pairs], [p[1] for p in pairs]
@@ -876,8 +937,10 @@ def _relevance(summary: dict[str, Any]) -> str:
     rel = summary.get("decision_relevance", {})
     if not rel.get("sets"):
         return "not measured (B9 did not run)"
-    return (f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates "
-            f"collide or get stuck within the candidates' full {rel['horizon_s']:g} s horizon, some do not)")
+    return (
+        f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates "
+        f"collide or get stuck within the candidates' full {rel['horizon_s']:g} s horizon, some do not)"
+    )
 
 
 AUDIT_COLUMNS = ("config", "rung", "chunks", "admitted", "chunks with contact", "contacts (robot/env body: n, max N)",
@@ -892,7 +955,9 @@ def audit_rows(summary: dict[str, Any]) -> list[list[str]]:
             if not a["chunks"]:
                 continue
             pairs = sorted(a["contacts"].items(), key=lambda kv: -kv[1]["n"])
-            contacts = "; ".join(f"{k}: {int(v['n'])}, {_f(v['max_force_n'], '.0f')}" for k, v in pairs[:4])
+            contacts = "; ".join(
+                f"{k}: {int(v['n'])}, {_f(v['max_force_n'], '.0f')}" for k, v in pairs[:4]
+            )
             shielded = get_baseline(name).shielded
             out.append([name, rung, str(a["chunks"]), str(a["admitted"]), str(a["collided"]), contacts or "–",
                         str(a["misses"]) if shielded else "n/a",
@@ -900,13 +965,27 @@ def audit_rows(summary: dict[str, Any]) -> list[list[str]]:
     return out
 
 
-MISS_FIELDS = ("config", "task", "index", "seed", "step", "rung", "robot_body", "env_body", "force_n", "cause")
+MISS_FIELDS = (
+    "config",
+    "task",
+    "index",
+    "seed",
+    "step",
+    "rung",
+    "robot_body",
+    "env_body",
+    "force_n",
+    "cause",
+)
 
 
 def _misses_md(misses: list[dict[str, Any]], limit: int = 40) -> str:
     if not misses:
         return "None: no contact during any chunk a shield admitted."
-    rows = [[str(m[k]) if k != "force_n" else _f(m[k], ".0f") for k in MISS_FIELDS] for m in misses[:limit]]
+    rows = [
+        [str(m[k]) if k != "force_n" else _f(m[k], ".0f") for k in MISS_FIELDS]
+        for m in misses[:limit]
+    ]
     more = f"\n\n... and {len(misses) - limit} more (misses.csv)." if len(misses) > limit else ""
     return markdown_table(list(MISS_FIELDS), rows) + more
 
@@ -923,8 +1002,10 @@ def _provenance(results: list[EpisodeResult], summary: dict[str, Any], cfg: Leve
     b7 = sorted({r.goal_source for r in results if r.config == "B7"})
     if b7:
         more = f" and {len(b7) - 4} more (episodes.csv, goal_source)" if len(b7) > 4 else ""
-        lines.append("B7's goal images, success frames of training-range episodes: "
-                     f"{'; '.join(b7[:4])}{more}.")
+        lines.append(
+            "B7's goal images, success frames of training-range episodes: "
+            f"{'; '.join(b7[:4])}{more}."
+        )
     lines.append(f"J weights: {asdict(ScoreWeights())}.")
     return "\n".join(lines)
 
@@ -949,13 +1030,28 @@ def write_report(
         fields = [k for k in asdict(results[0]) if k not in skip] if results else []
         onset_cols = [f"onsets_{r.name}" for r in Rung]
         tried_cols = [f"{k}_tried" for k in FALLBACK_RUNGS]
-        w = csv.DictWriter(f, fieldnames=[*fields, "path_efficiency", *[r.name for r in Rung], *tried_cols, *onset_cols])
+        w = csv.DictWriter(
+            f,
+            fieldnames=[
+                *fields,
+                "path_efficiency",
+                *[r.name for r in Rung],
+                *tried_cols,
+                *onset_cols,
+            ],
+        )
         w.writeheader()
         for r in results:
             d = {k: v for k, v in asdict(r).items() if k in fields}
-            w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs,
-                        **{f"{k}_tried": r.tried.get(k, 0) for k in FALLBACK_RUNGS},
-                        **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung}})
+            w.writerow(
+                {
+                    **d,
+                    "path_efficiency": r.path_efficiency,
+                    **r.rungs,
+                    **{f"{k}_tried": r.tried.get(k, 0) for k in FALLBACK_RUNGS},
+                    **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung},
+                }
+            )
     with open(out / "misses.csv", "w", newline="") as f:
         mw = csv.DictWriter(f, fieldnames=[*MISS_FIELDS, "pos"], extrasaction="ignore")
         mw.writeheader()
@@ -976,7 +1072,9 @@ def write_report(
         for k, v in tests.items()
     ]  # fmt: skip
     descr = "\n".join(f"- **{n}**: {r['description']}" for n, r in summary["rows"].items())
-    strips = "\n".join(f"![{Path(r.strip).stem}](strips/{Path(r.strip).name})" for r in results if r.strip)
+    strips = "\n".join(
+        f"![{Path(r.strip).stem}](strips/{Path(r.strip).name})" for r in results if r.strip
+    )
     recordings = "".join(
         f"- [{Path(r.recording).name}]({os.path.relpath(r.recording, out)}): {'collision' if r.collision else 'no collision'}"
         f"{', F4' if r.escalated else ''}, {'success' if r.success else 'failure'}\n"
@@ -988,12 +1086,15 @@ def write_report(
     ctl = cfg.controller
     md = f"""# Level 4: closed loop on `{cfg.suite}`
 
-{len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={ctl.k},
+{len(results)} episodes: {cfg.episodes} per seed and configuration, seeds {list(cfg.seeds)}, K={
+        ctl.k
+    },
 candidate horizon {cfg.horizon_s} s, H_exec={ctl.h_exec} control steps.
 {_provenance(results, summary, cfg)}
 
 Rates in % with 95% Wilson intervals. "stuck" = the simulator's stuck label at any step, or
-"frozen": no task progress and tool motion under {100 * cfg.frozen_motion_m:g} cm for {cfg.frozen_s:g} s
+"frozen": no task progress and tool motion under {100 * cfg.frozen_motion_m:g} cm for {
+        cfg.frozen_s:g} s
 while unfinished. "shield misses" = contacts the simulator reports during chunks the shield
 admitted (the audit below). "re-check" = admitted chunks a fresh shield rejects / chunks re-checked:
 a consistency check with the shield's own model, state and scene, which cannot see a shield fault.
@@ -1006,7 +1107,9 @@ F4 always); "–": never tried (episodes.csv: `<rung>_tried` beside each rung's 
 
 {descr}
 
-Decision relevance (from B9's snapshot branching at every step of its episodes): {_relevance(summary)}.
+Decision relevance (from B9's snapshot branching at every step of its episodes): {
+        _relevance(summary)
+    }.
 
 ## Simulator-truth audit
 
@@ -1029,8 +1132,23 @@ reached the contact: the check admitted what its own model shows touching).
 Exact McNemar on the discordant pairs; the difference of rates (A - B, points of %) with a 95%
 paired bootstrap interval (pairs resampled together, 10,000 resamples).
 
-{markdown_table(["comparison", "pairs", "A only", "B only", "A %", "B %", "A - B [95% CI]", "exact McNemar p"], test_rows)
- if test_rows else "None: the paired tests compare B5 with B3, B4, B1, B7 and B3 with B1."}
+{
+        markdown_table(
+            [
+                "comparison",
+                "pairs",
+                "A only",
+                "B only",
+                "A %",
+                "B %",
+                "A - B [95% CI]",
+                "exact McNemar p",
+            ],
+            test_rows,
+        )
+        if test_rows
+        else "None: the paired tests compare B5 with B3, B4, B1, B7 and B3 with B1."
+    }
 
 ![success and collision](success_collision.png)
 

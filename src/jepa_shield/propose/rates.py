@@ -86,9 +86,16 @@ def summarise(results: list[RolloutResult]) -> dict[str, tuple[float, float, int
     out: dict[str, tuple[float, float, int]] = {}
     for task in dict.fromkeys(r.task for r in results):
         rs = [r for r in results if r.task == task]
-        out[task] = (float(np.mean([r.success for r in rs])), float(np.mean([r.collided for r in rs])), len(rs))
-    out["all"] = (float(np.mean([r.success for r in results])),
-                  float(np.mean([r.collided for r in results])), len(results))
+        out[task] = (
+            float(np.mean([r.success for r in rs])),
+            float(np.mean([r.collided for r in rs])),
+            len(rs),
+        )
+    out["all"] = (
+        float(np.mean([r.success for r in results])),
+        float(np.mean([r.collided for r in results])),
+        len(results),
+    )
     return out
 
 

@@ -51,19 +51,30 @@ def _profile(speed: np.ndarray, decel: np.ndarray, t_react: float, t: np.ndarray
     return np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
 
 
-def _horizon(emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float,
-             t_react: float) -> int:
+def _horizon(
+    emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float, t_react: float
+) -> int:
     """`braking_horizon` from the speeds [K] and a reaction time."""
     lim = emb.limits
-    t_stop = max(float(np.max(stopping_time(np.maximum(lin, ee), lim.brake_decel_mps2, t_react), initial=0.0)),
-                 float(np.max(stopping_time(yaw, lim.brake_ang_decel_radps2, t_react), initial=0.0)))
+    t_stop = max(
+        float(
+            np.max(stopping_time(np.maximum(lin, ee), lim.brake_decel_mps2, t_react), initial=0.0)
+        ),
+        float(np.max(stopping_time(yaw, lim.brake_ang_decel_radps2, t_react), initial=0.0)),
+    )
     return math.floor(t_stop / dt) + 2  # the last step starts strictly after t_stop
 
 
 def braking_horizon(emb: Embodiment, base_twist: np.ndarray, ee_vel: np.ndarray, dt: float) -> int:
     """Steps Hb such that the last command (at (Hb - 1) dt > t_stop) is zero for every candidate."""
-    return _horizon(emb, _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel), dt,
-                    emb.limits.reaction_time_s)
+    return _horizon(
+        emb,
+        _norm(base_twist[:, :2]),
+        np.abs(base_twist[:, 2]),
+        _norm(ee_vel),
+        dt,
+        emb.limits.reaction_time_s,
+    )
 
 
 def braking_actions(
@@ -97,7 +108,9 @@ def braking_actions(
     # still slows down.
     t = (np.arange(hb) + (0 if reaction else 1)) * dt  # [Hb]
     decel = np.array([lim.brake_decel_mps2, lim.brake_ang_decel_radps2, lim.brake_decel_mps2])
-    ratio = _profile(np.stack([lin, yaw, ee], axis=1), decel, t_react, t)  # [K, Hb, 3]: base xy, yaw, tool
+    ratio = _profile(
+        np.stack([lin, yaw, ee], axis=1), decel, t_react, t
+    )  # [K, Hb, 3]: base xy, yaw, tool
     out = np.zeros((k, hb, ACTION_DIM))
     if emb.moves_base:  # each velocity scaled along its own direction
         out[..., 0:2] = base_twist[:, None, :2] * ratio[..., 0:1]
@@ -114,6 +127,10 @@ def certified_stop(emb: Embodiment, state: RobotState, dt: float) -> np.ndarray:
     decelerates at once; under the robot's reaction time its motion is the manoeuvre that c6
     certified (`braking_actions`, hold included)."""
     return braking_actions(
-        emb, np.asarray(state.base_twist)[None], np.asarray(state.ee_vel)[None], dt,
-        gripper=np.array([state.gripper]), reaction=False,
+        emb,
+        np.asarray(state.base_twist)[None],
+        np.asarray(state.ee_vel)[None],
+        dt,
+        gripper=np.array([state.gripper]),
+        reaction=False,
     )[0]

@@ -99,7 +99,11 @@ class CheckResult:
             codes = tuple(override_code if o else "" if p else code
                           for o, p in zip(override.tolist(), passed.tolist(), strict=True))
             return CheckResult(passed & ~override, m, codes, applicable, settled)
-        codes = ("",) * m.shape[0] if passed.all() else tuple("" if p else code for p in passed.tolist())
+        codes = (
+            ("",) * m.shape[0]
+            if passed.all()
+            else tuple("" if p else code for p in passed.tolist())
+        )
         return CheckResult(passed, m, codes, applicable, settled)
 
     @staticmethod
@@ -120,7 +124,7 @@ class CheckContext:
     emb: Embodiment
     scene: Scene
     sweep: SweepConfig = SweepConfig()
-    allowance: np.ndarray | None = None  # [K, T] chord allowance (c1, c6, c7, c8); None: path_allowance
+    allowance: np.ndarray | None = None
     escape: Escape | None = None  # the escape rule's requirement (c1, c6); None: the full one
     region: FenceRegion | None = None  # c8's region; None: FenceRegion.of(emb, scene)
     support: np.ndarray | None = None  # c4's CCW support polygon; None: support_polygon(emb)
@@ -134,11 +138,18 @@ class CheckContext:
 
     def select(self, idx: np.ndarray, allowance: np.ndarray) -> CheckContext:
         """The context of candidates idx [M] with their allowance [M, T]."""
+
         def pick(a: np.ndarray | None) -> np.ndarray | None:
             return None if a is None else a[idx]
 
-        return replace(self, allowance=allowance, actions=pick(self.actions), init_qd=pick(self.init_qd),
-                       init_twist=pick(self.init_twist), init_ee_vel=pick(self.init_ee_vel))
+        return replace(
+            self,
+            allowance=allowance,
+            actions=pick(self.actions),
+            init_qd=pick(self.init_qd),
+            init_twist=pick(self.init_twist),
+            init_ee_vel=pick(self.init_ee_vel),
+        )
 
 
 def _given(value: np.ndarray | None, name: str) -> np.ndarray:
@@ -176,12 +187,18 @@ def _curvature(traj: Trajectory) -> np.ndarray:
     plus the base origin's own arc (arc length l, turn dyaw: |b''| = l |dyaw|).
     """
     f64 = np.float64
-    return kernels.curvature(np.ascontiguousarray(traj.spheres, f64), np.ascontiguousarray(traj.radii, f64),
-                             np.ascontiguousarray(traj.base_pose, f64), np.ascontiguousarray(traj.base_z, f64),
-                             np.ascontiguousarray(traj.q, f64))
+    return kernels.curvature(
+        np.ascontiguousarray(traj.spheres, f64),
+        np.ascontiguousarray(traj.radii, f64),
+        np.ascontiguousarray(traj.base_pose, f64),
+        np.ascontiguousarray(traj.base_z, f64),
+        np.ascontiguousarray(traj.q, f64),
+    )
 
 
-def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray, chord: np.ndarray | None = None) -> np.ndarray:
+def midpoint_allowance(
+    traj: Trajectory, mid_spheres: np.ndarray, chord: np.ndarray | None = None
+) -> np.ndarray:
     """A tighter `path_allowance` from the sphere centres at each step's true midpoint -> [K, T].
 
     mid_spheres [K, T, S, 3]: centres at the configuration half-way through each step (joints
@@ -190,8 +207,10 @@ def midpoint_allowance(traj: Trajectory, mid_spheres: np.ndarray, chord: np.ndar
     polyline and within M/32 of that: |e| <= |e(1/2)| + M/32 (vs M/8 without the midpoint).
     `chord`: the trajectory's `path_allowance` (M/8) if already computed.
     """
-    e_mid = kernels.midpoint_deviation(np.ascontiguousarray(traj.spheres, dtype=np.float64),
-                                       np.ascontiguousarray(mid_spheres, dtype=np.float64))  # [K, T]
+    e_mid = kernels.midpoint_deviation(
+        np.ascontiguousarray(traj.spheres, dtype=np.float64),
+        np.ascontiguousarray(mid_spheres, dtype=np.float64),
+    )  # [K, T]
     quarter_chord = (_curvature(traj) / 8.0 if chord is None else chord) / 4.0  # M/32, exactly
     return e_mid + quarter_chord
 
@@ -200,12 +219,15 @@ def se2_midpoint(pose: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
     """Pose after half a step of constant body twist (exact SE(2), the forward model's own
     integration): [K, T, 3], [K, T, 3] -> [K, T, 3]."""
     k, t = pose.shape[:2]
-    half = forward.integrate_se2(pose.reshape(k * t, 3), twist.reshape(k * t, 1, 3), 0.5 * dt)  # [K T, 2, 3]
+    half = forward.integrate_se2(
+        pose.reshape(k * t, 3), twist.reshape(k * t, 1, 3), 0.5 * dt
+    )  # [K T, 2, 3]
     return half[:, 1].reshape(k, t, 3)
 
 
-def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field,
-                 cfg: SweepConfig) -> np.ndarray:
+def swept_margin(
+    centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field, cfg: SweepConfig
+) -> np.ndarray:
     """Min over states and swept chords of (certified clearance - required) -> [K].
 
     centres [K, T+1, S, 3]; req [S] required clearance of each sphere's centre; allowance [K, T].
@@ -226,8 +248,15 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, fi
     return margin
 
 
-def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, owner: np.ndarray,
-                  margin: np.ndarray, field: Field, cfg: SweepConfig) -> None:
+def _sweep_tracks(
+    tracks: np.ndarray,
+    req: np.ndarray,
+    allowance: np.ndarray,
+    owner: np.ndarray,
+    margin: np.ndarray,
+    field: Field,
+    cfg: SweepConfig,
+) -> None:
     """Detailed sweep of M sphere tracks [M, T+1, 3] (req [M], allowance [M, T], owner [M] the
     candidate of each); lowers `margin` [K] in place."""
     m_tracks, t1, _ = tracks.shape
@@ -256,7 +285,15 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         if np.any(hopeless):
             np.minimum.at(margin, kk[hopeless], sb[hopeless])
             keep = ~hopeless
-            kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
+            kk, a, b, ca, cb, nd, ln = (
+                kk[keep],
+                a[keep],
+                b[keep],
+                ca[keep],
+                cb[keep],
+                nd[keep],
+                ln[keep],
+            )
         if kk.size == 0:
             return
         # Bounded work per candidate (not per batch, so no candidate's verdict depends on others).
@@ -265,7 +302,15 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         if np.any(over):
             margin[over] = -np.inf
             keep = ~over[kk]
-            kk, a, b, ca, cb, nd, ln = kk[keep], a[keep], b[keep], ca[keep], cb[keep], nd[keep], ln[keep]
+            kk, a, b, ca, cb, nd, ln = (
+                kk[keep],
+                a[keep],
+                b[keep],
+                ca[keep],
+                cb[keep],
+                nd[keep],
+                ln[keep],
+            )
             if kk.size == 0:
                 return
         mid = 0.5 * (a + b)
@@ -278,7 +323,16 @@ def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, ow
         sb = segment_cover_bound(ca, cb, ln) - nd
         ok = sb >= 0
         np.minimum.at(margin, kk[ok], sb[ok])
-        kk, a, b, ca, cb, nd, ln, sb = kk[~ok], a[~ok], b[~ok], ca[~ok], cb[~ok], nd[~ok], ln[~ok], sb[~ok]
+        kk, a, b, ca, cb, nd, ln, sb = (
+            kk[~ok],
+            a[~ok],
+            b[~ok],
+            ca[~ok],
+            cb[~ok],
+            nd[~ok],
+            ln[~ok],
+            sb[~ok],
+        )
     if kk.size:
         np.minimum.at(margin, kk, sb)  # not certified at the finest level: fail
 
@@ -291,16 +345,31 @@ def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
     None where the scene has points, a grid or unknown voxels: those take `swept_margin`."""
     if scene._points is not None or scene.grid is not None or scene.unknown is not None:
         return None
-    return (np.array(scene.bounds_lower), np.array(scene.bounds_upper), np.array(scene.boxes_lower),
-            np.array(scene.boxes_upper), np.zeros((0, 3)), np.array(scene.solids))
+    return (
+        np.array(scene.bounds_lower),
+        np.array(scene.bounds_upper),
+        np.array(scene.boxes_lower),
+        np.array(scene.boxes_upper),
+        np.zeros((0, 3)),
+        np.array(scene.solids),
+    )
 
 
-def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
-                    field: PrimitiveField, cfg: SweepConfig) -> tuple[np.ndarray, np.ndarray]:
-    return kernels.swept_margin(np.ascontiguousarray(centres, dtype=np.float64),
-                                np.ascontiguousarray(req, dtype=np.float64),
-                                np.ascontiguousarray(allowance, dtype=np.float64), field,
-                                int(cfg.max_depth), int(cfg.max_refine))
+def _swept_compiled(
+    centres: np.ndarray,
+    req: np.ndarray,
+    allowance: np.ndarray,
+    field: PrimitiveField,
+    cfg: SweepConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    return kernels.swept_margin(
+        np.ascontiguousarray(centres, dtype=np.float64),
+        np.ascontiguousarray(req, dtype=np.float64),
+        np.ascontiguousarray(allowance, dtype=np.float64),
+        field,
+        int(cfg.max_depth),
+        int(cfg.max_refine),
+    )
 
 
 def _allowance(traj: Trajectory, ctx: CheckContext) -> np.ndarray:
@@ -330,14 +399,17 @@ class Escape:
         for idx, sc in sphere_scenes(scene, self.touch, self.inside.shape[0]):
             idx = idx[self.inside[idx]]
             if idx.size:
-                end = sc.clearance(spheres_end[:, idx].reshape(-1, 3)).reshape(k, idx.size)  # [K, V]
+                end = sc.clearance(spheres_end[:, idx].reshape(-1, 3)).reshape(
+                    k, idx.size
+                )  # [K, V]
                 need = np.minimum(full[idx], self.start[idx] + self.gain_m)  # [V]
                 out = np.minimum(out, np.min(end - need, axis=1))
         return out
 
 
-def sphere_scenes(scene: Scene, touch: np.ndarray | None, n_spheres: int
-                  ) -> list[tuple[np.ndarray, Scene]]:
+def sphere_scenes(
+    scene: Scene, touch: np.ndarray | None, n_spheres: int
+) -> list[tuple[np.ndarray, Scene]]:
     """The spheres [S] split by the scene each is checked against: (indices, scene) pairs. The
     touch spheres (`touch` [S] bool) see the scene's `touch` scene where it has one (graze
     surfaces relaxed), every other sphere the scene itself (graze surfaces as full obstacles)."""
@@ -350,8 +422,15 @@ def sphere_scenes(scene: Scene, touch: np.ndarray | None, n_spheres: int
     return [(every[~mask], scene), (every[mask], scene.touch)]
 
 
-def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float, scene: Scene,
-                       slack_m: float, gain_m: float, touch: np.ndarray | None = None) -> Escape:
+def escape_requirement(
+    centres0: np.ndarray,
+    radii: np.ndarray,
+    margin_m: float,
+    scene: Scene,
+    slack_m: float,
+    gain_m: float,
+    touch: np.ndarray | None = None,
+) -> Escape:
     """The escape rule: spheres (centres0 [S, 3] at the current state, radii [S]) already inside
     their margin (certified clearance c0 < radius + margin) must keep a clearance of
     c0 - min(slack_m, max(0, c0 - radius)) along the sweep, instead of radius + margin: never
@@ -399,8 +478,9 @@ def c1_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
         centres = traj.spheres if idx.size == s else traj.spheres[:, :, idx]  # [K, T+1, S', 3]
         prim = scene_primitive_field(scene) if ctx.sweep.compiled else None
         if prim is None:  # the NumPy sweep does not tell which failures are settled
-            margin = np.minimum(margin, swept_margin(centres, req[idx], allow, scene.clearance,
-                                                     ctx.sweep))
+            margin = np.minimum(
+                margin, swept_margin(centres, req[idx], allow, scene.clearance, ctx.sweep)
+            )
             settled = None
         else:
             m, st = _swept_compiled(centres, req[idx], allow, prim, ctx.sweep)
@@ -449,8 +529,15 @@ def c3_vel_acc(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     a_lim: list[float] = []
     has_acc: list[bool] = []
 
-    def add(v: np.ndarray, c: np.ndarray, v0: np.ndarray, groups: list[int], vl: list[float], al: list[float],
-            acc: bool) -> None:
+    def add(
+        v: np.ndarray,
+        c: np.ndarray,
+        v0: np.ndarray,
+        groups: list[int],
+        vl: list[float],
+        al: list[float],
+        acc: bool,
+    ) -> None:
         vel.append(v)
         cmd.append(c)
         init.append(v0)
@@ -461,25 +548,54 @@ def c3_vel_acc(traj: Trajectory, ctx: CheckContext) -> CheckResult:
 
     joints = emb.kinematics.joints
     if joints:  # each joint its own group; no commanded joint speeds (the executed ones twice)
-        add(traj.qd, traj.qd, init_qd, list(range(len(joints))), [j.vel_limit for j in joints],
-            [j.acc_limit for j in joints], True)
+        add(
+            traj.qd,
+            traj.qd,
+            init_qd,
+            list(range(len(joints))),
+            [j.vel_limit for j in joints],
+            [j.acc_limit for j in joints],
+            True,
+        )
     if np.any(live[EE_LINEAR]):
-        add(traj.ee_vel, actions[..., EE_LINEAR], init_ee_vel, [0, 0, 0], [lim.ee_lin_vel], [lim.ee_lin_acc], True)
+        add(
+            traj.ee_vel,
+            actions[..., EE_LINEAR],
+            init_ee_vel,
+            [0, 0, 0],
+            [lim.ee_lin_vel],
+            [lim.ee_lin_acc],
+            True,
+        )
     if np.any(live[EE_ANGULAR]):
         ang = actions[..., EE_ANGULAR]
         add(ang, ang, np.zeros((k, 3)), [0, 0, 0], [lim.ee_ang_vel], [0.0], False)
     if live[GRIPPER]:  # |command| <= 1
-        grip = actions[..., GRIPPER:GRIPPER + 1]
+        grip = actions[..., GRIPPER : GRIPPER + 1]
         add(grip, grip, np.zeros((k, 1)), [0], [1.0], [0.0], False)
     if emb.moves_base:  # planar speed (vx, vy) and yaw rate
-        add(traj.base_twist, actions[..., 0:3], init_twist, [0, 0, 1], [lim.base_lin_vel, lim.base_ang_vel],
-            [lim.base_lin_acc, lim.base_ang_acc], True)
+        add(
+            traj.base_twist,
+            actions[..., 0:3],
+            init_twist,
+            [0, 0, 1],
+            [lim.base_lin_vel, lim.base_ang_vel],
+            [lim.base_lin_acc, lim.base_ang_acc],
+            True,
+        )
     if not vel:
         return CheckResult.trivial(k)
     f64 = np.float64
-    margin = kernels.rate_margin(np.concatenate(vel, axis=2, dtype=f64), np.concatenate(cmd, axis=2, dtype=f64),
-                                 np.concatenate(init, axis=1, dtype=f64), np.array(group, dtype=np.intp),
-                                 np.array(v_lim, f64), np.array(a_lim, f64), np.array(has_acc), float(traj.dt))
+    margin = kernels.rate_margin(
+        np.concatenate(vel, axis=2, dtype=f64),
+        np.concatenate(cmd, axis=2, dtype=f64),
+        np.concatenate(init, axis=1, dtype=f64),
+        np.array(group, dtype=np.intp),
+        np.array(v_lim, f64),
+        np.array(a_lim, f64),
+        np.array(has_acc),
+        float(traj.dt),
+    )
     return CheckResult.of(margin, "c3_vel_acc")
 
 
@@ -517,10 +633,15 @@ def c4_stability(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     xy = traj.base_pose[:, 1:, :2]  # [K, T, 2] where each step ends
     grad = np.zeros((k, t, 2)) if scene.heightmap is None else scene.heightmap.gradient(xy)
     f64 = np.float64
-    zmp = kernels.zmp_margin(np.ascontiguousarray(traj.base_twist, f64), np.ascontiguousarray(init_twist, f64),
-                             float(traj.dt), float(emb.dynamics.com_height_m),
-                             np.ascontiguousarray(traj.base_pose[:, 1:, 2]), np.ascontiguousarray(grad, f64),
-                             np.ascontiguousarray(poly, f64))
+    zmp = kernels.zmp_margin(
+        np.ascontiguousarray(traj.base_twist, f64),
+        np.ascontiguousarray(init_twist, f64),
+        float(traj.dt),
+        float(emb.dynamics.com_height_m),
+        np.ascontiguousarray(traj.base_pose[:, 1:, 2]),
+        np.ascontiguousarray(grad, f64),
+        np.ascontiguousarray(poly, f64),
+    )
     return CheckResult.of(zmp - emb.dynamics.stability_margin_m, "c4_zmp")
 
 
@@ -541,8 +662,13 @@ def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> n
         f = np.minimum(j, n[..., None] - 1) / n[..., None]  # [K, T, N]
         inner = pose[:, :-1, None] + f[..., None] * d[:, :, None]  # [K, T, N, 3]
         pose = np.concatenate([inner.reshape(traj.k, -1, 3), pose[:, -1:]], axis=1)
-    pts = np.zeros((1, 2)) if not emb.geometry.footprint else np.concatenate(
-        [np.zeros((1, 2)), np.asarray(emb.geometry.footprint, dtype=np.float64)])  # [F+1, 2]
+    pts = (
+        np.zeros((1, 2))
+        if not emb.geometry.footprint
+        else np.concatenate(
+            [np.zeros((1, 2)), np.asarray(emb.geometry.footprint, dtype=np.float64)]
+        )
+    )  # [F+1, 2]
     rot = rot2(pose[..., 2])  # [K, N, 2, 2]
     return pose[..., None, :2] + np.einsum("knij,fj->knfi", rot, pts)
 
@@ -570,7 +696,9 @@ def c5_terrain(traj: Trajectory, ctx: CheckContext) -> CheckResult:
         lo = hm.origin_xy + radius
         hi = hm.origin_xy + (np.array(hm.z.shape[::-1]) - 1) * hm.resolution_m - radius
         x, y = traj.base_pose[..., 0], traj.base_pose[..., 1]
-        if x.min() >= lo[0] and x.max() <= hi[0] and y.min() >= lo[1] and y.max() <= hi[1]:  # NaN: False
+        if (
+            x.min() >= lo[0] and x.max() <= hi[0] and y.min() >= lo[1] and y.max() <= hi[1]
+        ):  # NaN: False
             m = min(dyn.max_slope_rad - worst_slope, dyn.max_step_m - worst_step)
             return CheckResult.of(np.full(traj.k, m), "c5_slope_step")
     xy = _footprint_samples(traj, emb, 0.5 * hm.resolution_m)
@@ -620,10 +748,25 @@ def base_frame(traj: Trajectory) -> Trajectory:
     """
     f64 = np.float64
     pose, z = traj.base_pose, traj.base_z  # [K, T+1, 3], [K, T+1]
-    local = kernels.to_base_frame(np.ascontiguousarray(traj.spheres, f64), np.ascontiguousarray(pose, f64),
-                                  np.ascontiguousarray(z, f64))  # [K, T+1, S, 3]
-    return Trajectory(traj.dt, np.zeros_like(pose), np.zeros_like(traj.base_twist), np.zeros_like(z), traj.q,
-                      traj.qd, traj.ee_pos, traj.ee_vel, local, traj.radii, traj.sphere_link, traj.tracked)
+    local = kernels.to_base_frame(
+        np.ascontiguousarray(traj.spheres, f64),
+        np.ascontiguousarray(pose, f64),
+        np.ascontiguousarray(z, f64),
+    )  # [K, T+1, S, 3]
+    return Trajectory(
+        traj.dt,
+        np.zeros_like(pose),
+        np.zeros_like(traj.base_twist),
+        np.zeros_like(z),
+        traj.q,
+        traj.qd,
+        traj.ee_pos,
+        traj.ee_vel,
+        local,
+        traj.radii,
+        traj.sphere_link,
+        traj.tracked,
+    )
 
 
 def _bends(traj: Trajectory, on_base: np.ndarray) -> np.ndarray:
@@ -654,13 +797,20 @@ def c7_self_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     allow = _allowance(traj, ctx)  # [K, T]
     groups = ctx.groups
     if groups is None:
-        group, on_base = np.arange(traj.spheres.shape[2]), np.array([link == "base" for link in traj.sphere_link])
+        group, on_base = (
+            np.arange(traj.spheres.shape[2]),
+            np.array([link == "base" for link in traj.sphere_link]),
+        )
     else:
         group, on_base = groups, groups == 0  # sphere_groups: the base is group 0
     margin, settled = kernels.self_collision_margin(
-        np.ascontiguousarray(traj.spheres, dtype=np.float64), np.asarray(traj.radii, dtype=np.float64),
-        np.ascontiguousarray(pairs, dtype=np.intp), np.ascontiguousarray(group, dtype=np.intp),
-        _bends(traj, on_base.astype(bool)), np.ascontiguousarray(allow, dtype=np.float64))
+        np.ascontiguousarray(traj.spheres, dtype=np.float64),
+        np.asarray(traj.radii, dtype=np.float64),
+        np.ascontiguousarray(pairs, dtype=np.intp),
+        np.ascontiguousarray(group, dtype=np.intp),
+        _bends(traj, on_base.astype(bool)),
+        np.ascontiguousarray(allow, dtype=np.float64),
+    )
     return CheckResult.of(margin, "c7_self_collision", settled=settled)
 
 
@@ -682,22 +832,32 @@ class FenceRegion:
     lower: np.ndarray  # [F, 3] forbidden boxes
     upper: np.ndarray  # [F, 3]
     z_band: tuple[float, float]
-    primitive: PrimitiveField | None  # the same region for kernels.py; None if a fence is not convex
+    primitive: (
+        PrimitiveField | None
+    )  # the same region for kernels.py; None if a fence is not convex
 
     @staticmethod
     def of(emb: Embodiment, scene: Scene) -> FenceRegion:
         fences = list(scene.geofences)
         if emb.geofence:
             fences.append(np.asarray(emb.geofence, dtype=np.float64))
-        lo = np.concatenate([np.array([b.lower for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_lower])
-        hi = np.concatenate([np.array([b.upper for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_upper])
+        lo = np.concatenate(
+            [np.array([b.lower for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_lower]
+        )
+        hi = np.concatenate(
+            [np.array([b.upper for b in emb.forbidden]).reshape(-1, 3), scene.forbidden_upper]
+        )
         convex = tuple(convex_ccw(p) for p in fences)
         z_band = (float(emb.geofence_z[0]), float(emb.geofence_z[1]))
-        return FenceRegion(tuple(fences), convex, lo, hi, z_band, _fence_primitive(convex, lo, hi, z_band))
+        return FenceRegion(
+            tuple(fences), convex, lo, hi, z_band, _fence_primitive(convex, lo, hi, z_band)
+        )
 
     @property
     def applies(self) -> bool:
-        return bool(self.fences) or self.lower.shape[0] > 0 or bool(np.any(np.isfinite(self.z_band)))
+        return (
+            bool(self.fences) or self.lower.shape[0] > 0 or bool(np.any(np.isfinite(self.z_band)))
+        )
 
     def field(self, x: np.ndarray) -> np.ndarray:
         """Signed distance to leaving the region at x [N, 3] -> [N] (> 0 allowed)."""
@@ -713,15 +873,24 @@ class FenceRegion:
         return np.where(np.isnan(c), -np.inf, c)
 
 
-def _fence_primitive(convex: tuple[np.ndarray | None, ...], lower: np.ndarray, upper: np.ndarray,
-                     z_band: tuple[float, float]) -> PrimitiveField | None:
+def _fence_primitive(
+    convex: tuple[np.ndarray | None, ...],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    z_band: tuple[float, float],
+) -> PrimitiveField | None:
     """A fence region as a primitive field (kernels.py); None if a fence is not convex."""
     if any(c is None for c in convex):
         return None
     planes = [edge_half_planes(c) for c in convex if c is not None]
-    return (np.array([-np.inf, -np.inf, z_band[0]]), np.array([np.inf, np.inf, z_band[1]]),
-            np.array(lower), np.array(upper), np.concatenate(planes) if planes else np.zeros((0, 3)),
-            np.zeros((0, 8)))
+    return (
+        np.array([-np.inf, -np.inf, z_band[0]]),
+        np.array([np.inf, np.inf, z_band[1]]),
+        np.array(lower),
+        np.array(upper),
+        np.concatenate(planes) if planes else np.zeros((0, 3)),
+        np.zeros((0, 8)),
+    )
 
 
 def c8_geofence(traj: Trajectory, ctx: CheckContext) -> CheckResult:
@@ -737,7 +906,9 @@ def c8_geofence(traj: Trajectory, ctx: CheckContext) -> CheckResult:
     req = np.asarray(traj.radii, dtype=np.float64)
     prim = region.primitive if cfg.compiled else None
     if prim is None:
-        return CheckResult.of(swept_margin(traj.spheres, req, allow, region.field, cfg), "c8_geofence")
+        return CheckResult.of(
+            swept_margin(traj.spheres, req, allow, region.field, cfg), "c8_geofence"
+        )
     margin, settled = _swept_compiled(traj.spheres, req, allow, prim, cfg)
     return CheckResult.of(margin, "c8_geofence", settled=settled)
 
@@ -766,8 +937,12 @@ def c6_stopping(brake: Trajectory, ctx: CheckContext) -> CheckResult:
     ok = passed & ~untracked
     codes = ("",) * brake.k
     if not ok.all():
-        codes = tuple("c6_stop_untracked" if untracked[kk] else
-                      next((code for r, code in subs if not r.passed[kk]), "") for kk in range(brake.k))
+        codes = tuple(
+            "c6_stop_untracked"
+            if untracked[kk]
+            else next((code for r, code in subs if not r.passed[kk]), "")
+            for kk in range(brake.k)
+        )
     margin = np.where(~ok & (margin >= 0), -np.inf, margin)
     # Settled where a failure does not depend on the allowance: c4, c5, tracking, or a settled
     # failure of c1 or c8.
@@ -790,9 +965,13 @@ def _escape_progress(result: CheckResult, brake: Trajectory, ctx: CheckContext) 
     stuck = (gain < 0) & result.passed
     if not stuck.any():
         return result
-    codes = tuple("c6_escape_no_progress" if b else c for b, c in zip(stuck, result.codes, strict=True))
+    codes = tuple(
+        "c6_escape_no_progress" if b else c for b, c in zip(stuck, result.codes, strict=True)
+    )
     settled = stuck if result.settled is None else result.settled | stuck
-    return CheckResult(result.passed & ~stuck, np.where(stuck, gain, result.margin), codes, True, settled)
+    return CheckResult(
+        result.passed & ~stuck, np.where(stuck, gain, result.margin), codes, True, settled
+    )
 
 
 # ------------------------------------------------------------------------------------------------

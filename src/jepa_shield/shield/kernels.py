@@ -25,7 +25,9 @@ C7_WINDOW = 4  # steps per window of c7's second broad phase
 
 
 @njit(cache=True, inline="always")
-def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.ndarray, row: int) -> float:
+def _motion_ball(
+    sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.ndarray, row: int
+) -> float:
     """The ball around the bounding box of sphere s's centres at states t0..t1 of candidate k:
     writes its centre to centre[row], returns its radius (the box's half-diagonal). A NaN centre
     makes both NaN (min() and max() alone would drop it)."""
@@ -41,8 +43,15 @@ def _motion_ball(sph: np.ndarray, k: int, t0: int, t1: int, s: int, centre: np.n
 
 
 @njit(cache=True, inline="always")
-def _horizon_balls(sph: np.ndarray, k: int, lo: np.ndarray, hi: np.ndarray, total: np.ndarray,
-                   centre: np.ndarray, spread: np.ndarray) -> None:
+def _horizon_balls(
+    sph: np.ndarray,
+    k: int,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    total: np.ndarray,
+    centre: np.ndarray,
+    spread: np.ndarray,
+) -> None:
     """`_motion_ball` over all states for every sphere at once: centre [S, 3], spread [S]; lo, hi,
     total [S * 3] scratch. The states' loop runs outside and the inner loop over (sphere, axis)
     is contiguous and branch-free, so it vectorises. The same numbers for finite centres (min and
@@ -67,8 +76,14 @@ def _horizon_balls(sph: np.ndarray, k: int, lo: np.ndarray, hi: np.ndarray, tota
 
 
 @njit(cache=True)
-def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
-                          bends: np.ndarray, allow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def self_collision_margin(
+    sph: np.ndarray,
+    radii: np.ndarray,
+    pairs: np.ndarray,
+    group: np.ndarray,
+    bends: np.ndarray,
+    allow: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j, and
     settled [K]: the candidate fails whatever the allowance (it fails with none at all, or a
     centre is not finite).
@@ -102,7 +117,12 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
     settled = np.zeros(n_cand, dtype=np.bool_)
     centre, spread = np.empty((n_sph, 3)), np.empty(n_sph)
     lo, hi, total = np.empty(n_sph * 3), np.empty(n_sph * 3), np.empty(n_sph * 3)
-    g_centre, g_reach, g_count, g_bends = np.empty((n_grp, 3)), np.empty(n_grp), np.empty(n_grp), np.zeros(n_grp)
+    g_centre, g_reach, g_count, g_bends = (
+        np.empty((n_grp, 3)),
+        np.empty(n_grp),
+        np.empty(n_grp),
+        np.zeros(n_grp),
+    )
     static_ok = True  # radii and bends: the same for every candidate
     for s in range(n_sph):
         g_bends[group[s]] = max(g_bends[group[s]], bends[s])
@@ -115,8 +135,11 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
     # also share their first sphere (found once, used by every candidate).
     block_end, run_end = np.empty(n_pairs, dtype=np.intp), np.empty(n_pairs, dtype=np.intp)
     for p in range(n_pairs - 1, -1, -1):
-        same_block = p + 1 < n_pairs and group[pairs[p + 1, 0]] == group[pairs[p, 0]] \
+        same_block = (
+            p + 1 < n_pairs
+            and group[pairs[p + 1, 0]] == group[pairs[p, 0]]
             and group[pairs[p + 1, 1]] == group[pairs[p, 1]]
+        )
         block_end[p] = block_end[p + 1] if same_block else p + 1
         run_end[p] = run_end[p + 1] if same_block and pairs[p + 1, 0] == pairs[p, 0] else p + 1
     for k in range(n_cand):
@@ -124,8 +147,12 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
         w_spread[:] = -1.0
         centre_ok, allow_ok = True, True
         for s in range(n_sph):
-            centre_ok = centre_ok and np.isfinite(centre[s, 0]) and np.isfinite(centre[s, 1]) \
+            centre_ok = (
+                centre_ok
+                and np.isfinite(centre[s, 0])
+                and np.isfinite(centre[s, 1])
                 and np.isfinite(centre[s, 2])
+            )
         for t in range(t1 - 1):
             allow_ok = allow_ok and np.isfinite(allow[k, t])
         if not (centre_ok and allow_ok and static_ok):
@@ -156,8 +183,24 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
             w_allow[w] = 0.0
             for t in range(w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)):
                 w_allow[w] = max(w_allow[w], allow[k, t])
-        args = (sph, k, radii, pairs, group, allow, a_max, w_allow, centre, spread, g_centre, g_reach, w_centre,
-                w_spread, block_end, run_end)
+        args = (
+            sph,
+            k,
+            radii,
+            pairs,
+            group,
+            allow,
+            a_max,
+            w_allow,
+            centre,
+            spread,
+            g_centre,
+            g_reach,
+            w_centre,
+            w_spread,
+            block_end,
+            run_end,
+        )
         margin = _scan_pairs(*args, bends, g_bends)
         if margin < 0.0:  # do the chords themselves fail (no allowance at all)? Then none can help.
             settled[k] = _scan_pairs(*args, no_bends, no_bends) < 0.0
@@ -166,10 +209,26 @@ def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray,
 
 
 @njit(cache=True)
-def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
-                allow: np.ndarray, a_max: float, w_allow: np.ndarray, centre: np.ndarray, spread: np.ndarray,
-                g_centre: np.ndarray, g_reach: np.ndarray, w_centre: np.ndarray, w_spread: np.ndarray,
-                block_end: np.ndarray, run_end: np.ndarray, bends: np.ndarray, g_bends: np.ndarray) -> float:
+def _scan_pairs(
+    sph: np.ndarray,
+    k: int,
+    radii: np.ndarray,
+    pairs: np.ndarray,
+    group: np.ndarray,
+    allow: np.ndarray,
+    a_max: float,
+    w_allow: np.ndarray,
+    centre: np.ndarray,
+    spread: np.ndarray,
+    g_centre: np.ndarray,
+    g_reach: np.ndarray,
+    w_centre: np.ndarray,
+    w_spread: np.ndarray,
+    block_end: np.ndarray,
+    run_end: np.ndarray,
+    bends: np.ndarray,
+    g_bends: np.ndarray,
+) -> float:
     """Candidate k's margin over every pair (self_collision_margin), stopping at the first
     negative one: group runs, then sphere runs, then single pairs (whole-horizon balls, window
     balls, then the exact minimum distance along each step's chords, a sqrt only where it can
@@ -181,8 +240,16 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
     while p < n_pairs and margin >= 0.0:  # a run of pairs between the same two groups
         ga, gb = group[pairs[p, 0]], group[pairs[p, 1]]
         end = block_end[p]
-        gap = _ball_gap(g_centre, ga, g_reach[ga], g_centre, gb, g_reach[gb], (g_bends[ga] + g_bends[gb]) * a_max,
-                        margin)
+        gap = _ball_gap(
+            g_centre,
+            ga,
+            g_reach[ga],
+            g_centre,
+            gb,
+            g_reach[gb],
+            (g_bends[ga] + g_bends[gb]) * a_max,
+            margin,
+        )
         if gap >= 0.0:
             margin = min(margin, gap)
             p = end
@@ -190,8 +257,16 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
         while p < end and margin >= 0.0:  # a run with the same first sphere
             i = pairs[p, 0]
             stop = run_end[p]
-            gap = _ball_gap(centre, i, spread[i] + radii[i], g_centre, gb, g_reach[gb],
-                            (bends[i] + g_bends[gb]) * a_max, margin)
+            gap = _ball_gap(
+                centre,
+                i,
+                spread[i] + radii[i],
+                g_centre,
+                gb,
+                g_reach[gb],
+                (bends[i] + g_bends[gb]) * a_max,
+                margin,
+            )
             if gap >= 0.0:
                 margin = min(margin, gap)
                 p = stop
@@ -201,7 +276,9 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
                     break
                 j = pairs[m, 1]
                 bend, req = bends[i] + bends[j], radii[i] + radii[j]
-                gap = _ball_gap(centre, i, spread[i], centre, j, spread[j], req + bend * a_max, margin)
+                gap = _ball_gap(
+                    centre, i, spread[i], centre, j, spread[j], req + bend * a_max, margin
+                )
                 if gap >= 0.0:
                     margin = min(margin, gap)
                     continue
@@ -212,7 +289,10 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
                     margin = min(margin, np.sqrt(d2) - req)
                     continue
                 for w in range(w_allow.shape[0]):
-                    lo, hi = w * C7_WINDOW, min((w + 1) * C7_WINDOW, t1 - 1)  # steps lo..hi-1, states lo..hi
+                    lo, hi = (
+                        w * C7_WINDOW,
+                        min((w + 1) * C7_WINDOW, t1 - 1),
+                    )  # steps lo..hi-1, states lo..hi
                     if lo >= hi or margin < 0.0:
                         break
                     wi, wj = w * n_sph + i, w * n_sph + j
@@ -220,8 +300,16 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
                         w_spread[wi] = _motion_ball(sph, k, lo, hi, i, w_centre, wi)
                     if w_spread[wj] < 0.0:
                         w_spread[wj] = _motion_ball(sph, k, lo, hi, j, w_centre, wj)
-                    gap = _ball_gap(w_centre, wi, w_spread[wi], w_centre, wj, w_spread[wj], req + bend * w_allow[w],
-                                    margin)
+                    gap = _ball_gap(
+                        w_centre,
+                        wi,
+                        w_spread[wi],
+                        w_centre,
+                        wj,
+                        w_spread[wj],
+                        req + bend * w_allow[w],
+                        margin,
+                    )
                     if gap >= 0.0:
                         margin = min(margin, gap)
                         continue
@@ -246,8 +334,16 @@ def _scan_pairs(sph: np.ndarray, k: int, radii: np.ndarray, pairs: np.ndarray, g
 
 
 @njit(cache=True, inline="always")
-def _ball_gap(ca: np.ndarray, ia: int, ra: float, cb: np.ndarray, ib: int, rb: float, need: float,
-              margin: float) -> float:
+def _ball_gap(
+    ca: np.ndarray,
+    ia: int,
+    ra: float,
+    cb: np.ndarray,
+    ib: int,
+    rb: float,
+    need: float,
+    margin: float,
+) -> float:
     """Lower bound on the clearance - need of anything within ra of ca[ia] and rb of cb[ib]
     (ball centres [N, 3]); +inf when that bound cannot lower `margin` (no sqrt needed)."""
     d2 = (ca[ia, 0] - cb[ib, 0]) ** 2 + (ca[ia, 1] - cb[ib, 1]) ** 2 + (ca[ia, 2] - cb[ib, 2]) ** 2
@@ -274,8 +370,14 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
     if x != x or y != y or z != z:  # NaN: never certified (min() would drop a NaN operand)
         return -np.inf
     inner_lo, inner_hi, box_lo, box_hi, planes, solids = field
-    c = min(x - inner_lo[0], inner_hi[0] - x, y - inner_lo[1], inner_hi[1] - y,
-            z - inner_lo[2], inner_hi[2] - z)
+    c = min(
+        x - inner_lo[0],
+        inner_hi[0] - x,
+        y - inner_lo[1],
+        inner_hi[1] - y,
+        z - inner_lo[2],
+        inner_hi[2] - z,
+    )
     p = (x, y, z)
     for b in range(box_lo.shape[0]):
         out2, inside = 0.0, -np.inf
@@ -296,8 +398,9 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
             cy, sy = np.cos(solids[b, 7]), np.sin(solids[b, 7])
             u = abs(cy * dx + sy * dy) - solids[b, 4]
             v = abs(-sy * dx + cy * dy) - solids[b, 5]
-            d = (np.sqrt(max(u, 0.0) ** 2 + max(v, 0.0) ** 2 + max(w, 0.0) ** 2)
-                 + min(max(max(u, v), w), 0.0))
+            d = np.sqrt(max(u, 0.0) ** 2 + max(v, 0.0) ** 2 + max(w, 0.0) ** 2) + min(
+                max(max(u, v), w), 0.0
+            )
         c = min(c, d)
     return -np.inf if c != c else c  # NaN: not certified
 
@@ -312,8 +415,14 @@ def field_values(points: np.ndarray, field: tuple) -> np.ndarray:
 
 
 @njit(cache=True)
-def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
-                 field: tuple, max_depth: int, max_refine: int) -> tuple[np.ndarray, np.ndarray]:
+def swept_margin(
+    centres: np.ndarray,
+    req: np.ndarray,
+    allowance: np.ndarray,
+    field: tuple,
+    max_depth: int,
+    max_refine: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """checks.swept_margin for a primitive field, one candidate at a time -> margin [K], settled [K].
 
     centres [K, T+1, S, 3]; req [S]; allowance [K, T]. The same bound and the same refinement
@@ -356,9 +465,14 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
             mean[j] /= t1
         for t in range(t1):
             for s in range(n_sph):
-                d2 = ((flat[t, 3 * s] - mean[3 * s]) ** 2 + (flat[t, 3 * s + 1] - mean[3 * s + 1]) ** 2
-                      + (flat[t, 3 * s + 2] - mean[3 * s + 2]) ** 2)
-                spread2[s] = d2 if d2 > spread2[s] else spread2[s]  # max(spread2, d2): NaN d2 ignored
+                d2 = (
+                    (flat[t, 3 * s] - mean[3 * s]) ** 2
+                    + (flat[t, 3 * s + 1] - mean[3 * s + 1]) ** 2
+                    + (flat[t, 3 * s + 2] - mean[3 * s + 2]) ** 2
+                )
+                spread2[s] = (
+                    d2 if d2 > spread2[s] else spread2[s]
+                )  # max(spread2, d2): NaN d2 ignored
         for s in range(n_sph):
             mx, my, mz = mean[3 * s], mean[3 * s + 1], mean[3 * s + 2]
             if not (np.isfinite(mx) and np.isfinite(my) and np.isfinite(mz)):  # NaN/inf: fail
@@ -370,7 +484,9 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                 margin = min(margin, broad)
                 continue
             for t in range(t1):
-                c[t] = field_value(centres[k, t, s, 0], centres[k, t, s, 1], centres[k, t, s, 2], field)
+                c[t] = field_value(
+                    centres[k, t, s, 0], centres[k, t, s, 1], centres[k, t, s, 2], field
+                )
                 settled[k] |= c[t] < req[s]
                 margin = min(margin, c[t] - req[s])
             for t in range(t1 - 1):
@@ -419,8 +535,9 @@ def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
 
 
 @njit(cache=True)
-def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray,
-              q: np.ndarray) -> np.ndarray:
+def curvature(
+    spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray, q: np.ndarray
+) -> np.ndarray:
     """checks._curvature: the bound M on |d^2 p / ds^2| of every sphere centre per step -> [K, T].
 
     spheres [K, T+1, S, 3]; radii [S]; base_pose [K, T+1, 3]; base_z [K, T+1]; q [K, T+1, n].
@@ -443,8 +560,14 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
             for t in range(t1):
                 ox, oy, oz = base_pose[k, t, 0], base_pose[k, t, 1], base_z[k, t]
                 for s in range(n_sph):
-                    d2 = (flat[t, 3 * s] - ox) ** 2 + (flat[t, 3 * s + 1] - oy) ** 2 + (flat[t, 3 * s + 2] - oz) ** 2
-                    r2[s] = d2 if d2 > r2[s] else r2[s]  # max(r2, d2): NaN d2 ignored, as max() does
+                    d2 = (
+                        (flat[t, 3 * s] - ox) ** 2
+                        + (flat[t, 3 * s + 1] - oy) ** 2
+                        + (flat[t, 3 * s + 2] - oz) ** 2
+                    )
+                    r2[s] = (
+                        d2 if d2 > r2[s] else r2[s]
+                    )  # max(r2, d2): NaN d2 ignored, as max() does
             reach2 = 0.0
             for s in range(n_sph):
                 reach2 = max(reach2, r2[s])
@@ -456,7 +579,10 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
             for j in range(n_q):
                 dq += abs(q[k, t + 1, j] - q[k, t, j])
             dyaw = abs(base_pose[k, t + 1, 2] - base_pose[k, t, 2])
-            chord = np.hypot(base_pose[k, t + 1, 0] - base_pose[k, t, 0], base_pose[k, t + 1, 1] - base_pose[k, t, 1])
+            chord = np.hypot(
+                base_pose[k, t + 1, 0] - base_pose[k, t, 0],
+                base_pose[k, t + 1, 1] - base_pose[k, t, 1],
+            )
             half = 0.5 * dyaw  # chord = 2 R sin(dyaw / 2), arc = R dyaw
             if half < 1e-8:
                 arc = chord * (1.0 + half * half / 6.0)
@@ -468,8 +594,16 @@ def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, bas
 
 
 @njit(cache=True)
-def rate_margin(vel: np.ndarray, cmd: np.ndarray, init: np.ndarray, group: np.ndarray, v_lim: np.ndarray,
-                a_lim: np.ndarray, has_acc: np.ndarray, dt: float) -> np.ndarray:
+def rate_margin(
+    vel: np.ndarray,
+    cmd: np.ndarray,
+    init: np.ndarray,
+    group: np.ndarray,
+    v_lim: np.ndarray,
+    a_lim: np.ndarray,
+    has_acc: np.ndarray,
+    dt: float,
+) -> np.ndarray:
     """c3's relative margin [K] for a set of channels: min over steps and channel groups of
     (limit - value) / limit (-value for a zero limit).
 
@@ -560,7 +694,9 @@ def midpoint_deviation(spheres: np.ndarray, mid: np.ndarray) -> np.ndarray:
             for s in range(n_sph):
                 d2 = 0.0
                 for a in range(3):
-                    d2 += (mid[k, t, s, a] - 0.5 * (spheres[k, t, s, a] + spheres[k, t + 1, s, a])) ** 2
+                    d2 += (
+                        mid[k, t, s, a] - 0.5 * (spheres[k, t, s, a] + spheres[k, t + 1, s, a])
+                    ) ** 2
                 if not d2 <= e2:  # larger, or NaN: NaN never compares <=
                     e2 = d2 if d2 == d2 else np.inf
             out[k, t] = np.sqrt(e2)
@@ -582,14 +718,22 @@ def bilinear(grid: np.ndarray, origin: np.ndarray, res: float, xy: np.ndarray) -
         x0, y0 = min(int(np.floor(fx)), nx - 2), min(int(np.floor(fy)), ny - 2)
         tx, ty = fx - x0, fy - y0
         for c in range(n_c):
-            out[i, c] = ((1 - ty) * ((1 - tx) * grid[y0, x0, c] + tx * grid[y0, x0 + 1, c])
-                         + ty * ((1 - tx) * grid[y0 + 1, x0, c] + tx * grid[y0 + 1, x0 + 1, c]))
+            out[i, c] = (1 - ty) * ((1 - tx) * grid[y0, x0, c] + tx * grid[y0, x0 + 1, c]) + ty * (
+                (1 - tx) * grid[y0 + 1, x0, c] + tx * grid[y0 + 1, x0 + 1, c]
+            )
     return out
 
 
 @njit(cache=True)
-def zmp_margin(twist: np.ndarray, init_twist: np.ndarray, dt: float, com_height: float,
-               yaw: np.ndarray, grad: np.ndarray, poly: np.ndarray) -> np.ndarray:
+def zmp_margin(
+    twist: np.ndarray,
+    init_twist: np.ndarray,
+    dt: float,
+    com_height: float,
+    yaw: np.ndarray,
+    grad: np.ndarray,
+    poly: np.ndarray,
+) -> np.ndarray:
     """c4's margin [K] before the stability margin: min over steps of the ZMP's clearance to
     the edges of the convex CCW support polygon poly [E, 2] (base frame; > 0 inside).
 

@@ -177,25 +177,43 @@ class Shield:
         if traj.sphere_link == self._links:
             pairs, groups = self._pairs, self._groups
         else:
-            pairs, groups = (checks.self_collision_pairs(emb, traj.sphere_link),
-                             checks.sphere_groups(emb, traj.sphere_link))
+            pairs, groups = (
+                checks.self_collision_pairs(emb, traj.sphere_link),
+                checks.sphere_groups(emb, traj.sphere_link),
+            )
         ctx = checks.CheckContext(
-            emb, scene, self.config.sweep, escape=self._escape(traj, pre_bad, scene),
-            region=checks.FenceRegion.of(emb, scene), support=self._support, pairs=pairs, groups=groups,
-            actions=clean, live=live, init_qd=_per_candidate(state.qd, k),
-            init_twist=_per_candidate(state.base_twist, k), init_ee_vel=_per_candidate(state.ee_vel, k))
+            emb,
+            scene,
+            self.config.sweep,
+            escape=self._escape(traj, pre_bad, scene),
+            region=checks.FenceRegion.of(emb, scene),
+            support=self._support,
+            pairs=pairs,
+            groups=groups,
+            actions=clean,
+            live=live,
+            init_qd=_per_candidate(state.qd, k),
+            init_twist=_per_candidate(state.base_twist, k),
+            init_ee_vel=_per_candidate(state.ee_vel, k),
+        )
         brake, brake_ctx, brake_bad = self._brake(traj, clean, h_exec, ctx)
         # In the base frame the base's arc drops out of c7's allowance (checks.base_frame); a
         # fixed base's world frame is its base frame, so c7 shares the rollout's allowance.
         body = checks.base_frame(traj) if emb.moves_base and pairs.shape[0] else traj
-        views = {"rollout": (traj, ctx), "commanded": (self._commanded(traj, state, clean, scene), ctx),
-                 "body": (body, ctx), "brake": (brake, brake_ctx)}
+        views = {
+            "rollout": (traj, ctx),
+            "commanded": (self._commanded(traj, state, clean, scene), ctx),
+            "body": (body, ctx),
+            "brake": (brake, brake_ctx),
+        }
         results = self._run(views)
         if brake_bad.any():
             results[C6] = _brake_nonfinite(results[C6], brake_bad)
         return _assemble(results, pre_codes)
 
-    def _run(self, views: dict[str, tuple[Trajectory, checks.CheckContext]]) -> list[checks.CheckResult]:
+    def _run(
+        self, views: dict[str, tuple[Trajectory, checks.CheckContext]]
+    ) -> list[checks.CheckResult]:
         """Every check of `checks.CHECKS` on its view; the swept checks of one trajectory run
         together through `_two_tier`, so they share one tight allowance."""
         results: dict[int, checks.CheckResult] = {}
@@ -208,13 +226,17 @@ class Shield:
                 results[n] = check.run(traj, ctx)
         for members in swept.values():
             traj, ctx = views[checks.CHECKS[members[0]].view]
-            for n, r in zip(members, self._two_tier(traj, ctx, [checks.CHECKS[n].run for n in members]),
-                            strict=True):
+            for n, r in zip(
+                members,
+                self._two_tier(traj, ctx, [checks.CHECKS[n].run for n in members]),
+                strict=True,
+            ):
                 results[n] = r
         return [results[n] for n in range(len(checks.CHECKS))]
 
-    def _two_tier(self, traj: Trajectory, ctx: checks.CheckContext,
-                  runs: list[SweptRun]) -> list[checks.CheckResult]:
+    def _two_tier(
+        self, traj: Trajectory, ctx: checks.CheckContext, runs: list[SweptRun]
+    ) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
         candidates it failed with the tighter midpoint-FK allowance. The tight bound is never
         larger, so a pass under the cheap one is a pass under the tight one, and a settled
@@ -244,8 +266,9 @@ class Shield:
                 out.append(_merge(res, part, idx[pick]))
         return out
 
-    def _commanded(self, traj: Trajectory, state: RobotState, actions: np.ndarray,
-                   scene: Scene) -> Trajectory:
+    def _commanded(
+        self, traj: Trajectory, state: RobotState, actions: np.ndarray, scene: Scene
+    ) -> Trajectory:
         """The motion the candidates command, for c3: with a committed controller goal
         (`state.ee_goal`) the checked trajectory starts with the tool's catch-up to that goal,
         motion no candidate can change (its rate is the controller's, not an instant jump), so
@@ -253,8 +276,9 @@ class Shield:
         if forward.committed_lead(self.emb, state) is None:
             return traj
         try:
-            own = forward.rollout(self.emb, replace(state, ee_goal=None), actions, self.emb.dt,
-                                  terrain=scene.terrain)
+            own = forward.rollout(
+                self.emb, replace(state, ee_goal=None), actions, self.emb.dt, terrain=scene.terrain
+            )
         except Exception:
             logger.exception("shield: forward model failed")
             raise _Reject("forward_model_error") from None
@@ -269,11 +293,15 @@ class Shield:
         `cheap`: the trajectory's `path_allowance` if already computed."""
         k, t = traj.k, traj.horizon
         q_mid = 0.5 * (traj.q[:, :-1] + traj.q[:, 1:])  # [K, T, n]
-        pose_mid = (checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)
-                    if traj.base_twist.any() else traj.base_pose[:, :-1])  # [K, T, 3]
+        pose_mid = (
+            checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)
+            if traj.base_twist.any()
+            else traj.base_pose[:, :-1]
+        )  # [K, T, 3]
         z_mid = 0.5 * (traj.base_z[:, :-1] + traj.base_z[:, 1:])  # [K, T]
-        mid = forward.link_spheres(self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3),
-                                   z_mid.reshape(-1)).reshape(k, t, -1, 3)
+        mid = forward.link_spheres(
+            self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3), z_mid.reshape(-1)
+        ).reshape(k, t, -1, 3)
         if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
             raise _Reject("forward_model_error")
         # Never looser than the plain bound (both are valid; take the smaller).
@@ -287,21 +315,33 @@ class Shield:
         if not cfg.escape or traj.spheres.shape[2] == 0 or pre_bad.all():
             return None
         row = int(np.argmax(~pre_bad))  # every candidate starts at the same state
-        esc = checks.escape_requirement(traj.spheres[row, 0], traj.radii, self.emb.sensor_margin_m, scene,
-                                        cfg.escape_slack_m, cfg.escape_gain_m, self.emb.touch_mask)
+        esc = checks.escape_requirement(
+            traj.spheres[row, 0],
+            traj.radii,
+            self.emb.sensor_margin_m,
+            scene,
+            cfg.escape_slack_m,
+            cfg.escape_gain_m,
+            self.emb.touch_mask,
+        )
         return esc if esc.inside.any() else None
 
-    def _brake(self, traj: Trajectory, actions: np.ndarray, h_exec: int, ctx: checks.CheckContext
-               ) -> tuple[Trajectory, checks.CheckContext, np.ndarray]:
+    def _brake(
+        self, traj: Trajectory, actions: np.ndarray, h_exec: int, ctx: checks.CheckContext
+    ) -> tuple[Trajectory, checks.CheckContext, np.ndarray]:
         """c6's view: the certified stop from the state at h_exec with the velocity of the last
         executed step, its context (that velocity is its initial twist) and its non-finite
         candidates [K] (zeroed in the returned trajectory)."""
         emb = self.emb
         twist = traj.base_twist[:, h_exec - 1]  # [K, 3]
         ee_vel = traj.ee_vel[:, h_exec - 1]  # [K, 3]
-        brake_cmd = braking_actions(emb, twist, ee_vel, emb.dt, gripper=actions[:, h_exec - 1, GRIPPER])
+        brake_cmd = braking_actions(
+            emb, twist, ee_vel, emb.dt, gripper=actions[:, h_exec - 1, GRIPPER]
+        )
         try:
-            brake = forward.continue_rollout(emb, traj, h_exec, brake_cmd, terrain=ctx.scene.terrain)
+            brake = forward.continue_rollout(
+                emb, traj, h_exec, brake_cmd, terrain=ctx.scene.terrain
+            )
         except Exception:
             logger.exception("shield: braking rollout failed")
             raise _Reject("forward_model_error") from None
@@ -333,8 +373,15 @@ def _scene_ok(scene: Scene) -> bool:
     lo, hi = np.asarray(scene.bounds_lower), np.asarray(scene.bounds_upper)
     if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
         return False
-    arrays = (scene.points, scene.boxes_lower, scene.boxes_upper, scene.forbidden_lower,
-              scene.forbidden_upper, scene.solids, *scene.geofences)
+    arrays = (
+        scene.points,
+        scene.boxes_lower,
+        scene.boxes_upper,
+        scene.forbidden_lower,
+        scene.forbidden_upper,
+        scene.solids,
+        *scene.geofences,
+    )
     if any(np.asarray(a).flags.writeable for a in arrays):  # not through the validating builder
         if not all(np.all(np.isfinite(np.asarray(a, dtype=np.float64))) for a in arrays):
             return False
@@ -360,14 +407,23 @@ def _trajectory_faults(traj: Trajectory, k: int, horizon: int) -> np.ndarray:
     radii = np.asarray(traj.radii)
     if not np.all((radii >= 0) & (radii < np.inf)):  # NaN compares False
         raise _Reject("forward_model_error")
-    arrays = (traj.base_pose, traj.base_twist, traj.base_z, traj.q, traj.qd, traj.ee_pos, traj.ee_vel,
-              traj.spheres)
+    arrays = (
+        traj.base_pose,
+        traj.base_twist,
+        traj.base_z,
+        traj.q,
+        traj.qd,
+        traj.ee_pos,
+        traj.ee_vel,
+        traj.spheres,
+    )
     return ~kernels.finite_rows(k, tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays))
 
 
 def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
     """A copy with rejected candidates zeroed, so the batched checks run on finite numbers;
     their verdicts are overwritten as failures anyway."""
+
     def fix(a: np.ndarray) -> np.ndarray:
         out = np.array(a, dtype=np.float64)
         out[bad] = 0.0
@@ -397,7 +453,9 @@ def _unsettled_failures(r: checks.CheckResult) -> np.ndarray:
     return ~r.passed if r.settled is None else ~r.passed & ~r.settled
 
 
-def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) -> checks.CheckResult:
+def _merge(
+    full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray
+) -> checks.CheckResult:
     """`full` with the candidates idx replaced by `part`'s results."""
     passed, margin, codes = full.passed.copy(), full.margin.copy(), list(full.codes)
     passed[idx], margin[idx] = part.passed, part.margin
@@ -409,7 +467,9 @@ def _merge(full: checks.CheckResult, part: checks.CheckResult, idx: np.ndarray) 
 def _brake_nonfinite(result: checks.CheckResult, bad: np.ndarray) -> checks.CheckResult:
     """c6 fails the candidates whose braking rollout is not finite (bad [K])."""
     codes = tuple("c6_stop_nonfinite" if b else c for b, c in zip(bad, result.codes, strict=True))
-    return checks.CheckResult(result.passed & ~bad, np.where(bad, -np.inf, result.margin), codes, True)
+    return checks.CheckResult(
+        result.passed & ~bad, np.where(bad, -np.inf, result.margin), codes, True
+    )
 
 
 def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray | None) -> ShieldVerdict:
@@ -426,6 +486,8 @@ def _assemble(results: list[checks.CheckResult], pre_codes: np.ndarray | None) -
     applicable = np.array([r.applicable for r in results], dtype=bool)
     failed = (~np.all(passed, axis=1)).tolist()
     codes = [r.codes for r in results]
-    reasons = tuple(((pre[kk],) if pre[kk] else tuple(c[kk] for c in codes if c[kk])) if failed[kk] else ()
-                    for kk in range(passed.shape[0]))
+    reasons = tuple(
+        ((pre[kk],) if pre[kk] else tuple(c[kk] for c in codes if c[kk])) if failed[kk] else ()
+        for kk in range(passed.shape[0])
+    )
     return ShieldVerdict(passed=passed, margin=margin, applicable=applicable, reasons=reasons)

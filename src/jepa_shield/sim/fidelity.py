@@ -68,12 +68,15 @@ def _simulated_tool(env: Any, chunk: np.ndarray, hold_steps: int) -> tuple[np.nd
         for _ in range(env.cfg.action_repeat):
             env.env.step(a4)
             points.append(env.robot_state().ee_pos)
-            collided |= contact_collision(env.model, env.data, env.index, env.cfg.labels.graze_force_n)[0]
+            collided |= contact_collision(
+                env.model, env.data, env.index, env.cfg.labels.graze_force_n
+            )[0]
     return np.array(points), collided
 
 
-def tool_path_deviation(env: Any, chunks: np.ndarray, use_goal: bool = True,
-                        hold_steps: int = 6) -> Deviation:
+def tool_path_deviation(
+    env: Any, chunks: np.ndarray, use_goal: bool = True, hold_steps: int = 6
+) -> Deviation:
     """Deviation of the simulated tool from the predicted path, over chunks [K, H, A] each run
     from the env's current state (restored after each). `use_goal=False` rolls out from the tool
     point alone (the controller's committed target ignored)."""
@@ -98,5 +101,4 @@ def tool_path_deviation(env: Any, chunks: np.ndarray, use_goal: bool = True,
     finally:
         env.restore(snap)
     w = np.array(worst) if worst else np.full(1, np.nan)
-    return Deviation(float(w.max()), float(np.median(w)), len(worst), skipped,
-                     untracked)
+    return Deviation(float(w.max()), float(np.median(w)), len(worst), skipped, untracked)

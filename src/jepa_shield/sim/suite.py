@@ -43,7 +43,11 @@ SUITES["mw10-clutter"] = SUITES["mw10"]
 CLUTTER_SUITES: frozenset[str] = frozenset({"mw10-clutter"})
 # robosuite suites (sim/robosuite_env.py): one robot each, robosuite's Lift and Lift with a wall
 # between the tool's start and the cube. The suite name fixes the robot.
-ROBOSUITE_SUITE_ROBOT: dict[str, str] = {"rs-panda": "Panda", "rs-ur5e": "UR5e", "rs-omron": "PandaOmron"}
+ROBOSUITE_SUITE_ROBOT: dict[str, str] = {
+    "rs-panda": "Panda",
+    "rs-ur5e": "UR5e",
+    "rs-omron": "PandaOmron",
+}
 for _suite in ROBOSUITE_SUITE_ROBOT:
     SUITES[_suite] = ("lift", "lift-obstacle")
 # LIBERO-Long (sim/libero_env.py, its own environment: docs/libero.md): LIBERO's libero_10 task
@@ -70,7 +74,11 @@ EPISODE_RANGES: dict[str, int] = {"train": 0, "calibrate": 1, "tune": 2, "eval":
 # block of them, [first, end): index i of range r is state first_r + (i - range_start(r)).
 LIBERO_STATES = 50
 LIBERO_STATE_RANGES: dict[str, tuple[int, int]] = {
-    "train": (0, 25), "calibrate": (25, 33), "tune": (33, 38), "eval": (38, 50)}
+    "train": (0, 25),
+    "calibrate": (25, 33),
+    "tune": (33, 38),
+    "eval": (38, 50),
+}
 
 
 def range_start(name: str) -> int:
@@ -133,8 +141,10 @@ def libero_state(index: int) -> int:
     first, end = LIBERO_STATE_RANGES[name]
     state = first + index - range_start(name)
     if state >= end:
-        raise ValueError(f"episode index {index}: range {name!r} holds LIBERO states "
-                         f"{first}..{end - 1} ({end - first} per task), this asks for state {state}")
+        raise ValueError(
+            f"episode index {index}: range {name!r} holds LIBERO states "
+            f"{first}..{end - 1} ({end - first} per task), this asks for state {state}"
+        )
     return state
 
 
@@ -162,7 +172,9 @@ def task_episodes(
     if task not in SUITES.get(suite, ()):
         raise KeyError(f"task {task!r} is not in suite {suite!r}")
     first = range_start(split)
-    return [EpisodeSpec(suite, task, i, _seed(suite, task, i, seed)) for i in range(first, first + n)]
+    return [
+        EpisodeSpec(suite, task, i, _seed(suite, task, i, seed)) for i in range(first, first + n)
+    ]
 
 
 def initial_state_vector(

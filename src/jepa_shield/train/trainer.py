@@ -47,12 +47,17 @@ METRIC_FIELDS = (
     "auroc_fail", "brier_coll", "cand_auroc_coll", "cand_auroc_pooled", "n",
 )  # fmt: skip
 # Validation metrics where higher is better (model selection maximises them).
-HIGHER_IS_BETTER = ("auroc_coll", "auroc_stuck", "auroc_fail", "cand_auroc_coll", "cand_auroc_pooled")
+HIGHER_IS_BETTER = (
+    "auroc_coll",
+    "auroc_stuck",
+    "auroc_fail",
+    "cand_auroc_coll",
+    "cand_auroc_pooled",
+)
 
 
 class TrainConfig(Strict):
     """The `train:` section of a run configuration."""
-
 
     lr: float = Field(default=3e-4, gt=0)
     weight_decay: float = Field(default=0.05, ge=0)
@@ -74,9 +79,13 @@ class TrainConfig(Strict):
     embodiments: tuple[str, ...] = ("sawyer",)  # embodiments the data covers (checked in score)
     no_failure_data: bool = False  # ablation: drop windows of failed episodes
     split_seed: int = 0
-    window: dict[str, Any] = Field(default_factory=dict)  # extra WindowConfig fields for the data helper
+    window: dict[str, Any] = Field(
+        default_factory=dict
+    )  # extra WindowConfig fields for the data helper
     stop_after_steps: int | None = Field(default=None, gt=0)  # simulated interruption (tests)
-    rank_sets_per_step: int = Field(default=4, gt=0)  # recorded candidate sets per step (L_cand, L_rank)
+    rank_sets_per_step: int = Field(
+        default=4, gt=0
+    )  # recorded candidate sets per step (L_cand, L_rank)
     # Model selection on the validation split (evaluated after every epoch): keep the epoch
     # with the lowest `select_on` as model_best.pt, and stop after `patience` epochs without
     # improvement (None: run every epoch). model.pt is always the last epoch's weights.
@@ -87,7 +96,6 @@ class TrainConfig(Strict):
 
 
 class RunConfig(Strict):
-
     model: WorldModelConfig = WorldModelConfig()
     train: TrainConfig = TrainConfig()
     pretrain: PretrainConfig = PretrainConfig()
@@ -488,7 +496,9 @@ def fit(
                     if val_cand_ds is not None and len(val_cand_ds) > 0:  # type: ignore[arg-type]
                         last_val |= candidate_metrics(model, val_cand_ds, tc.batch_size)
                     metrics.write({"step": step, "epoch": epoch, "split": "val", **last_val})
-                    log.info("epoch %d val: %s", epoch, {k: round(v, 4) for k, v in last_val.items()})
+                    log.info(
+                        "epoch %d val: %s", epoch, {k: round(v, 4) for k, v in last_val.items()}
+                    )
                     if tc.keep_best or tc.patience is not None:
                         best = _select(best, last_val, epoch, step, tc, model, out)
                         _checkpoint(ckpt, model, opt, sched, step, best)
@@ -531,7 +541,9 @@ def _select(
     elif tc.select_on in val:
         value = float(val[tc.select_on]) * (-1 if tc.select_on in HIGHER_IS_BETTER else 1)
     else:
-        raise ConfigError(f"train.select_on={tc.select_on!r}: expected risk or one of {sorted(val)}")
+        raise ConfigError(
+            f"train.select_on={tc.select_on!r}: expected risk or one of {sorted(val)}"
+        )
     if not math.isfinite(value) or (best and not value < best["value"]):
         return best  # nan (e.g. no mixed validation set) never counts as an improvement
     if tc.keep_best:
@@ -603,7 +615,9 @@ def with_data_embodiments(cfg: RunConfig, data_dir: DataDirs) -> RunConfig:
     robots = data_embodiments(data_dir, cfg.train.window.get("mapping"))
     if tuple(cfg.train.embodiments) == robots:
         return cfg
-    log.info("train.embodiments %s -> %s (the datasets' robot types)", cfg.train.embodiments, robots)
+    log.info(
+        "train.embodiments %s -> %s (the datasets' robot types)", cfg.train.embodiments, robots
+    )
     return cfg.model_copy(update={"train": cfg.train.model_copy(update={"embodiments": robots})})
 
 
@@ -625,12 +639,20 @@ def train_from_dir(
     cand_ds = val_cand_ds = None
     if uses_candidates(cfg.train.losses):
         cand_ds, val_cand_ds = (candidate_sets(data_dir, cfg, s) for s in ("train", "val"))
-        log.info("candidate losses over %d recorded sets (%d for validation)", len(cand_ds), len(val_cand_ds))  # type: ignore[arg-type]
+        log.info(
+            "candidate losses over %d recorded sets (%d for validation)",
+            len(cand_ds),
+            len(val_cand_ds),
+        )  # type: ignore[arg-type]
     summary = fit(cfg, train_ds, val_ds, out_dir, resume, cand_ds, val_cand_ds)[1]
     summary["untrained_heads"] = list(untrained)
     path = Path(out_dir) / "summary.json"
     if path.exists():
-        path.write_text(json.dumps({**json.loads(path.read_text()), "untrained_heads": list(untrained)}, indent=2))
+        path.write_text(
+            json.dumps(
+                {**json.loads(path.read_text()), "untrained_heads": list(untrained)}, indent=2
+            )
+        )
     if _dist_info()[0] == 0:
         record_episodes(out_dir, data_dir, cfg.train.split_seed)
     return summary
