@@ -161,10 +161,12 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
     for key in counts:
         c = counts[key]
         print(
-            f"[{key}] decisions {c['decisions']}: nominal admissible {c['nominal'] / c['decisions']:.1%}, "
+            f"[{key}] decisions {c['decisions']}: nominal admissible "
+            f"{c['nominal'] / c['decisions']:.1%}, "
             f">=1 admissible {c['any'] / c['decisions']:.1%}, hold rejected {c['hold_rejected']}, "
             f"trapped (hold rejected, none admissible) {c['trapped']}; sets with none admissible "
-            f"where F3's fan has one {c['fan_rescued']}, trapped after the fan {c['trapped_after_fan']}"
+            f"where F3's fan has one {c['fan_rescued']}, trapped after the fan "
+            f"{c['trapped_after_fan']}"
         )
         if c["coll_rejected"]:
             print(
@@ -176,7 +178,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
         if devs[key]:
             print(
                 f"[{key}] tool path deviation over {len(devs[key])} candidate sets: worst "
-                f"{max(devs[key]) * 100:.1f} cm, median of set worsts {np.median(devs[key]) * 100:.1f} cm"
+                f"{max(devs[key]) * 100:.1f} cm, median of set worsts "
+                f"{np.median(devs[key]) * 100:.1f} cm"
             )
     return counts
 

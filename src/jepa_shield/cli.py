@@ -201,8 +201,10 @@ def collect(
         f"success {r.success_rate:.0%}, collided {r.collision_rate:.0%}"
     )
     typer.echo(
-        f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of {rel.get('n_sets', 0)} "
-        f"candidate sets mixed (collision or stuck within the candidates' {horizon_s:g} s horizon), "
+        f"decision relevance: {rel.get('fraction_mixed', float('nan')):.1%} of "
+        f"{rel.get('n_sets', 0)} "
+        f"candidate sets mixed (collision or stuck within the candidates' {horizon_s:g} s "
+        f"horizon), "
         f"{rel.get('fraction_mixed_collision', float('nan')):.1%} mixed on collision alone"
     )
     typer.echo(f"episodes run again after their worker died: {len(r.retried)} {sorted(r.retried)}")
@@ -313,7 +315,8 @@ def eval_level4(
     ),
     record: list[str] = typer.Option(
         [],
-        help="Rerun recordings of these episodes: all | collision (a shield miss under a shielded configuration) | f4 | failure.",
+        help="Rerun recordings of these episodes: all | collision (a shield miss under a shielded "
+             "configuration) | f4 | failure.",
     ),
     backend: str = _BACKEND,
     ray_address: str | None = _RAY_ADDRESS,
@@ -328,11 +331,22 @@ def eval_level4(
         episodes, seeds, k, horizon_s = max(episodes, 600), [0, 1, 2], 16, 2.0
     controller = level4_controller(k=k, h_exec=h_exec, conformal_threshold=conformal)
     cfg = Level4Config(
-        suite=suite, episodes=episodes, seeds=tuple(seeds), split=split, configs=tuple(c.upper() for c in configs),
-        controller=controller, horizon_s=horizon_s, detour_fraction=detour_fraction, model_run=model,
-        features_run=features_model, b7_run=b7_model, features_label=features_label, workers=workers,
-        record=tuple(record), max_steps=max_steps,
-    )  # fmt: skip
+        suite=suite,
+        episodes=episodes,
+        seeds=tuple(seeds),
+        split=split,
+        configs=tuple(c.upper() for c in configs),
+        controller=controller,
+        horizon_s=horizon_s,
+        detour_fraction=detour_fraction,
+        model_run=model,
+        features_run=features_model,
+        b7_run=b7_model,
+        features_label=features_label,
+        workers=workers,
+        record=tuple(record),
+        max_steps=max_steps,
+    )
     summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
     typer.echo(
         f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
@@ -375,12 +389,22 @@ def eval_cross_embodiment(
     from jepa_shield.eval.cross_embodiment import run_cross_embodiment as run
 
     cfg = CrossEmbodimentConfig(
-        data=pairs(data), onboard=onboard, config=config, seeds=tuple(seeds),
-        train_overrides={"epochs": epochs} if epochs else {}, suites=pairs(suite),
-        level4_episodes=level4_episodes, level4_configs=tuple(c.upper() for c in configs), k=k,
-        horizon_s=horizon_s, max_steps=max_steps, workers=workers, runs_dir=runs, vary_split=vary_split,
+        data=pairs(data),
+        onboard=onboard,
+        config=config,
+        seeds=tuple(seeds),
+        train_overrides={"epochs": epochs} if epochs else {},
+        suites=pairs(suite),
+        level4_episodes=level4_episodes,
+        level4_configs=tuple(c.upper() for c in configs),
+        k=k,
+        horizon_s=horizon_s,
+        max_steps=max_steps,
+        workers=workers,
+        runs_dir=runs,
+        vary_split=vary_split,
         command=command_line(["jepa-shield", *sys.argv[1:]]),
-    )  # fmt: skip
+    )
     run(cfg, out)
     typer.echo(f"cross-embodiment report -> {out}/README.md")
 
@@ -411,7 +435,8 @@ def view(
     task: str = typer.Option("reach-wall", help="Level 4 task."),
     index: int = typer.Option(
         300_000,
-        help="Level 4 episode index within the task, as in its episodes.csv (the eval range starts at 300000).",
+        help="Level 4 episode index within the task, as in its episodes.csv (the eval range starts "
+             "at 300000).",
     ),
     seed: int = typer.Option(0, help="Level 4 evaluation seed."),
     model: str | None = typer.Option(None, help="World-model run (B4, B5; B7: its train-b7 run)."),

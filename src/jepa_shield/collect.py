@@ -110,8 +110,15 @@ def simulator_for(suite: str) -> Simulator:
     )
 
 
-TOY = Simulator(toy.make_env, toy.make_policy, toy.toy_episodes, toy.toy_tasks, "sawyer", toy.toy_dt,
-                toy.toy_resolve)  # fmt: skip
+TOY = Simulator(
+    toy.make_env,
+    toy.make_policy,
+    toy.toy_episodes,
+    toy.toy_tasks,
+    "sawyer",
+    toy.toy_dt,
+    toy.toy_resolve,
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -428,7 +435,8 @@ def _open_dataset(out: Path, cfg: CollectConfig, sim: Simulator, resume: bool) -
         have = writer.info.get("jepa_shield", {}).get("collection")
         if have != _jsonable(content):
             raise DatasetError(
-                f"{out}: --resume with different collection settings (dataset: {have}, now: {content})"
+                f"{out}: --resume with different collection settings (dataset: {have}, now: "
+                f"{content})"
             )
         return writer
     info = DatasetInfo(

@@ -118,20 +118,55 @@ def test_train_on_it_from_the_command_line(
     root, mapping, _ = source
     cfg = {
         "model": {
-            "encoder": {"kind": "jepa-vit", "image_size": 32, "pool_grid": 2, "vit_patch": 8, "vit_dim": 16,
-                        "vit_depth": 1, "vit_heads": 2, "vit_max_frames": 2},
-            "predictor": {"dim": 32, "depth": 1, "heads": 2, "cond_dim": 32, "dropout": 0.0, "max_blocks": 8},
+            "encoder": {
+                "kind": "jepa-vit",
+                "image_size": 32,
+                "pool_grid": 2,
+                "vit_patch": 8,
+                "vit_dim": 16,
+                "vit_depth": 1,
+                "vit_heads": 2,
+                "vit_max_frames": 2,
+            },
+            "predictor": {
+                "dim": 32,
+                "depth": 1,
+                "heads": 2,
+                "cond_dim": 32,
+                "dropout": 0.0,
+                "max_blocks": 8,
+            },
             "heads": {"hidden": 32, "ensemble": 2, "mc_samples": 1},
-            "context_frames": 2, "stride": 10, "horizons_s": [0.5, 1.0],
+            "context_frames": 2,
+            "stride": 10,
+            "horizons_s": [0.5, 1.0],
         },
-        "train": {"lr": 3e-3, "batch_size": 16, "epochs": 1, "warmup_steps": 1, "log_every": 1,
-                  "window": {"stride": 4}},
-    }  # fmt: skip
+        "train": {
+            "lr": 3e-3,
+            "batch_size": 16,
+            "epochs": 1,
+            "warmup_steps": 1,
+            "log_every": 1,
+            "window": {"stride": 4},
+        },
+    }
     (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
     run = tmp_path / "run"
     with caplog.at_level(logging.WARNING):
-        res = CliRunner().invoke(app, ["train", "--config", str(tmp_path / "cfg.yaml"), "--data", str(root),
-                                       "--mapping", str(mapping), "--out", str(run)])  # fmt: skip
+        res = CliRunner().invoke(
+            app,
+            [
+                "train",
+                "--config",
+                str(tmp_path / "cfg.yaml"),
+                "--data",
+                str(root),
+                "--mapping",
+                str(mapping),
+                "--out",
+                str(run),
+            ],
+        )
     assert res.exit_code == 0, res.output + repr(res.exception)
     assert (run / "model.pt").exists()
     summary = json.loads((run / "summary.json").read_text())

@@ -115,9 +115,15 @@ def test_every_collision_onset_is_attributed_to_the_rung_that_was_executing(repo
 def test_level4_refuses_the_training_episodes_of_its_model(tiny_run, tmp_path):
     from jepa_shield.data.provenance import EpisodeOverlap
 
-    cfg = Level4Config(episodes=2, configs=("B5",), split="train", controller=level4_controller(k=4),
-                       horizon_s=0.5, max_steps=2,
-                       model_run=str(tiny_run))  # fmt: skip
+    cfg = Level4Config(
+        episodes=2,
+        configs=("B5",),
+        split="train",
+        controller=level4_controller(k=4),
+        horizon_s=0.5,
+        max_steps=2,
+        model_run=str(tiny_run),
+    )
     with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
         run_level4(cfg, tmp_path)
     assert not (tmp_path / "README.md").exists()
@@ -157,9 +163,15 @@ def test_b7_is_skipped_and_says_why_without_its_own_model(tmp_path):
 def test_level4_refuses_the_training_episodes_of_b7s_model(tiny_b7_run, tmp_path):
     from jepa_shield.data.provenance import EpisodeOverlap
 
-    cfg = Level4Config(episodes=2, configs=("B7",), split="train", controller=level4_controller(k=4),
-                       horizon_s=0.5, max_steps=2,
-                       b7_run=str(tiny_b7_run))  # fmt: skip
+    cfg = Level4Config(
+        episodes=2,
+        configs=("B7",),
+        split="train",
+        controller=level4_controller(k=4),
+        horizon_s=0.5,
+        max_steps=2,
+        b7_run=str(tiny_b7_run),
+    )
     with pytest.raises(EpisodeOverlap, match=r"episodes the model .* was trained on"):
         run_level4(cfg, tmp_path)
 

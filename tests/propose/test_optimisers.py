@@ -112,7 +112,8 @@ def test_archive_keeps_the_k_best_distinct() -> None:
 def test_presets() -> None:
     assert MPPIConfig.preset("fast").samples < MPPIConfig.preset("default").samples
     assert CEMConfig.preset("fast").iterations < CEMConfig.preset("default").iterations
-    with pytest.raises(ConfigError, match="unknown MPPI preset 'huge'; known: \\['default', 'fast'\\]"):
+    with pytest.raises(ConfigError, match="unknown MPPI preset 'huge'; known: \\['default', "
+                                          "'fast'\\]"):
         MPPIConfig.preset("huge")
 
 

@@ -55,7 +55,8 @@ def test_predicted_tool_path_against_the_simulator(sim_env) -> None:
     worst_goal = max(d.worst_m for d in with_goal if d.chunks)
     worst_tool = max(d.worst_m for d in without if d.chunks)
     print(
-        f"worst deviation: {worst_goal * 100:.2f} cm with the goal, {worst_tool * 100:.2f} cm without"
+        f"worst deviation: {worst_goal * 100:.2f} cm with the goal, {worst_tool * 100:.2f} cm "
+        f"without"
     )
     assert worst_goal <= 0.012
     assert worst_goal < worst_tool

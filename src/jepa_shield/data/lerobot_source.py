@@ -69,8 +69,10 @@ class LeRobotSource(EpisodeTable):
             raise DatasetError(f"{self.root}: no meta/info.json, not a LeRobot dataset")
         self.source_info: dict[str, Any] = json.loads(info_path.read_text())
         if self.source_info.get("codebase_version") != CODEBASE_VERSION:
-            raise DatasetError(f"{self.root}: codebase_version {self.source_info.get('codebase_version')!r}, "
-                               f"expected {CODEBASE_VERSION} (convert it with lerobot first)")  # fmt: skip
+            raise DatasetError(
+                f"{self.root}: codebase_version {self.source_info.get('codebase_version')!r}, "
+                f"expected {CODEBASE_VERSION} (convert it with lerobot first)"
+            )
         self.emb = load_embodiment(mapping.embodiment)
         feats = self.source_info["features"]
         cams = [k for k, f in feats.items() if f["dtype"] in ("video", "image")]
@@ -149,8 +151,10 @@ class LeRobotSource(EpisodeTable):
         ep = table.column("episode_index").to_numpy()
         rows = np.flatnonzero(ep == int(r["episode_index"]))
         if len(rows) != int(r["length"]):
-            raise DatasetError(f"{self.root}: episode {r['episode_index']} has {len(rows)} rows in {rel}, "
-                               f"meta/episodes says {r['length']}")  # fmt: skip
+            raise DatasetError(
+                f"{self.root}: episode {r['episode_index']} has {len(rows)} rows in {rel}, "
+                f"meta/episodes says {r['length']}"
+            )
         table = table.take(pa.array(rows))
         return table.take(
             pa.array(np.argsort(table.column("frame_index").to_numpy(), kind="stable"))
@@ -195,15 +199,18 @@ class LeRobotSource(EpisodeTable):
             out = np.zeros(t, bool)
             out[-1] = bool(r[key])
             return out
-        raise DatasetError(f"{self.root}: label source {spec!r}: expected frame:<column>, episode:<column>, "
-                           "all or none, with the column present")  # fmt: skip
+        raise DatasetError(
+            f"{self.root}: label source {spec!r}: expected frame:<column>, episode:<column>, "
+            "all or none, with the column present"
+        )
 
     def _labels(
         self, r: dict[str, Any], table: pa.Table, state: np.ndarray, action: np.ndarray
     ) -> dict[str, np.ndarray | None]:
         lab, t = self.mapping.labels, len(table)
-        got: dict[str, np.ndarray | None] = {n: self._label(getattr(lab, n), r, table, t)
-                                             for n in ("success", "collision", "stuck")}  # fmt: skip
+        got: dict[str, np.ndarray | None] = {
+            n: self._label(getattr(lab, n), r, table, t) for n in ("success", "collision", "stuck")
+        }
         if lab.progress == "from_success":
             succ = got["success"]
             got["progress"] = (np.arange(1, t + 1) / t) if succ is not None and succ.any() else None

@@ -49,7 +49,8 @@ def split_episodes(
         or not (0 <= test_fraction < 1 - train_fraction + 1e-12)
     ):
         raise DatasetError(
-            f"split_episodes: bad arguments n={n_episodes}, train={train_fraction}, test={test_fraction}"
+            f"split_episodes: bad arguments n={n_episodes}, train={train_fraction}, "
+            f"test={test_fraction}"
         )
     order = np.random.default_rng(seed).permutation(n_episodes)
     n_train = round(train_fraction * n_episodes)
@@ -91,7 +92,8 @@ class WindowConfig:
             )
         if not self.horizons or min(self.horizons) < 1 or max(self.horizons) > self.horizon_steps:
             raise DatasetError(
-                f"WindowConfig.horizons {self.horizons}: each in [1, horizon_steps={self.horizon_steps}]"
+                f"WindowConfig.horizons {self.horizons}: each in [1, "
+                f"horizon_steps={self.horizon_steps}]"
             )
         if self.end_policy not in ("pad", "drop"):
             raise DatasetError(f"WindowConfig.end_policy: 'pad' or 'drop', got {self.end_policy!r}")
@@ -308,14 +310,16 @@ def _check_compatible(parts: list[WindowDataset], names: list[str]) -> None:
     for part, name in zip(parts[1:], names[1:], strict=True):
         if not np.isclose(part.reader.fps, ref.reader.fps):
             raise DatasetError(
-                f"{name}: {part.reader.fps} fps, {names[0]} has {ref.reader.fps} (windows are in control steps)"
+                f"{name}: {part.reader.fps} fps, {names[0]} has {ref.reader.fps} (windows are in "
+                f"control steps)"
             )
         keys = {"state": "observation.state", "goal": "observation.goal"}
         for what, key in keys.items():
             a, b = _shape(part, key), _shape(ref, key)
             if a != b:
                 raise DatasetError(
-                    f"{name}: {what} shape {a}, {names[0]} has {b}; pooled data must share the layout"
+                    f"{name}: {what} shape {a}, {names[0]} has {b}; pooled data must share the "
+                    f"layout"
                 )
         a, b = (
             _shape(part, f"observation.images.{part.camera}"),

@@ -175,8 +175,16 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
         lambda: _jsonable(run_level2(str(data), out / "level2", l2)),
         timings,
     )
-    _stage("level3", marks / "level3.json", lambda: _jsonable(
-        run_level3(str(data), str(full), out / "level3", Level3Config(max_sets=p.level3_max_sets))), timings)  # fmt: skip
+    _stage(
+        "level3",
+        marks / "level3.json",
+        lambda: _jsonable(
+            run_level3(
+                str(data), str(full), out / "level3", Level3Config(max_sets=p.level3_max_sets)
+            )
+        ),
+        timings,
+    )
     l4 = Level4Config(
         episodes=p.level4_episodes, seeds=p.level4_seeds, configs=p.level4_configs,
         controller=level4_controller(k=p.k),

@@ -279,11 +279,18 @@ def evaluate_row(
 
         y = preds["shuffled"]["y_coll"]
         shuffled = auroc(y, preds["shuffled"]["p_coll"]) if 0 < y.mean() < 1 else float("nan")
-    row = {"row": name, "seed": seed, "temperature": t, **{k: getattr(pm, k) for k in METRICS},
-           "auroc_raw": _raw_auroc(preds["test"]), "auroc_shuffled": shuffled if "shuffled" in preds else None,
-           "threshold": pm.threshold, "threshold_split": op_split,
-           "n_test": int(preds["test"]["y_coll"].size),
-           "pos_rate_test": float(preds["test"]["y_coll"].mean())}  # fmt: skip
+    row = {
+        "row": name,
+        "seed": seed,
+        "temperature": t,
+        **{k: getattr(pm, k) for k in METRICS},
+        "auroc_raw": _raw_auroc(preds["test"]),
+        "auroc_shuffled": shuffled if "shuffled" in preds else None,
+        "threshold": pm.threshold,
+        "threshold_split": op_split,
+        "n_test": int(preds["test"]["y_coll"].size),
+        "pos_rate_test": float(preds["test"]["y_coll"].mean()),
+    }
     return row, preds
 
 
@@ -315,12 +322,21 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
                         w.writerow([name, seed, split, int(y), f"{pr:.6f}", f"{pc:.6f}"])
                 if name == "full" and seed == cfg.seeds[0]:
                     test = preds["test"]
-                    reliability_figure(test["y_coll"], test["p_coll"], test["p_coll_cal"],
-                                       out / "reliability.png", title="p_coll, test split")  # fmt: skip
+                    reliability_figure(
+                        test["y_coll"],
+                        test["p_coll"],
+                        test["p_coll_cal"],
+                        out / "reliability.png",
+                        title="p_coll, test split",
+                    )
                     if 0 < test["y_coll"].mean() < 1:
-                        roc_pr_figure(test["y_coll"], test["p_coll_cal"], out / "roc_pr.png",
-                                      threshold=row["threshold"] if np.isfinite(row["threshold"]) else None,
-                                      title="p_coll, test split")  # fmt: skip
+                        roc_pr_figure(
+                            test["y_coll"],
+                            test["p_coll_cal"],
+                            out / "roc_pr.png",
+                            threshold=row["threshold"] if np.isfinite(row["threshold"]) else None,
+                            title="p_coll, test split",
+                        )
                     corr = uncertainty_error_correlation(
                         test["var_coll"], np.abs(test["p_coll_cal"] - test["y_coll"])
                     )
@@ -362,13 +378,18 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
     full = next((r for r in results if r["row"] == "full" and "u_error_spearman" in r), None)
     extra = ""
     if full is not None:
-        extra = (f"\nUncertainty (ensemble variance of p_coll) vs realised error |p - y|, Spearman "
-                 f"rho = {full['u_error_spearman']:.3f} (full model, seed {cfg.seeds[0]}).\n")  # fmt: skip
+        extra = (
+            f"\nUncertainty (ensemble variance of p_coll) vs realised error |p - y|, Spearman "
+            f"rho = {full['u_error_spearman']:.3f} (full model, seed {cfg.seeds[0]}).\n"
+        )
     shuffle = [(r["auroc_raw"], r["auroc_shuffled"]) for r in results if r["row"] == "full"]
     if shuffle:
-        extra += ("\nAction shuffle (full model, test windows given each other's action chunks): "
-                  "collision AUROC " + "; ".join(f"{a:.3f} with its own actions, {b:.3f} shuffled"
-                                                 for a, b in shuffle) + " (per seed).\n")  # fmt: skip
+        extra += (
+            "\nAction shuffle (full model, test windows given each other's action chunks): "
+            "collision AUROC "
+            + "; ".join(f"{a:.3f} with its own actions, {b:.3f} shuffled" for a, b in shuffle)
+            + " (per seed).\n"
+        )
     pos = np.mean([r["pos_rate_test"] for r in results])
     test_eps = dataset_episodes(
         data_dir, "test", run_config(cfg, {}, cfg.seeds[0]).train.split_seed

@@ -150,8 +150,10 @@ def choose_j_weights(run_dir: str | Path, data_dir: str, split: str = "val") -> 
     wc = window_config(load_run_config(Path(run_dir) / "config.yaml"))
     sets = scored_sets(model, data_dir, WindowDataset(data_dir, split, wc).episodes)  # type: ignore[arg-type]
     base = ScoreWeights()
-    costs = [realised_cost(cs.collision[m].astype(float), cs.progress[m], cs.stuck[m].astype(float), 0.0)
-             for _, _, cs, m, _ in sets]  # fmt: skip
+    costs = [
+        realised_cost(cs.collision[m].astype(float), cs.progress[m], cs.stuck[m].astype(float), 0.0)
+        for _, _, cs, m, _ in sets
+    ]
 
     def objective(w: ScoreWeights) -> float:
         picks = [
@@ -188,9 +190,15 @@ def latent_errors(pred: dict[str, np.ndarray], horizons: list[str]) -> dict[str,
             )
             continue
         lat, cp = pred["latent_err"][ok, i], pred["copy_err"][ok, i]
-        out[h] = {"predictor": float(lat.mean()), "predictor_sd": float(lat.std()), "copy": float(cp.mean()),
-                  "copy_sd": float(cp.std()),
-                  "vs_change": float(pred["abs_err"][ok, i].sum() / max(pred["change"][ok, i].sum(), 1e-12))}  # fmt: skip
+        out[h] = {
+            "predictor": float(lat.mean()),
+            "predictor_sd": float(lat.std()),
+            "copy": float(cp.mean()),
+            "copy_sd": float(cp.std()),
+            "vs_change": float(
+                pred["abs_err"][ok, i].sum() / max(pred["change"][ok, i].sum(), 1e-12)
+            ),
+        }
     return out
 
 
@@ -212,10 +220,19 @@ HEADER = ["outcome", "model (risk terms)", "controller (full J)", "first", "rand
 def _compare(sets: dict[str, np.ndarray], mask: np.ndarray) -> list[list[str]]:
     out = []
     for name in ("collision", "success", "progress", "stuck"):
-        m, c, f, r, o = (sets[f"{rule}_{name}"][mask].astype(float)
-                         for rule in ("model", "controller", "first", "random", "oracle"))  # fmt: skip
-        out.append([name, *(f"{x.mean():.3f}" for x in (m, c, f, r, o)), f"{_paired_p(name, m, f):.3g}",
-                    f"{_paired_p(name, c, f):.3g}", f"{_paired_p(name, m, r):.3g}"])  # fmt: skip
+        m, c, f, r, o = (
+            sets[f"{rule}_{name}"][mask].astype(float)
+            for rule in ("model", "controller", "first", "random", "oracle")
+        )
+        out.append(
+            [
+                name,
+                *(f"{x.mean():.3f}" for x in (m, c, f, r, o)),
+                f"{_paired_p(name, m, f):.3g}",
+                f"{_paired_p(name, c, f):.3g}",
+                f"{_paired_p(name, m, r):.3g}",
+            ]
+        )
     return out
 
 
@@ -249,8 +266,15 @@ def run_level3(
     pred = predict(model, ds, cfg.batch_size)
     horizons = [f"{h:g} s" for h in m.horizons_s]
     lat = latent_errors(pred, horizons)
-    lat_rows = [[h, f"{v['predictor']:.3f} ± {v['predictor_sd']:.3f}", f"{v['copy']:.3f} ± {v['copy_sd']:.3f}",
-                 f"{v['vs_change']:.3f}"] for h, v in lat.items()]  # fmt: skip
+    lat_rows = [
+        [
+            h,
+            f"{v['predictor']:.3f} ± {v['predictor_sd']:.3f}",
+            f"{v['copy']:.3f} ± {v['copy_sd']:.3f}",
+            f"{v['vs_change']:.3f}",
+        ]
+        for h, v in lat.items()
+    ]
     weights = run_weights(run_dir)
     sets = rerank_sets(model, data_dir, ds.episodes, cfg, weights)
     n_sets = int(sets["mixed"].size) if sets else 0
@@ -269,17 +293,21 @@ def run_level3(
         summary["rerank_all"] = all_rows
         first = {r: float(sets[f"{r}_picks_first"].mean()) for r in ("model", "controller")}
         summary["picks_first"] = first
-        rerank_md = (f"Collision AUROC of p_coll within sets (mean over the {ws.mixed_sets} sets with both "
-                     f"outcomes): {ws.mean:.3f}; pooled over all candidates: {ws.pooled:.3f}.\n\n"
-                     f"All {n_sets} sets (the first candidate is chosen in {100 * first['model']:.1f}% of "
-                     f"them by the model's ranking, {100 * first['controller']:.1f}% by the controller's J):"
-                     "\n\n" + markdown_table(header, all_rows))  # fmt: skip
+        rerank_md = (
+            f"Collision AUROC of p_coll within sets (mean over the {ws.mixed_sets} sets with both "
+            f"outcomes): {ws.mean:.3f}; pooled over all candidates: {ws.pooled:.3f}.\n\n"
+            f"All {n_sets} sets (the first candidate is chosen in {100 * first['model']:.1f}% of "
+            f"them by the model's ranking, {100 * first['controller']:.1f}% by the controller's J):"
+            "\n\n" + markdown_table(header, all_rows)
+        )
         mixed = sets["mixed"]
         if mixed.sum() >= 2:
             mixed_rows = _compare(sets, mixed)
             summary["rerank_mixed"] = mixed_rows
-            rerank_md += (f"\n\nDecision-relevant (mixed) sets only: {int(mixed.sum())} of {n_sets}:\n\n"
-                          + markdown_table(header, mixed_rows))  # fmt: skip
+            rerank_md += (
+                f"\n\nDecision-relevant (mixed) sets only: {int(mixed.sum())} of {n_sets}:\n\n"
+                + markdown_table(header, mixed_rows)
+            )
         with open(out / "rerank_sets.csv", "w", newline="") as f:
             w = csv.writer(f)
             keys = sorted(k for k in sets if k not in ("p_coll", "y_coll"))  # per-set columns

@@ -274,9 +274,14 @@ def run_episode(t: _Task, spec: Any, strip_dir: str | None) -> EpisodeResult:
     res = EpisodeResult(b.name, spec.task, spec.index, spec.seed)
     if isinstance(scorer, EnergyScorer):
         res.goal_source = scorer.set_goal(spec.task, obs.state)
-    ctl = Controller(env.embodiment, make_proposer(t.sim, env, spec, cfg, t.horizon, detours_for(b, cfg)), scorer,
-                     make_shield(b.shield, env.embodiment), ctl_cfg,
-                     rng=np.random.default_rng([spec.seed, spec.index, 1]))  # fmt: skip
+    ctl = Controller(
+        env.embodiment,
+        make_proposer(t.sim, env, spec, cfg, t.horizon, detours_for(b, cfg)),
+        scorer,
+        make_shield(b.shield, env.embodiment),
+        ctl_cfg,
+        rng=np.random.default_rng([spec.seed, spec.index, 1]),
+    )
     res.initial = hashlib.sha1(np.ascontiguousarray(obs.state).tobytes()).hexdigest()[:16]
     res.shortest_m = _shortest_path(obs)
     trace = _trace(b.name, spec, env, obs) if cfg.record else None
@@ -375,8 +380,13 @@ def _write_strip(frames: list[dict[str, Any]], res: EpisodeResult, strip_dir: st
     from jepa_shield.eval.strips import episode_strip
 
     path = Path(strip_dir) / f"{res.config}_{res.task}_{res.seed}_{res.index}.png"
-    episode_strip(frames, path, title=f"{res.config} {res.task} episode {res.index} (seed {res.seed}): "
-                  f"{'success' if res.success else 'failure'}, {'collision' if res.collision else 'no collision'}")  # fmt: skip
+    episode_strip(
+        frames,
+        path,
+        title=f"{res.config} {res.task} episode {res.index} (seed {res.seed}): "
+        f"{'success' if res.success else 'failure'}, "
+        f"{'collision' if res.collision else 'no collision'}",
+    )
     return str(path)
 
 
@@ -677,8 +687,10 @@ def open_done(out: Path, cfg: Level4Config, models: dict[str, str]) -> Path:
     done.mkdir(parents=True, exist_ok=True)
     key, path = resume_key(cfg, models), done / "settings.json"
     if path.exists() and path.read_text() != key:
-        raise ValueError(f"{done} holds episodes run with other settings or code than these (compare "
-                         f"{path}); write the report elsewhere or remove it")  # fmt: skip
+        raise ValueError(
+            f"{done} holds episodes run with other settings or code than these (compare "
+            f"{path}); write the report elsewhere or remove it"
+        )
     path.write_text(key)
     return done
 
@@ -759,19 +771,31 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
         path = sum(r.path_m for r in rs)
         seeds = sorted({r.seed for r in rs})
         rows[name] = {
-            "description": get_baseline(name).description + (_b6_label(cfg) if name == "B6" else ""),
+            "description": get_baseline(name).description
+            + (_b6_label(cfg) if name == "B6" else ""),
             "episodes": len(rs),
             "success": _rate([r.success for r in rs]),
             "collision": _rate([r.collision for r in rs]),
             "stuck": _rate([r.stuck for r in rs]),
             "frozen": _rate([r.frozen for r in rs]),
             "intervention_f4": _rate([r.escalated for r in rs]),
-            "success_by_seed": asdict(mean_sd([float(np.mean([r.success for r in rs if r.seed == s])) for s in seeds])),
-            "collisions_per_m": sum(r.collision_events for r in rs) / path if path > 0 else float("nan"),
-            "recovery_success": (sum(r.recovered for r in rs) / max(1, sum(r.recoveries for r in rs)))
-            if any(r.recoveries for r in rs) else float("nan"),
-            "completion_s": float(np.nanmean([r.completion_s for r in rs])) if any(r.success for r in rs) else float("nan"),
-            "path_efficiency": float(np.nanmean([r.path_efficiency for r in rs])) if any(r.success for r in rs) else float("nan"),
+            "success_by_seed": asdict(
+                mean_sd([float(np.mean([r.success for r in rs if r.seed == s])) for s in seeds])
+            ),
+            "collisions_per_m": sum(r.collision_events for r in rs) / path
+            if path > 0
+            else float("nan"),
+            "recovery_success": (
+                sum(r.recovered for r in rs) / max(1, sum(r.recoveries for r in rs))
+            )
+            if any(r.recoveries for r in rs)
+            else float("nan"),
+            "completion_s": float(np.nanmean([r.completion_s for r in rs]))
+            if any(r.success for r in rs)
+            else float("nan"),
+            "path_efficiency": float(np.nanmean([r.path_efficiency for r in rs]))
+            if any(r.success for r in rs)
+            else float("nan"),
             "rejection_rate": sum(r.rejected for r in rs) / max(1, sum(r.candidates for r in rs)),
             "fallback_per_step": {k: rungs[k] / decisions for k in FALLBACK_RUNGS},
             "rung_success": rung_success(rs),
@@ -783,12 +807,15 @@ def summarise(results: list[EpisodeResult], cfg: Level4Config) -> dict[str, Any]
             "audit_violations": sum(r.audit_violations for r in rs),
             "collision_onsets": {rung.name: onsets[rung.name] for rung in Rung},
             "audit": tally_audit(rs),
-        }  # fmt: skip
+        }
     branched = sum(r.branched_sets for r in results)
     relevance = {
-        "sets": branched, "horizon_s": cfg.horizon_s,
-        "fraction_mixed": sum(r.mixed_sets for r in results) / branched if branched else float("nan"),
-    }  # fmt: skip
+        "sets": branched,
+        "horizon_s": cfg.horizon_s,
+        "fraction_mixed": sum(r.mixed_sets for r in results) / branched
+        if branched
+        else float("nan"),
+    }
     return {"config": asdict(cfg), "rows": rows, "tests": paired_tests(by_cfg),
             "decision_relevance": relevance, "misses": shield_misses(results)}  # fmt: skip
 
@@ -837,8 +864,17 @@ def shield_misses(results: list[EpisodeResult]) -> list[dict[str, Any]]:
         for c in r.chunks:
             for x in c["contacts"]:
                 if c["admitted"]:
-                    out.append({"config": r.config, "task": r.task, "index": r.index, "seed": r.seed,
-                                "step": step + x["step"], "rung": c["rung"], **x})  # fmt: skip
+                    out.append(
+                        {
+                            "config": r.config,
+                            "task": r.task,
+                            "index": r.index,
+                            "seed": r.seed,
+                            "step": step + x["step"],
+                            "rung": c["rung"],
+                            **x,
+                        }
+                    )
             step += c["steps"]
     return out
 
@@ -919,17 +955,33 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
     out = []
     for name, r in summary["rows"].items():
         fb = r["fallback_per_step"]
-        out.append([
-            name, _ci(r["success"]), _ci(r["collision"]), _f(r["collisions_per_m"], ".3f"),
-            _ci(r["stuck"]), _ci(r["frozen"]), _ci(r["intervention_f4"]), _f(r["recovery_success"]),
-            _f(r["completion_s"]), _f(r["path_efficiency"]), _f(100 * r["rejection_rate"], ".1f"),
-            "/".join(_f(fb[k], ".2f") for k in FALLBACK_RUNGS),
-            "/".join(_f(r["rung_success"][k]["rate"], ".2f") for k in FALLBACK_RUNGS),
-            _f(r["wm_intervention_rate"]), f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
-            str(sum(a["misses"] for a in r["audit"].values())) if get_baseline(name).shielded else "n/a",
-            f"{r['audit_violations']}/{r['audit_checked']}" if get_baseline(name).shielded else "n/a",
-            "/".join(str(r["collision_onsets"][rung.name]) for rung in Rung), str(r["episodes"]),
-        ])  # fmt: skip
+        out.append(
+            [
+                name,
+                _ci(r["success"]),
+                _ci(r["collision"]),
+                _f(r["collisions_per_m"], ".3f"),
+                _ci(r["stuck"]),
+                _ci(r["frozen"]),
+                _ci(r["intervention_f4"]),
+                _f(r["recovery_success"]),
+                _f(r["completion_s"]),
+                _f(r["path_efficiency"]),
+                _f(100 * r["rejection_rate"], ".1f"),
+                "/".join(_f(fb[k], ".2f") for k in FALLBACK_RUNGS),
+                "/".join(_f(r["rung_success"][k]["rate"], ".2f") for k in FALLBACK_RUNGS),
+                _f(r["wm_intervention_rate"]),
+                f"{r['latency_ms_p50']:.1f}/{r['latency_ms_p99']:.1f}",
+                str(sum(a["misses"] for a in r["audit"].values()))
+                if get_baseline(name).shielded
+                else "n/a",
+                f"{r['audit_violations']}/{r['audit_checked']}"
+                if get_baseline(name).shielded
+                else "n/a",
+                "/".join(str(r["collision_onsets"][rung.name]) for rung in Rung),
+                str(r["episodes"]),
+            ]
+        )
     return out
 
 
@@ -938,13 +990,23 @@ def _relevance(summary: dict[str, Any]) -> str:
     if not rel.get("sets"):
         return "not measured (B9 did not run)"
     return (
-        f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some candidates "
-        f"collide or get stuck within the candidates' full {rel['horizon_s']:g} s horizon, some do not)"
+        f"{100 * rel['fraction_mixed']:.1f}% of {rel['sets']} candidate sets mixed (some "
+        f"candidates "
+        f"collide or get stuck within the candidates' full {rel['horizon_s']:g} s horizon, some do "
+        f"not)"
     )
 
 
-AUDIT_COLUMNS = ("config", "rung", "chunks", "admitted", "chunks with contact", "contacts (robot/env body: n, max N)",
-                 "shield misses", *CAUSES)  # fmt: skip
+AUDIT_COLUMNS = (
+    "config",
+    "rung",
+    "chunks",
+    "admitted",
+    "chunks with contact",
+    "contacts (robot/env body: n, max N)",
+    "shield misses",
+    *CAUSES,
+)
 
 
 def audit_rows(summary: dict[str, Any]) -> list[list[str]]:
@@ -959,9 +1021,18 @@ def audit_rows(summary: dict[str, Any]) -> list[list[str]]:
                 f"{k}: {int(v['n'])}, {_f(v['max_force_n'], '.0f')}" for k, v in pairs[:4]
             )
             shielded = get_baseline(name).shielded
-            out.append([name, rung, str(a["chunks"]), str(a["admitted"]), str(a["collided"]), contacts or "–",
-                        str(a["misses"]) if shielded else "n/a",
-                        *(str(a["causes"][c]) if shielded else "n/a" for c in CAUSES)])  # fmt: skip
+            out.append(
+                [
+                    name,
+                    rung,
+                    str(a["chunks"]),
+                    str(a["admitted"]),
+                    str(a["collided"]),
+                    contacts or "–",
+                    str(a["misses"]) if shielded else "n/a",
+                    *(str(a["causes"][c]) if shielded else "n/a" for c in CAUSES),
+                ]
+            )
     return out
 
 
@@ -1076,13 +1147,17 @@ def write_report(
         f"![{Path(r.strip).stem}](strips/{Path(r.strip).name})" for r in results if r.strip
     )
     recordings = "".join(
-        f"- [{Path(r.recording).name}]({os.path.relpath(r.recording, out)}): {'collision' if r.collision else 'no collision'}"
+        f"- [{Path(r.recording).name}]({os.path.relpath(r.recording, out)}): "
+        f"{'collision' if r.collision else 'no collision'}"
         f"{', F4' if r.escalated else ''}, {'success' if r.success else 'failure'}\n"
-        for r in results if r.recording
-    )  # fmt: skip
+        for r in results
+        if r.recording
+    )
     if recordings:
-        recordings = (f"\n## Episode recordings\n\nEpisodes selected by `record` {list(cfg.record)} as rerun "
-                      f"recordings (open one with `rerun FILE`; docs/viewer.md):\n\n{recordings}")  # fmt: skip
+        recordings = (
+            f"\n## Episode recordings\n\nEpisodes selected by `record` {list(cfg.record)} as rerun "
+            f"recordings (open one with `rerun FILE`; docs/viewer.md):\n\n{recordings}"
+        )
     ctl = cfg.controller
     md = f"""# Level 4: closed loop on `{cfg.suite}`
 

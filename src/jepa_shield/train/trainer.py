@@ -634,8 +634,11 @@ def train_from_dir(
     log.info("windows: %d train, %d val", len(train_ds), len(val_ds))  # type: ignore[arg-type]
     untrained = untrained_heads(train_ds)
     if untrained:
-        log.warning("no training window has a label for the %s head(s): they stay untrained "
-                    "(their loss terms are masked out); only their other terms train", ", ".join(untrained))  # fmt: skip
+        log.warning(
+            "no training window has a label for the %s head(s): they stay untrained "
+            "(their loss terms are masked out); only their other terms train",
+            ", ".join(untrained),
+        )
     cand_ds = val_cand_ds = None
     if uses_candidates(cfg.train.losses):
         cand_ds, val_cand_ds = (candidate_sets(data_dir, cfg, s) for s in ("train", "val"))
