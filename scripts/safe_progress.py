@@ -85,11 +85,9 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
         env = sim.make_env(ep.task, {})
         obs = env.reset(ep)
         emb = env.embodiment
-        shields = {
-            "new": Shield(emb, ShieldConfig(admission="full")),
-            "prefix": Shield(emb, ShieldConfig(admission="prefix")),
-            "old": Shield(emb, ShieldConfig(escape=False, admission="full")),
-        }
+        shields = {"new": Shield(emb, ShieldConfig(admission="full")),
+                   "prefix": Shield(emb, ShieldConfig(admission="prefix")),
+                   "old": Shield(emb, ShieldConfig(escape=False, admission="full"))}
         rng = np.random.default_rng([ep.seed, ep.index])
         proposer = PolicySampler(
             StepPolicy(lambda o, e=env: e.expert_action()),
@@ -108,13 +106,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
             ):
                 c, shield = counts[key], shields[key]
                 v = shield.check(state, cand, scene, args.h_exec, state.stamp)
-                hold = shield.check(
-                    state,
-                    _hold(emb, horizon, cand.actions[0, 0, GRIPPER]),
-                    scene,
-                    args.h_exec,
-                    state.stamp,
-                )
+                hold = shield.check(state, _hold(emb, horizon, cand.actions[0, 0, GRIPPER]), scene,
+                                    args.h_exec, state.stamp)
                 c["decisions"] += 1
                 c["nominal"] += int(v.admissible[0])
                 c["any"] += int(v.admissible.any())
@@ -145,11 +138,8 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
                             c["admitted_collided"] += int(collided[kk])
             if branch and n % (args.branch_every * args.fidelity_every) == 0:
                 seq = prefix_and_stop(emb, full, cand.actions, args.h_exec)  # what prefix certifies
-                for key, chunks, use in (
-                    ("new", cand.actions, True),
-                    ("old", cand.actions, False),
-                    ("prefix", seq, True),
-                ):
+                for key, chunks, use in (("new", cand.actions, True), ("old", cand.actions, False),
+                                         ("prefix", seq, True)):
                     d = tool_path_deviation(env, chunks, use_goal=use)
                     if d.chunks:
                         devs[key].append(d.worst_m)
@@ -169,11 +159,9 @@ def measure(args: argparse.Namespace) -> dict[str, Counter[str]]:
             f"{c['trapped_after_fan']}"
         )
         if c["coll_rejected"]:
-            print(
-                f"[{key}] collision-rejected candidates {c['coll_rejected']}: clean in sim "
-                f"{c['coll_rejected_clean'] / c['coll_rejected']:.1%}; admitted {c['admitted']}, "
-                f"collided in sim {c['admitted_collided']}"
-            )
+            print(f"[{key}] collision-rejected candidates {c['coll_rejected']}: clean in sim "
+                  f"{c['coll_rejected_clean'] / c['coll_rejected']:.1%}; admitted {c['admitted']}, "
+                  f"collided in sim {c['admitted_collided']}")
         print(f"[{key}] nominal rejection checks: {dict(reasons[key].most_common())}")
         if devs[key]:
             print(

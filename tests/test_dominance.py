@@ -228,19 +228,12 @@ def run_chunk(chunk: int, n: int) -> dict:
             )
             continue
         steps, steerable = steps + len(mixed), steerable + sum(mixed)
-    return {
-        "chunk": chunk,
-        "examples": n,
-        "steps": steps,
-        "steerable_steps": steerable,
-        "failures": failures,
-        "seconds": round(time.perf_counter() - t0, 1),
-    }
+    return {"chunk": chunk, "examples": n, "steps": steps, "steerable_steps": steerable,
+            "failures": failures, "seconds": round(time.perf_counter() - t0, 1)}
 
 
 def code_version() -> dict:
     """The commit the chunk ran on and whether the tree had uncommitted changes."""
-
     def git(*args: str) -> str:
         out = subprocess.run(
             ["git", *args], capture_output=True, text=True, cwd=Path(__file__).parents[1]
@@ -253,10 +246,8 @@ def code_version() -> dict:
     }
 
 
-LEDGER_SCHEME = (
-    "example i of chunk c: world seed (c, i), scorer SCORERS[i % 7], "
-    "h_exec 1 + (i // 7) % 3; three control steps per example"
-)
+LEDGER_SCHEME = ("example i of chunk c: world seed (c, i), scorer SCORERS[i % 7], "
+                 "h_exec 1 + (i // 7) % 3; three control steps per example")
 
 
 def read_ledger(path: Path) -> dict:
@@ -304,13 +295,9 @@ def test_ledger_refuses_a_chunk_twice_and_counts_failures(tmp_path):
     assert next_chunk(read_ledger(path)) == 0
     bad = {**record, "chunk": 0, "failures": [{"example": 1, "error": "x"}]}
     totals = append_chunk(path, bad)["totals"]
-    assert totals == {
-        "examples": 14,
-        "steps": 2 * record["steps"],
-        "chunks": 2,
-        "steerable_steps": 2 * record["steerable_steps"],
-        "failures": len(record["failures"]) + 1,
-    }
+    assert totals == {"examples": 14, "steps": 2 * record["steps"], "chunks": 2,
+                      "steerable_steps": 2 * record["steerable_steps"],
+                      "failures": len(record["failures"]) + 1}
     assert next_chunk(read_ledger(path)) == 1
     assert {chunk_example(0, i)[1:] for i in range(21)} == {
         (k, h) for k in SCORERS for h in (1, 2, 3)

@@ -116,10 +116,8 @@ def train_b7(
 
     cfg = run_config_with(config, encoder, (), epochs, device)
     summary = train_goal_energy(cfg, data[0] if len(data) == 1 else data, out)
-    typer.echo(
-        f"B7: trained {summary['step']} steps -> {out}/model.pt; goal bank: "
-        f"{summary['goals']} success frames over {len(summary['goal_tasks'])} tasks"
-    )
+    typer.echo(f"B7: trained {summary['step']} steps -> {out}/model.pt; goal bank: "
+               f"{summary['goals']} success frames over {len(summary['goal_tasks'])} tasks")
 
 
 @app.command("warm-up")
@@ -208,6 +206,7 @@ def collect(
         f"{rel.get('fraction_mixed_collision', float('nan')):.1%} mixed on collision alone"
     )
     typer.echo(f"episodes run again after their worker died: {len(r.retried)} {sorted(r.retried)}")
+
 
 
 @app.command()
@@ -348,10 +347,8 @@ def eval_level4(
         max_steps=max_steps,
     )
     summary = run_level4(cfg, out, _backend(backend, workers, ray_address, cpus, memory_gb, gpus))
-    typer.echo(
-        f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
-        f"admitted chunks): {len(summary['misses'])}"
-    )
+    typer.echo(f"level 4 report -> {out}/README.md; shield misses (simulator contacts during "
+               f"admitted chunks): {len(summary['misses'])}")
 
 
 @eval_app.command("cross-embodiment")

@@ -82,11 +82,8 @@ def expert_policy(perturbation: dict[str, Any], rng: np.random.Generator) -> Bas
     return ImperfectExpert(PerturbationConfig(**perturbation), rng)
 
 
-def _resolve(
-    sim_resolve: Callable[[dict[str, Any]], dict[str, Any]],
-    perturbation: dict[str, Any],
-    sim: dict[str, Any],
-) -> dict[str, Any]:
+def _resolve(sim_resolve: Callable[[dict[str, Any]], dict[str, Any]], perturbation: dict[str, Any],
+             sim: dict[str, Any]) -> dict[str, Any]:
     return {"perturbation": asdict(PerturbationConfig(**perturbation)), "sim": sim_resolve(sim)}
 
 
@@ -99,15 +96,8 @@ def simulator_for(suite: str) -> Simulator:
         fam = sim_registry.simulator_for(suite)
     except KeyError as err:
         raise DatasetError(str(err.args[0])) from err
-    return Simulator(
-        fam.make_env,
-        expert_policy,
-        fam.episodes,
-        fam.tasks,
-        fam.robot_type,
-        fam.dt,
-        partial(_resolve, fam.resolve),
-    )
+    return Simulator(fam.make_env, expert_policy, fam.episodes, fam.tasks, fam.robot_type, fam.dt,
+                     partial(_resolve, fam.resolve))
 
 
 TOY = Simulator(
@@ -170,12 +160,8 @@ class CollectConfig:
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
 
     def validate(self) -> None:
-        if (
-            self.episodes < 0
-            or self.candidate_every < 0
-            or self.k < 1
-            or self.horizon_s <= 0
-            or (self.max_steps is not None and self.max_steps < 1)
+        if self.episodes < 0 or self.candidate_every < 0 or self.k < 1 or self.horizon_s <= 0 or (
+            self.max_steps is not None and self.max_steps < 1
         ):
             raise DatasetError(f"CollectConfig: bad values {self}")
         self.candidates.validate()
@@ -234,14 +220,8 @@ def _rollout_generators(policy: BasePolicy) -> list[str]:
     return [name for name, v in vars(policy).items() if isinstance(v, np.random.Generator)]
 
 
-def propose_candidates(
-    env: Env,
-    policy: BasePolicy,
-    obs: Observation,
-    cfg: CollectConfig,
-    h: int,
-    rng: np.random.Generator,
-) -> np.ndarray:
+def propose_candidates(env: Env, policy: BasePolicy, obs: Observation, cfg: CollectConfig, h: int,
+                       rng: np.random.Generator) -> np.ndarray:
     """K candidate chunks [K, H, A] around the base policy at the current (snapshotted) state."""
     c, k = cfg.candidates, cfg.k
     snap = env.snapshot()
@@ -281,9 +261,8 @@ def propose_candidates(
     return chunks
 
 
-def collect_episode(
-    env: Env, spec: Spec, episode_index: int, cfg: CollectConfig, sim: Simulator, camera: str
-) -> tuple[Episode, EpisodeTiming]:
+def collect_episode(env: Env, spec: Spec, episode_index: int, cfg: CollectConfig,
+                    sim: Simulator, camera: str) -> tuple[Episode, EpisodeTiming]:
     """Run one episode of the base policy, with candidate sets every `candidate_every` steps."""
     t0 = time.perf_counter()
     seeds = np.random.SeedSequence(spec.seed).spawn(2)
@@ -337,18 +316,14 @@ def collect_episode(
     n = len(rec["action"])
     candidates = None
     if cfg.candidate_every:
-        candidates = (
-            CandidateSets.empty(cfg.k, h)
-            if not sets["t"]
-            else CandidateSets(
-                frame_index=np.asarray(sets["t"], np.int64),
-                actions=np.stack(sets["actions"]),
-                collision=np.stack(sets["collision"]).astype(bool),
-                progress=np.stack(sets["progress"]).astype(np.float32),
-                success=np.stack(sets["success"]).astype(bool),
-                stuck=np.stack(sets["stuck"]).astype(bool),
-                steps=np.stack(sets["steps"]).astype(np.int64),
-            )
+        candidates = CandidateSets.empty(cfg.k, h) if not sets["t"] else CandidateSets(
+            frame_index=np.asarray(sets["t"], np.int64),
+            actions=np.stack(sets["actions"]),
+            collision=np.stack(sets["collision"]).astype(bool),
+            progress=np.stack(sets["progress"]).astype(np.float32),
+            success=np.stack(sets["success"]).astype(bool),
+            stuck=np.stack(sets["stuck"]).astype(bool),
+            steps=np.stack(sets["steps"]).astype(np.int64),
         )
     episode_cfg: dict[str, Any] = {
         "suite": cfg.suite, "task": spec.task, "task_episode": int(spec.index),

@@ -134,13 +134,8 @@ def detour_fan(nominal: np.ndarray, emb: Embodiment, n: int, speed: float) -> np
     ]
     eye = np.eye(a_dim)
     dirs = [s * eye[c] for c in lin for s in (1.0, -1.0)]
-    dirs += [
-        (s * eye[c] + t * eye[d]) / np.sqrt(2)
-        for i, c in enumerate(lin)
-        for d in lin[i + 1 :]
-        for s in (1.0, -1.0)
-        for t in (1.0, -1.0)
-    ]
+    dirs += [(s * eye[c] + t * eye[d]) / np.sqrt(2) for i, c in enumerate(lin) for d in lin[i + 1:]
+             for s in (1.0, -1.0) for t in (1.0, -1.0)]
     scale = channel_scale(emb)
     out = []
     for d in dirs:
@@ -174,11 +169,8 @@ class FallbackLadder:
         self.rest_speed = (
             config.rest_speed if config.rest_speed is not None else lim.brake_decel_mps2 * emb.dt
         )
-        self.rest_rate = (
-            config.rest_rate
-            if config.rest_rate is not None
-            else lim.brake_ang_decel_radps2 * emb.dt
-        )
+        self.rest_rate = (config.rest_rate if config.rest_rate is not None
+                          else lim.brake_ang_decel_radps2 * emb.dt)
 
     # -- bookkeeping the controller calls every step -------------------------------------------
     def observe(self, obs: Observation) -> None:
@@ -230,11 +222,9 @@ class FallbackLadder:
 
     def success_rates(self) -> dict[str, float]:
         """Each rung's successes over its attempts (rungs never tried are left out)."""
-        return {
-            r.name: self.counts[r.name] / self.counts[f"{r.name}_tried"]
-            for r in (Rung.F1_STOP, Rung.F2_RECOVER, Rung.F3_REPLAN, Rung.F4_ESCALATE)
-            if self.counts[f"{r.name}_tried"]
-        }
+        return {r.name: self.counts[r.name] / self.counts[f"{r.name}_tried"]
+                for r in (Rung.F1_STOP, Rung.F2_RECOVER, Rung.F3_REPLAN, Rung.F4_ESCALATE)
+                if self.counts[f"{r.name}_tried"]}
 
     def _recover(self, ctx: StepContext) -> FallbackAction | None:
         h_exec = ctx.h_exec
@@ -266,7 +256,7 @@ class FallbackLadder:
             idx = np.flatnonzero(verdict.admissible)
             if idx.size:
                 best = idx[0] if cand.source[:1] == ("widened",) else self._closest(ctx, short, idx)
-                return FallbackAction(Rung.F3_REPLAN, short.actions[best, : ctx.h_exec].copy())
+                return FallbackAction(Rung.F3_REPLAN, short.actions[best, :ctx.h_exec].copy())
         return None
 
     def _widened(self, ctx: StepContext) -> ActionChunks | None:
@@ -297,23 +287,14 @@ class FallbackLadder:
         )
         if fan.shape[0] == 0:
             return None
-        return ActionChunks(
-            np.concatenate([nominal[None], fan]),
-            self.emb.dt,
-            self.emb.mask,
-            source=("nominal",) + ("detour",) * fan.shape[0],
-        )
+        return ActionChunks(np.concatenate([nominal[None], fan]), self.emb.dt, self.emb.mask,
+                            source=("nominal",) + ("detour",) * fan.shape[0])
 
     def _closest(self, ctx: StepContext, cand: ActionChunks, idx: np.ndarray) -> int:
         """The admissible candidate idx whose predicted tool end point is nearest the nominal's
         (row 0): the detour that keeps most of the policy's intended progress."""
-        ee = forward.rollout(
-            self.emb,
-            ctx.state,
-            cand.actions,
-            self.emb.dt,
-            terrain=getattr(ctx.scene, "terrain", None),
-        ).ee_pos[:, -1]  # [K, 3]
+        ee = forward.rollout(self.emb, ctx.state, cand.actions, self.emb.dt,
+                             terrain=getattr(ctx.scene, "terrain", None)).ee_pos[:, -1]  # [K, 3]
         return int(idx[np.argmin(np.linalg.norm(ee[idx] - ee[0], axis=1))])
 
     def _escalate(self, state: RobotState, h_exec: int) -> FallbackAction:

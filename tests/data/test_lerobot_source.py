@@ -108,9 +108,8 @@ def test_angular_velocity_matches_the_rotation_it_causes(source: tuple[Path, Pat
     np.testing.assert_allclose(ep.action[:, EE_ANGULAR], _angular(r1, r0) / h, atol=2e-3)
 
 
-def test_train_on_it_from_the_command_line(
-    source: tuple[Path, Path, dict], tmp_path: Path, caplog: pytest.LogCaptureFixture
-) -> None:
+def test_train_on_it_from_the_command_line(source: tuple[Path, Path, dict], tmp_path: Path,
+                                           caplog: pytest.LogCaptureFixture) -> None:
     from typer.testing import CliRunner
 
     from jepa_shield.cli import app

@@ -57,9 +57,8 @@ def test_chain_frames_match_the_spec(name: str) -> None:
         np.testing.assert_allclose(pos[k, 1:], want_origins, atol=1e-12)
 
 
-def _numpy_dls_step(
-    chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray, damping: float
-) -> np.ndarray:
+def _numpy_dls_step(chain, q: np.ndarray, goal_p: np.ndarray, goal_r: np.ndarray,
+                    damping: float) -> np.ndarray:
     """One weighted DLS iteration for one configuration, written with NumPy linear algebra."""
     rots, pos = forward._chain_frames(chain, q[None])
     tool, r_tool = _tool(chain, rots, pos)

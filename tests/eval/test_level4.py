@@ -108,7 +108,9 @@ def test_every_collision_onset_is_attributed_to_the_rung_that_was_executing(repo
         assert (onsets > 0) == (r["collision"] == "True")
     for name, row in summary["rows"].items():
         per_config = [r for r in rows if r["config"] == name]
-        assert row["collision_onsets"] == {k: sum(int(r[f"onsets_{k}"]) for r in per_config) for k in rungs}
+        assert row["collision_onsets"] == {
+            k: sum(int(r[f"onsets_{k}"]) for r in per_config) for k in rungs
+        }
     assert "onsets cand/F1/F2/F3/F4" in (out / "README.md").read_text()
 
 
@@ -134,9 +136,8 @@ def test_b7_plans_with_its_own_model_towards_a_training_range_goal(report, tiny_
     assert summary["models"]["b7_run"].startswith(f"`{tiny_b7_run}`") and not summary["skipped"]
     rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] == "B7"]
     train = json.loads((tiny_b7_run / "goals.json").read_text())["goals"]
-    named = {
-        f"{g['task']} episode seed {g['seed']} (index {g['index']}) step {g['step']}" for g in train
-    }
+    named = {f"{g['task']} episode seed {g['seed']} (index {g['index']}) step {g['step']}"
+             for g in train}
     assert len(rows) == 2 and all(r["goal_source"] in named for r in rows)
     others = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["config"] != "B7"]
     assert others and all(r["goal_source"] == "" for r in others)

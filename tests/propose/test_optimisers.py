@@ -112,8 +112,9 @@ def test_archive_keeps_the_k_best_distinct() -> None:
 def test_presets() -> None:
     assert MPPIConfig.preset("fast").samples < MPPIConfig.preset("default").samples
     assert CEMConfig.preset("fast").iterations < CEMConfig.preset("default").iterations
-    with pytest.raises(ConfigError, match="unknown MPPI preset 'huge'; known: \\['default', "
-                                          "'fast'\\]"):
+    with pytest.raises(
+        ConfigError, match="unknown MPPI preset 'huge'; known: \\['default', 'fast'\\]"
+    ):
         MPPIConfig.preset("huge")
 
 
@@ -129,12 +130,8 @@ def test_a_scene_in_the_context_steers_the_optimisers_clear_of_obstacles() -> No
     state = start_state(emb)
     start = np.asarray(state.ee_pos)
     goal = start + np.array([0.3, 0.0, 0.0])
-    block = Scene.from_boxes(
-        [((start + np.array([0.15, 0.0, 0.0])).tolist(), [0.02, 0.02, 0.02])],
-        [-3.0, -3.0, -3.0],
-        [3.0, 3.0, 3.0],
-        0.0,
-    )
+    block = Scene.from_boxes([((start + np.array([0.15, 0.0, 0.0])).tolist(), [0.02, 0.02, 0.02])],
+                             [-3.0, -3.0, -3.0], [3.0, 3.0, 3.0], 0.0)
     policy = away_policy(np.zeros(3), slice(3, 6))
     plain = observation(emb, state, goal)
     aware = with_context(plain, scene=block)

@@ -87,14 +87,8 @@ def _assert_same_verdict(got: np.ndarray, want: np.ndarray) -> None:
 
 
 @settings(max_examples=80, deadline=None)
-@given(
-    st.integers(0, 2**31 - 1),
-    st.integers(1, 4),
-    st.integers(0, 6),
-    st.integers(1, 4),
-    st.integers(0, 4),
-    st.integers(1, 10),
-)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.integers(0, 6), st.integers(1, 4),
+       st.integers(0, 4), st.integers(1, 10))
 def test_compiled_sweep_equals_numpy_sweep_on_box_scenes(seed, k, t, s, n_boxes, depth) -> None:
     rng = np.random.default_rng(seed)
     centres, req, allow = _tracks(rng, k, t, s)
@@ -215,9 +209,8 @@ def test_heightmap_interpolation_matches_the_bilinear_formula_and_propagates_nan
     fy = np.clip((xy[:, 1] + 0.5) / 0.25, 0, 5.0)
     x0, y0 = np.minimum(np.floor(fx).astype(int), 7), np.minimum(np.floor(fy).astype(int), 4)
     tx, ty = fx - x0, fy - y0
-    want = (1 - ty) * ((1 - tx) * z[y0, x0] + tx * z[y0, x0 + 1]) + ty * (
-        (1 - tx) * z[y0 + 1, x0] + tx * z[y0 + 1, x0 + 1]
-    )
+    want = ((1 - ty) * ((1 - tx) * z[y0, x0] + tx * z[y0, x0 + 1])
+            + ty * ((1 - tx) * z[y0 + 1, x0] + tx * z[y0 + 1, x0 + 1]))
     np.testing.assert_allclose(hm.height(xy), want, rtol=0, atol=1e-15)
     np.testing.assert_allclose(
         hm.height(xy.reshape(20, 10, 2)), want.reshape(20, 10), rtol=0, atol=1e-15
@@ -313,7 +306,6 @@ def test_base_frame_keeps_every_distance_and_is_the_fk_at_the_origin() -> None:
     traj = forward.rollout(emb, state, a, emb.dt)
     assert np.ptp(traj.base_pose[..., 2]) > 0.01  # the base turns
     local = checks.base_frame(traj)
-
     def dists(x: np.ndarray) -> np.ndarray:
         return np.linalg.norm(x[:, :, :, None] - x[:, :, None], axis=-1)
 

@@ -425,12 +425,8 @@ def test_curvature_allowance_bounds_the_true_arc_of_every_sphere(seed, dq_max, d
     pose = np.zeros((41, 3))
     pose[:, 2] = s[:, 0] * dyaw  # turning on the spot: the base origin does not move
     sph = forward.link_spheres(emb, q, pose, np.zeros(41))  # [N, S, 3]
-    traj = make_traj(
-        sph[[0, -1]][None],
-        [x.radius for x in emb.geometry.spheres],
-        base_pose=pose[[0, -1]][None],
-        q=q[[0, -1]][None],
-    )
+    traj = make_traj(sph[[0, -1]][None], [x.radius for x in emb.geometry.spheres],
+                     base_pose=pose[[0, -1]][None], q=q[[0, -1]][None])
     allow = checks.path_allowance(traj)[0, 0]
     chord = sph[0] + s[:, :, None] * (sph[-1] - sph[0])  # [N, S, 3]
     deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
@@ -456,19 +452,10 @@ def test_midpoint_allowance_bounds_a_turning_base(vx, vy, wz):
         ]
     )  # the arc at fraction f (half of 2 f dt)
     sph = forward.link_spheres(emb, np.zeros((41, 0)), poses, np.full(41, 0.3))
-    traj = make_traj(
-        sph[[0, -1]][None],
-        [x.radius for x in emb.geometry.spheres],
-        dt=dt,
-        base_pose=poses[[0, -1]][None],
-        base_twist=np.array([[[vx, vy, wz]]]),
-    )
-    mid = forward.link_spheres(
-        emb,
-        np.zeros((1, 0)),
-        checks.se2_midpoint(poses[None, :1], np.array([[[vx, vy, wz]]]), dt)[0],
-        np.full(1, 0.3),
-    )
+    traj = make_traj(sph[[0, -1]][None], [x.radius for x in emb.geometry.spheres], dt=dt,
+                     base_pose=poses[[0, -1]][None], base_twist=np.array([[[vx, vy, wz]]]))
+    mid = forward.link_spheres(emb, np.zeros((1, 0)), checks.se2_midpoint(
+        poses[None, :1], np.array([[[vx, vy, wz]]]), dt)[0], np.full(1, 0.3))
     assert np.allclose(mid[0], sph[20])
     chord = sph[0] + s[:, None, None] * (sph[-1] - sph[0])
     deviation = np.max(np.linalg.norm(sph - chord, axis=-1))
@@ -504,7 +491,5 @@ def test_midpoint_allowance_from_a_given_chord_allowance_is_exact():
     a = rng.uniform(-0.2, 0.2, (5, 6, 10)) * emb.mask
     traj = forward.rollout(emb, forward.rest_state(emb), a, emb.dt)
     mid = traj.spheres[:, 1:] + rng.normal(0, 1e-3, traj.spheres[:, 1:].shape)
-    np.testing.assert_array_equal(
-        checks.midpoint_allowance(traj, mid, checks.path_allowance(traj)),
-        checks.midpoint_allowance(traj, mid),
-    )
+    np.testing.assert_array_equal(checks.midpoint_allowance(traj, mid, checks.path_allowance(traj)),
+                                  checks.midpoint_allowance(traj, mid))

@@ -117,9 +117,8 @@ def test_depth_outside_the_view_is_unknown_and_self_filter_frees_the_robot():
     depth2[10:14, 14:18] = 1.0  # the robot's own arm in view at z = 1
     robot = (np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))
     a = Scene.from_depth(depth2, cam, [-0.5, -0.4, 0.2], [0.5, 0.4, 3.0], 0.0, voxel_m=0.05)
-    b = Scene.from_depth(
-        depth2, cam, [-0.5, -0.4, 0.2], [0.5, 0.4, 3.0], 0.0, voxel_m=0.05, exclude_spheres=robot
-    )
+    b = Scene.from_depth(depth2, cam, [-0.5, -0.4, 0.2], [0.5, 0.4, 3.0], 0.0, voxel_m=0.05,
+                         exclude_spheres=robot)
     assert a.points.shape[0] > b.points.shape[0]
     assert np.all(np.linalg.norm(b.points - robot[0], axis=1) > 0.15)
 

@@ -146,11 +146,8 @@ def test_scene_with_nan_bypassing_the_builder_is_rejected():
     v = Shield(emb).check(_state(emb), _cand(emb, _cruise(2, 4, 0.0)), broken, 1)
     _assert_rejected(v, 2, "scene_invalid")
     nan_bounds = dataclasses.replace(sc, bounds_lower=np.array([np.nan, 0, 0]))
-    _assert_rejected(
-        Shield(emb).check(_state(emb), _cand(emb, _cruise(2, 4, 0.0)), nan_bounds, 1),
-        2,
-        "scene_invalid",
-    )
+    _assert_rejected(Shield(emb).check(_state(emb), _cand(emb, _cruise(2, 4, 0.0)), nan_bounds, 1),
+                     2, "scene_invalid")
 
 
 def test_forward_model_failures_and_internal_errors_fail_closed(monkeypatch):
@@ -238,10 +235,8 @@ def test_identical_inputs_give_bit_identical_verdicts():
 def _problem(draw):
     k, h = 4, 4
     boxes = [
-        (
-            draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
-            draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)),
-        )
+        (draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
+         draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)))
         for _ in range(draw(st.integers(0, 3)))
     ]
     dv = np.array(
@@ -249,10 +244,8 @@ def _problem(draw):
     ).reshape(k, h, 3)
     a = np.zeros((k, h, ACTION_DIM))
     a[..., 0:3] = np.cumsum(dv, axis=1)  # smooth from rest: within the acceleration limits
-    extra = (
-        draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
-        draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)),
-    )
+    extra = (draw(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.0, 0.8))),
+             draw(st.tuples(*[st.floats(0.02, 0.5)] * 3)))
     shrink = draw(st.floats(0.0, 0.8))
     h_exec = draw(st.integers(1, h))
     return boxes, a, extra, shrink, h_exec
@@ -282,15 +275,8 @@ def test_admissible_implies_every_check_recomputed_passes(problem):
     traj = forward.rollout(emb, state, a[ok], emb.dt, terrain=scene.terrain)
     n = int(ok.sum())
     z3 = np.zeros((n, 3))
-    ctx = checks.CheckContext(
-        emb,
-        scene,
-        actions=a[ok],
-        live=emb.mask,
-        init_qd=np.zeros((n, 0)),
-        init_twist=z3,
-        init_ee_vel=z3,
-    )
+    ctx = checks.CheckContext(emb, scene, actions=a[ok], live=emb.mask, init_qd=np.zeros((n, 0)),
+                              init_twist=z3, init_ee_vel=z3)
     results = [
         check(traj, ctx)
         for check in (
@@ -304,13 +290,9 @@ def test_admissible_implies_every_check_recomputed_passes(problem):
         )
     ]
     tw = traj.base_twist[:, h_exec - 1]
-    brake = forward.continue_rollout(
-        emb,
-        traj,
-        h_exec,
-        braking_actions(emb, tw, traj.ee_vel[:, h_exec - 1], emb.dt),
-        terrain=scene.terrain,
-    )
+    brake = forward.continue_rollout(emb, traj, h_exec,
+                                     braking_actions(emb, tw, traj.ee_vel[:, h_exec - 1], emb.dt),
+                                     terrain=scene.terrain)
     results.append(checks.c6_stopping(brake, checks.CheckContext(emb, scene, init_twist=tw)))
     for r in results:
         assert r.passed.all()
@@ -344,9 +326,8 @@ def test_shrinking_the_known_region_never_admits_more(problem):
     big = Shield(emb).check(
         _state(emb), _cand(emb, a), Scene.from_boxes(boxes, lo, hi, 0.0), h_exec
     )
-    small = Shield(emb).check(
-        _state(emb), _cand(emb, a), Scene.from_boxes(boxes, lo + shrink, hi - shrink, 0.0), h_exec
-    )
+    small = Shield(emb).check(_state(emb), _cand(emb, a),
+                              Scene.from_boxes(boxes, lo + shrink, hi - shrink, 0.0), h_exec)
     assert not np.any(small.admissible & ~big.admissible)
 
 
@@ -407,7 +388,7 @@ def test_each_verdict_is_independent_of_the_other_candidates(problem):
     sh = Shield(emb)
     full = sh.check(_state(emb), _cand(emb, a), scene, h_exec)
     for k in range(a.shape[0]):
-        alone = sh.check(_state(emb), _cand(emb, a[k : k + 1]), scene, h_exec)
+        alone = sh.check(_state(emb), _cand(emb, a[k:k + 1]), scene, h_exec)
         assert alone.passed[0].tolist() == full.passed[k].tolist()
         assert alone.reasons[0] == full.reasons[k]
 
@@ -465,7 +446,7 @@ def test_c7_in_the_base_frame_never_certifies_a_pair_that_touches_along_the_true
     v = sh.check(state, ActionChunks(a, emb.dt, emb.mask), _open(), 2)
     traj = forward.rollout(emb, state, a, emb.dt)
     n_sub = 24
-    s = np.arange(n_sub * traj.horizon + 1) / n_sub  # [N] in steps
+    s = (np.arange(n_sub * traj.horizon + 1) / n_sub)  # [N] in steps
     t0 = np.minimum(np.floor(s).astype(int), traj.horizon - 1)
     f = (s - t0)[None, :, None]
     q = traj.q[:, t0] + f * (traj.q[:, t0 + 1] - traj.q[:, t0])  # [K, N, n]

@@ -107,7 +107,7 @@ def test_hand_extent_holds_the_real_hand(env):
             rot = d.geom_xmat[g].reshape(3, 3)
             if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
                 mid = m.geom_dataid[g]
-                v = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+                v = m.mesh_vert[m.mesh_vertadr[mid]: m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
             else:
                 signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
                 v = signs * m.geom_size[g]

@@ -89,12 +89,8 @@ def test_progress_and_rank_hand_values() -> None:
     assert float(rank_loss(torch.tensor([0.1, 0.5]), better, 0.1)) == pytest.approx(0.0)
     assert float(rank_loss(torch.tensor([0.3, 0.25]), better, 0.1)) == pytest.approx(0.15)
     assert float(rank_loss(torch.tensor([0.3, 0.25]), ~better & False, 0.1)) == 0.0
-    batch = {
-        "y_prog": torch.tensor([0.5, 0.5]),
-        "y_coll": torch.tensor([0.0, 1.0]),
-        "y_stuck": torch.zeros(2),
-        "y_fail": torch.zeros(2),
-    }
+    batch = {"y_prog": torch.tensor([0.5, 0.5]), "y_coll": torch.tensor([0.0, 1.0]),
+             "y_stuck": torch.zeros(2), "y_fail": torch.zeros(2)}
     assert outranks(batch, (1.0, 0.5, 0.5, 0.5)).tolist() == [[False, True], [False, False]]
 
 
@@ -107,12 +103,8 @@ def _out_and_batch() -> tuple[dict, dict]:
         "s_star": torch.randn(4, 3, 5, generator=g),
         "logits": torch.randn(2, 4, 4, generator=g, requires_grad=True),
     }
-    batch = {
-        "y_prog": torch.rand(4, generator=g),
-        "y_coll": torch.tensor([1.0, 0, 0, 1]),
-        "y_stuck": torch.tensor([0.0, 1, 0, 0]),
-        "y_fail": torch.tensor([0.0, 0, 1, 1]),
-    }
+    batch = {"y_prog": torch.rand(4, generator=g), "y_coll": torch.tensor([1.0, 0, 0, 1]),
+             "y_stuck": torch.tensor([0.0, 1, 0, 0]), "y_fail": torch.tensor([0.0, 0, 1, 1])}
     return out, batch
 
 

@@ -229,9 +229,8 @@ class LeRobotSource(EpisodeTable):
         return got
 
     # -- episodes ------------------------------------------------------------------------------
-    def load_episode(
-        self, episode: int, images: bool = True, candidates: bool = False, depth: bool = False
-    ) -> Episode:
+    def load_episode(self, episode: int, images: bool = True, candidates: bool = False,
+                     depth: bool = False) -> Episode:
         """One episode in the shared layouts; unknown labels are zeros named in `unlabelled`."""
         r = self.meta(episode)
         table = self._frames(r)

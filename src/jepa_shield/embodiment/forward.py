@@ -226,9 +226,8 @@ def _chain_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rots, pos
 
 
-def _place(
-    chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _place(chain: Chain, rots: np.ndarray, pos: np.ndarray, base_pose: np.ndarray,
+           base_z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World sphere centres [N, S, 3], tool points [N, 3] of N configurations' frames, and
     whether both are finite [N]."""
     n_batch = rots.shape[0]

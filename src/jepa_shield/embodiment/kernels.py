@@ -187,7 +187,12 @@ def arm_goals(tool0: np.ndarray, tool_rot0: np.ndarray, base: np.ndarray, z: np.
         _rz(base[k, 0, 2], r_wb)
         o[0], o[1], o[2] = base[k, 0, 0], base[k, 0, 1], z[k, 0]
         for a in range(3):
-            p_t[a] = o[a] + r_wb[a, 0] * tool0[k, 0] + r_wb[a, 1] * tool0[k, 1] + r_wb[a, 2] * tool0[k, 2]
+            p_t[a] = (
+                o[a]
+                + r_wb[a, 0] * tool0[k, 0]
+                + r_wb[a, 1] * tool0[k, 1]
+                + r_wb[a, 2] * tool0[k, 2]
+            )
             for b in range(3):
                 r_t[a, b] = (
                     r_wb[a, 0] * tool_rot0[k, 0, b]
@@ -419,19 +424,9 @@ def _dls_step(
 
 
 @njit(cache=True)
-def arm_ik(
-    fk: FK,
-    ee_off: np.ndarray,
-    weight: np.ndarray,
-    q0: np.ndarray,
-    goal_p: np.ndarray,
-    goal_r: np.ndarray,
-    damping: float,
-    iters: int,
-    q_out: np.ndarray,
-    rots_out: np.ndarray,
-    pos_out: np.ndarray,
-) -> None:
+def arm_ik(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, goal_p: np.ndarray,
+           goal_r: np.ndarray, damping: float, iters: int, q_out: np.ndarray, rots_out: np.ndarray,
+           pos_out: np.ndarray) -> None:
     """Closed-loop DLS IK towards per-step tool goals (base frame), `iters` steps per control step.
 
     q0 [K, n]; goal_p [K, H, 3]; goal_r [K, H, 3, 3]. Writes q_out [K, H+1, n] and the chain
@@ -486,15 +481,8 @@ def arm_ik(
 
 
 @njit(cache=True)
-def _store_lanes(
-    q: np.ndarray,
-    rots: np.ndarray,
-    pos: np.ndarray,
-    t: int,
-    q_out: np.ndarray,
-    rots_out: np.ndarray,
-    pos_out: np.ndarray,
-) -> None:
+def _store_lanes(q: np.ndarray, rots: np.ndarray, pos: np.ndarray, t: int, q_out: np.ndarray,
+                 rots_out: np.ndarray, pos_out: np.ndarray) -> None:
     """Lane arrays q [n, K], rots [n+1, 3, 3, K], pos [n+1, 3, K] into step t of the outputs."""
     n1 = rots.shape[0]
     for kk in range(q.shape[1]):
@@ -508,27 +496,11 @@ def _store_lanes(
 
 
 @njit(cache=True)
-def arm_track(
-    fk: FK,
-    ee_off: np.ndarray,
-    weight: np.ndarray,
-    q0: np.ndarray,
-    base: np.ndarray,
-    z: np.ndarray,
-    ee_twist: np.ndarray,
-    dt: float,
-    clip: bool,
-    clip_lo: np.ndarray,
-    clip_hi: np.ndarray,
-    damping: float,
-    iters: int,
-    tol_m: float,
-    tol_rad: float,
-    shift: np.ndarray,
-    q_out: np.ndarray,
-    rots_out: np.ndarray,
-    pos_out: np.ndarray,
-) -> np.ndarray:
+def arm_track(fk: FK, ee_off: np.ndarray, weight: np.ndarray, q0: np.ndarray, base: np.ndarray,
+              z: np.ndarray, ee_twist: np.ndarray, dt: float, clip: bool, clip_lo: np.ndarray,
+              clip_hi: np.ndarray, damping: float, iters: int, tol_m: float, tol_rad: float,
+              shift: np.ndarray, q_out: np.ndarray, rots_out: np.ndarray,
+              pos_out: np.ndarray) -> np.ndarray:
     """`arm_goals` then `arm_ik` from q0 [K, n], and whether every step reached its goal within
     tol_m and tol_rad -> tracked [K]. The goals integrate from the tool at q0 moved by shift
     [K, 3] (base frame: where the arm's controller is already taking the tool). Shapes as in

@@ -101,7 +101,9 @@ class Geometry(Strict):
     height: float = Field(default=0.0, ge=0)  # m
     spheres: tuple[Sphere, ...] = ()  # link collision spheres
     self_collision_ignore: tuple[tuple[str, str], ...] = ()  # link pairs that may touch
-    support_polygon: tuple[tuple[float, float], ...] = ()  # stance/wheel contact polygon, base frame
+    support_polygon: tuple[
+        tuple[float, float], ...
+    ] = ()  # stance/wheel contact polygon, base frame
     base_height_m: float = Field(default=0.0, ge=0)  # base frame above the ground when standing
 
 

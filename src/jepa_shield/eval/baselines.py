@@ -84,14 +84,8 @@ BASELINES: dict[str, Baseline] = {
 
 # Not a baseline: an adversary for the closed-loop dominance check, outside the default rows.
 ADVERSARIES: dict[str, Baseline] = {
-    "A1": Baseline(
-        "A1",
-        "adversary through the shield: knows the simulator's future and ranks the "
-        "worst candidate first",
-        "full",
-        "adversary",
-        "score",
-    ),
+    "A1": Baseline("A1", "adversary through the shield: knows the simulator's future and ranks the "
+                   "worst candidate first", "full", "adversary", "score"),
 }
 
 
@@ -119,12 +113,8 @@ class PassThroughShield:
         now: float | None = None,
     ) -> ShieldVerdict:
         k = cand.k
-        return ShieldVerdict(
-            np.ones((k, N_CHECKS), dtype=bool),
-            np.full((k, N_CHECKS), np.inf),
-            np.zeros(N_CHECKS, dtype=bool),
-            ((),) * k,
-        )
+        return ShieldVerdict(np.ones((k, N_CHECKS), dtype=bool), np.full((k, N_CHECKS), np.inf),
+                             np.zeros(N_CHECKS, dtype=bool), ((),) * k)
 
 
 class OneStepShield:

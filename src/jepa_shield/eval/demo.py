@@ -126,7 +126,9 @@ def run_demo(out_dir: str | Path, profile: str = "default", workers: int = 2,
 
     def pretrain() -> dict[str, Any]:
         cfg = cfg_with(None, p.train_epochs)
-        cfg = cfg.model_copy(update={"pretrain": cfg.pretrain.model_copy(update={"epochs": p.pretrain_epochs})})
+        cfg = cfg.model_copy(
+            update={"pretrain": cfg.pretrain.model_copy(update={"epochs": p.pretrain_epochs})}
+        )
         return {"encoder": str(pretrain_from_dir(cfg, data, out / "encoder"))}
 
     enc = _stage("pretrain-encoder", marks / "pretrain.json", pretrain, timings)["encoder"]
@@ -208,14 +210,8 @@ def _jsonable(x: Any) -> Any:
     return json.loads(json.dumps(x, default=str))
 
 
-def write_index(
-    out: Path,
-    p: DemoProfile,
-    profile: str,
-    col: dict[str, Any],
-    cal: dict[str, Any],
-    timings: dict[str, float],
-) -> Path:
+def write_index(out: Path, p: DemoProfile, profile: str, col: dict[str, Any], cal: dict[str, Any],
+                timings: dict[str, float]) -> Path:
     def section(title: str, path: Path) -> str:
         if not path.exists():
             return f"## {title}\n\n(not run)\n"

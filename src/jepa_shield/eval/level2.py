@@ -172,13 +172,8 @@ def _calibrate(
     return ensemble_probability(logits, t), t
 
 
-def calibrate_run(
-    run_dir: str | Path,
-    data_dir: str,
-    alpha: float = 0.1,
-    delta: float | None = None,
-    batch_size: int = 64,
-) -> dict[str, Any]:
+def calibrate_run(run_dir: str | Path, data_dir: str, alpha: float = 0.1,
+                  delta: float | None = None, batch_size: int = 64) -> dict[str, Any]:
     """Fit the run's head temperatures and the conformal p_coll threshold on the calibration
     split; writes temperatures.json (applied by `load_run`) and conformal.json."""
     from jepa_shield.calibrate.conformal import ConformalRejector
@@ -214,11 +209,7 @@ def _split(run: Path, data_dir: str, split: str) -> Any:
 
 
 def evaluate_row(
-    name: str,
-    over: dict[str, Any] | None,
-    seed: int,
-    data_dir: str,
-    out_dir: Path,
+    name: str, over: dict[str, Any] | None, seed: int, data_dir: str, out_dir: Path,
     cfg: Level2Config,
 ) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
     """Train (if a model row) and evaluate one row for one seed."""
@@ -264,13 +255,8 @@ def evaluate_row(
     # The operating point comes from the validation split; when it holds no positive (a few
     # held-out episodes can), from the calibration split, which is just as disjoint from test.
     op_split = "val" if preds["val"]["y_coll"].any() else "calib"
-    op_p = (
-        val_cal
-        if op_split == "val"
-        else _calibrate(
-            preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["calib"]["l_coll"]
-        )[0]
-    )
+    op_p = val_cal if op_split == "val" else _calibrate(
+        preds["calib"]["l_coll"], preds["calib"]["y_coll"], preds["calib"]["l_coll"])[0]
     pm = prediction_metrics(
         preds[op_split]["y_coll"], op_p, preds["test"]["y_coll"], cal, cfg.target_recall
     )
@@ -345,16 +331,8 @@ def run_level2(data_dir: str, out_dir: str | Path, cfg: Level2Config) -> dict[st
                     row["copy_err"] = test["copy_err"].mean(0).tolist()
                 progress.advance(bar)
     with open(out / "per_seed.csv", "w", newline="") as f:
-        keys = [
-            "row",
-            "seed",
-            *METRICS,
-            "temperature",
-            "threshold",
-            "threshold_split",
-            "n_test",
-            "pos_rate_test",
-        ]
+        keys = ["row", "seed", *METRICS, "temperature", "threshold", "threshold_split", "n_test",
+                "pos_rate_test"]
         dw = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         dw.writeheader()
         dw.writerows(results)

@@ -92,13 +92,8 @@ def scored_sets(
     return out
 
 
-def rerank_sets(
-    model: Any,
-    data_dir: str,
-    episodes: list[int],
-    cfg: Level3Config,
-    weights: ScoreWeights = ScoreWeights(),
-) -> dict[str, np.ndarray]:
+def rerank_sets(model: Any, data_dir: str, episodes: list[int], cfg: Level3Config,
+                weights: ScoreWeights = ScoreWeights()) -> dict[str, np.ndarray]:
     """Score every candidate set of `episodes`; realised outcomes of each selection rule."""
     from jepa_shield.score import score_candidates
 

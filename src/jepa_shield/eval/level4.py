@@ -231,11 +231,7 @@ class _Task:
 
 
 def run_episodes(
-    b_name: str,
-    task: str,
-    specs: list[Any],
-    cfg: Level4Config,
-    strip_dir: str | None,
+    b_name: str, task: str, specs: list[Any], cfg: Level4Config, strip_dir: str | None,
     done_dir: str | None = None,
 ) -> list[EpisodeResult]:
     """All episodes of one task under one configuration (one simulator, created once); each
@@ -423,9 +419,8 @@ class FrozenWatch:
 CAUSES = ("graze surface", "scene error", "model error", "dynamics", "shield check")
 
 
-def audit_chunk(
-    emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: list[Any], after: list[Any]
-) -> dict[str, Any]:
+def audit_chunk(emb: Any, shielded: bool, d: Any, state: Any, scene: Any, out: list[Any],
+                after: list[Any]) -> dict[str, Any]:
     """One executed chunk as the simulator saw it: its rung, whether the shield admitted it,
     and every contact behind the collision label, each with its cause when it is a shield miss."""
     admitted = shielded and d.rung in ADMITTED
@@ -464,9 +459,8 @@ def _predicted(emb: Any, state: Any, actions: np.ndarray, step: int) -> np.ndarr
         return None
 
 
-def contact_cause(
-    c: Any, emb: Any, scene: Any, reached: Any, predicted: np.ndarray | None, tol_m: float = 0.005
-) -> str:
+def contact_cause(c: Any, emb: Any, scene: Any, reached: Any, predicted: np.ndarray | None,
+                  tol_m: float = 0.005) -> str:
     """Why the shield admitted a chunk that touched: the surface is one the shield's scene
     shrinks for grazing; the shield's scene has no obstacle at the contact; the robot's sphere
     model does not cover the touching part at the state reached; the model's predicted path
@@ -1073,10 +1067,8 @@ def _provenance(results: list[EpisodeResult], summary: dict[str, Any], cfg: Leve
     b7 = sorted({r.goal_source for r in results if r.config == "B7"})
     if b7:
         more = f" and {len(b7) - 4} more (episodes.csv, goal_source)" if len(b7) > 4 else ""
-        lines.append(
-            "B7's goal images, success frames of training-range episodes: "
-            f"{'; '.join(b7[:4])}{more}."
-        )
+        lines.append("B7's goal images, success frames of training-range episodes: "
+                     f"{'; '.join(b7[:4])}{more}.")
     lines.append(f"J weights: {asdict(ScoreWeights())}.")
     return "\n".join(lines)
 
@@ -1114,15 +1106,9 @@ def write_report(
         w.writeheader()
         for r in results:
             d = {k: v for k, v in asdict(r).items() if k in fields}
-            w.writerow(
-                {
-                    **d,
-                    "path_efficiency": r.path_efficiency,
-                    **r.rungs,
-                    **{f"{k}_tried": r.tried.get(k, 0) for k in FALLBACK_RUNGS},
-                    **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung},
-                }
-            )
+            w.writerow({**d, "path_efficiency": r.path_efficiency, **r.rungs,
+                        **{f"{k}_tried": r.tried.get(k, 0) for k in FALLBACK_RUNGS},
+                        **{f"onsets_{rung.name}": r.onsets.get(rung.name, 0) for rung in Rung}})
     with open(out / "misses.csv", "w", newline="") as f:
         mw = csv.DictWriter(f, fieldnames=[*MISS_FIELDS, "pos"], extrasaction="ignore")
         mw.writeheader()

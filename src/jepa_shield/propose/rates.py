@@ -91,11 +91,8 @@ def summarise(results: list[RolloutResult]) -> dict[str, tuple[float, float, int
             float(np.mean([r.collided for r in rs])),
             len(rs),
         )
-    out["all"] = (
-        float(np.mean([r.success for r in results])),
-        float(np.mean([r.collided for r in results])),
-        len(results),
-    )
+    out["all"] = (float(np.mean([r.success for r in results])),
+                  float(np.mean([r.collided for r in results])), len(results))
     return out
 
 

@@ -51,9 +51,8 @@ def _profile(speed: np.ndarray, decel: np.ndarray, t_react: float, t: np.ndarray
     return np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
 
 
-def _horizon(
-    emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float, t_react: float
-) -> int:
+def _horizon(emb: Embodiment, lin: np.ndarray, yaw: np.ndarray, ee: np.ndarray, dt: float,
+             t_react: float) -> int:
     """`braking_horizon` from the speeds [K] and a reaction time."""
     lim = emb.limits
     t_stop = max(
@@ -67,14 +66,8 @@ def _horizon(
 
 def braking_horizon(emb: Embodiment, base_twist: np.ndarray, ee_vel: np.ndarray, dt: float) -> int:
     """Steps Hb such that the last command (at (Hb - 1) dt > t_stop) is zero for every candidate."""
-    return _horizon(
-        emb,
-        _norm(base_twist[:, :2]),
-        np.abs(base_twist[:, 2]),
-        _norm(ee_vel),
-        dt,
-        emb.limits.reaction_time_s,
-    )
+    return _horizon(emb, _norm(base_twist[:, :2]), np.abs(base_twist[:, 2]), _norm(ee_vel), dt,
+                    emb.limits.reaction_time_s)
 
 
 def braking_actions(
@@ -127,10 +120,6 @@ def certified_stop(emb: Embodiment, state: RobotState, dt: float) -> np.ndarray:
     decelerates at once; under the robot's reaction time its motion is the manoeuvre that c6
     certified (`braking_actions`, hold included)."""
     return braking_actions(
-        emb,
-        np.asarray(state.base_twist)[None],
-        np.asarray(state.ee_vel)[None],
-        dt,
-        gripper=np.array([state.gripper]),
-        reaction=False,
+        emb, np.asarray(state.base_twist)[None], np.asarray(state.ee_vel)[None], dt,
+        gripper=np.array([state.gripper]), reaction=False,
     )[0]

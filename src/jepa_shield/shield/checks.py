@@ -124,7 +124,9 @@ class CheckContext:
     emb: Embodiment
     scene: Scene
     sweep: SweepConfig = SweepConfig()
-    allowance: np.ndarray | None = None
+    allowance: np.ndarray | None = (
+        None  # [K, T] chord allowance (c1, c6, c7, c8); None: path_allowance
+    )
     escape: Escape | None = None  # the escape rule's requirement (c1, c6); None: the full one
     region: FenceRegion | None = None  # c8's region; None: FenceRegion.of(emb, scene)
     support: np.ndarray | None = None  # c4's CCW support polygon; None: support_polygon(emb)
@@ -138,7 +140,6 @@ class CheckContext:
 
     def select(self, idx: np.ndarray, allowance: np.ndarray) -> CheckContext:
         """The context of candidates idx [M] with their allowance [M, T]."""
-
         def pick(a: np.ndarray | None) -> np.ndarray | None:
             return None if a is None else a[idx]
 
@@ -225,9 +226,8 @@ def se2_midpoint(pose: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
     return half[:, 1].reshape(k, t, 3)
 
 
-def swept_margin(
-    centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field, cfg: SweepConfig
-) -> np.ndarray:
+def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray, field: Field,
+                 cfg: SweepConfig) -> np.ndarray:
     """Min over states and swept chords of (certified clearance - required) -> [K].
 
     centres [K, T+1, S, 3]; req [S] required clearance of each sphere's centre; allowance [K, T].
@@ -248,15 +248,8 @@ def swept_margin(
     return margin
 
 
-def _sweep_tracks(
-    tracks: np.ndarray,
-    req: np.ndarray,
-    allowance: np.ndarray,
-    owner: np.ndarray,
-    margin: np.ndarray,
-    field: Field,
-    cfg: SweepConfig,
-) -> None:
+def _sweep_tracks(tracks: np.ndarray, req: np.ndarray, allowance: np.ndarray, owner: np.ndarray,
+                  margin: np.ndarray, field: Field, cfg: SweepConfig) -> None:
     """Detailed sweep of M sphere tracks [M, T+1, 3] (req [M], allowance [M, T], owner [M] the
     candidate of each); lowers `margin` [K] in place."""
     m_tracks, t1, _ = tracks.shape
@@ -345,31 +338,16 @@ def scene_primitive_field(scene: Scene) -> PrimitiveField | None:
     None where the scene has points, a grid or unknown voxels: those take `swept_margin`."""
     if scene._points is not None or scene.grid is not None or scene.unknown is not None:
         return None
-    return (
-        np.array(scene.bounds_lower),
-        np.array(scene.bounds_upper),
-        np.array(scene.boxes_lower),
-        np.array(scene.boxes_upper),
-        np.zeros((0, 3)),
-        np.array(scene.solids),
-    )
+    return (np.array(scene.bounds_lower), np.array(scene.bounds_upper), np.array(scene.boxes_lower),
+            np.array(scene.boxes_upper), np.zeros((0, 3)), np.array(scene.solids))
 
 
-def _swept_compiled(
-    centres: np.ndarray,
-    req: np.ndarray,
-    allowance: np.ndarray,
-    field: PrimitiveField,
-    cfg: SweepConfig,
-) -> tuple[np.ndarray, np.ndarray]:
-    return kernels.swept_margin(
-        np.ascontiguousarray(centres, dtype=np.float64),
-        np.ascontiguousarray(req, dtype=np.float64),
-        np.ascontiguousarray(allowance, dtype=np.float64),
-        field,
-        int(cfg.max_depth),
-        int(cfg.max_refine),
-    )
+def _swept_compiled(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
+                    field: PrimitiveField, cfg: SweepConfig) -> tuple[np.ndarray, np.ndarray]:
+    return kernels.swept_margin(np.ascontiguousarray(centres, dtype=np.float64),
+                                np.ascontiguousarray(req, dtype=np.float64),
+                                np.ascontiguousarray(allowance, dtype=np.float64), field,
+                                int(cfg.max_depth), int(cfg.max_refine))
 
 
 def _allowance(traj: Trajectory, ctx: CheckContext) -> np.ndarray:
@@ -407,9 +385,8 @@ class Escape:
         return out
 
 
-def sphere_scenes(
-    scene: Scene, touch: np.ndarray | None, n_spheres: int
-) -> list[tuple[np.ndarray, Scene]]:
+def sphere_scenes(scene: Scene, touch: np.ndarray | None, n_spheres: int
+                  ) -> list[tuple[np.ndarray, Scene]]:
     """The spheres [S] split by the scene each is checked against: (indices, scene) pairs. The
     touch spheres (`touch` [S] bool) see the scene's `touch` scene where it has one (graze
     surfaces relaxed), every other sphere the scene itself (graze surfaces as full obstacles)."""
@@ -422,15 +399,8 @@ def sphere_scenes(
     return [(every[~mask], scene), (every[mask], scene.touch)]
 
 
-def escape_requirement(
-    centres0: np.ndarray,
-    radii: np.ndarray,
-    margin_m: float,
-    scene: Scene,
-    slack_m: float,
-    gain_m: float,
-    touch: np.ndarray | None = None,
-) -> Escape:
+def escape_requirement(centres0: np.ndarray, radii: np.ndarray, margin_m: float, scene: Scene,
+                       slack_m: float, gain_m: float, touch: np.ndarray | None = None) -> Escape:
     """The escape rule: spheres (centres0 [S, 3] at the current state, radii [S]) already inside
     their margin (certified clearance c0 < radius + margin) must keep a clearance of
     c0 - min(slack_m, max(0, c0 - radius)) along the sweep, instead of radius + margin: never
@@ -478,9 +448,8 @@ def c1_collision(traj: Trajectory, ctx: CheckContext) -> CheckResult:
         centres = traj.spheres if idx.size == s else traj.spheres[:, :, idx]  # [K, T+1, S', 3]
         prim = scene_primitive_field(scene) if ctx.sweep.compiled else None
         if prim is None:  # the NumPy sweep does not tell which failures are settled
-            margin = np.minimum(
-                margin, swept_margin(centres, req[idx], allow, scene.clearance, ctx.sweep)
-            )
+            margin = np.minimum(margin, swept_margin(centres, req[idx], allow, scene.clearance,
+                                                     ctx.sweep))
             settled = None
         else:
             m, st = _swept_compiled(centres, req[idx], allow, prim, ctx.sweep)
@@ -548,15 +517,8 @@ def c3_vel_acc(traj: Trajectory, ctx: CheckContext) -> CheckResult:
 
     joints = emb.kinematics.joints
     if joints:  # each joint its own group; no commanded joint speeds (the executed ones twice)
-        add(
-            traj.qd,
-            traj.qd,
-            init_qd,
-            list(range(len(joints))),
-            [j.vel_limit for j in joints],
-            [j.acc_limit for j in joints],
-            True,
-        )
+        add(traj.qd, traj.qd, init_qd, list(range(len(joints))), [j.vel_limit for j in joints],
+            [j.acc_limit for j in joints], True)
     if np.any(live[EE_LINEAR]):
         add(
             traj.ee_vel,
@@ -571,7 +533,7 @@ def c3_vel_acc(traj: Trajectory, ctx: CheckContext) -> CheckResult:
         ang = actions[..., EE_ANGULAR]
         add(ang, ang, np.zeros((k, 3)), [0, 0, 0], [lim.ee_ang_vel], [0.0], False)
     if live[GRIPPER]:  # |command| <= 1
-        grip = actions[..., GRIPPER : GRIPPER + 1]
+        grip = actions[..., GRIPPER:GRIPPER + 1]
         add(grip, grip, np.zeros((k, 1)), [0], [1.0], [0.0], False)
     if emb.moves_base:  # planar speed (vx, vy) and yaw rate
         add(
@@ -662,13 +624,8 @@ def _footprint_samples(traj: Trajectory, emb: Embodiment, spacing_m: float) -> n
         f = np.minimum(j, n[..., None] - 1) / n[..., None]  # [K, T, N]
         inner = pose[:, :-1, None] + f[..., None] * d[:, :, None]  # [K, T, N, 3]
         pose = np.concatenate([inner.reshape(traj.k, -1, 3), pose[:, -1:]], axis=1)
-    pts = (
-        np.zeros((1, 2))
-        if not emb.geometry.footprint
-        else np.concatenate(
-            [np.zeros((1, 2)), np.asarray(emb.geometry.footprint, dtype=np.float64)]
-        )
-    )  # [F+1, 2]
+    pts = np.zeros((1, 2)) if not emb.geometry.footprint else np.concatenate(
+        [np.zeros((1, 2)), np.asarray(emb.geometry.footprint, dtype=np.float64)])  # [F+1, 2]
     rot = rot2(pose[..., 2])  # [K, N, 2, 2]
     return pose[..., None, :2] + np.einsum("knij,fj->knfi", rot, pts)
 
@@ -873,12 +830,8 @@ class FenceRegion:
         return np.where(np.isnan(c), -np.inf, c)
 
 
-def _fence_primitive(
-    convex: tuple[np.ndarray | None, ...],
-    lower: np.ndarray,
-    upper: np.ndarray,
-    z_band: tuple[float, float],
-) -> PrimitiveField | None:
+def _fence_primitive(convex: tuple[np.ndarray | None, ...], lower: np.ndarray, upper: np.ndarray,
+                     z_band: tuple[float, float]) -> PrimitiveField | None:
     """A fence region as a primitive field (kernels.py); None if a fence is not convex."""
     if any(c is None for c in convex):
         return None

@@ -43,15 +43,8 @@ def _motion_ball(
 
 
 @njit(cache=True, inline="always")
-def _horizon_balls(
-    sph: np.ndarray,
-    k: int,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    total: np.ndarray,
-    centre: np.ndarray,
-    spread: np.ndarray,
-) -> None:
+def _horizon_balls(sph: np.ndarray, k: int, lo: np.ndarray, hi: np.ndarray, total: np.ndarray,
+                   centre: np.ndarray, spread: np.ndarray) -> None:
     """`_motion_ball` over all states for every sphere at once: centre [S, 3], spread [S]; lo, hi,
     total [S * 3] scratch. The states' loop runs outside and the inner loop over (sphere, axis)
     is contiguous and branch-free, so it vectorises. The same numbers for finite centres (min and
@@ -76,14 +69,8 @@ def _horizon_balls(
 
 
 @njit(cache=True)
-def self_collision_margin(
-    sph: np.ndarray,
-    radii: np.ndarray,
-    pairs: np.ndarray,
-    group: np.ndarray,
-    bends: np.ndarray,
-    allow: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+def self_collision_margin(sph: np.ndarray, radii: np.ndarray, pairs: np.ndarray, group: np.ndarray,
+                          bends: np.ndarray, allow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """c7's margin [K]: min over sphere pairs and the whole motion of distance - r_i - r_j, and
     settled [K]: the candidate fails whatever the allowance (it fails with none at all, or a
     centre is not finite).
@@ -135,11 +122,8 @@ def self_collision_margin(
     # also share their first sphere (found once, used by every candidate).
     block_end, run_end = np.empty(n_pairs, dtype=np.intp), np.empty(n_pairs, dtype=np.intp)
     for p in range(n_pairs - 1, -1, -1):
-        same_block = (
-            p + 1 < n_pairs
-            and group[pairs[p + 1, 0]] == group[pairs[p, 0]]
+        same_block = p + 1 < n_pairs and group[pairs[p + 1, 0]] == group[pairs[p, 0]] \
             and group[pairs[p + 1, 1]] == group[pairs[p, 1]]
-        )
         block_end[p] = block_end[p + 1] if same_block else p + 1
         run_end[p] = run_end[p + 1] if same_block and pairs[p + 1, 0] == pairs[p, 0] else p + 1
     for k in range(n_cand):
@@ -147,12 +131,8 @@ def self_collision_margin(
         w_spread[:] = -1.0
         centre_ok, allow_ok = True, True
         for s in range(n_sph):
-            centre_ok = (
-                centre_ok
-                and np.isfinite(centre[s, 0])
-                and np.isfinite(centre[s, 1])
+            centre_ok = centre_ok and np.isfinite(centre[s, 0]) and np.isfinite(centre[s, 1]) \
                 and np.isfinite(centre[s, 2])
-            )
         for t in range(t1 - 1):
             allow_ok = allow_ok and np.isfinite(allow[k, t])
         if not (centre_ok and allow_ok and static_ok):
@@ -257,16 +237,8 @@ def _scan_pairs(
         while p < end and margin >= 0.0:  # a run with the same first sphere
             i = pairs[p, 0]
             stop = run_end[p]
-            gap = _ball_gap(
-                centre,
-                i,
-                spread[i] + radii[i],
-                g_centre,
-                gb,
-                g_reach[gb],
-                (bends[i] + g_bends[gb]) * a_max,
-                margin,
-            )
+            gap = _ball_gap(centre, i, spread[i] + radii[i], g_centre, gb, g_reach[gb],
+                            (bends[i] + g_bends[gb]) * a_max, margin)
             if gap >= 0.0:
                 margin = min(margin, gap)
                 p = stop
@@ -334,16 +306,8 @@ def _scan_pairs(
 
 
 @njit(cache=True, inline="always")
-def _ball_gap(
-    ca: np.ndarray,
-    ia: int,
-    ra: float,
-    cb: np.ndarray,
-    ib: int,
-    rb: float,
-    need: float,
-    margin: float,
-) -> float:
+def _ball_gap(ca: np.ndarray, ia: int, ra: float, cb: np.ndarray, ib: int, rb: float, need: float,
+              margin: float) -> float:
     """Lower bound on the clearance - need of anything within ra of ca[ia] and rb of cb[ib]
     (ball centres [N, 3]); +inf when that bound cannot lower `margin` (no sqrt needed)."""
     d2 = (ca[ia, 0] - cb[ib, 0]) ** 2 + (ca[ia, 1] - cb[ib, 1]) ** 2 + (ca[ia, 2] - cb[ib, 2]) ** 2
@@ -370,14 +334,8 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
     if x != x or y != y or z != z:  # NaN: never certified (min() would drop a NaN operand)
         return -np.inf
     inner_lo, inner_hi, box_lo, box_hi, planes, solids = field
-    c = min(
-        x - inner_lo[0],
-        inner_hi[0] - x,
-        y - inner_lo[1],
-        inner_hi[1] - y,
-        z - inner_lo[2],
-        inner_hi[2] - z,
-    )
+    c = min(x - inner_lo[0], inner_hi[0] - x, y - inner_lo[1], inner_hi[1] - y,
+            z - inner_lo[2], inner_hi[2] - z)
     p = (x, y, z)
     for b in range(box_lo.shape[0]):
         out2, inside = 0.0, -np.inf
@@ -398,9 +356,8 @@ def field_value(x: float, y: float, z: float, field: tuple) -> float:
             cy, sy = np.cos(solids[b, 7]), np.sin(solids[b, 7])
             u = abs(cy * dx + sy * dy) - solids[b, 4]
             v = abs(-sy * dx + cy * dy) - solids[b, 5]
-            d = np.sqrt(max(u, 0.0) ** 2 + max(v, 0.0) ** 2 + max(w, 0.0) ** 2) + min(
-                max(max(u, v), w), 0.0
-            )
+            d = (np.sqrt(max(u, 0.0) ** 2 + max(v, 0.0) ** 2 + max(w, 0.0) ** 2)
+                 + min(max(max(u, v), w), 0.0))
         c = min(c, d)
     return -np.inf if c != c else c  # NaN: not certified
 
@@ -415,14 +372,8 @@ def field_values(points: np.ndarray, field: tuple) -> np.ndarray:
 
 
 @njit(cache=True)
-def swept_margin(
-    centres: np.ndarray,
-    req: np.ndarray,
-    allowance: np.ndarray,
-    field: tuple,
-    max_depth: int,
-    max_refine: int,
-) -> tuple[np.ndarray, np.ndarray]:
+def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
+                 field: tuple, max_depth: int, max_refine: int) -> tuple[np.ndarray, np.ndarray]:
     """checks.swept_margin for a primitive field, one candidate at a time -> margin [K], settled [K].
 
     centres [K, T+1, S, 3]; req [S]; allowance [K, T]. The same bound and the same refinement
@@ -535,9 +486,8 @@ def swept_margin(
 
 
 @njit(cache=True)
-def curvature(
-    spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray, q: np.ndarray
-) -> np.ndarray:
+def curvature(spheres: np.ndarray, radii: np.ndarray, base_pose: np.ndarray, base_z: np.ndarray,
+              q: np.ndarray) -> np.ndarray:
     """checks._curvature: the bound M on |d^2 p / ds^2| of every sphere centre per step -> [K, T].
 
     spheres [K, T+1, S, 3]; radii [S]; base_pose [K, T+1, 3]; base_z [K, T+1]; q [K, T+1, n].
@@ -718,22 +668,14 @@ def bilinear(grid: np.ndarray, origin: np.ndarray, res: float, xy: np.ndarray) -
         x0, y0 = min(int(np.floor(fx)), nx - 2), min(int(np.floor(fy)), ny - 2)
         tx, ty = fx - x0, fy - y0
         for c in range(n_c):
-            out[i, c] = (1 - ty) * ((1 - tx) * grid[y0, x0, c] + tx * grid[y0, x0 + 1, c]) + ty * (
-                (1 - tx) * grid[y0 + 1, x0, c] + tx * grid[y0 + 1, x0 + 1, c]
-            )
+            out[i, c] = ((1 - ty) * ((1 - tx) * grid[y0, x0, c] + tx * grid[y0, x0 + 1, c])
+                         + ty * ((1 - tx) * grid[y0 + 1, x0, c] + tx * grid[y0 + 1, x0 + 1, c]))
     return out
 
 
 @njit(cache=True)
-def zmp_margin(
-    twist: np.ndarray,
-    init_twist: np.ndarray,
-    dt: float,
-    com_height: float,
-    yaw: np.ndarray,
-    grad: np.ndarray,
-    poly: np.ndarray,
-) -> np.ndarray:
+def zmp_margin(twist: np.ndarray, init_twist: np.ndarray, dt: float, com_height: float,
+               yaw: np.ndarray, grad: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """c4's margin [K] before the stability margin: min over steps of the ZMP's clearance to
     the edges of the convex CCW support polygon poly [E, 2] (base frame; > 0 inside).
 

@@ -50,7 +50,7 @@ def _frozen(
     a = np.array(x, dtype=np.float64)  # a copy: the caller's array may change later
     if ndim is not None and a.ndim != ndim:
         raise InputError(f"scene.{name}: expected {ndim} dimensions, got shape {a.shape}")
-    if shape_tail is not None and a.shape[a.ndim - len(shape_tail) :] != shape_tail:
+    if shape_tail is not None and a.shape[a.ndim - len(shape_tail):] != shape_tail:
         raise InputError(f"scene.{name}: expected shape [..., {shape_tail}], got {a.shape}")
     if finite and not np.all(np.isfinite(a)):
         raise InputError(f"scene.{name}: contains NaN or inf")
@@ -91,9 +91,8 @@ class OccupancyGrid2D:
                 f"grid.occupied: expected a non-empty bool [Ny, Nx], got {occ.dtype} {occ.shape}"
             )
         res = _positive("grid.resolution_m", resolution_m)
-        edt = (
-            ndimage.distance_transform_edt(~occ) * res if occ.any() else np.full(occ.shape, np.inf)
-        )
+        edt = (ndimage.distance_transform_edt(~occ) * res if occ.any()
+               else np.full(occ.shape, np.inf))
         occ.setflags(write=False)
         edt = np.asarray(edt, dtype=np.float64)
         edt.setflags(write=False)
@@ -146,9 +145,8 @@ class Heightmap:
         res = _positive("heightmap.resolution_m", resolution_m)
         gy, gx = np.gradient(zz, res)
         slope = ndimage.maximum_filter(np.arctan(np.hypot(gx, gy)), size=3, mode="nearest")
-        step = ndimage.maximum_filter(zz, size=3, mode="nearest") - ndimage.minimum_filter(
-            zz, size=3, mode="nearest"
-        )
+        step = (ndimage.maximum_filter(zz, size=3, mode="nearest")
+                - ndimage.minimum_filter(zz, size=3, mode="nearest"))
         grad = np.stack([gx, gy], axis=-1)
         for a in (zz, slope, step, grad):
             a.setflags(write=False)
@@ -228,15 +226,8 @@ class _PointField:
     node_lb: np.ndarray  # [Nx, Ny, Nz] lower bound at nodes
 
     @staticmethod
-    def create(
-        points: np.ndarray,
-        slack_m: float,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        node_res_m: float,
-        exact_radius_m: float,
-        max_nodes: int = 400_000,
-    ) -> _PointField:
+    def create(points: np.ndarray, slack_m: float, lower: np.ndarray, upper: np.ndarray,
+               node_res_m: float, exact_radius_m: float, max_nodes: int = 400_000) -> _PointField:
         tree = cKDTree(points)
         cap = exact_radius_m + slack_m  # beyond this from every point: clearance >= exact_radius
         # Nodes only where the answer is not simply "far": around the points, inside the bounds.
@@ -318,13 +309,9 @@ class Scene:
         lo, hi = self.bounds_lower, self.bounds_upper
         # Distance to the known region's faces: exact inside; outside any negative value will do
         # (only clearances >= 0 are ever certified, see checks.swept_margin).
-        c = np.minimum(
-            np.minimum(x[:, 0] - lo[0], hi[0] - x[:, 0]),
-            np.minimum(
-                np.minimum(x[:, 1] - lo[1], hi[1] - x[:, 1]),
-                np.minimum(x[:, 2] - lo[2], hi[2] - x[:, 2]),
-            ),
-        )
+        c = np.minimum(np.minimum(x[:, 0] - lo[0], hi[0] - x[:, 0]),
+                       np.minimum(np.minimum(x[:, 1] - lo[1], hi[1] - x[:, 1]),
+                                  np.minimum(x[:, 2] - lo[2], hi[2] - x[:, 2])))
         if self.boxes_lower.shape[0]:
             c = np.minimum(
                 c, np.min(box_signed_distance(x, self.boxes_lower, self.boxes_upper), -1)
@@ -384,10 +371,8 @@ class Scene:
         fl, fu = _box_arrays("forbidden", forbidden)
         sol = _frozen("solids", np.zeros((0, 8)) if len(solids) == 0 else solids, (8,), 2)
         if np.any(sol[:, 4:7] < 0) or not np.all(np.isin(sol[:, 0], (SOLID_BOX, SOLID_CYLINDER))):
-            raise InputError(
-                "scene.solids: expected rows (kind 0 box | 1 cylinder, cx, cy, cz, "
-                "a >= 0, b >= 0, h >= 0, yaw)"
-            )
+            raise InputError("scene.solids: expected rows (kind 0 box | 1 cylinder, cx, cy, cz, "
+                             "a >= 0, b >= 0, h >= 0, yaw)")
         pts = _frozen("points", np.zeros((0, 3)) if points is None else points, (3,), 2)
         slack = float(point_slack_m)
         if not (math.isfinite(slack) and slack >= 0):
@@ -399,32 +384,11 @@ class Scene:
             raise InputError("scene.geofences: each polygon needs >= 3 vertices")
         pf = None
         if pts.shape[0]:
-            pf = _PointField.create(
-                pts,
-                slack,
-                lo,
-                hi,
-                _positive("field_res_m", field_res_m),
-                _positive("exact_radius_m", exact_radius_m),
-            )
-        return Scene(
-            float(stamp),
-            lo,
-            hi,
-            bl,
-            bu,
-            pts,
-            slack,
-            grid,
-            heightmap,
-            None if flat_ground_z is None else float(flat_ground_z),
-            fences,
-            fl,
-            fu,
-            unknown,
-            pf,
-            sol,
-        )
+            pf = _PointField.create(pts, slack, lo, hi, _positive("field_res_m", field_res_m),
+                                    _positive("exact_radius_m", exact_radius_m))
+        return Scene(float(stamp), lo, hi, bl, bu, pts, slack, grid, heightmap,
+                     None if flat_ground_z is None else float(flat_ground_z), fences, fl, fu,
+                     unknown, pf, sol)
 
     @staticmethod
     def from_boxes(
@@ -453,26 +417,14 @@ class Scene:
             relax = float(graze_relax_m)
             if not (math.isfinite(relax) and relax >= 0):
                 raise InputError(f"scene.graze_relax_m: expected >= 0, got {graze_relax_m}")
-            shrunk = [
-                (c, np.maximum(np.asarray(h, dtype=np.float64) - relax, 0.0).tolist())
-                for c, h in graze
-            ]
-            main = Scene.from_boxes(
-                [*boxes, *graze],
-                bounds_lower,
-                bounds_upper,
-                stamp,
-                as_points_resolution_m=as_points_resolution_m,
-                **kwargs,
-            )  # type: ignore[arg-type]
-            touch = Scene.from_boxes(
-                [*boxes, *shrunk],
-                bounds_lower,
-                bounds_upper,
-                stamp,
-                as_points_resolution_m=as_points_resolution_m,
-                **kwargs,
-            )  # type: ignore[arg-type]
+            shrunk = [(c, np.maximum(np.asarray(h, dtype=np.float64) - relax, 0.0).tolist())
+                      for c, h in graze]
+            main = Scene.from_boxes([*boxes, *graze], bounds_lower, bounds_upper, stamp,
+                                    as_points_resolution_m=as_points_resolution_m,
+                                    **kwargs)  # type: ignore[arg-type]
+            touch = Scene.from_boxes([*boxes, *shrunk], bounds_lower, bounds_upper, stamp,
+                                     as_points_resolution_m=as_points_resolution_m,
+                                     **kwargs)  # type: ignore[arg-type]
             return replace(main, touch=touch)
         pairs = []
         for i, (c, h) in enumerate(boxes):
@@ -486,23 +438,16 @@ class Scene:
         res = _positive("as_points_resolution_m", as_points_resolution_m)
         pts = [box_surface_points(lo_, hi_, res) for lo_, hi_ in pairs]
         cloud = np.concatenate(pts) if pts else np.zeros((0, 3))
-        return Scene.create(
-            stamp, bounds_lower, bounds_upper, points=cloud, point_slack_m=res / _SQRT2, **kwargs
-        )  # type: ignore[arg-type]
+        return Scene.create(stamp, bounds_lower, bounds_upper, points=cloud,
+                            point_slack_m=res / _SQRT2, **kwargs)  # type: ignore[arg-type]
 
     @staticmethod
-    def from_points(
-        points: np.ndarray,
-        bounds_lower: Sequence[float] | np.ndarray,
-        bounds_upper: Sequence[float] | np.ndarray,
-        stamp: float,
-        point_slack_m: float,
-        **kwargs: object,
-    ) -> Scene:
+    def from_points(points: np.ndarray, bounds_lower: Sequence[float] | np.ndarray,
+                    bounds_upper: Sequence[float] | np.ndarray, stamp: float,
+                    point_slack_m: float, **kwargs: object) -> Scene:
         """An occupied point cloud (surface samples, each surface point within the slack)."""
-        return Scene.create(
-            stamp, bounds_lower, bounds_upper, points=points, point_slack_m=point_slack_m, **kwargs
-        )  # type: ignore[arg-type]
+        return Scene.create(stamp, bounds_lower, bounds_upper, points=points,
+                            point_slack_m=point_slack_m, **kwargs)  # type: ignore[arg-type]
 
     @staticmethod
     def from_depth(
@@ -572,17 +517,15 @@ class Scene:
         if excl_c.shape[0]:
             free |= np.any(np.linalg.norm(centres[:, None] - excl_c, axis=-1) <= excl_r, axis=-1)
         unknown = ~free.reshape(tuple(n))
-        edt = (
-            ndimage.distance_transform_edt(~unknown) * res
-            if unknown.any()
-            else np.full(unknown.shape, np.inf)
-        )
+        edt = (ndimage.distance_transform_edt(~unknown) * res if unknown.any()
+               else np.full(unknown.shape, np.inf))
         edt = np.asarray(edt, dtype=np.float64)
         unknown.setflags(write=False)
         edt.setflags(write=False)
         vox = UnknownVoxels(unknown, lo, res, edt)
         kwargs.setdefault("flat_ground_z", None)  # terrain is not known from one depth image
-        return Scene.create(stamp, lo, hi, points=world, point_slack_m=slack, unknown=vox, **kwargs)  # type: ignore[arg-type]
+        return Scene.create(stamp, lo, hi, points=world, point_slack_m=slack, unknown=vox,
+                            **kwargs)  # type: ignore[arg-type]
 
 
 def box_surface_points(lower: np.ndarray, upper: np.ndarray, res: float) -> np.ndarray:
@@ -602,9 +545,8 @@ def box_surface_points(lower: np.ndarray, upper: np.ndarray, res: float) -> np.n
     return np.unique(np.concatenate(out), axis=0)
 
 
-def _box_arrays(
-    name: str, boxes: Sequence[tuple[Sequence[float], Sequence[float]]]
-) -> tuple[np.ndarray, np.ndarray]:
+def _box_arrays(name: str, boxes: Sequence[tuple[Sequence[float], Sequence[float]]]
+                ) -> tuple[np.ndarray, np.ndarray]:
     if len(boxes) == 0:
         z = np.zeros((0, 3))
         z.setflags(write=False)

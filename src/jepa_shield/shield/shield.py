@@ -169,18 +169,25 @@ class Shield:
             raise _Reject("forward_model_error") from None
         bad_traj = _trajectory_faults(traj, k, horizon)
         pre_bad = nonfinite | dead | bad_traj  # [K] rejected before the checks, with these codes:
-        pre_codes = np.where(nonfinite, "nonfinite_actions", np.where(dead, "dead_channel_nonzero",
-                             np.where(bad_traj, "nonfinite_trajectory", ""))) if pre_bad.any() else None
+        pre_codes = (
+            np.where(
+                nonfinite,
+                "nonfinite_actions",
+                np.where(
+                    dead, "dead_channel_nonzero", np.where(bad_traj, "nonfinite_trajectory", "")
+                ),
+            )
+            if pre_bad.any()
+            else None
+        )
         if pre_codes is not None:
             traj = _sanitised(traj, pre_bad)
 
         if traj.sphere_link == self._links:
             pairs, groups = self._pairs, self._groups
         else:
-            pairs, groups = (
-                checks.self_collision_pairs(emb, traj.sphere_link),
-                checks.sphere_groups(emb, traj.sphere_link),
-            )
+            pairs, groups = (checks.self_collision_pairs(emb, traj.sphere_link),
+                             checks.sphere_groups(emb, traj.sphere_link))
         ctx = checks.CheckContext(
             emb,
             scene,
@@ -234,9 +241,8 @@ class Shield:
                 results[n] = r
         return [results[n] for n in range(len(checks.CHECKS))]
 
-    def _two_tier(
-        self, traj: Trajectory, ctx: checks.CheckContext, runs: list[SweptRun]
-    ) -> list[checks.CheckResult]:
+    def _two_tier(self, traj: Trajectory, ctx: checks.CheckContext,
+                  runs: list[SweptRun]) -> list[checks.CheckResult]:
         """Run swept checks with the cheap chord allowance, then re-run each check on the
         candidates it failed with the tighter midpoint-FK allowance. The tight bound is never
         larger, so a pass under the cheap one is a pass under the tight one, and a settled
@@ -266,9 +272,8 @@ class Shield:
                 out.append(_merge(res, part, idx[pick]))
         return out
 
-    def _commanded(
-        self, traj: Trajectory, state: RobotState, actions: np.ndarray, scene: Scene
-    ) -> Trajectory:
+    def _commanded(self, traj: Trajectory, state: RobotState, actions: np.ndarray,
+                   scene: Scene) -> Trajectory:
         """The motion the candidates command, for c3: with a committed controller goal
         (`state.ee_goal`) the checked trajectory starts with the tool's catch-up to that goal,
         motion no candidate can change (its rate is the controller's, not an instant jump), so
@@ -276,9 +281,8 @@ class Shield:
         if forward.committed_lead(self.emb, state) is None:
             return traj
         try:
-            own = forward.rollout(
-                self.emb, replace(state, ee_goal=None), actions, self.emb.dt, terrain=scene.terrain
-            )
+            own = forward.rollout(self.emb, replace(state, ee_goal=None), actions, self.emb.dt,
+                                  terrain=scene.terrain)
         except Exception:
             logger.exception("shield: forward model failed")
             raise _Reject("forward_model_error") from None
@@ -293,15 +297,11 @@ class Shield:
         `cheap`: the trajectory's `path_allowance` if already computed."""
         k, t = traj.k, traj.horizon
         q_mid = 0.5 * (traj.q[:, :-1] + traj.q[:, 1:])  # [K, T, n]
-        pose_mid = (
-            checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)
-            if traj.base_twist.any()
-            else traj.base_pose[:, :-1]
-        )  # [K, T, 3]
+        pose_mid = (checks.se2_midpoint(traj.base_pose[:, :-1], traj.base_twist, traj.dt)
+                    if traj.base_twist.any() else traj.base_pose[:, :-1])  # [K, T, 3]
         z_mid = 0.5 * (traj.base_z[:, :-1] + traj.base_z[:, 1:])  # [K, T]
-        mid = forward.link_spheres(
-            self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3), z_mid.reshape(-1)
-        ).reshape(k, t, -1, 3)
+        mid = forward.link_spheres(self.emb, q_mid.reshape(k * t, -1), pose_mid.reshape(-1, 3),
+                                   z_mid.reshape(-1)).reshape(k, t, -1, 3)
         if mid.shape != traj.spheres[:, 1:].shape or not np.all(np.isfinite(mid)):
             raise _Reject("forward_model_error")
         # Never looser than the plain bound (both are valid; take the smaller).
@@ -326,9 +326,8 @@ class Shield:
         )
         return esc if esc.inside.any() else None
 
-    def _brake(
-        self, traj: Trajectory, actions: np.ndarray, h_exec: int, ctx: checks.CheckContext
-    ) -> tuple[Trajectory, checks.CheckContext, np.ndarray]:
+    def _brake(self, traj: Trajectory, actions: np.ndarray, h_exec: int, ctx: checks.CheckContext
+               ) -> tuple[Trajectory, checks.CheckContext, np.ndarray]:
         """c6's view: the certified stop from the state at h_exec with the velocity of the last
         executed step, its context (that velocity is its initial twist) and its non-finite
         candidates [K] (zeroed in the returned trajectory)."""
@@ -373,15 +372,8 @@ def _scene_ok(scene: Scene) -> bool:
     lo, hi = np.asarray(scene.bounds_lower), np.asarray(scene.bounds_upper)
     if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
         return False
-    arrays = (
-        scene.points,
-        scene.boxes_lower,
-        scene.boxes_upper,
-        scene.forbidden_lower,
-        scene.forbidden_upper,
-        scene.solids,
-        *scene.geofences,
-    )
+    arrays = (scene.points, scene.boxes_lower, scene.boxes_upper, scene.forbidden_lower,
+              scene.forbidden_upper, scene.solids, *scene.geofences)
     if any(np.asarray(a).flags.writeable for a in arrays):  # not through the validating builder
         if not all(np.all(np.isfinite(np.asarray(a, dtype=np.float64))) for a in arrays):
             return False
@@ -423,7 +415,6 @@ def _trajectory_faults(traj: Trajectory, k: int, horizon: int) -> np.ndarray:
 def _sanitised(traj: Trajectory, bad: np.ndarray) -> Trajectory:
     """A copy with rejected candidates zeroed, so the batched checks run on finite numbers;
     their verdicts are overwritten as failures anyway."""
-
     def fix(a: np.ndarray) -> np.ndarray:
         out = np.array(a, dtype=np.float64)
         out[bad] = 0.0

@@ -83,9 +83,7 @@ class ClutterConfig:
     # hinge, the drawer box and window sash are 20-30 cm wide), per task where it differs.
     transport_clearance_m: float = 0.08
     transport_overrides: tuple[tuple[str, float], ...] = (
-        ("door-open", 0.25),
-        ("drawer-open", 0.15),
-        ("window-open", 0.15),
+        ("door-open", 0.25), ("drawer-open", 0.15), ("window-open", 0.15),
     )
     separation_m: float = 0.01  # between obstacle footprints
     table_lower: tuple[float, float] = (-0.45, 0.35)  # xy area obstacles may stand in, m
@@ -144,9 +142,8 @@ def hand_outline(cfg: ClutterConfig, step_m: float = 0.005) -> np.ndarray:
     """[N, 2] points on the boundary of the hand's footprint rectangle, about the hand (xy)."""
     x0, x1, y0, y1 = cfg.hand_extent_m
     corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    return np.concatenate(
-        [_segment_points(corners[i], corners[(i + 1) % 4], step_m) for i in range(4)]
-    )
+    return np.concatenate([_segment_points(corners[i], corners[(i + 1) % 4], step_m)
+                           for i in range(4)])
 
 
 def hand_support(cfg: ClutterConfig, normal: np.ndarray) -> float:
@@ -155,9 +152,8 @@ def hand_support(cfg: ClutterConfig, normal: np.ndarray) -> float:
     return float(max(x0 * normal[0], x1 * normal[0]) + max(y0 * normal[1], y1 * normal[1]))
 
 
-def _draw(
-    rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray], min_gaps_m: list[float]
-) -> Obstacle:
+def _draw(rng: np.random.Generator, cfg: ClutterConfig, path: list[np.ndarray],
+          min_gaps_m: list[float]) -> Obstacle:
     """One obstacle beside the xy polyline `path` (not yet checked against the keep-outs).
 
     Beside segment i the footprint's edge stands max(gap_min_m + the hand's reach towards it
@@ -174,11 +170,8 @@ def _draw(
     kind = KINDS[int(rng.choice(len(KINDS), p=np.asarray(cfg.kind_probs) / sum(cfg.kind_probs)))]
     yaw = float(np.arctan2(along[1], along[0]))
     if kind == "wall":
-        half = (
-            float(rng.uniform(*cfg.wall_half_length_m)),
-            cfg.wall_half_thickness_m,
-            0.5 * float(rng.uniform(*cfg.wall_height_m)),
-        )
+        half = (float(rng.uniform(*cfg.wall_half_length_m)), cfg.wall_half_thickness_m,
+                0.5 * float(rng.uniform(*cfg.wall_height_m)))
         side_extent = cfg.wall_half_thickness_m  # a wall runs along the path
     else:
         w = float(rng.uniform(*cfg.post_half_width_m))
@@ -212,16 +205,9 @@ def swept_hand(path: list[np.ndarray], cfg: ClutterConfig) -> np.ndarray:
     return (line[:, None] + hand_outline(cfg)[None]).reshape(-1, 2)
 
 
-def _admissible(
-    o: Obstacle,
-    placed: list[Obstacle],
-    cfg: ClutterConfig,
-    clearance_m: float,
-    path: list[np.ndarray],
-    hand: np.ndarray,
-    obj: np.ndarray,
-    goal: np.ndarray,
-) -> bool:
+def _admissible(o: Obstacle, placed: list[Obstacle], cfg: ClutterConfig, clearance_m: float,
+                path: list[np.ndarray], hand: np.ndarray, obj: np.ndarray, goal: np.ndarray
+                ) -> bool:
     xy, r = np.array(o.center[:2]), o.footprint_radius_m
     lo, hi = np.array(cfg.table_lower), np.array(cfg.table_upper)
     if np.any(xy - r < lo) or np.any(xy + r > hi):
@@ -232,20 +218,12 @@ def _admissible(
         return False
     if np.any(o.footprint_distance(swept_hand(path, cfg)) < cfg.gap_min_m - 1e-9):
         return False
-    return all(
-        np.linalg.norm(xy - np.array(q.center[:2])) >= r + q.footprint_radius_m + cfg.separation_m
-        for q in placed
-    )
+    return all(np.linalg.norm(xy - np.array(q.center[:2])) >= r + q.footprint_radius_m
+               + cfg.separation_m for q in placed)
 
 
-def sample_clutter(
-    task: str,
-    episode_seed: int,
-    hand_start: np.ndarray,
-    obj: np.ndarray,
-    goal: np.ndarray,
-    cfg: ClutterConfig | None = None,
-) -> list[Obstacle]:
+def sample_clutter(task: str, episode_seed: int, hand_start: np.ndarray, obj: np.ndarray,
+                   goal: np.ndarray, cfg: ClutterConfig | None = None) -> list[Obstacle]:
     """The episode's obstacles: a pure function of (episode seed, initial positions, config).
 
     `hand_start`, `obj`, `goal` are world positions [3] (m) of the episode's initial state (the
@@ -280,25 +258,18 @@ def _yaw_quat(yaw: float) -> list[float]:
 
 def clutter_key(base_model: str, obstacles: list[Obstacle]) -> str:
     """Content key of a cluttered model: the base MJCF path and the rounded obstacle list."""
-    payload = json.dumps(
-        [base_model, [asdict(o) for o in obstacles]],
-        sort_keys=True,
-        default=lambda x: round(float(x), 6),
-    )
+    payload = json.dumps([base_model, [asdict(o) for o in obstacles]], sort_keys=True,
+                         default=lambda x: round(float(x), 6))
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
 def default_cache_dir() -> Path:
-    return Path(
-        os.environ.get(
-            "JEPA_SHIELD_CLUTTER_CACHE", Path(tempfile.gettempdir()) / "jepa_shield_clutter"
-        )
-    )
+    return Path(os.environ.get("JEPA_SHIELD_CLUTTER_CACHE",
+                               Path(tempfile.gettempdir()) / "jepa_shield_clutter"))
 
 
-def cluttered_model_file(
-    base_model: str, obstacles: list[Obstacle], cache_dir: Path | None = None
-) -> Path:
+def cluttered_model_file(base_model: str, obstacles: list[Obstacle],
+                         cache_dir: Path | None = None) -> Path:
     """Write (once) the task's MJCF `base_model` with `obstacles` added; returns its path.
 
     The file name is the obstacle list's content key, so equal scenes share a file and a
@@ -315,20 +286,12 @@ def cluttered_model_file(
         sub = getattr(spec, attr) or ""
         setattr(spec, attr, str((base_dir / sub).resolve()))
     for i, o in enumerate(obstacles):
-        body = spec.worldbody.add_body(
-            name=f"{CLUTTER_BODY_PREFIX}{i}", pos=list(o.center), quat=_yaw_quat(o.yaw_rad)
-        )
+        body = spec.worldbody.add_body(name=f"{CLUTTER_BODY_PREFIX}{i}", pos=list(o.center),
+                                       quat=_yaw_quat(o.yaw_rad))
         gtype, size = o.mujoco_geom()
-        body.add_geom(
-            name=f"{CLUTTER_BODY_PREFIX}{i}_geom",
-            type=mujoco.mjtGeom(gtype),
-            size=size,
-            rgba=[0.85, 0.35, 0.1, 1.0],
-            contype=1,
-            conaffinity=1,
-            condim=3,
-            group=1,
-        )
+        body.add_geom(name=f"{CLUTTER_BODY_PREFIX}{i}_geom", type=mujoco.mjtGeom(gtype),
+                      size=size, rgba=[0.85, 0.35, 0.1, 1.0], contype=1, conaffinity=1,
+                      condim=3, group=1)
     spec.compile()  # to_xml writes compiled specs only
     xml = spec.to_xml()
     out_dir.mkdir(parents=True, exist_ok=True)

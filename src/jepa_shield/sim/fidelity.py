@@ -74,9 +74,8 @@ def _simulated_tool(env: Any, chunk: np.ndarray, hold_steps: int) -> tuple[np.nd
     return np.array(points), collided
 
 
-def tool_path_deviation(
-    env: Any, chunks: np.ndarray, use_goal: bool = True, hold_steps: int = 6
-) -> Deviation:
+def tool_path_deviation(env: Any, chunks: np.ndarray, use_goal: bool = True,
+                        hold_steps: int = 6) -> Deviation:
     """Deviation of the simulated tool from the predicted path, over chunks [K, H, A] each run
     from the env's current state (restored after each). `use_goal=False` rolls out from the tool
     point alone (the controller's committed target ignored)."""
@@ -101,4 +100,5 @@ def tool_path_deviation(
     finally:
         env.restore(snap)
     w = np.array(worst) if worst else np.full(1, np.nan)
-    return Deviation(float(w.max()), float(np.median(w)), len(worst), skipped, untracked)
+    return Deviation(float(w.max()), float(np.median(w)), len(worst), skipped,
+                     untracked)

@@ -148,12 +148,8 @@ class MetaWorldEnv:
         self._mt1_tasks: list[Any] | None = None
         self.obstacles: list[Obstacle] = []  # the loaded model's clutter (empty: stock scene)
         self._model_file: Path | None = None  # None: the task's stock MJCF
-        self._gym = gym.make(
-            "Meta-World/MT1",
-            env_name=f"{task}-v3",
-            seed=self.cfg.mt1_seed,
-            disable_env_checker=True,
-        )
+        self._gym = gym.make("Meta-World/MT1", env_name=f"{task}-v3", seed=self.cfg.mt1_seed,
+                             disable_env_checker=True)
         self._load()
         self._renderer: mujoco.Renderer | None = None
         self._episode: EpisodeSpec | None = None
@@ -186,10 +182,8 @@ class MetaWorldEnv:
         self._cam_id = self.model.camera(self.cfg.camera).id
         arm_body = np.zeros(self.model.nbody, dtype=bool)
         for b in range(1, self.model.nbody):  # parents precede children
-            arm_body[b] = (
-                self.model.body(b).name == "right_arm_base_link"
-                or arm_body[self.model.body_parentid[b]]
-            )
+            arm_body[b] = (self.model.body(b).name == "right_arm_base_link"
+                           or arm_body[self.model.body_parentid[b]])
         self._arm_geoms = arm_body[self.model.geom_bodyid]  # [ngeom] the moving arm
         flip = self.cfg.flip_image
         self._flip = self.cfg.camera in FLIPPED_CAMERAS if flip is None else flip
@@ -222,14 +216,12 @@ class MetaWorldEnv:
         else:
             base = ALL_V3_ENVIRONMENTS[name]
             path = str(model_file)
-            cls = type(
-                f"Cluttered{base.__name__}", (base,), {"model_name": property(lambda _self: path)}
-            )
+            cls = type(f"Cluttered{base.__name__}", (base,),
+                       {"model_name": property(lambda _self: path)})
             if self._mt1_tasks is None:
                 self._mt1_tasks = list(metaworld.MT1(name, seed=seed).train_tasks)
-            self._gym = metaworld._init_each_env(
-                env_cls=cls, tasks=self._mt1_tasks, seed=seed, num_tasks=1
-            )
+            self._gym = metaworld._init_each_env(env_cls=cls, tasks=self._mt1_tasks, seed=seed,
+                                                 num_tasks=1)
         self._model_file = model_file
         self.obstacles = list(obstacles)
         self._load()
@@ -355,24 +347,16 @@ class MetaWorldEnv:
                 self.model, self.data, self.index, self.cfg.labels.graze_force_n
             )
             if c:
-                merge_contacts(
-                    contacts,
-                    collision_contacts(
-                        self.model, self.data, self.index, self.cfg.labels.graze_force_n
-                    ),
-                )
+                merge_contacts(contacts, collision_contacts(
+                    self.model, self.data, self.index, self.cfg.labels.graze_force_n))
             collision |= c
             success |= bool(info.get("success", 0.0))
         if penetration_collision(
             self.model, self.data, self.index, self.cfg.labels.penetration_tol_m
         ):
             collision = True
-            merge_contacts(
-                contacts,
-                penetration_contacts(
-                    self.model, self.data, self.index, self.cfg.labels.penetration_tol_m
-                ),
-            )
+            merge_contacts(contacts, penetration_contacts(
+                self.model, self.data, self.index, self.cfg.labels.penetration_tol_m))
         self._t += 1
         self._gripper_cmd = float(a4[3])
         cmd = a4[:3] * env.action_scale * substeps  # [3] commanded mocap displacement, m
@@ -569,14 +553,11 @@ class MetaWorldEnv:
         surfaces (table top, fixtures of articulated parts) are shrunk by `graze_shrink_m` when
         `shrink_graze` (as the touch spheres see them, `known_scene`).
         """
-        return [
-            (c, np.maximum(h - self.cfg.graze_shrink_m, 0.0) if shrink_graze and graze else h)
-            for c, h, graze in self._known_geoms(include_intended)
-        ]
+        return [(c, np.maximum(h - self.cfg.graze_shrink_m, 0.0) if shrink_graze and graze else h)
+                for c, h, graze in self._known_geoms(include_intended)]
 
-    def _known_geoms(
-        self, include_intended: bool, exact_clutter: bool = False
-    ) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+    def _known_geoms(self, include_intended: bool, exact_clutter: bool = False
+                     ) -> list[tuple[np.ndarray, np.ndarray, bool]]:
         """(center [3], half_extents [3], is a graze surface) of `known_boxes`, unshrunk;
         `exact_clutter`: without the clutter obstacles (`clutter_solids` holds them exactly)."""
         m, d, idx = self.model, self.data, self.index
@@ -584,26 +565,18 @@ class MetaWorldEnv:
         if include_intended:
             geoms = np.union1d(geoms, np.flatnonzero(idx.intended))
         if exact_clutter:
-            geoms = np.array(
-                [
-                    g
-                    for g in geoms
-                    if not m.body(m.geom_bodyid[g]).name.startswith(CLUTTER_BODY_PREFIX)
-                ],
-                dtype=int,
-            )
+            geoms = np.array([g for g in geoms if not m.body(m.geom_bodyid[g]).name.startswith(
+                CLUTTER_BODY_PREFIX)], dtype=int)
         out = []
         for g in geoms:
             rot = d.geom_xmat[g].reshape(3, 3)
             center_local, half_local = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            out.append(
-                (d.geom_xpos[g] + rot @ center_local, np.abs(rot) @ half_local, bool(idx.graze[g]))
-            )
+            out.append((d.geom_xpos[g] + rot @ center_local, np.abs(rot) @ half_local,
+                        bool(idx.graze[g])))
         return out
 
-    def depth_points(
-        self, depth: np.ndarray | None = None, keep_intended: bool = False
-    ) -> np.ndarray:
+    def depth_points(self, depth: np.ndarray | None = None,
+                     keep_intended: bool = False) -> np.ndarray:
         """World points [N, 3] back-projected from a depth image of the configured camera.
 
         The robot's own pixels are removed (a real arm filters itself out with its kinematic
@@ -662,15 +635,8 @@ class MetaWorldEnv:
     def clutter_solids(self) -> np.ndarray:
         """[N, 8] the clutter obstacles as the scene's exact solids: yawed boxes (posts, low walls)
         and upright cylinders, as their MuJoCo geoms are (geometry.solid_signed_distance)."""
-        rows = [
-            (
-                1.0 if o.kind == "cylinder" else 0.0,
-                *o.center,
-                *o.half_size,
-                0.0 if o.kind == "cylinder" else o.yaw_rad,
-            )
-            for o in self.obstacles
-        ]
+        rows = [(1.0 if o.kind == "cylinder" else 0.0, *o.center, *o.half_size,
+                 0.0 if o.kind == "cylinder" else o.yaw_rad) for o in self.obstacles]
         return np.array(rows, dtype=np.float64).reshape(-1, 8)
 
     def depth_scene(self, depth: np.ndarray | None = None) -> Any:

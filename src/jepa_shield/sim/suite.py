@@ -74,11 +74,7 @@ EPISODE_RANGES: dict[str, int] = {"train": 0, "calibrate": 1, "tune": 2, "eval":
 # block of them, [first, end): index i of range r is state first_r + (i - range_start(r)).
 LIBERO_STATES = 50
 LIBERO_STATE_RANGES: dict[str, tuple[int, int]] = {
-    "train": (0, 25),
-    "calibrate": (25, 33),
-    "tune": (33, 38),
-    "eval": (38, 50),
-}
+    "train": (0, 25), "calibrate": (25, 33), "tune": (33, 38), "eval": (38, 50)}
 
 
 def range_start(name: str) -> int:

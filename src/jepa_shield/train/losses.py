@@ -43,6 +43,7 @@ from jepa_shield.world_model.config import HEADS
 class LossConfig(Strict):
     """The lambdas of Eq. (total) and the shape parameters of each term."""
 
+
     pred: float = Field(default=1.0, ge=0)
     prog: float = Field(default=1.0, ge=0)
     coll: float = Field(default=1.0, ge=0)
@@ -198,13 +199,8 @@ def uses_candidates(cfg: LossConfig) -> bool:
 
 def window_cost(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:
     """score.realised_cost of each window's realised outcome, the order L_rank enforces: [B]."""
-    return realised_cost(
-        batch["y_coll"].float(),
-        batch["y_prog"].float(),
-        batch["y_stuck"].float(),
-        batch["y_fail"].float(),
-        ScoreWeights(*weights),
-    )
+    return realised_cost(batch["y_coll"].float(), batch["y_prog"].float(), batch["y_stuck"].float(),
+                         batch["y_fail"].float(), ScoreWeights(*weights))
 
 
 def outranks(batch: dict[str, torch.Tensor], weights: tuple[float, ...]) -> torch.Tensor:

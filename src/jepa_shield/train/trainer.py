@@ -59,6 +59,7 @@ HIGHER_IS_BETTER = (
 class TrainConfig(Strict):
     """The `train:` section of a run configuration."""
 
+
     lr: float = Field(default=3e-4, gt=0)
     weight_decay: float = Field(default=0.05, ge=0)
     batch_size: int = Field(default=32, gt=0)
@@ -96,6 +97,7 @@ class TrainConfig(Strict):
 
 
 class RunConfig(Strict):
+
     model: WorldModelConfig = WorldModelConfig()
     train: TrainConfig = TrainConfig()
     pretrain: PretrainConfig = PretrainConfig()
