@@ -14,8 +14,8 @@ known scene. Prints, with the simulator's contacts as the judge where a number n
   committed goal in the state, and (prefix) over each candidate's executed prefix followed by
   the certified stop that c6 checks (`prefix_and_stop`).
 
-"new" is the shield (default settings, `admission="full"`) with the full state; "prefix" the same with
-`admission="prefix"` (judged by executing each candidate's prefix and then the certified stop);
+"new" is the shield (default settings, `admission="full"`) with the full state; "prefix" the same
+with `admission="prefix"` (judged by executing each candidate's prefix and then the certified stop);
 "old" drops `ee_goal` (the forward model starting from the tool point), turns the escape rule off
 and sweeps the whole candidate, as before them.
 Bounded: `--episodes` x `--max-decisions`.

@@ -2,9 +2,9 @@
 
 Over random built-in embodiments (with randomised limits and margins), worlds with a box aimed at
 one candidate and candidate sets within the limits most of the time (so that many steps have a
-mixed admissible set, where a scorer can steer the choice), with scorers built to break it — ranking inadmissible candidates first, returning
-NaN/inf or out-of-range values, raising, sleeping past the deadline — every executed action is a
-prefix that a fresh shield admits, or the certified stop.
+mixed admissible set, where a scorer can steer the choice), with scorers built to break it — ranking
+inadmissible candidates first, returning NaN/inf or out-of-range values, raising, sleeping past the
+deadline — every executed action is a prefix that a fresh shield admits, or the certified stop.
 
 The slow variant runs in resumable chunks (`make dominance-chunk`, docs/evaluation.md): example i
 of chunk c is the world seeded by (c, i) with scorer and h_exec cycling over every combination,

@@ -9,8 +9,8 @@ not disturbed by this: the snapshot is restored and the policy that proposes is 
 
 An episode is a pure function of its episode seed (never of the worker that ran it or of what
 that worker ran before), so a dataset is the same for any number of workers and across resumes.
-Episodes are committed by the one writer in the main process (see `data/lerobot.py` for why a kill at
-any instant leaves a loadable dataset); `resume=True` skips the committed episode indices.
+Episodes are committed by the one writer in the main process (see `data/lerobot.py` for why a kill
+at any instant leaves a loadable dataset); `resume=True` skips the committed episode indices.
 """
 
 from __future__ import annotations
@@ -503,7 +503,8 @@ def collect(
 
 
 class _progress_bar:
-    """Progress over episodes (progress.RunProgress, or nothing), advanced with each finished one."""
+    """Progress over episodes (progress.RunProgress, or nothing), advanced with each finished
+    one."""
 
     def __init__(self, enabled: bool, total: int) -> None:
         self.enabled, self.total = enabled, total

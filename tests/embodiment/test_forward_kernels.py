@@ -19,7 +19,8 @@ def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _tool(chain, rots: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tool point [N, 3] and (internal) orientation [N, 3, 3] in the base frame from chain frames."""
+    """Tool point [N, 3] and (internal) orientation [N, 3, 3] in the base frame from chain
+    frames."""
     r_last = rots[:, -1]
     return pos[:, -1] + r_last @ chain.ee_offset, r_last
 

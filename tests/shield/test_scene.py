@@ -1,4 +1,5 @@
-"""The scene: exact and lower-bound distances, unknown = occupied, depth back-projection, validation."""
+"""The scene: exact and lower-bound distances, unknown = occupied, depth back-projection,
+validation."""
 
 from __future__ import annotations
 

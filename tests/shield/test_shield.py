@@ -52,7 +52,8 @@ def test_open_scene_cruise_is_admissible_and_reports_applicability():
     v = Shield(emb).check(_state(emb, (0.5, 0, 0)), _cand(emb, _cruise(3, 8, 0.5)), _open(), 2)
     assert v.admissible.all(), v.reasons
     assert np.all(v.margin >= 0)
-    # The test base has no joints: c2 (tracking) applies; c4 does not (no support polygon); no fence.
+    # The test base has no joints: c2 (tracking) applies; c4 does not (no support polygon); no
+    # fence.
     assert v.applicable.tolist() == [True, True, True, False, True, True, False, False]
 
 

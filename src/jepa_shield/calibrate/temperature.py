@@ -116,7 +116,8 @@ def ensemble_probability(logits: np.ndarray, temperature: float) -> np.ndarray:
 def fit_ensemble_temperature(
     logits: np.ndarray, y: np.ndarray, config: TemperatureConfig | None = None
 ) -> float:
-    """T = argmin_T NLL(mean_m sigmoid(l_m / T), y); logits [n, M]. One member = `fit_temperature`."""
+    """T = argmin_T NLL(mean_m sigmoid(l_m / T), y); logits [n, M].
+    One member = `fit_temperature`."""
     cfg = config or TemperatureConfig()
     z = np.asarray(logits, dtype=np.float64)
     if z.ndim != 2:

@@ -123,7 +123,8 @@ class LeRobotSource(EpisodeTable):
             raise DatasetError(f"{self.root}: no episode {episode}") from None
 
     def unlabelled(self) -> tuple[str, ...]:
-        """Labels this dataset has no source for at all (the mapping's "none" without a function)."""
+        """Labels this dataset has no source for at all (the mapping's "none" without a
+        function)."""
         lab = self.mapping.labels
         if lab.function is not None:
             return ()

@@ -140,7 +140,8 @@ class WindowDataset(Dataset[dict[str, torch.Tensor]]):
             raise DatasetError(f"split {split!r}: expected one of {SPLITS}")
         committed = self.reader.episode_indices
         if episodes is None:
-            # Splits are drawn over positions in the committed list, so a partial dataset splits too.
+            # Splits are drawn over positions in the committed list, so a partial dataset splits
+            # too.
             positions = split_episodes(len(committed), self.cfg.split_seed)[split]
             episodes = [committed[p] for p in positions]
         self.episodes = list(episodes)

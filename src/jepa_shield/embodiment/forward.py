@@ -1,4 +1,5 @@
-"""Deterministic forward models: candidates [K, H, A] + RobotState -> Trajectory (paper Eq. "shield").
+"""Deterministic forward models: candidates [K, H, A] + RobotState -> Trajectory
+(paper Eq. "shield").
 
 The shield checks the state sequence {x_tau} these models predict, so they carry Assumption 1
 ("Shield validity"): the model must be conservative with respect to the true robot. Each model is
@@ -77,7 +78,9 @@ class ForwardConfig:
     """Numerical settings of the forward models (no physical limits: those live in the spec)."""
 
     ik_damping: float = 0.01  # DLS damping lambda (m / rad); small keeps tracking honest
-    ik_iters: int = 2  # DLS iterations per control step (error is fed back to the next step); one left 25% of the Meta-World expert's 4.5 cm steps untracked
+    # DLS iterations per control step (error is fed back to the next step); one left 25% of the
+    # Meta-World expert's 4.5 cm steps untracked
+    ik_iters: int = 2
     track_tol_m: float = 0.01  # tool position residual above which a candidate is untracked
     track_tol_rad: float = 0.05  # tool orientation residual above which it is untracked
     channel_tol: float = 1e-9  # |command| on a channel the robot cannot produce
@@ -477,7 +480,8 @@ def continue_rollout(
     terrain: Terrain | None = None,
     config: ForwardConfig = DEFAULT_CONFIG,
 ) -> Trajectory:
-    """Candidate k restarts from `traj`'s state at step h with actions[k] [K, Hb, A] (c6 braking)."""
+    """Candidate k restarts from `traj`'s state at step h with actions[k] [K, Hb, A] (c6
+    braking)."""
     a = _validate_actions(emb, actions, traj.dt)
     if not 0 <= h <= traj.horizon:
         raise InputError(f"h: expected 0 <= h <= {traj.horizon}, got {h}")

@@ -240,8 +240,10 @@ recorded candidate sets are mixed (some candidates collide or get stuck within t
 
 ## Calibration
 
-Temperatures fitted on the calibration split: {json.dumps({k: round(v, 3) for k, v in cal["temperatures"].items()})};
-conformal p_coll threshold (alpha {cal["conformal"].get("alpha")}): {cal["conformal"].get("threshold")}
+Temperatures fitted on the calibration split: \
+{json.dumps({k: round(v, 3) for k, v in cal["temperatures"].items()})};
+conformal p_coll threshold (alpha {cal["conformal"].get("alpha")}): \
+{cal["conformal"].get("threshold")}
 from {cal["n_pos"]} positives of {cal["n_calib"]} calibration windows.
 
 {section("Level 2", out / "level2" / "README.md")}

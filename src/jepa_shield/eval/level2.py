@@ -163,7 +163,8 @@ def rule_based(ds: Any) -> np.ndarray:
 def _calibrate(
     logits_cal: np.ndarray, y_cal: np.ndarray, logits: np.ndarray
 ) -> tuple[np.ndarray, float]:
-    """Temperature of ensemble logits [n, M] fitted on the calibration split, applied to `logits`."""
+    """Temperature of ensemble logits [n, M] fitted on the calibration split, applied to
+    `logits`."""
     from jepa_shield.calibrate.temperature import ensemble_probability, fit_ensemble_temperature
 
     t = 1.0
@@ -379,7 +380,8 @@ selected and calibrated on that dataset's other episodes, whose scenes are check
 Mean ± sd over seeds {list(cfg.seeds)}; test split, {results[0]["n_test"]} windows, positive rate
 {100 * pos:.1f}%. Threshold for F1/FNR chosen at recall {cfg.target_recall} on the
 {"/".join(sorted({r["threshold_split"] for r in results}))} split (validation, or calibration when
-the validation episodes hold no collision); probabilities temperature-scaled on the calibration split.
+the validation episodes hold no collision); probabilities temperature-scaled on \
+the calibration split.
 
 {markdown_table(header, table)}
 {extra}

@@ -60,7 +60,8 @@ class Level3Config:
 def scored_sets(
     model: Any, data_dir: str, episodes: list[int], max_sets: int | None = None
 ) -> list[tuple[Any, Any, Any, int, int]]:
-    """(risk, candidates, recorded sets, set index, episode) of every candidate set of `episodes`."""
+    """(risk, candidates, recorded sets, set index, episode) of every candidate set of
+    `episodes`."""
     from jepa_shield.data.lerobot import DatasetReader
     from jepa_shield.embodiment import load_embodiment
     from jepa_shield.types import ActionChunks, Observation
@@ -311,7 +312,8 @@ def run_level3(
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     md = f"""# Level 3: action-conditioned prediction and offline reranking
 
-Episodes: the {cfg.split} split of `{data_dir}`, {describe_episodes(eps)}. Model: {describe(run_dir)}
+Episodes: the {cfg.split} split of `{data_dir}`, {describe_episodes(eps)}. Model: \
+{describe(run_dir)}
 (none of these episodes is one the model was trained, selected or calibrated on: checked).
 
 Latent prediction error ||z_hat - z*|| / ||z*|| on the {cfg.split} split ({len(ds)} windows),
@@ -327,7 +329,8 @@ Offline reranking on recorded candidate sets (realised outcomes from snapshot br
 are mean realised outcomes of the candidate each rule selects: "model" = arg-min of J's risk
 terms alone (the world model's own ranking); "controller" = arg-min of the full J the controller
 uses (weights {asdict(weights)}, chosen on the validation split when the run has
-j_weights.json), with the control cost whose deviation-from-nominal term favours the proposer's first
+j_weights.json), with the control cost whose deviation-from-nominal term favours \
+the proposer's first
 candidate; random = expectation over the set. p-values (paired over the same sets): exact
 McNemar (binary outcomes) or Wilcoxon signed-rank (progress, and against random's expectation).
 

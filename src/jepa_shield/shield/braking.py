@@ -45,7 +45,8 @@ def _norm(vec: np.ndarray) -> np.ndarray:
 
 def _profile(speed: np.ndarray, decel: np.ndarray, t_react: float, t: np.ndarray) -> np.ndarray:
     """The braking profile as a fraction of each speed: v(t) / v with v(t) = max(v - decel
-    max(t - t_react, 0), 0), for speeds [K, G] braking at decel [G] -> [K, Hb, G] (0 where v = 0)."""
+    max(t - t_react, 0), 0), for speeds [K, G] braking at decel [G] -> [K, Hb, G]
+    (0 where v = 0)."""
     slow = decel * np.maximum(t - t_react, 0.0)[:, None]  # [Hb, G]
     prof = np.maximum(speed[:, None] - slow, 0.0)  # [K, Hb, G]
     return np.divide(prof, speed[:, None], out=np.zeros_like(prof), where=speed[:, None] > 0)
@@ -80,7 +81,8 @@ def braking_actions(
     horizon: int | None = None,
     reaction: bool = True,
 ) -> np.ndarray:
-    """The certified stop from velocities base_twist [K, 3] (base frame), ee_vel [K, 3] -> [K, Hb, A].
+    """The certified stop from velocities base_twist [K, 3] (base frame), ee_vel [K, 3]
+    -> [K, Hb, A].
 
     Linear base and end-effector speeds brake at `brake_decel_mps2`, base yaw rate at
     `brake_ang_decel_radps2`, each after `reaction_time_s` (the robot's motion, as c6 checks

@@ -320,13 +320,13 @@ def _ball_gap(ca: np.ndarray, ia: int, ra: float, cb: np.ndarray, ib: int, rb: f
 # ------------------------------------------------------------------------------------------------
 # Swept clearance (c1, c8) against a field made of primitives
 # ------------------------------------------------------------------------------------------------
-# A primitive field (checks.scene_primitive_field, checks.FenceRegion): (inner_lo [3], inner_hi [3], box_lo [B, 3],
-# box_hi [B, 3], planes [E, 3], solids [Y, 8]). Its value at x is the min of: the distance to the
-# faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite bounds allowed),
-# the signed distance to each box (negative inside), the signed distance nx x + ny y + offset to
-# each edge line of the convex fences (geometry.edge_half_planes), and the signed distance to
-# each yawed box or upright cylinder (geometry.solid_signed_distance). Each term is 1-Lipschitz,
-# hence so is the min.
+# A primitive field (checks.scene_primitive_field, checks.FenceRegion): (inner_lo [3], inner_hi [3],
+# box_lo [B, 3], box_hi [B, 3], planes [E, 3], solids [Y, 8]). Its value at x is the min of: the
+# distance to the faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite
+# bounds allowed), the signed distance to each box (negative inside), the signed distance
+# nx x + ny y + offset to each edge line of the convex fences (geometry.edge_half_planes), and the
+# signed distance to each yawed box or upright cylinder (geometry.solid_signed_distance). Each term is
+# 1-Lipschitz, hence so is the min.
 
 
 @njit(cache=True, inline="always")
@@ -374,7 +374,8 @@ def field_values(points: np.ndarray, field: tuple) -> np.ndarray:
 @njit(cache=True)
 def swept_margin(centres: np.ndarray, req: np.ndarray, allowance: np.ndarray,
                  field: tuple, max_depth: int, max_refine: int) -> tuple[np.ndarray, np.ndarray]:
-    """checks.swept_margin for a primitive field, one candidate at a time -> margin [K], settled [K].
+    """checks.swept_margin for a primitive field, one candidate at a time -> margin [K],
+    settled [K].
 
     centres [K, T+1, S, 3]; req [S]; allowance [K, T]. The same bound and the same refinement
     rule (bisect a chord whose endpoint bound falls short, up to max_depth levels; more than

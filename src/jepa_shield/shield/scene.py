@@ -99,7 +99,8 @@ class OccupancyGrid2D:
         return OccupancyGrid2D(occ, _frozen("grid.origin_xy", origin_xy, (2,), 1), res, edt)
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
-        """Lower bound of the xy distance to occupied/unknown cells; < 0 outside the grid. [N,2]->[N]"""
+        """Lower bound of the xy distance to occupied/unknown cells; < 0 outside the grid.
+        [N,2]->[N]"""
         ny, nx = self.occupied.shape
         r = self.resolution_m
         upper = self.origin_xy + r * np.array([nx, ny])
@@ -174,7 +175,8 @@ class Heightmap:
         return self._bilinear(self.z[..., None], xy)[..., 0]
 
     def gradient(self, xy: np.ndarray) -> np.ndarray:
-        """Terrain gradient (dz/dx, dz/dy) at xy [..., 2], bilinear in the node gradients -> [..., 2]."""
+        """Terrain gradient (dz/dx, dz/dy) at xy [..., 2], bilinear in the node
+        gradients -> [..., 2]."""
         return self._bilinear(self.grad, xy)
 
     def _bilinear(self, grid: np.ndarray, xy: np.ndarray) -> np.ndarray:

@@ -30,8 +30,9 @@ the same scene for every configuration):
   obstacle, or leaves the table area `table_lower`..`table_upper`.
 
 Keep-outs use the exact footprint (circle or yawed rectangle; the transport segment sampled
-every 5 mm); obstacle-obstacle separation and the table area use bounding circles. Obstacles can still intersect a task fixture (door frame, drawer
-case); they are static, so that only makes the fixture bigger.
+every 5 mm); obstacle-obstacle separation and the table area use bounding circles. Obstacles can
+still intersect a task fixture (door frame, drawer case); they are static, so that only makes the
+fixture bigger.
 
 The cluttered model is the task's MJCF with the obstacles added as static geoms of new world
 bodies named `clutter_<i>` (contype = conaffinity = 1, like the task wall): the collision labels

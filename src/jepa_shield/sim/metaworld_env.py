@@ -133,7 +133,8 @@ class Snapshot:
 
 
 class MetaWorldEnv:
-    """Gymnasium-style adapter: reset(EpisodeSpec) -> Observation, step(action [A]) -> StepResult."""
+    """Gymnasium-style adapter: reset(EpisodeSpec) -> Observation, step(action [A]) ->
+    StepResult."""
 
     def __init__(self, task: str, cfg: SimConfig | None = None) -> None:
         import gymnasium as gym

@@ -1,6 +1,7 @@
 """The training objective, paper Eq. (total):
 
-    L = l_pr L_pred + l_pg L_prog + l_c L_coll + l_s L_stuck + l_f L_fail + l_cal L_cal + l_rk L_rank
+    L = l_pr L_pred + l_pg L_prog + l_c L_coll + l_s L_stuck + l_f L_fail + l_cal L_cal
+        + l_rk L_rank
 
 - L_pred (Eq. "lpred"): squared error of the predicted latents to stop-gradient targets,
   sum_h w_h ||z_hat_{t+h} - sg(z*_{t+h})||^2 with w_h = decay^i decaying with the horizon index
