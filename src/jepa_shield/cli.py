@@ -189,8 +189,8 @@ def collect(
         k=k,
         horizon_s=horizon_s,
         max_steps=max_steps,
-        candidates=CandidateConfig(mode=candidates),
-    )  # type: ignore[arg-type]
+        candidates=CandidateConfig(mode=candidates),  # type: ignore[arg-type]
+    )
     where = _backend(backend, workers, ray_address, cpus, memory_gb, gpus)
     r = run_collect(cfg, out, backend=where, resume=resume, progress=True)
     rel = r.decision_relevance

@@ -325,8 +325,8 @@ def _ball_gap(ca: np.ndarray, ia: int, ra: float, cb: np.ndarray, ib: int, rb: f
 # distance to the faces of the box [inner_lo, inner_hi] from inside (negative outside; infinite
 # bounds allowed), the signed distance to each box (negative inside), the signed distance
 # nx x + ny y + offset to each edge line of the convex fences (geometry.edge_half_planes), and the
-# signed distance to each yawed box or upright cylinder (geometry.solid_signed_distance). Each term is
-# 1-Lipschitz, hence so is the min.
+# signed distance to each yawed box or upright cylinder (geometry.solid_signed_distance). Each term
+# is 1-Lipschitz, hence so is the min.
 
 
 @njit(cache=True, inline="always")

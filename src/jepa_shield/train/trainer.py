@@ -646,9 +646,9 @@ def train_from_dir(
         cand_ds, val_cand_ds = (candidate_sets(data_dir, cfg, s) for s in ("train", "val"))
         log.info(
             "candidate losses over %d recorded sets (%d for validation)",
-            len(cand_ds),
-            len(val_cand_ds),
-        )  # type: ignore[arg-type]
+            len(cand_ds),  # type: ignore[arg-type]
+            len(val_cand_ds),  # type: ignore[arg-type]
+        )
     summary = fit(cfg, train_ds, val_ds, out_dir, resume, cand_ds, val_cand_ds)[1]
     summary["untrained_heads"] = list(untrained)
     path = Path(out_dir) / "summary.json"
