@@ -122,8 +122,7 @@ def train_b7(
 
 @app.command("warm-up")
 def warm_up() -> None:
-    """Compile the shield's kernels now (cached for later processes), not on a robot's first
-    step."""
+    """Compile the shield's kernels now (cached for later processes), not on a first step."""
     from jepa_shield.shield.warmup import warm_up as run
 
     seconds = run()
@@ -324,8 +323,7 @@ def eval_level4(
     memory_gb: float = _MEMORY,
     gpus: float = _GPUS,
 ) -> None:
-    """Level 4: closed loop with B1..B9 on held-out paired episodes, McNemar tests, simulator-truth
-    audit."""
+    """Level 4: closed loop with B1..B9 on held-out paired episodes, McNemar, simulator audit."""
     from jepa_shield.eval.level4 import Level4Config, level4_controller, run_level4
 
     if profile == "paper":
